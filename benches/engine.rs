@@ -1,0 +1,97 @@
+//! Engine benchmarks: the density pass, the force pass (with and without the viscous
+//! term), the neighbour rebuild, and whole steps at 32³ and 64³.
+//!
+//! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
+//! Throughput is reported per particle (elements = N), so criterion prints
+//! particle-passes (or particle-steps) per second.
+#![allow(clippy::needless_range_loop)]
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use sphturb::scene::{Resolved, Scene};
+use sphturb::sph::density::summation_density;
+use sphturb::sph::engine::Simulation;
+use sphturb::sph::forces::pair_forces;
+use sphturb::sph::kernel::Lucy;
+use std::time::Duration;
+
+fn scene(n: usize, extra: &[&str]) -> Resolved {
+    let mut sets = vec![
+        format!("particles.n={n}"),
+        "time.dynamical_times=".to_string(),
+        "time.end=1e9".to_string(),
+        "stability.min_pair_distance=0".to_string(),
+    ];
+    sets.extend(extra.iter().map(|s| s.to_string()));
+    Scene::load(None, &sets).unwrap().resolve().unwrap()
+}
+
+/// A disordered, forced state: the default scene run for `steps` steps.
+fn developed(n: usize, steps: usize, extra: &[&str]) -> Simulation {
+    let cfg = scene(n, extra);
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..steps {
+        sim.step().unwrap();
+    }
+    sim
+}
+
+fn passes(c: &mut Criterion) {
+    let mut g = c.benchmark_group("pass32");
+    g.sample_size(20).measurement_time(Duration::from_secs(4));
+    let mut sim = developed(32, 60, &[]);
+    let n = sim.p.n as u64;
+    g.throughput(Throughput::Elements(n));
+    let h = sim.cfg.h;
+    g.bench_function("density", |b| {
+        b.iter(|| summation_density(Lucy::new(h), &sim.nl, &mut sim.p))
+    });
+    g.bench_function("forces_pressure_only", |b| {
+        b.iter(|| pair_forces::<_, false>(Lucy::new(h), 0.0, &sim.nl, &mut sim.p))
+    });
+    g.bench_function("forces_pressure_viscous", |b| {
+        b.iter(|| pair_forces::<_, true>(Lucy::new(h), 1e-3, &sim.nl, &mut sim.p))
+    });
+    g.bench_function("neighbour_rebuild", |b| {
+        b.iter(|| sim.nl.rebuild(&mut sim.p))
+    });
+    g.finish();
+}
+
+fn steps(c: &mut Criterion) {
+    let mut g = c.benchmark_group("step");
+    g.sample_size(10).measurement_time(Duration::from_secs(6));
+    for (n, label, extra) in [
+        (32usize, "ma1_visc_forced", vec![]),
+        (32, "ma0.1_visc_forced", vec!["eos.target_mach=0.1"]),
+        (
+            32,
+            "ma10_visc_forced",
+            vec!["eos.target_mach=10", "viscosity.nu=1e-4"],
+        ),
+        (
+            32,
+            "inviscid_unforced",
+            vec![
+                "viscosity.model=none",
+                "viscosity.nu=",
+                "forcing.model=none",
+                "forcing.fc=",
+                "forcing.fr=",
+                "eos.target_mach=",
+                "eos.cs=1.0",
+                "init.kind=taylor-green",
+            ],
+        ),
+        (64, "ma1_visc_forced", vec![]),
+    ] {
+        let mut sim = developed(n, if n == 32 { 40 } else { 10 }, &extra);
+        g.throughput(Throughput::Elements(sim.p.n as u64));
+        g.bench_function(BenchmarkId::new(label, format!("{n}^3")), |b| {
+            b.iter(|| sim.step().unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, passes, steps);
+criterion_main!(benches);

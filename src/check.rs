@@ -1,0 +1,129 @@
+//! `sphturb check`: what a scene implies, without running it.
+
+use crate::scene::{InitCfg, Resolved};
+use std::fmt::Write;
+
+/// Neighbours of a lattice particle with r < κΔx (non-zero weight), and those at
+/// exactly r = κΔx (weight zero).
+pub fn lattice_neighbours(kappa: f64) -> (usize, usize) {
+    let m = kappa.ceil() as i64 + 1;
+    let k2 = kappa * kappa;
+    let (mut inside, mut on) = (0, 0);
+    for a in -m..=m {
+        for b in -m..=m {
+            for c in -m..=m {
+                let r2 = (a * a + b * b + c * c) as f64;
+                if r2 == 0.0 {
+                    continue;
+                }
+                if (r2 - k2).abs() < 1e-9 {
+                    on += 1;
+                } else if r2 < k2 {
+                    inside += 1;
+                }
+            }
+        }
+    }
+    (inside, on)
+}
+
+/// Bytes the engine will hold, estimated from the arrays and the neighbour list.
+pub fn memory_estimate(cfg: &Resolved) -> f64 {
+    let n = cfg.n_particles as f64;
+    let per_particle_f64 = 12.0
+        + 3.0
+        + if cfg.nu.is_some() { 3.0 } else { 0.0 }
+        + if cfg.forcing.is_some() { 3.0 } else { 0.0 };
+    let arrays = n * (8.0 * per_particle_f64 + 4.0 * 2.0);
+    let radius = cfg.scene.particles.kappa + cfg.scene.time.skin;
+    let listed = 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
+    let list = n * 4.0 * (listed + 1.0);
+    let scratch = n * (8.0 + 4.0 * 3.0);
+    arrays + list + scratch
+}
+
+/// The initial Δt bound and what sets it (lattice density ρ0 everywhere).
+pub fn dt_estimate(cfg: &Resolved) -> (f64, &'static str) {
+    let t = &cfg.scene.time;
+    if let Some(dt) = t.fixed_dt {
+        return (dt, "fixed");
+    }
+    let vmax = match cfg.scene.init {
+        InitCfg::Lattice => 0.0,
+        InitCfg::TaylorGreen { amplitude } => amplitude.abs(),
+        InitCfg::Acoustic { amplitude } => amplitude.abs() * cfg.cs,
+    };
+    let mut dt = t.cfl * cfg.dx / (cfg.cs + vmax);
+    let mut what = "sound";
+    if let Some(nu) = cfg.nu.filter(|&nu| nu > 0.0) {
+        let dv = t.viscous * cfg.dx * cfg.dx / nu;
+        if dv < dt {
+            dt = dv;
+            what = "viscous";
+        }
+    }
+    (dt, what)
+}
+
+pub fn report(cfg: &Resolved) -> String {
+    let mut s = String::new();
+    let p = &cfg.scene.particles;
+    let (inside, on) = lattice_neighbours(p.kappa);
+    let disordered = 4.0 / 3.0 * std::f64::consts::PI * p.kappa.powi(3);
+    let (dt, what) = dt_estimate(cfg);
+    let _ = writeln!(s, "scene            {}", cfg.scene.name);
+    let _ = writeln!(s, "particles        {}³ = {}", cfg.n, cfg.n_particles);
+    let _ = writeln!(s, "box              L = 2π = {:.6}", cfg.l);
+    let _ = writeln!(s, "Δx               {:.6}", cfg.dx);
+    let _ = writeln!(s, "h = κΔx          {:.6} (κ = {})", cfg.h, p.kappa);
+    let _ = writeln!(s, "kernel           {}", p.kernel.name());
+    let _ = writeln!(
+        s,
+        "neighbours       {inside} on the lattice (r < h; {on} more at r = h with zero weight), ≈ {disordered:.0} disordered (4πκ³/3)"
+    );
+    let _ = writeln!(s, "mass             {:.6e}", cfg.mass);
+    let _ = writeln!(
+        s,
+        "c_s              {:.6}{}",
+        cfg.cs,
+        match (cfg.scene.eos.target_mach, cfg.v_rms_estimate) {
+            (Some(ma), Some(v)) =>
+                format!(" (target Ma = {ma}, v′ estimate (ε0 L)^(1/3) = {v:.4})"),
+            _ => String::new(),
+        }
+    );
+    let _ = writeln!(s, "EOS              Tait γ = {}, d = {}", cfg.gamma, cfg.d);
+    let _ = writeln!(s, "effects          {}", cfg.effects.list().join(", "));
+    if let Some(nu) = cfg.nu {
+        let _ = writeln!(s, "ν                {nu:e}");
+    }
+    if let Some((fc, fr)) = cfg.forcing {
+        let _ = writeln!(
+            s,
+            "forcing          F_C = {fc}, F_R = {fr}, ε0 = {}",
+            fc + fr
+        );
+        if let Some(nu) = cfg.nu.filter(|&nu| nu > 0.0) {
+            let e = fc + fr;
+            let _ = writeln!(
+                s,
+                "Kolmogorov       τ_η = {:.4}, η = {:.4e} (nominal, from ν and ε0)",
+                (nu / e).sqrt(),
+                (nu * nu * nu / e).powf(0.25)
+            );
+        }
+    }
+    let _ = writeln!(s, "t_end            {:.4}", cfg.t_end);
+    let _ = writeln!(
+        s,
+        "Δt (initial)     {dt:.4e} ({what} bound), ≈ {:.0} steps at that Δt",
+        cfg.t_end / dt
+    );
+    let _ = writeln!(s, "skin             {} Δx", cfg.scene.time.skin);
+    let _ = writeln!(
+        s,
+        "memory           ≈ {:.1} MiB",
+        memory_estimate(cfg) / (1024.0 * 1024.0)
+    );
+    s
+}

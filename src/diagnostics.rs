@@ -1,0 +1,156 @@
+//! Global diagnostics of the running simulation (the live `diag` records).
+//!
+//! Conventions (stated in the README): averages over particles are mass-weighted
+//! (all masses are equal); energies are per unit mass, E/M with M = N m;
+//! v′ is the 3D rms velocity with the mean removed, u′ = v′/√3, Ma = v′/c_s,
+//! T_D = L/(2v′); ε_visc = −Σ m v·a^v / M is the explicit viscous dissipation rate;
+//! λ = √(15 ν u′²/ε), Re_λ = u′λ/ν, with ε = ε_visc (measured) or ε0 = F_C + F_R
+//! (nominal); Re = L v′/ν; τ_η = √(ν/ε0), η = (ν³/ε0)^¼.
+
+use crate::sph::engine::Simulation;
+use crate::sph::integrator::Limiter;
+use crate::sph::par::det_sum;
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Diagnostics {
+    pub record: &'static str,
+    pub step: u64,
+    pub t: f64,
+    pub dt: f64,
+    pub dt_limiter: Limiter,
+    pub e_kin: f64,
+    pub e_int: f64,
+    pub e_total: f64,
+    pub v_rms: f64,
+    pub u_rms: f64,
+    pub mach: f64,
+    pub t_dyn: Option<f64>,
+    pub mean_velocity: [f64; 3],
+    pub rho_min: f64,
+    pub rho_max: f64,
+    pub rho_mean: f64,
+    pub min_pair_distance: f64,
+    pub neighbours_min: u32,
+    pub neighbours_max: u32,
+    pub neighbours_mean: f64,
+    pub injected: f64,
+    pub injection_rate_nominal: Option<f64>,
+    pub viscous_dissipated: f64,
+    pub eps_visc: Option<f64>,
+    pub numerical_dissipated: f64,
+    pub re: Option<f64>,
+    pub re_lambda: Option<f64>,
+    pub re_lambda_nominal: Option<f64>,
+    pub tau_eta: Option<f64>,
+    pub eta: Option<f64>,
+    pub neighbour_rebuilds: u64,
+}
+
+/// λ-based Reynolds number u′λ/ν with λ = √(15 ν u′²/ε).
+pub fn re_lambda(u_rms: f64, nu: f64, eps: f64) -> Option<f64> {
+    if nu > 0.0 && eps > 0.0 {
+        let lambda = (15.0 * nu * u_rms * u_rms / eps).sqrt();
+        Some(u_rms * lambda / nu)
+    } else {
+        None
+    }
+}
+
+impl Diagnostics {
+    pub fn of(sim: &Simulation) -> Diagnostics {
+        let p = &sim.p;
+        let n = p.n;
+        let total_mass = p.mass * n as f64;
+        let v = &p.v;
+        let visc = p.viscous();
+        let s = det_sum(n, |i| {
+            let (vx, vy, vz) = (v[0][i], v[1][i], v[2][i]);
+            let pv = if visc {
+                vx * p.acc_v[0][i] + vy * p.acc_v[1][i] + vz * p.acc_v[2][i]
+            } else {
+                0.0
+            };
+            [
+                vx,
+                vy,
+                vz,
+                vx * vx + vy * vy + vz * vz,
+                p.rho[i],
+                p.n_neigh[i] as f64,
+                pv,
+            ]
+        });
+        let nf = n as f64;
+        let mean_v = [s[0] / nf, s[1] / nf, s[2] / nf];
+        let v2 = s[3] / nf;
+        let v_rms = (v2 - mean_v.iter().map(|m| m * m).sum::<f64>())
+            .max(0.0)
+            .sqrt();
+        let u_rms = v_rms / 3f64.sqrt();
+        let e_kin = 0.5 * v2;
+        let e_int = sim.internal_energy() / total_mass;
+        let (mut rmin, mut rmax) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut nmin, mut nmax) = (u32::MAX, 0u32);
+        for i in 0..n {
+            rmin = rmin.min(p.rho[i]);
+            rmax = rmax.max(p.rho[i]);
+            nmin = nmin.min(p.n_neigh[i]);
+            nmax = nmax.max(p.n_neigh[i]);
+        }
+        let (_, min_r2, _) = sim.health();
+        let nu = sim.cfg.nu;
+        let eps0 = sim.cfg.forcing.map(|(fc, fr)| fc + fr);
+        let eps_visc = nu.map(|_| -p.mass * s[6] / total_mass);
+        let injected = sim.budget.injected / total_mass;
+        let viscous_dissipated = -sim.budget.viscous_work / total_mass;
+        let e0 = sim.budget.e0 / total_mass;
+        let numerical = e0 + injected - viscous_dissipated - (e_kin + e_int);
+        let l = sim.cfg.l;
+        Diagnostics {
+            record: "diag",
+            step: sim.step,
+            t: sim.t,
+            dt: sim.last_dt,
+            dt_limiter: sim.last_limiter,
+            e_kin,
+            e_int,
+            e_total: e_kin + e_int,
+            v_rms,
+            u_rms,
+            mach: v_rms / sim.cfg.cs,
+            t_dyn: (v_rms > 0.0).then(|| l / (2.0 * v_rms)),
+            mean_velocity: mean_v,
+            rho_min: rmin,
+            rho_max: rmax,
+            rho_mean: s[4] / nf,
+            min_pair_distance: min_r2.sqrt() / sim.cfg.dx,
+            neighbours_min: nmin,
+            neighbours_max: nmax,
+            neighbours_mean: s[5] / nf,
+            injected,
+            injection_rate_nominal: eps0,
+            viscous_dissipated,
+            eps_visc,
+            numerical_dissipated: numerical,
+            re: nu.filter(|&nu| nu > 0.0).map(|nu| l * v_rms / nu),
+            re_lambda: match (nu, eps_visc) {
+                (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),
+                _ => None,
+            },
+            re_lambda_nominal: match (nu, eps0) {
+                (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),
+                _ => None,
+            },
+            tau_eta: match (nu, eps0) {
+                (Some(nu), Some(e)) => Some((nu / e).sqrt()),
+                _ => None,
+            },
+            eta: match (nu, eps0) {
+                (Some(nu), Some(e)) => Some((nu * nu * nu / e).powf(0.25)),
+                _ => None,
+            },
+            neighbour_rebuilds: sim.nl.rebuilds,
+        }
+    }
+}

@@ -1,0 +1,609 @@
+//! Scenes: the TOML description of a run, its validation, and the effects it
+//! switches on.
+//!
+//! A scene names every effect it wants — EOS, kernel, viscosity, forcing, initial
+//! condition — and the engine composes only those: an omitted `[viscosity]` or
+//! `[forcing]` section (or `model = "none"`) means the term is never evaluated.
+//! Unknown keys are rejected. `--set section.key=value` overrides edit the parsed
+//! TOML before it is typed, so an override is validated exactly like the file.
+//!
+//! [`Scene::resolve`] turns the parsed scene into a [`Resolved`] run description
+//! with every derived quantity (Δx, h, m, c_s, end time), after checking every field
+//! against what is allowed.
+
+use crate::error::SceneError;
+use crate::sph::kernel::KernelKind;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The scene `cargo run --release -- run` uses when no file is given.
+pub const DEFAULT_SCENE: &str = include_str!("../configs/default.toml");
+
+/// Box side L = 2π (paper Sec. III).
+pub const BOX: f64 = 2.0 * PI;
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Seed of the forcing's ChaCha12 generator.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    pub particles: ParticlesCfg,
+    pub eos: EosCfg,
+    #[serde(default)]
+    pub viscosity: ViscosityCfg,
+    #[serde(default)]
+    pub forcing: ForcingCfg,
+    #[serde(default)]
+    pub init: InitCfg,
+    pub time: TimeCfg,
+    #[serde(default)]
+    pub output: OutputCfg,
+    #[serde(default)]
+    pub stability: StabilityCfg,
+}
+
+fn default_name() -> String {
+    "unnamed".into()
+}
+fn default_seed() -> u64 {
+    1
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticlesCfg {
+    /// Particles per side; N = n³.
+    pub n: usize,
+    /// κ = h/Δx (paper: 3).
+    #[serde(default = "default_kappa")]
+    pub kappa: f64,
+    #[serde(default = "default_kernel")]
+    pub kernel: KernelKind,
+    /// Reference density ρ0.
+    #[serde(default = "one")]
+    pub rho0: f64,
+}
+
+fn default_kappa() -> f64 {
+    3.0
+}
+fn default_kernel() -> KernelKind {
+    KernelKind::Lucy
+}
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EosCfg {
+    /// Reference sound speed c_s; give this or `target_mach`.
+    #[serde(default)]
+    pub cs: Option<f64>,
+    /// Target rms Mach number v′/c_s; c_s is then set from the estimate of v′.
+    #[serde(default)]
+    pub target_mach: Option<f64>,
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    #[serde(default = "default_d")]
+    pub d: f64,
+}
+
+fn default_gamma() -> f64 {
+    7.0
+}
+fn default_d() -> f64 {
+    -1.0
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ViscosityCfg {
+    #[default]
+    None,
+    /// Español–Revenga, eq 9, with kinematic viscosity ν.
+    EspanolRevenga { nu: f64 },
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ForcingCfg {
+    #[default]
+    None,
+    /// Kida–Orszag, eqs 10–11: compressive rate `fc`, solenoidal rate `fr`.
+    KidaOrszag {
+        #[serde(default)]
+        fc: f64,
+        #[serde(default)]
+        fr: f64,
+    },
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum InitCfg {
+    /// Cubic lattice at rest (paper Sec. IV).
+    #[default]
+    Lattice,
+    /// 2D Taylor–Green vortex extruded in z: u = U sin x cos y, v = −U cos x sin y.
+    TaylorGreen {
+        #[serde(default = "one")]
+        amplitude: f64,
+    },
+    /// Standing acoustic wave: v_x = A c_s sin x (A = `amplitude`, a fraction of c_s).
+    Acoustic {
+        #[serde(default = "default_acoustic")]
+        amplitude: f64,
+    },
+}
+
+fn default_acoustic() -> f64 {
+    1e-3
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeCfg {
+    /// End time in simulation units; give this or `dynamical_times`.
+    #[serde(default)]
+    pub end: Option<f64>,
+    /// End time in dynamical times T_D = L/(2v′) (v′ from the estimate).
+    #[serde(default)]
+    pub dynamical_times: Option<f64>,
+    /// Sound-speed bound: (c + |v|) Δt ≤ cfl · Δx.
+    #[serde(default = "default_cfl")]
+    pub cfl: f64,
+    /// Viscous bound: ν Δt ≤ viscous · Δx².
+    #[serde(default = "default_visc")]
+    pub viscous: f64,
+    /// Acceleration bound: |a′| Δt² ≤ acceleration² · Δx (a′ without forcing).
+    #[serde(default = "default_acc")]
+    pub acceleration: f64,
+    /// Fixed Δt instead of the adaptive one.
+    #[serde(default)]
+    pub fixed_dt: Option<f64>,
+    /// Verlet skin in units of Δx (0: rebuild every step).
+    #[serde(default = "default_skin")]
+    pub skin: f64,
+    /// Stop after this many steps (a safety net), if given.
+    #[serde(default)]
+    pub max_steps: Option<u64>,
+}
+
+fn default_cfl() -> f64 {
+    0.3
+}
+fn default_visc() -> f64 {
+    0.125
+}
+fn default_acc() -> f64 {
+    0.25
+}
+fn default_skin() -> f64 {
+    0.3
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputCfg {
+    /// Print a diagnostics record every this many steps.
+    #[serde(default)]
+    pub every_steps: Option<u64>,
+    /// Print a diagnostics record every this much simulated time.
+    #[serde(default)]
+    pub every_time: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StabilityCfg {
+    /// Stop if two particles come closer than this fraction of Δx.
+    #[serde(default = "default_min_pair")]
+    pub min_pair_distance: f64,
+    /// Stop if Δt falls below this fraction of the initial Δt estimate.
+    #[serde(default = "default_dt_floor")]
+    pub dt_floor: f64,
+}
+
+fn default_min_pair() -> f64 {
+    0.002
+}
+fn default_dt_floor() -> f64 {
+    1e-4
+}
+
+impl Default for StabilityCfg {
+    fn default() -> Self {
+        StabilityCfg {
+            min_pair_distance: default_min_pair(),
+            dt_floor: default_dt_floor(),
+        }
+    }
+}
+
+/// Estimated rms velocity of the forced stationary state: v′ ≈ (ε0 L)^(1/3), the
+/// dimensional estimate with the injection rate ε0 = F_C + F_R and the forcing scale
+/// L. It sets c_s for a target Mach number and T_D for `dynamical_times`; the run
+/// reports the Mach number and T_D it actually reached.
+pub fn v_rms_estimate(eps0: f64) -> f64 {
+    (eps0 * BOX).cbrt()
+}
+
+/// Which terms and diagnostics a resolved scene switches on.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Effects {
+    pub kernel: &'static str,
+    pub eos: &'static str,
+    pub viscosity: Option<&'static str>,
+    pub forcing: Option<&'static str>,
+    pub init: &'static str,
+}
+
+impl Effects {
+    pub fn list(&self) -> Vec<String> {
+        let mut v = vec![
+            format!("kernel:{}", self.kernel),
+            "summation-density".into(),
+            format!("eos:{}", self.eos),
+            "pressure".into(),
+        ];
+        if let Some(s) = self.viscosity {
+            v.push(format!("viscosity:{s}"));
+        }
+        if let Some(s) = self.forcing {
+            v.push(format!("forcing:{s}"));
+        }
+        v.push(format!("init:{}", self.init));
+        v
+    }
+}
+
+/// A validated scene with every derived quantity.
+#[derive(Clone, Debug, Serialize)]
+pub struct Resolved {
+    pub scene: Scene,
+    pub n: usize,
+    pub n_particles: usize,
+    pub l: f64,
+    pub dx: f64,
+    pub h: f64,
+    pub mass: f64,
+    pub rho0: f64,
+    pub cs: f64,
+    pub gamma: f64,
+    pub d: f64,
+    /// Kinematic viscosity ν (0 when off).
+    pub nu: Option<f64>,
+    /// (F_C, F_R) when forced.
+    pub forcing: Option<(f64, f64)>,
+    /// Estimated v′ (forced scenes) used for c_s and T_D.
+    pub v_rms_estimate: Option<f64>,
+    pub t_end: f64,
+    pub effects: Effects,
+}
+
+fn finite_pos(field: &str, v: f64) -> Result<(), SceneError> {
+    if !v.is_finite() || v <= 0.0 {
+        return Err(SceneError::invalid(field, v, "must be a finite number > 0"));
+    }
+    Ok(())
+}
+
+impl Scene {
+    /// Parses TOML text, applying `--set` overrides (each `a.b=value`).
+    pub fn from_toml(text: &str, origin: &str, overrides: &[String]) -> Result<Scene, SceneError> {
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| SceneError::Parse {
+                    origin: origin.to_string(),
+                    message: e.to_string(),
+                })?;
+        for o in overrides {
+            apply_override(&mut table, o)?;
+        }
+        Scene::deserialize(toml::Value::Table(table)).map_err(|e| SceneError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Reads a scene file (or the embedded default for `None`).
+    pub fn load(path: Option<&str>, overrides: &[String]) -> Result<Scene, SceneError> {
+        match path {
+            None => Scene::from_toml(DEFAULT_SCENE, "<embedded default>", overrides),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| SceneError::Read {
+                    path: p.to_string(),
+                    source: e,
+                })?;
+                Scene::from_toml(&text, p, overrides)
+            }
+        }
+    }
+
+    /// Validates every field and derives the run description.
+    pub fn resolve(&self) -> Result<Resolved, SceneError> {
+        let p = &self.particles;
+        let kappa = p.kappa;
+        if !kappa.is_finite() || !(1.0..=6.0).contains(&kappa) {
+            return Err(SceneError::invalid(
+                "particles.kappa",
+                kappa,
+                "allowed: 1 ≤ κ ≤ 6 (paper: 3)",
+            ));
+        }
+        if (p.n as f64) <= 2.0 * kappa {
+            return Err(SceneError::invalid(
+                "particles.n",
+                p.n,
+                &format!("need n > 2κ = {} so that h < L/2", 2.0 * kappa),
+            ));
+        }
+        if p.n > 512 {
+            return Err(SceneError::invalid(
+                "particles.n",
+                p.n,
+                "allowed up to 512 (512³ particles need ~100 GB)",
+            ));
+        }
+        finite_pos("particles.rho0", p.rho0)?;
+        let n = p.n;
+        let dx = BOX / n as f64;
+        let h = kappa * dx;
+        let e = &self.eos;
+        finite_pos("eos.gamma", e.gamma)?;
+        if !e.d.is_finite() {
+            return Err(SceneError::invalid("eos.d", e.d, "must be finite"));
+        }
+        let nu = match self.viscosity {
+            ViscosityCfg::None => None,
+            ViscosityCfg::EspanolRevenga { nu } => {
+                if !nu.is_finite() || nu < 0.0 {
+                    return Err(SceneError::invalid(
+                        "viscosity.nu",
+                        nu,
+                        "must be finite and ≥ 0 (use model = \"none\" to switch it off)",
+                    ));
+                }
+                Some(nu)
+            }
+        };
+        let forcing = match self.forcing {
+            ForcingCfg::None => None,
+            ForcingCfg::KidaOrszag { fc, fr } => {
+                for (f, v) in [("forcing.fc", fc), ("forcing.fr", fr)] {
+                    if !v.is_finite() || v < 0.0 {
+                        return Err(SceneError::invalid(f, v, "must be finite and ≥ 0"));
+                    }
+                }
+                if fc + fr <= 0.0 {
+                    return Err(SceneError::invalid(
+                        "forcing.fc + forcing.fr",
+                        fc + fr,
+                        "must be > 0 (use model = \"none\" for no forcing)",
+                    ));
+                }
+                Some((fc, fr))
+            }
+        };
+        let v_est = forcing.map(|(fc, fr)| v_rms_estimate(fc + fr));
+        let cs = match (e.cs, e.target_mach) {
+            (Some(cs), None) => {
+                finite_pos("eos.cs", cs)?;
+                cs
+            }
+            (None, Some(ma)) => {
+                finite_pos("eos.target_mach", ma)?;
+                let v = v_est.ok_or_else(|| {
+                    SceneError::invalid(
+                        "eos.target_mach",
+                        ma,
+                        "needs forcing (v′ is estimated from its injection rate); give eos.cs instead",
+                    )
+                })?;
+                v / ma
+            }
+            (Some(_), Some(_)) => {
+                return Err(SceneError::invalid(
+                    "eos",
+                    "both cs and target_mach",
+                    "give exactly one of eos.cs and eos.target_mach",
+                ))
+            }
+            (None, None) => {
+                return Err(SceneError::invalid(
+                    "eos",
+                    "neither cs nor target_mach",
+                    "give exactly one of eos.cs and eos.target_mach",
+                ))
+            }
+        };
+        match &self.init {
+            InitCfg::Lattice => {}
+            InitCfg::TaylorGreen { amplitude } => {
+                if !amplitude.is_finite() {
+                    return Err(SceneError::invalid(
+                        "init.amplitude",
+                        amplitude,
+                        "must be finite",
+                    ));
+                }
+            }
+            InitCfg::Acoustic { amplitude } => {
+                if !amplitude.is_finite() || amplitude.abs() >= 0.5 {
+                    return Err(SceneError::invalid(
+                        "init.amplitude",
+                        amplitude,
+                        "must be finite with |A| < 0.5 (a small wave, as a fraction of c_s)",
+                    ));
+                }
+            }
+        }
+        let t = &self.time;
+        finite_pos("time.cfl", t.cfl)?;
+        finite_pos("time.viscous", t.viscous)?;
+        finite_pos("time.acceleration", t.acceleration)?;
+        if let Some(dt) = t.fixed_dt {
+            finite_pos("time.fixed_dt", dt)?;
+        }
+        if !t.skin.is_finite() || t.skin < 0.0 {
+            return Err(SceneError::invalid(
+                "time.skin",
+                t.skin,
+                "must be finite and ≥ 0 (in Δx)",
+            ));
+        }
+        if h + t.skin * dx >= 0.5 * BOX {
+            return Err(SceneError::invalid(
+                "time.skin",
+                t.skin,
+                &format!(
+                    "h + skin·Δx must stay below L/2 = {:.4}; here h = {:.4}, Δx = {:.4}",
+                    0.5 * BOX,
+                    h,
+                    dx
+                ),
+            ));
+        }
+        let t_end = match (t.end, t.dynamical_times) {
+            (Some(end), None) => {
+                finite_pos("time.end", end)?;
+                end
+            }
+            (None, Some(td)) => {
+                finite_pos("time.dynamical_times", td)?;
+                let v = v_est.ok_or_else(|| {
+                    SceneError::invalid(
+                        "time.dynamical_times",
+                        td,
+                        "needs forcing (T_D = L/(2v′) uses the estimated v′); give time.end instead",
+                    )
+                })?;
+                td * BOX / (2.0 * v)
+            }
+            (Some(_), Some(_)) => {
+                return Err(SceneError::invalid(
+                    "time",
+                    "both end and dynamical_times",
+                    "give exactly one of time.end and time.dynamical_times",
+                ))
+            }
+            (None, None) => {
+                return Err(SceneError::invalid(
+                    "time",
+                    "neither end nor dynamical_times",
+                    "give exactly one of time.end and time.dynamical_times",
+                ))
+            }
+        };
+        if let Some(s) = self.output.every_steps {
+            if s == 0 {
+                return Err(SceneError::invalid("output.every_steps", s, "must be ≥ 1"));
+            }
+        }
+        if let Some(s) = self.output.every_time {
+            finite_pos("output.every_time", s)?;
+        }
+        let st = &self.stability;
+        if !st.min_pair_distance.is_finite() || !(0.0..1.0).contains(&st.min_pair_distance) {
+            return Err(SceneError::invalid(
+                "stability.min_pair_distance",
+                st.min_pair_distance,
+                "allowed: 0 ≤ value < 1 (a fraction of Δx)",
+            ));
+        }
+        if !st.dt_floor.is_finite() || !(0.0..1.0).contains(&st.dt_floor) {
+            return Err(SceneError::invalid(
+                "stability.dt_floor",
+                st.dt_floor,
+                "allowed: 0 ≤ value < 1 (a fraction of the initial Δt)",
+            ));
+        }
+        let effects = Effects {
+            kernel: p.kernel.name(),
+            eos: "tait",
+            viscosity: nu.map(|_| "espanol-revenga"),
+            forcing: forcing.map(|(fc, fr)| {
+                if fc == 0.0 {
+                    "kida-orszag-solenoidal"
+                } else if fr == 0.0 {
+                    "kida-orszag-compressive"
+                } else {
+                    "kida-orszag-mixed"
+                }
+            }),
+            init: match self.init {
+                InitCfg::Lattice => "lattice",
+                InitCfg::TaylorGreen { .. } => "taylor-green",
+                InitCfg::Acoustic { .. } => "acoustic",
+            },
+        };
+        Ok(Resolved {
+            scene: self.clone(),
+            n,
+            n_particles: n * n * n,
+            l: BOX,
+            dx,
+            h,
+            mass: p.rho0 * dx * dx * dx,
+            rho0: p.rho0,
+            cs,
+            gamma: e.gamma,
+            d: e.d,
+            nu,
+            forcing,
+            v_rms_estimate: v_est,
+            t_end,
+            effects,
+        })
+    }
+}
+
+/// Applies one `section.key=value` override to the parsed table. The value is read
+/// as a TOML value (number, boolean, string, array); a bare word is taken as a string;
+/// an empty value (`section.key=`) removes the key.
+fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), SceneError> {
+    let err = |m: &str| SceneError::Override {
+        arg: arg.to_string(),
+        message: m.to_string(),
+    };
+    let (path, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| err("expected section.key=value"))?;
+    let path = path.trim();
+    let keys: Vec<&str> = path.split('.').collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err(err("empty key in path"));
+    }
+    if raw.trim().is_empty() {
+        // `key=` removes the key, so that e.g. `time.end` can replace `time.dynamical_times`.
+        let mut cur = &mut *table;
+        for k in &keys[..keys.len() - 1] {
+            match cur.get_mut(*k) {
+                Some(toml::Value::Table(t)) => cur = t,
+                _ => return Ok(()),
+            }
+        }
+        cur.remove(keys[keys.len() - 1]);
+        return Ok(());
+    }
+    let value: toml::Value = match format!("v = {}", raw.trim()).parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("parsed key"),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let mut cur = table;
+    for k in &keys[..keys.len() - 1] {
+        let entry = cur
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(err(&format!("`{k}` is a value, not a section"))),
+        };
+    }
+    cur.insert(keys[keys.len() - 1].to_string(), value);
+    Ok(())
+}

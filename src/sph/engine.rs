@@ -1,0 +1,294 @@
+//! The simulation: one plain struct holding the whole engine state, and `step`.
+//!
+//! The engine composes only the effects its scene asks for: the force pass is
+//! monomorphised with or without viscosity, the forcing is an `Option`, and the
+//! per-particle arrays of an absent effect are empty. It knows nothing of who
+//! consumes its state: callers read it through the accessors (in permanent-id
+//! order) between steps.
+
+use super::density::summation_density;
+use super::eos::Tait;
+use super::forces::{pair_forces, update_pressure};
+use super::forcing::kida_orszag::KidaOrszag;
+use super::init::initialise;
+use super::integrator::{adaptive_dt, drift, extremes, kick, DtBounds, Limiter};
+use super::neighbours::{NeighbourList, CHUNK};
+use super::par::det_sum;
+use super::state::Particles;
+use crate::error::Unstable;
+use crate::scene::Resolved;
+use crate::with_kernel;
+use rayon::prelude::*;
+use std::time::{Duration, Instant};
+
+/// Wall time spent in each phase of the step.
+#[derive(Clone, Debug, Default)]
+pub struct Timers {
+    pub neighbours: Duration,
+    pub density: Duration,
+    pub forces: Duration,
+    pub forcing: Duration,
+    pub integrate: Duration,
+}
+
+/// Cumulative energy bookkeeping (totals, not per unit mass).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Budget {
+    /// E_k + E_int at t = 0.
+    pub e0: f64,
+    /// Work done by the forcing, Σ over kicks of m (v + Δv/2)·F Δt_kick.
+    pub injected: f64,
+    /// Work done by the viscous force (≤ 0).
+    pub viscous_work: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    pub cfg: Resolved,
+    pub p: Particles,
+    pub nl: NeighbourList,
+    pub eos: Tait,
+    pub forcing: Option<KidaOrszag>,
+    bounds: DtBounds,
+    pub t: f64,
+    pub step: u64,
+    pub last_dt: f64,
+    pub last_limiter: Limiter,
+    /// The Δt bound of the initial state (the floor is a fraction of it).
+    pub dt0: f64,
+    pub budget: Budget,
+    pub timers: Timers,
+}
+
+impl Simulation {
+    pub fn new(cfg: &Resolved) -> Simulation {
+        let n = cfg.n_particles;
+        let mut p = Particles::new(n, cfg.mass, cfg.nu.is_some(), cfg.forcing.is_some());
+        initialise(cfg, &mut p);
+        let skin = cfg.scene.time.skin * cfg.dx;
+        let nl = NeighbourList::new(n, cfg.l, cfg.h, skin);
+        let eos = Tait {
+            cs: cfg.cs,
+            gamma: cfg.gamma,
+            d: cfg.d,
+            rho0: cfg.rho0,
+        };
+        let t = &cfg.scene.time;
+        let bounds = DtBounds {
+            cfl: t.cfl,
+            viscous: t.viscous,
+            acceleration: t.acceleration,
+        };
+        let forcing = cfg
+            .forcing
+            .map(|(fc, fr)| KidaOrszag::new(fc, fr, cfg.scene.seed));
+        let mut sim = Simulation {
+            cfg: cfg.clone(),
+            p,
+            nl,
+            eos,
+            forcing,
+            bounds,
+            t: 0.0,
+            step: 0,
+            last_dt: 0.0,
+            last_limiter: Limiter::Sound,
+            dt0: 0.0,
+            budget: Budget::default(),
+            timers: Timers::default(),
+        };
+        sim.nl.rebuild(&mut sim.p);
+        sim.compute_sph_forces();
+        let (dt0, _) = sim.next_dt_bound();
+        sim.dt0 = dt0;
+        sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
+        sim
+    }
+
+    /// Density, pressure and pair forces at the current positions.
+    fn compute_sph_forces(&mut self) {
+        let t0 = Instant::now();
+        let kind = self.cfg.scene.particles.kernel;
+        let h = self.cfg.h;
+        with_kernel!(kind, h, |k| summation_density(k, &self.nl, &mut self.p));
+        update_pressure(&self.eos, &mut self.p);
+        let t1 = Instant::now();
+        self.timers.density += t1 - t0;
+        match self.cfg.nu {
+            Some(nu) => {
+                let eta = self.cfg.rho0 * nu;
+                with_kernel!(kind, h, |k| pair_forces::<_, true>(
+                    k,
+                    eta,
+                    &self.nl,
+                    &mut self.p
+                ))
+            }
+            None => with_kernel!(kind, h, |k| pair_forces::<_, false>(
+                k,
+                0.0,
+                &self.nl,
+                &mut self.p
+            )),
+        }
+        self.timers.forces += t1.elapsed();
+    }
+
+    /// The adaptive bound for the next step (ignores `fixed_dt`).
+    pub fn next_dt_bound(&self) -> (f64, Limiter) {
+        let e = extremes(&self.eos, &self.p);
+        adaptive_dt(&self.bounds, self.cfg.dx, self.cfg.nu, &e)
+    }
+
+    fn unstable(&self, what: String) -> Unstable {
+        Unstable {
+            step: self.step,
+            time: self.t,
+            what,
+        }
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) -> Result<(), Unstable> {
+        let t0 = Instant::now();
+        let e = extremes(&self.eos, &self.p);
+        if e.non_finite {
+            return Err(
+                self.unstable("non-finite position, velocity, density or acceleration".into())
+            );
+        }
+        let (bound, lim) = adaptive_dt(&self.bounds, self.cfg.dx, self.cfg.nu, &e);
+        let (dt, lim) = match self.cfg.scene.time.fixed_dt {
+            Some(dt) => (dt, Limiter::Fixed),
+            None => (bound, lim),
+        };
+        let floor = self.cfg.scene.stability.dt_floor * self.dt0;
+        // A NaN Δt fails this test too.
+        if dt.is_nan() || dt <= floor {
+            return Err(self.unstable(format!(
+                "time step {dt:.3e} fell below the floor {floor:.3e} (limited by {lim:?})"
+            )));
+        }
+        self.timers.integrate += t0.elapsed();
+        if let Some(f) = self.forcing.as_mut() {
+            let t = Instant::now();
+            f.draw(dt);
+            f.evaluate(&self.p.x, &mut self.p.force);
+            self.timers.forcing += t.elapsed();
+        }
+        let t = Instant::now();
+        let w1 = kick(&mut self.p, 0.5 * dt);
+        drift(&mut self.p, dt, self.cfg.l);
+        self.timers.integrate += t.elapsed();
+        let t = Instant::now();
+        if self.nl.needs_rebuild(&self.p) {
+            self.nl.rebuild(&mut self.p);
+        }
+        self.timers.neighbours += t.elapsed();
+        self.compute_sph_forces();
+        if let Some(f) = self.forcing.as_ref() {
+            let t = Instant::now();
+            f.evaluate(&self.p.x, &mut self.p.force);
+            self.timers.forcing += t.elapsed();
+        }
+        let t = Instant::now();
+        let w2 = kick(&mut self.p, 0.5 * dt);
+        self.budget.injected += w1.forcing + w2.forcing;
+        self.budget.viscous_work += w1.viscous + w2.viscous;
+        self.t += dt;
+        self.step += 1;
+        self.last_dt = dt;
+        self.last_limiter = lim;
+        let r = self.check_health();
+        self.timers.integrate += t.elapsed();
+        r
+    }
+
+    /// Stops on isolated particles (density collapse) or pairing.
+    fn check_health(&self) -> Result<(), Unstable> {
+        let (isolated, min_r2, bad_rho) = self.health();
+        if bad_rho {
+            return Err(self.unstable("non-finite density".into()));
+        }
+        if isolated > 0 {
+            return Err(self.unstable(format!(
+                "density collapse: {isolated} particle(s) have no neighbour within h"
+            )));
+        }
+        let lim = self.cfg.scene.stability.min_pair_distance * self.cfg.dx;
+        if min_r2 < lim * lim {
+            return Err(self.unstable(format!(
+                "particles paired: nearest pair at {:.4} Δx < {} Δx",
+                min_r2.sqrt() / self.cfg.dx,
+                self.cfg.scene.stability.min_pair_distance
+            )));
+        }
+        Ok(())
+    }
+
+    /// (particles without neighbours, smallest squared pair distance, any bad ρ).
+    pub fn health(&self) -> (usize, f64, bool) {
+        let p = &self.p;
+        let n = p.n;
+        (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let mut iso = 0usize;
+                let mut m = f64::INFINITY;
+                let mut bad = false;
+                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                    if p.n_neigh[i] == 0 {
+                        iso += 1;
+                    }
+                    m = m.min(p.min_r2[i]);
+                    bad |= !p.rho[i].is_finite();
+                }
+                (iso, m, bad)
+            })
+            .reduce(
+                || (0, f64::INFINITY, false),
+                |a, b| (a.0 + b.0, a.1.min(b.1), a.2 || b.2),
+            )
+    }
+
+    /// Total kinetic energy Σ ½ m |v|².
+    pub fn kinetic_energy(&self) -> f64 {
+        let v = &self.p.v;
+        let [s] = det_sum(self.p.n, |i| {
+            [v[0][i] * v[0][i] + v[1][i] * v[1][i] + v[2][i] * v[2][i]]
+        });
+        0.5 * self.p.mass * s
+    }
+
+    /// Total internal energy Σ m u(ρ).
+    pub fn internal_energy(&self) -> f64 {
+        let rho = &self.p.rho;
+        let eos = self.eos;
+        let [s] = det_sum(self.p.n, |i| [eos.internal_energy(rho[i])]);
+        self.p.mass * s
+    }
+
+    /// Total momentum Σ m v.
+    pub fn momentum(&self) -> [f64; 3] {
+        let v = &self.p.v;
+        let s = det_sum(self.p.n, |i| [v[0][i], v[1][i], v[2][i]]);
+        [s[0] * self.p.mass, s[1] * self.p.mass, s[2] * self.p.mass]
+    }
+
+    /// Copies a field into `out` in permanent-id order.
+    pub fn by_id(&self, field: &[f64], out: &mut [f64]) {
+        self.p.gather_by_id(field, out);
+    }
+
+    /// Positions, velocities in id order (allocates; for tests and snapshots).
+    pub fn state_by_id(&self) -> ([Vec<f64>; 3], [Vec<f64>; 3]) {
+        let n = self.p.n;
+        let mut x = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let mut v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        for c in 0..3 {
+            self.by_id(&self.p.x[c], &mut x[c]);
+            self.by_id(&self.p.v[c], &mut v[c]);
+        }
+        (x, v)
+    }
+}

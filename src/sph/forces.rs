@@ -1,0 +1,98 @@
+//! The pair-force pass: pressure (eq 8) and, when the scene asks for it, viscosity
+//! (eq 9) in one traversal of the neighbour list.
+//!
+//! The pass is generic over the kernel and over `VISCOUS`, so a scene without
+//! viscosity compiles to a loop that never evaluates the viscous term (no
+//! multiplication by zero). The pair terms themselves live in `pressure.rs` and
+//! `viscosity/espanol_revenga.rs`.
+
+use super::eos::Tait;
+use super::kernel::Kernel;
+use super::neighbours::{min_image, NeighbourList, CHUNK};
+use super::par::DisjointMut;
+use super::state::Particles;
+use super::{pressure, viscosity::espanol_revenga};
+use rayon::prelude::*;
+
+/// p/ρ² from the EOS, and 1/ρ, for every particle.
+pub fn update_pressure(eos: &Tait, p: &mut Particles) {
+    p.p_over_rho2
+        .par_chunks_mut(CHUNK)
+        .zip(p.inv_rho.par_chunks_mut(CHUNK))
+        .zip(p.rho.par_chunks(CHUNK))
+        .for_each(|((pr, ir), rho)| {
+            for ((o, inv), &r) in pr.iter_mut().zip(ir.iter_mut()).zip(rho) {
+                *inv = 1.0 / r;
+                *o = eos.pressure(r) * *inv * *inv;
+            }
+        });
+}
+
+/// Fills `p.acc_p` (and `p.acc_v` when `VISCOUS`), with η the dynamic viscosity.
+pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
+    k: K,
+    eta: f64,
+    nl: &NeighbourList,
+    p: &mut Particles,
+) {
+    let l = nl.l;
+    let half = 0.5 * l;
+    let m = p.mass;
+    let visc_c = 5.0 / 3.0 * eta * m;
+    let n = p.n;
+    let (x, v, inv_rho, pr) = (&p.x, &p.v, &p.inv_rho, &p.p_over_rho2);
+    let [apx, apy, apz] = &mut p.acc_p;
+    let [avx, avy, avz] = &mut p.acc_v;
+    let out = [
+        DisjointMut::new(apx),
+        DisjointMut::new(apy),
+        DisjointMut::new(apz),
+        DisjointMut::new(avx),
+        DisjointMut::new(avy),
+        DisjointMut::new(avz),
+    ];
+    nl.chunks.par_iter().enumerate().for_each(|(ci, list)| {
+        let lo = ci * CHUNK;
+        for i in lo..(lo + CHUNK).min(n) {
+            let local = i - lo;
+            let (xi, yi, zi) = (x[0][i], x[1][i], x[2][i]);
+            let (vxi, vyi, vzi) = (v[0][i], v[1][i], v[2][i]);
+            let pri = pr[i];
+            let ci_v = visc_c * inv_rho[i];
+            let mut a = [0.0f64; 3];
+            let mut b = [0.0f64; 3];
+            for &j in list.of(local) {
+                let j = j as usize;
+                let dx = min_image(xi - x[0][j], l, half);
+                let dy = min_image(yi - x[1][j], l, half);
+                let dz = min_image(zi - x[2][j], l, half);
+                let r2 = dx * dx + dy * dy + dz * dz;
+                // W′(r ≥ h) = 0 exactly, so listed pairs beyond h add nothing.
+                let f = k.dw_dr_over_r(r2.sqrt());
+                let rij = [dx, dy, dz];
+                let ap = pressure::pair(m, pri, pr[j], f, rij);
+                a[0] += ap[0];
+                a[1] += ap[1];
+                a[2] += ap[2];
+                if VISCOUS {
+                    let vij = [vxi - v[0][j], vyi - v[1][j], vzi - v[2][j]];
+                    let av = espanol_revenga::pair(ci_v * inv_rho[j], f, rij, r2, vij);
+                    b[0] += av[0];
+                    b[1] += av[1];
+                    b[2] += av[2];
+                }
+            }
+            // SAFETY: index i belongs to chunk ci only.
+            unsafe {
+                out[0].set(i, a[0]);
+                out[1].set(i, a[1]);
+                out[2].set(i, a[2]);
+                if VISCOUS {
+                    out[3].set(i, b[0]);
+                    out[4].set(i, b[1]);
+                    out[5].set(i, b[2]);
+                }
+            }
+        }
+    });
+}

@@ -1,0 +1,141 @@
+//! Kida–Orszag real-space stochastic forcing (S. Kida & S. Orszag, J. Sci. Comput. 5,
+//! 85, 1990), paper eqs 10–12:
+//!
+//! F_α(x, t) = A_αβ(t) sin x_β + B_αβ(t) cos x_β,
+//!
+//! with independent zero-mean Gaussian entries of variance 2F_C/(3Δt) on the diagonal
+//! (compressive, dilatational modes) and F_R/(3Δt) off the diagonal (solenoidal
+//! modes). The box average of |F|² is 2(F_C + F_R)/Δt, so a kick F Δt per step
+//! injects (F_C + F_R) Δt per unit mass whatever Δt is (white noise in time).
+//!
+//! Invariants: A and B are drawn once per full step and held through its sub-steps;
+//! the mass-weighted mean force is removed so the box does not drift; the generator
+//! is ChaCha12 with its state (seed, stream, word position) recoverable, and the
+//! Gaussian sampler is a fixed Box–Muller transform written here, so the stream of
+//! forcing matrices depends on no crate's choice of algorithm.
+
+use crate::sph::neighbours::CHUNK;
+use crate::sph::par::{det_sum, DisjointMut};
+use crate::sph::state::Vec3s;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
+use rayon::prelude::*;
+
+/// A 3×3 matrix, row α, column β.
+pub type Mat3 = [[f64; 3]; 3];
+
+/// Force per unit mass at position x, eq 10.
+#[inline(always)]
+pub fn force_at(a: &Mat3, b: &Mat3, x: [f64; 3]) -> [f64; 3] {
+    let s = [x[0].sin(), x[1].sin(), x[2].sin()];
+    let c = [x[0].cos(), x[1].cos(), x[2].cos()];
+    let mut f = [0.0; 3];
+    for al in 0..3 {
+        for be in 0..3 {
+            f[al] += a[al][be] * s[be] + b[al][be] * c[be];
+        }
+    }
+    f
+}
+
+/// Variance of one entry, eq 11.
+pub fn entry_variance(fc: f64, fr: f64, dt: f64, diagonal: bool) -> f64 {
+    if diagonal {
+        2.0 * fc / (3.0 * dt)
+    } else {
+        fr / (3.0 * dt)
+    }
+}
+
+/// Two independent standard normal deviates from two uniform words (Box–Muller).
+pub fn standard_normal_pair<R: Rng>(rng: &mut R) -> (f64, f64) {
+    // u1 in (0, 1], u2 in [0, 1): 53-bit uniforms.
+    let u1 = ((rng.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64);
+    let u2 = (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    let r = (-2.0 * u1.ln()).sqrt();
+    let th = 2.0 * std::f64::consts::PI * u2;
+    (r * th.cos(), r * th.sin())
+}
+
+#[derive(Clone, Debug)]
+pub struct KidaOrszag {
+    pub fc: f64,
+    pub fr: f64,
+    pub a: Mat3,
+    pub b: Mat3,
+    rng: ChaCha12Rng,
+}
+
+impl KidaOrszag {
+    pub fn new(fc: f64, fr: f64, seed: u64) -> Self {
+        KidaOrszag {
+            fc,
+            fr,
+            a: [[0.0; 3]; 3],
+            b: [[0.0; 3]; 3],
+            rng: ChaCha12Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// Energy injection rate per unit mass, F_C + F_R (eq 12 with ⟨ρ⟩ = ρ0 = 1).
+    pub fn injection_rate(&self) -> f64 {
+        self.fc + self.fr
+    }
+
+    /// Draws A and B for a step of length `dt` (18 normals, always in the same order).
+    pub fn draw(&mut self, dt: f64) {
+        let mut z = [0.0; 18];
+        for k in 0..9 {
+            let (g1, g2) = standard_normal_pair(&mut self.rng);
+            z[2 * k] = g1;
+            z[2 * k + 1] = g2;
+        }
+        for al in 0..3 {
+            for be in 0..3 {
+                let sd = entry_variance(self.fc, self.fr, dt, al == be).sqrt();
+                self.a[al][be] = sd * z[3 * al + be];
+                self.b[al][be] = sd * z[9 + 3 * al + be];
+            }
+        }
+    }
+
+    /// The generator's position (seed, stream, word position): enough to restore it.
+    pub fn rng_state(&self) -> ([u8; 32], u64, u128) {
+        (
+            self.rng.get_seed(),
+            self.rng.get_stream(),
+            self.rng.get_word_pos(),
+        )
+    }
+
+    /// Evaluates eq 10 at every particle into `force`, then removes the mean (all
+    /// masses are equal, so the mass-weighted mean is the plain mean).
+    pub fn evaluate(&self, x: &Vec3s, force: &mut Vec3s) {
+        let n = x[0].len();
+        let (a, b) = (&self.a, &self.b);
+        {
+            let [fx, fy, fz] = force;
+            let out = [
+                DisjointMut::new(fx),
+                DisjointMut::new(fy),
+                DisjointMut::new(fz),
+            ];
+            (0..n.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
+                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                    let f = force_at(a, b, [x[0][i], x[1][i], x[2][i]]);
+                    // SAFETY: index i belongs to chunk c only.
+                    unsafe {
+                        out[0].set(i, f[0]);
+                        out[1].set(i, f[1]);
+                        out[2].set(i, f[2]);
+                    }
+                }
+            });
+        }
+        let s = det_sum(n, |i| [force[0][i], force[1][i], force[2][i]]);
+        for c in 0..3 {
+            let mean = s[c] / n as f64;
+            force[c].par_iter_mut().for_each(|f| *f -= mean);
+        }
+    }
+}

@@ -1,0 +1,3 @@
+//! External stochastic forcing. One file per published method.
+
+pub mod kida_orszag;

@@ -1,0 +1,54 @@
+//! Lucy kernel, paper eq 13 (L. Lucy, Astron. J. 82, 1013, 1977):
+//! W(r, h) = 105/(16π h³) (1 + 3q)(1 − q)³ for q = r/h < 1, else 0;
+//! dW/dr = −105/(16π h⁴) · 12 q (1 − q)².
+
+use super::Kernel;
+use std::f64::consts::PI;
+
+#[derive(Clone, Copy, Debug)]
+pub struct Lucy {
+    h: f64,
+    inv_h: f64,
+    w0: f64,
+    /// 12 w0 / h²: W′/r = −g (1 − q)².
+    g: f64,
+}
+
+impl Lucy {
+    pub fn new(h: f64) -> Self {
+        let w0 = 105.0 / (16.0 * PI * h * h * h);
+        Lucy {
+            h,
+            inv_h: 1.0 / h,
+            w0,
+            g: 12.0 * w0 / (h * h),
+        }
+    }
+}
+
+impl Kernel for Lucy {
+    #[inline(always)]
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        self.w0 * (1.0 + 3.0 * q) * a * a * a
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        r * self.dw_dr_over_r(r)
+    }
+    #[inline(always)]
+    fn dw_dr_over_r(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        -self.g * a * a
+    }
+}

@@ -1,0 +1,105 @@
+//! Wendland kernels in 3D (H. Wendland, Adv. Comput. Math. 4, 389, 1995), with support h,
+//! as recommended against the pairing instability by Dehnen & Aly (MNRAS 425, 1068, 2012):
+//!
+//! * C2: W = 21/(2π h³) (1 − q)⁴ (1 + 4q);           dW/dr = −21/(2π h⁴) · 20 q (1 − q)³
+//! * C4: W = 495/(32π h³) (1 − q)⁶ (1 + 6q + 35q²/3); dW/dr = −495/(32π h⁴) · (56/3) q (1 + 5q)(1 − q)⁵
+
+use super::Kernel;
+use std::f64::consts::PI;
+
+#[derive(Clone, Copy, Debug)]
+pub struct WendlandC2 {
+    h: f64,
+    inv_h: f64,
+    w0: f64,
+    g: f64,
+}
+
+impl WendlandC2 {
+    pub fn new(h: f64) -> Self {
+        let w0 = 21.0 / (2.0 * PI * h * h * h);
+        WendlandC2 {
+            h,
+            inv_h: 1.0 / h,
+            w0,
+            g: 20.0 * w0 / (h * h),
+        }
+    }
+}
+
+impl Kernel for WendlandC2 {
+    #[inline(always)]
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        let a2 = a * a;
+        self.w0 * a2 * a2 * (1.0 + 4.0 * q)
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        r * self.dw_dr_over_r(r)
+    }
+    #[inline(always)]
+    fn dw_dr_over_r(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        -self.g * a * a * a
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct WendlandC4 {
+    h: f64,
+    inv_h: f64,
+    w0: f64,
+    g: f64,
+}
+
+impl WendlandC4 {
+    pub fn new(h: f64) -> Self {
+        let w0 = 495.0 / (32.0 * PI * h * h * h);
+        WendlandC4 {
+            h,
+            inv_h: 1.0 / h,
+            w0,
+            g: (56.0 / 3.0) * w0 / (h * h),
+        }
+    }
+}
+
+impl Kernel for WendlandC4 {
+    #[inline(always)]
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        let a2 = a * a;
+        self.w0 * a2 * a2 * a2 * (1.0 + 6.0 * q + (35.0 / 3.0) * q * q)
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        r * self.dw_dr_over_r(r)
+    }
+    #[inline(always)]
+    fn dw_dr_over_r(&self, r: f64) -> f64 {
+        // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
+        // without a branch (the pair loops stay branch-free).
+        let q = (r * self.inv_h).min(1.0);
+        let a = 1.0 - q;
+        let a2 = a * a;
+        -self.g * (1.0 + 5.0 * q) * a2 * a2 * a
+    }
+}

@@ -1,0 +1,15 @@
+//! The SPH engine of Shi, Ellero & Adams (2012), Sec. II–IV.
+
+pub mod density;
+pub mod engine;
+pub mod eos;
+pub mod forces;
+pub mod forcing;
+pub mod init;
+pub mod integrator;
+pub mod kernel;
+pub mod neighbours;
+pub mod par;
+pub mod pressure;
+pub mod state;
+pub mod viscosity;

@@ -1,0 +1,120 @@
+//! Particle state as struct-of-arrays, kept sorted by neighbour cell.
+//!
+//! Every particle carries a permanent `id` (its index on the initial lattice). The
+//! engine reorders the arrays whenever it rebuilds the neighbour list, so array
+//! position `i` is *not* a particle identity: anything that leaves the engine is put
+//! back in id order through [`Particles::gather_by_id`].
+//!
+//! Invariants: all arrays have length `n` except the optional effect arrays
+//! (`acc_v`, `force`), which are empty when the scene switches the effect off;
+//! positions lie in [0, L).
+
+/// Three components, one array each.
+pub type Vec3s = [Vec<f64>; 3];
+
+pub fn zeros3(n: usize) -> Vec3s {
+    [vec![0.0; n], vec![0.0; n], vec![0.0; n]]
+}
+
+#[derive(Clone, Debug)]
+pub struct Particles {
+    pub n: usize,
+    /// Particle mass m = ρ0 Δx³ (all equal).
+    pub mass: f64,
+    pub x: Vec3s,
+    pub v: Vec3s,
+    /// Pressure acceleration, eq 8.
+    pub acc_p: Vec3s,
+    /// Viscous acceleration, eq 9 (empty without viscosity).
+    pub acc_v: Vec3s,
+    /// Kida–Orszag force per unit mass, eq 10 (empty without forcing).
+    pub force: Vec3s,
+    /// Summation density, eq 6.
+    pub rho: Vec<f64>,
+    /// p/ρ², the per-particle factor of eq 8.
+    pub p_over_rho2: Vec<f64>,
+    /// 1/ρ, so the viscous pair loop multiplies instead of dividing.
+    pub inv_rho: Vec<f64>,
+    /// Neighbours with non-zero weight (r < h), from the density pass.
+    pub n_neigh: Vec<u32>,
+    /// Squared distance to the nearest neighbour, from the density pass.
+    pub min_r2: Vec<f64>,
+    /// Permanent particle id.
+    pub id: Vec<u32>,
+    /// Positions at the last neighbour-list rebuild (for the skin criterion).
+    pub x_ref: Vec3s,
+}
+
+impl Particles {
+    pub fn new(n: usize, mass: f64, viscous: bool, forced: bool) -> Self {
+        let opt = |on: bool| {
+            if on {
+                zeros3(n)
+            } else {
+                [vec![], vec![], vec![]]
+            }
+        };
+        Particles {
+            n,
+            mass,
+            x: zeros3(n),
+            v: zeros3(n),
+            acc_p: zeros3(n),
+            acc_v: opt(viscous),
+            force: opt(forced),
+            rho: vec![0.0; n],
+            p_over_rho2: vec![0.0; n],
+            inv_rho: vec![0.0; n],
+            n_neigh: vec![0; n],
+            min_r2: vec![0.0; n],
+            id: (0..n as u32).collect(),
+            x_ref: zeros3(n),
+        }
+    }
+
+    pub fn viscous(&self) -> bool {
+        !self.acc_v[0].is_empty()
+    }
+
+    pub fn forced(&self) -> bool {
+        !self.force[0].is_empty()
+    }
+
+    /// Applies the permutation `order` (new position k holds old particle `order[k]`)
+    /// to every per-particle array, using `scratch` (length n) to avoid allocation.
+    pub fn permute(&mut self, order: &[u32], scratch: &mut Vec<f64>, scratch_u: &mut Vec<u32>) {
+        fn apply(a: &mut Vec<f64>, order: &[u32], scratch: &mut Vec<f64>) {
+            if a.is_empty() {
+                return;
+            }
+            scratch.clear();
+            scratch.extend(order.iter().map(|&o| a[o as usize]));
+            std::mem::swap(a, scratch);
+        }
+        for c in 0..3 {
+            apply(&mut self.x[c], order, scratch);
+            apply(&mut self.v[c], order, scratch);
+            apply(&mut self.acc_p[c], order, scratch);
+            apply(&mut self.acc_v[c], order, scratch);
+            apply(&mut self.force[c], order, scratch);
+            apply(&mut self.x_ref[c], order, scratch);
+        }
+        apply(&mut self.rho, order, scratch);
+        apply(&mut self.p_over_rho2, order, scratch);
+        apply(&mut self.inv_rho, order, scratch);
+        apply(&mut self.min_r2, order, scratch);
+        scratch_u.clear();
+        scratch_u.extend(order.iter().map(|&o| self.n_neigh[o as usize]));
+        std::mem::swap(&mut self.n_neigh, scratch_u);
+        scratch_u.clear();
+        scratch_u.extend(order.iter().map(|&o| self.id[o as usize]));
+        std::mem::swap(&mut self.id, scratch_u);
+    }
+
+    /// Copies a per-particle array into `out` in permanent-id order.
+    pub fn gather_by_id(&self, field: &[f64], out: &mut [f64]) {
+        for (i, &id) in self.id.iter().enumerate() {
+            out[id as usize] = field[i];
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! Español–Revenga viscous acceleration (P. Español & M. Revenga, Phys. Rev. E 67,
+//! 026705, 2003), paper eq 9, with bulk viscosity ξ = 0 and constant η = ρ0 ν:
+//!
+//! (dv_i/dt)^v = (5/3) η Σ_j m_j / (ρ_i ρ_j) [v_ij + e_ij (e_ij · v_ij)] W′_ij / r_ij.
+//!
+//! Sign: eq 9 is printed with a leading minus and the same W′ ≤ 0 as eq 8, which
+//! would *add* energy; the dissipative sign is used here (with W′ ≤ 0 the bracket is
+//! multiplied by a negative number, so v_i relaxes towards v_j). A second-order
+//! Taylor expansion gives (η/ρ)(∇²v + ∇(∇·v)/3), the compressible Navier–Stokes
+//! term with ξ = 0. The pair term is antisymmetric in i ↔ j (momentum conserving),
+//! and Σ_i m v_i · a_i^v ≤ 0 for every configuration (tested).
+
+/// Contribution of neighbour j to the viscous acceleration of i.
+/// `coef` = (5/3) η m_j / (ρ_i ρ_j); `dw_over_r` = W′(r)/r ≤ 0; `rij` = r_i − r_j;
+/// `r2` = |r_ij|²; `vij` = v_i − v_j.
+#[inline(always)]
+pub fn pair(coef: f64, dw_over_r: f64, rij: [f64; 3], r2: f64, vij: [f64; 3]) -> [f64; 3] {
+    // MIN_POSITIVE keeps a coincident pair (r = 0, then rij = 0) finite.
+    let proj = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + f64::MIN_POSITIVE);
+    let s = coef * dw_over_r;
+    [
+        s * (vij[0] + rij[0] * proj),
+        s * (vij[1] + rij[1] * proj),
+        s * (vij[2] + rij[2] * proj),
+    ]
+}

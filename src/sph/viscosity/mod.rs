@@ -1,0 +1,3 @@
+//! Viscous accelerations. One file per published method.
+
+pub mod espanol_revenga;

@@ -1,0 +1,37 @@
+//! Shared helpers for the integration tests.
+#![allow(clippy::needless_range_loop)]
+#![allow(dead_code)]
+
+use sphturb::scene::{Resolved, Scene};
+use sphturb::sph::engine::Simulation;
+
+/// A scene from TOML text plus overrides; panics on error (tests only).
+pub fn resolved(toml: &str, sets: &[&str]) -> Resolved {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    Scene::from_toml(toml, "<test>", &sets)
+        .and_then(|s| s.resolve())
+        .unwrap_or_else(|e| panic!("test scene: {e}"))
+}
+
+/// An unforced, inviscid scene at `n`³ with c_s = `cs`.
+pub fn base(n: usize, cs: f64, init: &str) -> String {
+    format!(
+        r#"
+name = "test"
+[particles]
+n = {n}
+[eos]
+cs = {cs}
+[init]
+kind = "{init}"
+[time]
+end = 1.0
+"#
+    )
+}
+
+pub fn run_until(sim: &mut Simulation, t_end: f64) {
+    while sim.t < t_end {
+        sim.step().unwrap_or_else(|e| panic!("{e}"));
+    }
+}

@@ -1,0 +1,52 @@
+//! The same scene and seed give bit-identical results with 1 and with 2 threads.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use sphturb::sph::engine::Simulation;
+
+fn final_state(threads: usize, seed: u64) -> (Vec<u64>, f64) {
+    let toml = r#"
+[particles]
+n = 12
+[eos]
+target_mach = 1.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[forcing]
+model = "kida-orszag"
+fc = 0.002
+fr = 0.01
+[time]
+end = 1.0
+"#;
+    let cfg = common::resolved(toml, &[&format!("seed={seed}")]);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let mut sim = Simulation::new(&cfg);
+        for _ in 0..120 {
+            sim.step().unwrap();
+        }
+        let (x, v) = sim.state_by_id();
+        let bits = x
+            .iter()
+            .chain(v.iter())
+            .flat_map(|c| c.iter().map(|f| f.to_bits()))
+            .collect();
+        (bits, sim.budget.injected)
+    })
+}
+
+#[test]
+fn one_and_two_threads_give_bit_identical_states() {
+    let (a, ea) = final_state(1, 11);
+    let (b, eb) = final_state(2, 11);
+    assert!(a == b, "states differ between 1 and 2 threads");
+    assert_eq!(ea.to_bits(), eb.to_bits());
+    // A different seed gives a different state, so the comparison can fail.
+    let (c, _) = final_state(2, 12);
+    assert!(a != c, "the seed must matter");
+}

@@ -1,0 +1,216 @@
+//! Scenes and the command line: bad input gets a clear error naming the field,
+//! the value and what is allowed, with a non-zero exit code; overrides work; the
+//! default scene and every shipped scene validate.
+#![allow(clippy::needless_range_loop)]
+
+use sphturb::scene::Scene;
+use std::process::Command;
+
+fn err_of(toml: &str, sets: &[&str]) -> String {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    match Scene::from_toml(toml, "<test>", &sets).and_then(|s| s.resolve()) {
+        Ok(_) => panic!("expected an error for {sets:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+const GOOD: &str = r#"
+[particles]
+n = 16
+[eos]
+cs = 1.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[time]
+end = 1.0
+"#;
+
+#[test]
+fn bad_values_name_field_value_and_allowed_range() {
+    for (set, field, value) in [
+        ("particles.n=6", "particles.n", "6"),
+        ("particles.n=100000", "particles.n", "100000"),
+        ("particles.kappa=0.5", "particles.kappa", "0.5"),
+        ("particles.kappa=nan", "particles.kappa", "NaN"),
+        ("viscosity.nu=-1e-3", "viscosity.nu", "-0.001"),
+        ("eos.cs=0", "eos.cs", "0"),
+        ("eos.cs=-2", "eos.cs", "-2"),
+        ("eos.gamma=0", "eos.gamma", "0"),
+        ("eos.gamma=inf", "eos.gamma", "inf"),
+        ("time.end=-1", "time.end", "-1"),
+        ("time.cfl=0", "time.cfl", "0"),
+        ("time.skin=100", "time.skin", "100"),
+    ] {
+        let e = err_of(GOOD, &[set]);
+        assert!(
+            e.contains(field) && e.contains(value),
+            "{set}: message `{e}` must name {field} and {value}"
+        );
+        assert!(
+            e.contains("allowed") || e.contains("must") || e.contains("need"),
+            "{set}: `{e}` must say what is allowed"
+        );
+    }
+}
+
+#[test]
+fn unknown_keys_and_malformed_files_are_rejected() {
+    let e = err_of(GOOD, &["particles.nn=16"]);
+    assert!(e.contains("nn"), "{e}");
+    let e = err_of(GOOD, &["viscosity.model=magic"]);
+    assert!(e.contains("magic"), "{e}");
+    let e = err_of("[particles\nn = 3", &[]);
+    assert!(e.contains("malformed"), "{e}");
+    let e = err_of(GOOD, &["nokey"]);
+    assert!(
+        e.contains("nokey") && e.contains("section.key=value"),
+        "{e}"
+    );
+    let e = err_of(GOOD, &["particles.n.x=3"]);
+    assert!(e.contains("not a section"), "{e}");
+    let e = err_of(GOOD, &["eos.target_mach=1"]);
+    assert!(e.contains("exactly one"), "{e}");
+}
+
+#[test]
+fn overrides_change_the_resolved_scene() {
+    let s = Scene::from_toml(
+        GOOD,
+        "<test>",
+        &[
+            "particles.n=20".into(),
+            "particles.kernel=wendland-c4".into(),
+        ],
+    )
+    .unwrap()
+    .resolve()
+    .unwrap();
+    assert_eq!(s.n, 20);
+    assert!(s.effects.list().contains(&"kernel:wendland-c4".to_string()));
+    // Removing a key with `key=`.
+    let s = Scene::from_toml(
+        GOOD,
+        "<test>",
+        &["viscosity.nu=".into(), "viscosity.model=none".into()],
+    )
+    .unwrap()
+    .resolve()
+    .unwrap();
+    assert_eq!(s.nu, None);
+    assert!(!s.effects.list().iter().any(|e| e.starts_with("viscosity")));
+}
+
+#[test]
+fn default_and_shipped_scenes_validate() {
+    Scene::load(None, &[]).unwrap().resolve().unwrap();
+    let mut count = 0;
+    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let p = path.to_str().unwrap();
+            let scene = Scene::load(Some(p), &[]).unwrap_or_else(|e| panic!("{p}: {e}"));
+            scene.resolve().unwrap_or_else(|e| panic!("{p}: {e}"));
+            count += 1;
+        }
+    }
+    assert!(count >= 10, "expected the shipped scene set, found {count}");
+}
+
+fn sphturb(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn cli_errors_exit_non_zero_with_a_message() {
+    let o = sphturb(&["check", "--set", "viscosity.nu=-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("viscosity.nu") && err.contains("-1"), "{err}");
+    let o = sphturb(&["run", "/nonexistent/scene.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/scene.toml"));
+}
+
+#[test]
+fn check_prints_what_the_scene_implies() {
+    let o = sphturb(&["check"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for needle in [
+        "Δx",
+        "92 on the lattice",
+        "c_s",
+        "effects",
+        "Δt (initial)",
+        "memory",
+    ] {
+        assert!(
+            out.contains(needle),
+            "check output lacks `{needle}`:\n{out}"
+        );
+    }
+}
+
+#[test]
+fn run_prints_header_diagnostics_and_summary_as_json_lines() {
+    let o = sphturb(&[
+        "run",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "time.dynamical_times=",
+        "--set",
+        "time.end=2.0",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect();
+    assert_eq!(lines[0]["record"], "header");
+    assert_eq!(lines.last().unwrap()["record"], "summary");
+    assert_eq!(lines.last().unwrap()["status"], "completed");
+    assert!(lines.iter().filter(|l| l["record"] == "diag").count() >= 3);
+    assert!(lines[0]["effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e == "forcing:kida-orszag-solenoidal"));
+    let fin = &lines.last().unwrap()["final"];
+    assert!(fin["t"].as_f64().unwrap() >= 2.0);
+}
+
+#[test]
+fn a_closed_pipe_is_not_an_error() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args([
+            "run",
+            "--set",
+            "particles.n=8",
+            "--set",
+            "output.every_steps=1",
+            "--threads",
+            "1",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = child.stdout.take().unwrap();
+    let mut buf = [0u8; 64];
+    out.read_exact(&mut buf).unwrap();
+    drop(out); // like `| head -c 64`
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "exit status {status:?} after the reader closed the pipe"
+    );
+}
