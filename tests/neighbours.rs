@@ -1,4 +1,4 @@
-//! The cell list against brute force on random periodic configurations, including
+//! The cell ranges against brute force on random periodic configurations, including
 //! boxes with few cells per side (where a naive stencil would list a pair twice).
 #![allow(clippy::needless_range_loop)]
 
@@ -6,24 +6,25 @@ use proptest::prelude::*;
 use sphturb::sph::neighbours::{brute_force_neighbours, NeighbourList};
 use sphturb::sph::state::Particles;
 
-fn listed(nl: &NeighbourList, p: &Particles) -> Vec<Vec<u32>> {
+fn listed(nl: &NeighbourList, p: &Particles, r: f64) -> Vec<Vec<u32>> {
     // Neighbours of each particle by permanent id, sorted.
     let mut out = vec![Vec::new(); p.n];
-    for (ci, chunk) in nl.chunks.iter().enumerate() {
-        for local in 0..chunk.offsets.len() - 1 {
-            let i = ci * sphturb::sph::neighbours::CHUNK + local;
-            let mut v: Vec<u32> = chunk.of(local).iter().map(|&j| p.id[j as usize]).collect();
-            let before = v.len();
-            v.sort_unstable();
-            v.dedup();
-            assert_eq!(
-                v.len(),
-                before,
-                "particle {} lists a neighbour twice",
-                p.id[i]
-            );
-            out[p.id[i] as usize] = v;
-        }
+    for i in 0..p.n {
+        let mut v: Vec<u32> = nl
+            .neighbours_within(p, i, r)
+            .iter()
+            .map(|&j| p.id[j as usize])
+            .collect();
+        let before = v.len();
+        v.sort_unstable();
+        v.dedup();
+        assert_eq!(
+            v.len(),
+            before,
+            "particle {} sees a neighbour twice",
+            p.id[i]
+        );
+        out[p.id[i] as usize] = v;
     }
     out
 }
@@ -43,7 +44,7 @@ fn compare(n: usize, l: f64, radius: f64, seed: u64) {
     let mut nl = NeighbourList::new(n, l, radius, 0.0);
     nl.rebuild(&mut p);
     assert_eq!(
-        listed(&nl, &p),
+        listed(&nl, &p, radius),
         reference,
         "n={n} l={l} r={radius} seed={seed}"
     );

@@ -6,6 +6,7 @@
 //! multiplication by zero). The pair terms themselves live in `pressure.rs` and
 //! `viscosity/espanol_revenga.rs`.
 
+use super::block::{for_blocks, load, mask, LANES};
 use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{min_image, NeighbourList, CHUNK};
@@ -55,42 +56,65 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         let lo = ci * CHUNK;
         for i in lo..(lo + CHUNK).min(n) {
             let local = i - lo;
-            let (xi, yi, zi) = (x[0][i], x[1][i], x[2][i]);
-            let (vxi, vyi, vzi) = (v[0][i], v[1][i], v[2][i]);
+            let xi = [x[0][i], x[1][i], x[2][i]];
+            let vi = [v[0][i], v[1][i], v[2][i]];
             let pri = pr[i];
             let ci_v = visc_c * inv_rho[i];
-            let mut a = [0.0f64; 3];
-            let mut b = [0.0f64; 3];
-            for &j in list.of(local) {
-                let j = j as usize;
-                let dx = min_image(xi - x[0][j], l, half);
-                let dy = min_image(yi - x[1][j], l, half);
-                let dz = min_image(zi - x[2][j], l, half);
-                let r2 = dx * dx + dy * dy + dz * dz;
-                // W′(r ≥ h) = 0 exactly, so listed pairs beyond h add nothing.
-                let f = k.dw_dr_over_r(r2.sqrt());
-                let rij = [dx, dy, dz];
-                let ap = pressure::pair(m, pri, pr[j], f, rij);
-                a[0] += ap[0];
-                a[1] += ap[1];
-                a[2] += ap[2];
-                if VISCOUS {
-                    let vij = [vxi - v[0][j], vyi - v[1][j], vzi - v[2][j]];
-                    let av = espanol_revenga::pair(ci_v * inv_rho[j], f, rij, r2, vij);
-                    b[0] += av[0];
-                    b[1] += av[1];
-                    b[2] += av[2];
-                }
+            // Per-lane partial sums (see block.rs): a = pressure, b = viscous.
+            let mut a = [[0.0f64; LANES]; 3];
+            let mut b = [[0.0f64; LANES]; 3];
+            for &(ra, rb) in list.of(local) {
+                for_blocks(ra, rb, |s, m_b| {
+                    let xs = load(&x[0], s);
+                    let ys = load(&x[1], s);
+                    let zs = load(&x[2], s);
+                    let prs = load(pr, s);
+                    let valid = mask(m_b);
+                    let (vxs, vys, vzs, irs) = if VISCOUS {
+                        (
+                            load(&v[0], s),
+                            load(&v[1], s),
+                            load(&v[2], s),
+                            load(inv_rho, s),
+                        )
+                    } else {
+                        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES])
+                    };
+                    for t in 0..LANES {
+                        let dx = min_image(xi[0] - xs[t], l, half);
+                        let dy = min_image(xi[1] - ys[t], l, half);
+                        let dz = min_image(xi[2] - zs[t], l, half);
+                        let r2 = dx * dx + dy * dy + dz * dz;
+                        // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing;
+                        // the particle itself has r_ij = 0 and v_ij = 0 and adds nothing.
+                        let f = k.dw_dr_over_r(r2.sqrt());
+                        // Lanes past the end of the range contribute nothing.
+                        let f = if valid[t] { f } else { 0.0 };
+                        let rij = [dx, dy, dz];
+                        let ap = pressure::pair(m, pri, prs[t], f, rij);
+                        a[0][t] += ap[0];
+                        a[1][t] += ap[1];
+                        a[2][t] += ap[2];
+                        if VISCOUS {
+                            let vij = [vi[0] - vxs[t], vi[1] - vys[t], vi[2] - vzs[t]];
+                            let av = espanol_revenga::pair(ci_v * irs[t], f, rij, r2, vij);
+                            b[0][t] += av[0];
+                            b[1][t] += av[1];
+                            b[2][t] += av[2];
+                        }
+                    }
+                });
             }
+            let sum = |s: &[f64; LANES]| s.iter().sum::<f64>();
             // SAFETY: index i belongs to chunk ci only.
             unsafe {
-                out[0].set(i, a[0]);
-                out[1].set(i, a[1]);
-                out[2].set(i, a[2]);
+                out[0].set(i, sum(&a[0]));
+                out[1].set(i, sum(&a[1]));
+                out[2].set(i, sum(&a[2]));
                 if VISCOUS {
-                    out[3].set(i, b[0]);
-                    out[4].set(i, b[1]);
-                    out[5].set(i, b[2]);
+                    out[3].set(i, sum(&b[0]));
+                    out[4].set(i, sum(&b[1]));
+                    out[5].set(i, sum(&b[2]));
                 }
             }
         }

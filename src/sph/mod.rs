@@ -1,5 +1,6 @@
 //! The SPH engine of Shi, Ellero & Adams (2012), Sec. II–IV.
 
+pub mod block;
 pub mod density;
 pub mod engine;
 pub mod eos;

@@ -1,23 +1,37 @@
-//! Periodic cell lists and a Verlet neighbour list with a skin.
+//! Periodic cell lists sorted by cell, with per-particle candidate ranges and a skin.
 //!
-//! The box [0, L)³ is cut into `nc³` cells of side ≥ r_list/2, r_list = h + skin,
-//! and a particle looks at the 5³ cells around its own, skipping those whose
-//! nearest point is farther than r_list (about half of them). On every
-//! rebuild the particles are counting-sorted by cell (struct-of-arrays permuted in
-//! place, so neighbours are close in memory) and, for each particle, the particles
-//! of its own and the adjacent cells within r_list (minimum image, no ghost copies)
-//! are stored. The list is reused until some particle has moved more than skin/2
-//! since the rebuild, which guarantees that every pair closer than h is listed.
+//! The box [0, L)³ is cut into `nc³` cells of side ≥ r_list/2, r_list = h + skin. On
+//! every rebuild the particles are counting-sorted by cell (struct-of-arrays permuted
+//! in place, so neighbours are close in memory) and, for each particle, the cells
+//! within REACH cells of its own that can hold a point closer than r_list are found
+//! (the stencil spans ±REACH cells). Because the particles are sorted by cell, the surviving
+//! cells of one x-row are one contiguous index range: each particle stores its ~25
+//! ranges instead of a list of neighbour indices. The pair passes then read
+//! contiguous slices (vectorised loads, no gather), and the kernels, which vanish
+//! for r ≥ h, discard the candidates outside the support without a branch. The
+//! ranges stay valid until some particle has moved more than skin/2 since the
+//! rebuild, which guarantees that every pair closer than h is covered.
 //!
-//! Invariants: r_list < L/2, so a pair has at most one image within reach; when a
-//! side has fewer than three cells the stencil is deduplicated, so no pair is listed
-//! twice; a particle never lists itself. The list is stored per fixed-size chunk of
-//! particles ([`CHUNK`]), so every parallel pass splits the work the same way
-//! whatever the thread count (determinism), and rebuilds reuse the chunk buffers
-//! (no allocation in the step loop once they have grown).
+//! Measured at 32³ (see README): this replaced a Verlet list of neighbour indices,
+//! whose gathers and compaction cost more than the arithmetic they fed.
+//!
+//! Invariants: r_list < L/2, so a pair has at most one image within reach (minimum
+//! image, no ghost copies); the ranges of one particle are disjoint (with fewer than
+//! 2·REACH + 1 cells per side every cell is listed once, unpruned), so no pair is
+//! counted twice; the ranges include the particle itself (its self-contribution
+//! W(0) to the density). Ranges are stored per fixed-size chunk of particles
+//! ([`CHUNK`]), so every parallel pass splits the work the same way whatever the
+//! thread count (determinism), and rebuilds reuse the buffers.
 
 use super::state::Particles;
 use rayon::prelude::*;
+
+/// Cells per search radius: cells of side ≥ r_list/REACH, a stencil of
+/// (2·REACH + 1)³ cells. Smaller cells fit the sphere more tightly (fewer
+/// candidates per particle) at the price of more, shorter ranges.
+pub const REACH: usize = 2;
+const SPAN: usize = 2 * REACH + 1;
+const MAX_RANGES: usize = 2 * SPAN * SPAN;
 
 /// Particles per work chunk for every parallel pass.
 pub const CHUNK: usize = 512;
@@ -34,18 +48,19 @@ pub fn min_image(d: f64, l: f64, half: f64) -> f64 {
     }
 }
 
-/// Neighbour indices of the particles of one chunk (CSR layout).
+/// Candidate ranges of the particles of one chunk (CSR layout).
 #[derive(Clone, Debug, Default)]
 pub struct ChunkList {
-    /// `offsets[k]..offsets[k+1]` indexes `nbrs` for the k-th particle of the chunk.
+    /// `offsets[k]..offsets[k+1]` indexes `ranges` for the k-th particle of the chunk.
     pub offsets: Vec<u32>,
-    pub nbrs: Vec<u32>,
+    /// Half-open index ranges [a, b) of candidate neighbours (the particle included).
+    pub ranges: Vec<(u32, u32)>,
 }
 
 impl ChunkList {
     #[inline(always)]
-    pub fn of(&self, local: usize) -> &[u32] {
-        &self.nbrs[self.offsets[local] as usize..self.offsets[local + 1] as usize]
+    pub fn of(&self, local: usize) -> &[(u32, u32)] {
+        &self.ranges[self.offsets[local] as usize..self.offsets[local + 1] as usize]
     }
 }
 
@@ -73,7 +88,7 @@ impl NeighbourList {
             radius < 0.5 * l,
             "neighbour radius must be below L/2 (validated by the scene)"
         );
-        let nc = ((2.0 * l / radius).floor() as usize).max(1);
+        let nc = ((REACH as f64 * l / radius).floor() as usize).max(1);
         NeighbourList {
             l,
             radius,
@@ -156,11 +171,9 @@ impl NeighbourList {
         for c in 0..3 {
             p.x_ref[c].copy_from_slice(&p.x[c]);
         }
-        // 3. Lists, chunk by chunk in parallel.
+        // 3. Candidate ranges, chunk by chunk in parallel.
         let r2max = self.radius * self.radius;
-        let l = self.l;
-        let half = 0.5 * l;
-        let side = l / nc as f64;
+        let side = self.l / nc as f64;
         let cell_start = &self.cell_start;
         let cell_of = &self.cell_of;
         let x = &p.x;
@@ -171,51 +184,55 @@ impl NeighbourList {
                 let lo = ci * CHUNK;
                 let hi = (lo + CHUNK).min(n);
                 chunk.offsets.clear();
+                chunk.ranges.clear();
                 chunk.offsets.push(0);
-                let mut len = 0usize;
-                let mut stencil = [0usize; 125];
-                // Squared distances of one block of candidates: contiguous loads
-                // (particles are sorted by cell), so this loop vectorises.
-                let mut d2 = [0.0f64; 64];
+                let mut ranges = [(0u32, 0u32); MAX_RANGES];
                 for i in lo..hi {
                     let xi = [x[0][i], x[1][i], x[2][i]];
-                    let ns = stencil_of(cell_of[i] as usize, nc, xi, side, r2max, &mut stencil);
-                    for &s in &stencil[..ns] {
-                        let (a, b) = (cell_start[s] as usize, cell_start[s + 1] as usize);
-                        let mut start = a;
-                        while start < b {
-                            let end = (start + d2.len()).min(b);
-                            let m = end - start;
-                            let (xs, ys, zs) =
-                                (&x[0][start..end], &x[1][start..end], &x[2][start..end]);
-                            for k in 0..m {
-                                let dx = min_image(xi[0] - xs[k], l, half);
-                                let dy = min_image(xi[1] - ys[k], l, half);
-                                let dz = min_image(xi[2] - zs[k], l, half);
-                                d2[k] = dx * dx + dy * dy + dz * dz;
-                            }
-                            if chunk.nbrs.len() < len + m {
-                                chunk.nbrs.resize(len + m + 1024, 0);
-                            }
-                            // Branch-free compaction of the accepted candidates.
-                            for k in 0..m {
-                                let j = start + k;
-                                chunk.nbrs[len] = j as u32;
-                                len += (d2[k] < r2max && j != i) as usize;
-                            }
-                            start = end;
-                        }
-                    }
-                    chunk.offsets.push(len as u32);
+                    let k = candidate_ranges(
+                        cell_of[i] as usize,
+                        nc,
+                        xi,
+                        side,
+                        r2max,
+                        cell_start,
+                        &mut ranges,
+                    );
+                    chunk
+                        .ranges
+                        .extend(ranges[..k].iter().filter(|r| r.1 > r.0).copied());
+                    chunk.offsets.push(chunk.ranges.len() as u32);
                 }
-                chunk.nbrs.truncate(len);
             });
         self.rebuilds += 1;
     }
 
-    /// Total number of listed (directed) pairs.
-    pub fn pairs(&self) -> usize {
-        self.chunks.iter().map(|c| c.nbrs.len()).sum()
+    /// Total number of candidate pairs the passes evaluate (self pairs included).
+    pub fn candidates(&self) -> usize {
+        self.chunks
+            .iter()
+            .flat_map(|c| c.ranges.iter())
+            .map(|r| (r.1 - r.0) as usize)
+            .sum()
+    }
+
+    /// The candidates of particle `i` (array position) closer than `r`, excluding
+    /// itself: what the passes see inside a radius (for tests and diagnostics).
+    pub fn neighbours_within(&self, p: &Particles, i: usize, r: f64) -> Vec<u32> {
+        let chunk = &self.chunks[i / CHUNK];
+        let half = 0.5 * self.l;
+        let mut out = Vec::new();
+        for &(a, b) in chunk.of(i % CHUNK) {
+            for j in a as usize..b as usize {
+                let dx = min_image(p.x[0][i] - p.x[0][j], self.l, half);
+                let dy = min_image(p.x[1][i] - p.x[1][j], self.l, half);
+                let dz = min_image(p.x[2][i] - p.x[2][j], self.l, half);
+                if j != i && dx * dx + dy * dy + dz * dz < r * r {
+                    out.push(j as u32);
+                }
+            }
+        }
+        out
     }
 
     /// Bytes held by the list and its scratch buffers.
@@ -223,7 +240,7 @@ impl NeighbourList {
         let lists: usize = self
             .chunks
             .iter()
-            .map(|c| 4 * (c.offsets.capacity() + c.nbrs.capacity()))
+            .map(|c| 4 * c.offsets.capacity() + 8 * c.ranges.capacity())
             .sum();
         lists
             + 4 * (self.cell_start.capacity() + self.cell_of.capacity() + self.order.capacity())
@@ -232,23 +249,31 @@ impl NeighbourList {
     }
 }
 
-/// The distinct cells within two cells of `cell` (itself included) that can hold a
-/// point closer than √r2max to `xi`, in a fixed order. With fewer than five cells
-/// per side the offsets wrap onto each other, so the set is deduplicated instead
-/// of pruned.
-fn stencil_of(
+/// The particle index ranges to scan for neighbours of a particle at `xi` in
+/// `cell`: the cells within two cells of it that can hold a point closer than
+/// √r2max. Particles are sorted by cell, so the cells of one x-row that survive the
+/// pruning form one contiguous range (two when the row wraps around the box). With
+/// fewer than 2·REACH + 1 cells per side the stencil would wrap onto itself, so
+/// every cell of the box is listed once instead, unpruned. Returns the number of ranges.
+fn candidate_ranges(
     cell: usize,
     nc: usize,
     xi: [f64; 3],
     side: f64,
     r2max: f64,
-    out: &mut [usize; 125],
+    cell_start: &[u32],
+    out: &mut [(u32, u32); MAX_RANGES],
 ) -> usize {
-    let cx = cell % nc;
-    let cy = (cell / nc) % nc;
-    let cz = cell / (nc * nc);
-    let c = [cx, cy, cz];
+    let c = [cell % nc, (cell / nc) % nc, cell / (nc * nc)];
+    let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
     let mut k = 0;
+    let reach = REACH as i64;
+    if nc < SPAN {
+        // Few cells per side: the stencil would wrap onto itself and cover every
+        // cell, so the candidates are all particles, once: one range.
+        out[0] = (0, cell_start[nc * nc * nc]);
+        return 1;
+    }
     // Squared distance from xi to the slab of cell offset d along one axis.
     let gap = |axis: usize, d: i64| -> f64 {
         let lo = (c[axis] as i64 + d) as f64 * side;
@@ -262,28 +287,46 @@ fn stencil_of(
         let g = g.max(0.0);
         g * g
     };
-    let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
-    let prune = nc >= 5;
-    for dz in -2i64..=2 {
-        let gz = if prune { gap(2, dz) } else { 0.0 };
+    let mut gx = [0.0; SPAN];
+    for (t, g) in gx.iter_mut().enumerate() {
+        *g = gap(0, t as i64 - reach);
+    }
+    for dz in -reach..=reach {
+        let gz = gap(2, dz);
         if gz >= r2max {
             continue;
         }
-        for dy in -2i64..=2 {
-            let gy = if prune { gap(1, dy) } else { 0.0 };
-            if gz + gy >= r2max {
+        for dy in -reach..=reach {
+            let gyz = gz + gap(1, dy);
+            if gyz >= r2max {
                 continue;
             }
-            for dx in -2i64..=2 {
-                let gx = if prune { gap(0, dx) } else { 0.0 };
-                if gz + gy + gx >= r2max {
-                    continue;
-                }
-                let cell = (wrap(cz, dz) * nc + wrap(cy, dy)) * nc + wrap(cx, dx);
-                if prune || !out[..k].contains(&cell) {
-                    out[k] = cell;
-                    k += 1;
-                }
+            // The x-offsets that survive form an interval around 0.
+            let mut dlo = -reach;
+            while gyz + gx[(dlo + reach) as usize] >= r2max {
+                dlo += 1;
+            }
+            let mut dhi = reach;
+            while gyz + gx[(dhi + reach) as usize] >= r2max {
+                dhi -= 1;
+            }
+            let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * nc;
+            let (x0, x1) = (c[0] as i64 + dlo, c[0] as i64 + dhi);
+            let nci = nc as i64;
+            if x0 >= 0 && x1 < nci {
+                out[k] = (
+                    cell_start[row + x0 as usize],
+                    cell_start[row + x1 as usize + 1],
+                );
+                k += 1;
+            } else if x0 < 0 {
+                out[k] = (cell_start[row + (x0 + nci) as usize], cell_start[row + nc]);
+                out[k + 1] = (cell_start[row], cell_start[row + x1 as usize + 1]);
+                k += 2;
+            } else {
+                out[k] = (cell_start[row + x0 as usize], cell_start[row + nc]);
+                out[k + 1] = (cell_start[row], cell_start[row + (x1 - nci) as usize + 1]);
+                k += 2;
             }
         }
     }
