@@ -38,6 +38,45 @@ pub enum Command {
         #[arg(long, short)]
         output: Option<String>,
     },
+    /// Run a scene and compute online statistics from its frames (JSON lines).
+    Stream {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT.
+        #[arg(long, default_value = "1,2,4,8,16,32")]
+        lags: String,
+        /// Stages to run (comma list): structure, acceleration, density.
+        #[arg(
+            long,
+            default_value = "structure,acceleration,density",
+            value_delimiter = ','
+        )]
+        stages: Vec<String>,
+        /// Publish a frame every this many steps.
+        #[arg(long, default_value_t = 1)]
+        stride: u64,
+        /// Write the stages' reports every this many frames.
+        #[arg(long, default_value_t = 100)]
+        every: u64,
+        /// Run the stages on the simulation thread instead of one thread each.
+        #[arg(long)]
+        inline: bool,
+        /// Frames a threaded stage may queue before the simulation waits.
+        #[arg(long, default_value_t = 4)]
+        capacity: usize,
+        /// Feed frames to the stages from this simulated time on (stationary window).
+        #[arg(long, default_value_t = 0.0)]
+        start: f64,
+        /// Frames per batch for batch-means standard errors.
+        #[arg(long, default_value_t = 20)]
+        batch: usize,
+        /// Worker threads of the simulation (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Write the JSON lines to this file instead of stdout.
+        #[arg(long, short)]
+        output: Option<String>,
+    },
     /// Validate a scene and print what it implies, without running it.
     Check {
         #[command(flatten)]

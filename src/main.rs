@@ -1,14 +1,51 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use sphturb::cli::{Cli, Command, SceneArgs};
+use sphturb::pipeline::Mode;
 use sphturb::run::{run, RunEnd, RunOptions};
 use sphturb::scene::{Resolved, Scene};
+use sphturb::stream::{build_stages, parse_lags, stream, StreamEnd, StreamOptions};
 use std::io::Write;
 use std::process::ExitCode;
 
 fn load(args: &SceneArgs) -> Result<Resolved> {
     let scene = Scene::load(args.scene.as_deref(), &args.set)?;
     Ok(scene.resolve()?)
+}
+
+fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {
+    if threads == Some(0) {
+        anyhow::bail!("invalid value for `--threads`: 0; must be ≥ 1");
+    }
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start the worker threads")?;
+    Ok((pool, threads))
+}
+
+/// Runs `f` on stdout or on a new file.
+fn with_output<T>(
+    output: &Option<String>,
+    f: impl FnOnce(&mut dyn Write) -> std::io::Result<T>,
+) -> Result<T> {
+    match output {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("cannot create output file {path}"))?;
+            let mut w = std::io::BufWriter::new(file);
+            Ok(f(&mut w)?)
+        }
+        None => {
+            let mut w = std::io::stdout().lock();
+            Ok(f(&mut w)?)
+        }
+    }
 }
 
 fn real_main() -> Result<ExitCode> {
@@ -29,37 +66,67 @@ fn real_main() -> Result<ExitCode> {
             output,
         } => {
             let cfg = load(&scene)?;
-            if threads == Some(0) {
-                anyhow::bail!("invalid value for `--threads`: 0; must be ≥ 1");
-            }
-            let threads = threads.unwrap_or_else(|| {
-                std::thread::available_parallelism()
-                    .map(|n| n.get())
-                    .unwrap_or(1)
-            });
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .context("cannot start the worker threads")?;
+            let (pool, threads) = pool(threads)?;
             let opts = RunOptions { threads, timing };
-            let end = pool.install(|| -> Result<RunEnd> {
-                match &output {
-                    Some(path) => {
-                        let f = std::fs::File::create(path)
-                            .with_context(|| format!("cannot create output file {path}"))?;
-                        let mut w = std::io::BufWriter::new(f);
-                        Ok(run(&cfg, &opts, &mut w)?)
-                    }
-                    None => {
-                        let mut w = std::io::stdout().lock();
-                        Ok(run(&cfg, &opts, &mut w)?)
-                    }
-                }
-            })?;
+            let end = pool.install(|| with_output(&output, |w| run(&cfg, &opts, w)))?;
             match end {
                 RunEnd::Completed | RunEnd::OutputClosed => Ok(ExitCode::SUCCESS),
                 RunEnd::Unstable(u) => {
                     eprintln!("sphturb: {u}");
+                    Ok(ExitCode::from(3))
+                }
+            }
+        }
+        Command::Stream {
+            scene,
+            lags,
+            stages,
+            stride,
+            every,
+            inline,
+            capacity,
+            batch,
+            start,
+            threads,
+            output,
+        } => {
+            if !start.is_finite() || start < 0.0 {
+                anyhow::bail!("invalid value for `--start`: {start}; must be a finite time ≥ 0");
+            }
+            let cfg = load(&scene)?;
+            let lags = parse_lags(&lags).map_err(anyhow::Error::msg)?;
+            for (name, v) in [
+                ("--stride", stride),
+                ("--every", every),
+                ("--capacity", capacity as u64),
+                ("--batch", batch as u64),
+            ] {
+                if v == 0 {
+                    anyhow::bail!("invalid value for `{name}`: 0; must be ≥ 1");
+                }
+            }
+            let (pool, threads) = pool(threads)?;
+            let opts = StreamOptions {
+                stages,
+                lags,
+                stride,
+                every,
+                mode: if inline {
+                    Mode::Inline
+                } else {
+                    Mode::Threaded { capacity }
+                },
+                threads,
+                batch,
+                start,
+            };
+            // Reject bad stage options before any output.
+            build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
+            let end = pool.install(|| with_output(&output, |w| stream(&cfg, &opts, w)))?;
+            match end {
+                StreamEnd::Completed | StreamEnd::OutputClosed => Ok(ExitCode::SUCCESS),
+                StreamEnd::Failed(e) => {
+                    eprintln!("sphturb: {e}");
                     Ok(ExitCode::from(3))
                 }
             }

@@ -214,3 +214,59 @@ fn a_closed_pipe_is_not_an_error() {
         "exit status {status:?} after the reader closed the pipe"
     );
 }
+
+#[test]
+fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
+    let o = sphturb(&[
+        "stream",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "time.dynamical_times=",
+        "--set",
+        "time.end=2.0",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("time.fixed_dt"), "{err}");
+    let o = sphturb(&[
+        "stream",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "time.dynamical_times=",
+        "--set",
+        "time.end=3.0",
+        "--set",
+        "time.fixed_dt=0.1",
+        "--lags",
+        "log:1:8:4",
+        "--every",
+        "10",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect();
+    assert_eq!(lines[0]["record"], "header");
+    assert_eq!(lines[0]["lags_frames"], serde_json::json!([1, 2, 4, 8]));
+    let finals: Vec<&serde_json::Value> = lines
+        .iter()
+        .filter(|l| l["record"] == "stats" && l["final"] == true)
+        .collect();
+    let names: Vec<&str> = finals
+        .iter()
+        .map(|l| l["stage"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["structure", "acceleration", "density"]);
+    assert!(finals[0]["report"]["lags"][0]["S"][1].as_f64().unwrap() > 0.0);
+    let summary = lines.last().unwrap();
+    assert_eq!(summary["record"], "summary");
+    assert_eq!(summary["frames"], 30);
+    let o = sphturb(&["stream", "--lags", "0,2"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--lags"));
+}

@@ -1,0 +1,281 @@
+//! Frames, stages and their wiring: the simulation publishes a [`Frame`] every
+//! sampled step; consumer [`Stage`]s keep only what they need and report JSON.
+//!
+//! * A frame is built once per sampled step, in permanent-id order, with only the
+//!   fields some active stage needs, and shared read-only (`Arc`) by all stages.
+//! * [`Mode::Threaded`]: every stage runs on its own thread behind a bounded
+//!   crossbeam channel. When a stage falls behind, the simulation waits — no frame is
+//!   ever dropped — and the time it spent waiting is recorded per stage.
+//! * [`Mode::Inline`]: the same stages called on the simulation thread (for tests and
+//!   to measure what the concurrency buys). Both modes give identical results:
+//!   frames arrive in order, each stage sees every frame.
+//! * Report requests travel through the same channels as the frames, so a report
+//!   reflects exactly the frames sent before it.
+
+use crate::sph::engine::Simulation;
+use crossbeam_channel::{bounded, Receiver, Sender};
+use serde_json::Value;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// What a stage reads from a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Needs {
+    pub velocity: bool,
+    pub acceleration: bool,
+    pub forcing: bool,
+    pub density: bool,
+    pub position: bool,
+}
+
+impl Needs {
+    pub fn union(self, o: Needs) -> Needs {
+        Needs {
+            velocity: self.velocity || o.velocity,
+            acceleration: self.acceleration || o.acceleration,
+            forcing: self.forcing || o.forcing,
+            density: self.density || o.density,
+            position: self.position || o.position,
+        }
+    }
+}
+
+/// One sampled step, in permanent-id order. Absent fields are empty.
+#[derive(Clone, Debug, Default)]
+pub struct Frame {
+    pub step: u64,
+    pub t: f64,
+    /// Δt of the step that produced this frame.
+    pub dt: f64,
+    /// Reference sound speed c_s (for Mach numbers).
+    pub cs: f64,
+    pub rho0: f64,
+    pub v: [Vec<f64>; 3],
+    /// a′ = a^p + a^v, the acceleration without the forcing (Sec. IV C).
+    pub a: [Vec<f64>; 3],
+    /// The Kida–Orszag force per unit mass.
+    pub force: [Vec<f64>; 3],
+    pub rho: Vec<f64>,
+    pub x: [Vec<f64>; 3],
+}
+
+impl Frame {
+    pub fn n(&self) -> usize {
+        self.v[0].len().max(self.a[0].len()).max(self.rho.len())
+    }
+
+    /// Builds a frame from the engine state with the fields `needs` asks for.
+    pub fn from_sim(sim: &Simulation, needs: Needs) -> Frame {
+        let n = sim.p.n;
+        let gather3 = |f: &[Vec<f64>; 3]| -> [Vec<f64>; 3] {
+            let mut out = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+            for c in 0..3 {
+                sim.by_id(&f[c], &mut out[c]);
+            }
+            out
+        };
+        let mut fr = Frame {
+            step: sim.step,
+            t: sim.t,
+            dt: sim.last_dt,
+            cs: sim.cfg.cs,
+            rho0: sim.cfg.rho0,
+            ..Frame::default()
+        };
+        if needs.velocity {
+            fr.v = gather3(&sim.p.v);
+        }
+        if needs.acceleration {
+            let mut a = gather3(&sim.p.acc_p);
+            if sim.p.viscous() {
+                let av = gather3(&sim.p.acc_v);
+                for c in 0..3 {
+                    for (x, y) in a[c].iter_mut().zip(&av[c]) {
+                        *x += y;
+                    }
+                }
+            }
+            fr.a = a;
+        }
+        if needs.forcing && sim.p.forced() {
+            fr.force = gather3(&sim.p.force);
+        }
+        if needs.density {
+            let mut r = vec![0.0; n];
+            sim.by_id(&sim.p.rho, &mut r);
+            fr.rho = r;
+        }
+        if needs.position {
+            fr.x = gather3(&sim.p.x);
+        }
+        fr
+    }
+}
+
+/// An online statistic: takes frames one at a time, reports its current estimates.
+pub trait Stage: Send {
+    fn name(&self) -> &'static str;
+    fn needs(&self) -> Needs;
+    /// Takes one frame; an error (e.g. a frame without a needed field) stops the run.
+    fn consume(&mut self, frame: &Frame) -> Result<(), String>;
+    /// The current estimates, with their definitions' units, as one JSON object.
+    fn report(&self) -> Value;
+}
+
+enum Msg {
+    Frame(Arc<Frame>),
+    Report(Sender<Result<Value, String>>),
+}
+
+/// How the stages run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    Inline,
+    /// One thread per stage, each behind a bounded channel of this capacity.
+    Threaded {
+        capacity: usize,
+    },
+}
+
+struct Worker {
+    name: &'static str,
+    tx: Sender<Msg>,
+    handle: JoinHandle<()>,
+    waited: Duration,
+}
+
+/// The stages of a run, inline or each on its own thread.
+pub struct Pipeline {
+    needs: Needs,
+    inline: Vec<Box<dyn Stage>>,
+    workers: Vec<Worker>,
+    frames: u64,
+}
+
+fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
+    let (tx, rx): (Sender<Msg>, Receiver<Msg>) = bounded(capacity);
+    let name = stage.name();
+    let handle = std::thread::Builder::new()
+        .name(format!("stage-{name}"))
+        .spawn(move || {
+            let mut failed: Option<String> = None;
+            for msg in rx {
+                match msg {
+                    Msg::Frame(f) => {
+                        if failed.is_none() {
+                            if let Err(e) = stage.consume(&f) {
+                                failed = Some(e);
+                            }
+                        }
+                    }
+                    Msg::Report(reply) => {
+                        let r = match &failed {
+                            Some(e) => Err(e.clone()),
+                            None => Ok(stage.report()),
+                        };
+                        let _ = reply.send(r);
+                    }
+                }
+            }
+        })
+        .expect("spawn a stage thread");
+    Worker {
+        name,
+        tx,
+        handle,
+        waited: Duration::ZERO,
+    }
+}
+
+impl Pipeline {
+    pub fn new(stages: Vec<Box<dyn Stage>>, mode: Mode) -> Pipeline {
+        let needs = stages
+            .iter()
+            .fold(Needs::default(), |a, s| a.union(s.needs()));
+        match mode {
+            Mode::Inline => Pipeline {
+                needs,
+                inline: stages,
+                workers: Vec::new(),
+                frames: 0,
+            },
+            Mode::Threaded { capacity } => Pipeline {
+                needs,
+                inline: Vec::new(),
+                workers: stages
+                    .into_iter()
+                    .map(|s| spawn(s, capacity.max(1)))
+                    .collect(),
+                frames: 0,
+            },
+        }
+    }
+
+    pub fn needs(&self) -> Needs {
+        self.needs
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.inline.is_empty() && self.workers.is_empty()
+    }
+
+    /// Hands one frame to every stage (blocking while a threaded stage is full).
+    pub fn push(&mut self, frame: Frame) -> Result<(), String> {
+        self.frames += 1;
+        for s in &mut self.inline {
+            s.consume(&frame)
+                .map_err(|e| format!("stage {}: {e}", s.name()))?;
+        }
+        if !self.workers.is_empty() {
+            let f = Arc::new(frame);
+            for w in &mut self.workers {
+                let t = Instant::now();
+                w.tx.send(Msg::Frame(Arc::clone(&f)))
+                    .map_err(|_| format!("stage {} stopped", w.name))?;
+                w.waited += t.elapsed();
+            }
+        }
+        Ok(())
+    }
+
+    /// Every stage's report, in stage order, as (name, report).
+    pub fn reports(&mut self) -> Result<Vec<(&'static str, Value)>, String> {
+        let mut out = Vec::new();
+        for s in &self.inline {
+            out.push((s.name(), s.report()));
+        }
+        for w in &mut self.workers {
+            let (tx, rx) = bounded(1);
+            let t = Instant::now();
+            w.tx.send(Msg::Report(tx))
+                .map_err(|_| format!("stage {} stopped", w.name))?;
+            let r = rx.recv().map_err(|_| format!("stage {} stopped", w.name))?;
+            w.waited += t.elapsed();
+            out.push((w.name, r.map_err(|e| format!("stage {}: {e}", w.name))?));
+        }
+        Ok(out)
+    }
+
+    /// Seconds the simulation spent waiting on each threaded stage.
+    pub fn waits(&self) -> Vec<(&'static str, f64)> {
+        self.workers
+            .iter()
+            .map(|w| (w.name, w.waited.as_secs_f64()))
+            .collect()
+    }
+
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Final reports, then the stage threads are joined.
+    pub fn finish(mut self) -> Result<Vec<(&'static str, Value)>, String> {
+        let r = self.reports();
+        for w in self.workers.drain(..) {
+            drop(w.tx);
+            let _ = w.handle.join();
+        }
+        r
+    }
+}

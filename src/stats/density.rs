@@ -1,0 +1,109 @@
+//! Density statistics (paper Sec. IV B, eqs 16–18, Fig. 3).
+//!
+//! s = ln(ρ/ρ0). Moments of s and of ρ/ρ0 are accumulated two ways: per mass (every
+//! particle weight 1: particle averages are mass averages) and per volume (weight
+//! m/ρ ∝ 1/ρ). For each: mean, variance σ², skewness, kurtosis (3 for a Gaussian).
+//! The paper does not say which its skewness (0.833) is; all four are reported.
+//! The lognormal parameter b of eq 18, σ² = ln(1 + b²M²), is reported with
+//! M = the time average of the rms Mach number v′/c_s of the frames (v′ the 3D rms
+//! velocity, mean removed) and σ² the per-volume variance of s (eq 17 is a
+//! volume-weighted statement: ⟨s⟩_V = −σ²/2).
+
+use super::moments::PowerSums;
+use crate::pipeline::{Frame, Needs, Stage};
+use serde_json::{json, Value};
+
+pub struct DensityStats {
+    s_mass: PowerSums,
+    s_vol: PowerSums,
+    r_mass: PowerSums,
+    r_vol: PowerSums,
+    mach_sum: f64,
+    frames: u64,
+}
+
+impl Default for DensityStats {
+    fn default() -> Self {
+        DensityStats {
+            s_mass: PowerSums::default(),
+            s_vol: PowerSums::default(),
+            r_mass: PowerSums::default(),
+            r_vol: PowerSums::default(),
+            mach_sum: 0.0,
+            frames: 0,
+        }
+    }
+}
+
+fn summary(p: &PowerSums) -> Value {
+    json!({"mean": p.mean(), "variance": p.variance(), "skewness": p.skewness(), "kurtosis": p.kurtosis()})
+}
+
+impl DensityStats {
+    /// b of eq 18 from the per-volume variance of s and the mean rms Mach number.
+    pub fn b(&self) -> Option<f64> {
+        let m = self.mach_sum / self.frames as f64;
+        let s2 = self.s_vol.variance();
+        (m > 0.0 && s2 > 0.0).then(|| ((s2.exp() - 1.0).sqrt()) / m)
+    }
+
+    pub fn ln_rho_per_mass(&self) -> &PowerSums {
+        &self.s_mass
+    }
+
+    pub fn ln_rho_per_volume(&self) -> &PowerSums {
+        &self.s_vol
+    }
+}
+
+impl Stage for DensityStats {
+    fn name(&self) -> &'static str {
+        "density"
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            density: true,
+            velocity: true,
+            ..Needs::default()
+        }
+    }
+
+    fn consume(&mut self, f: &Frame) -> Result<(), String> {
+        if f.rho.is_empty() {
+            return Err("frames carry no density".into());
+        }
+        for &rho in &f.rho {
+            let x = rho / f.rho0;
+            let s = x.ln();
+            self.s_mass.add(s, 1.0);
+            self.s_vol.add(s, 1.0 / x);
+            self.r_mass.add(x, 1.0);
+            self.r_vol.add(x, 1.0 / x);
+        }
+        if !f.v[0].is_empty() && f.cs > 0.0 {
+            let n = f.v[0].len() as f64;
+            let mut v2 = 0.0;
+            for c in 0..3 {
+                let mean = f.v[c].iter().sum::<f64>() / n;
+                v2 += f.v[c].iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+            }
+            self.mach_sum += v2.sqrt() / f.cs;
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    fn report(&self) -> Value {
+        json!({
+            "frames": self.frames,
+            "ln_rho_per_mass": summary(&self.s_mass),
+            "ln_rho_per_volume": summary(&self.s_vol),
+            "rho_per_mass": summary(&self.r_mass),
+            "rho_per_volume": summary(&self.r_vol),
+            "mach_rms_mean": if self.frames > 0 { Some(self.mach_sum / self.frames as f64) } else { None },
+            "b": self.b(),
+            "units": "s = ln(ρ/ρ0) dimensionless; b from σ² = ln(1 + b²M²), σ² per volume, M = ⟨v′/c_s⟩",
+        })
+    }
+}

@@ -1,0 +1,7 @@
+//! Online statistics stages, one file per stage, and their shared accumulators.
+
+pub mod acceleration;
+pub mod batch;
+pub mod density;
+pub mod moments;
+pub mod structure;

@@ -1,0 +1,325 @@
+//! Online statistics against known answers and against offline computations from
+//! their definitions.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use sphturb::pipeline::{Frame, Mode, Pipeline, Stage};
+use sphturb::sph::engine::Simulation;
+use sphturb::stats::acceleration::AccelerationStats;
+use sphturb::stats::density::DensityStats;
+use sphturb::stats::moments::PowerSums;
+use sphturb::stats::structure::StructureFunctions;
+
+fn frame(step: u64, dt: f64, v: [Vec<f64>; 3]) -> Frame {
+    Frame {
+        step,
+        t: step as f64 * dt,
+        dt,
+        cs: 1.0,
+        rho0: 1.0,
+        v,
+        ..Frame::default()
+    }
+}
+
+#[test]
+fn brownian_velocities_give_s2_proportional_to_tau_and_zeta_p_half() {
+    // Independent Brownian motions per particle and component: increments of
+    // variance σ²τ, so S_2 = σ²τ, S_4 = 3σ⁴τ², ζ_p = p/2.
+    let (n, steps, dt, sigma) = (2000, 400, 0.01f64, 0.7f64);
+    let lags = vec![1, 2, 4, 8, 16];
+    let mut sf = StructureFunctions::new(lags.clone(), None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let z = Normal::new(0.0, sigma * dt.sqrt()).unwrap();
+    let mut v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    for s in 0..steps {
+        for c in 0..3 {
+            for x in v[c].iter_mut() {
+                *x += z.sample(&mut rng);
+            }
+        }
+        sf.consume(&frame(s, dt, v.clone())).unwrap();
+    }
+    let rep = sf.report();
+    for (i, &lag) in lags.iter().enumerate() {
+        let tau = lag as f64 * dt;
+        let s2 = sf.s(i, 2);
+        let s4 = sf.s(i, 4);
+        let expect = sigma * sigma * tau;
+        assert!(
+            (s2 / expect - 1.0).abs() < 0.03,
+            "lag {lag}: S2 {s2} vs {expect}"
+        );
+        assert!(
+            (s4 / (3.0 * expect * expect) - 1.0).abs() < 0.06,
+            "lag {lag}: S4 {s4}"
+        );
+        let z4 = rep["zeta"][3]["zeta"][i].as_f64().unwrap();
+        assert!((z4 - 2.0).abs() < 0.08, "lag {lag}: ζ4 = {z4}");
+        let z6 = rep["zeta"][5]["zeta"][i].as_f64().unwrap();
+        assert!((z6 - 3.0).abs() < 0.2, "lag {lag}: ζ6 = {z6}");
+    }
+}
+
+#[test]
+fn ornstein_uhlenbeck_gives_the_exact_s2() {
+    // Stationary OU, variance σ², time T: S2(τ) = 2σ²(1 − e^{−τ/T}).
+    let (n, steps, dt, sigma, tt) = (2000, 300, 0.05f64, 1.3f64, 0.5f64);
+    let lags = vec![1, 3, 10, 30];
+    let mut sf = StructureFunctions::new(lags.clone(), None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let g = Normal::new(0.0, 1.0).unwrap();
+    let f = (-dt / tt).exp();
+    let mut v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    for c in 0..3 {
+        for x in v[c].iter_mut() {
+            *x = sigma * g.sample(&mut rng);
+        }
+    }
+    for s in 0..steps {
+        for c in 0..3 {
+            for x in v[c].iter_mut() {
+                *x = f * *x + sigma * (1.0 - f * f).sqrt() * g.sample(&mut rng);
+            }
+        }
+        sf.consume(&frame(s, dt, v.clone())).unwrap();
+    }
+    for (i, &lag) in lags.iter().enumerate() {
+        let tau = lag as f64 * dt;
+        let expect = 2.0 * sigma * sigma * (1.0 - (-tau / tt).exp());
+        let s2 = sf.s(i, 2);
+        assert!(
+            (s2 / expect - 1.0).abs() < 0.03,
+            "lag {lag}: S2 {s2} vs {expect}"
+        );
+        let s4 = sf.s(i, 4);
+        assert!(
+            (s4 / (3.0 * s2 * s2) - 1.0).abs() < 0.06,
+            "lag {lag}: S4/3S2² = {}",
+            s4 / (3.0 * s2 * s2)
+        );
+    }
+}
+
+#[test]
+fn gaussian_accelerations_have_flatness_3() {
+    let (n, frames) = (5000, 40);
+    let mut st = AccelerationStats::new(5);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let g = [
+        Normal::new(0.0, 1.0).unwrap(),
+        Normal::new(0.0, 3.0).unwrap(),
+        Normal::new(0.0, 0.2).unwrap(),
+    ];
+    for s in 0..frames {
+        let mut f = frame(s, 0.1, [vec![], vec![], vec![]]);
+        f.a = [0, 1, 2].map(|c| (0..n).map(|_| g[c].sample(&mut rng)).collect());
+        st.consume(&f).unwrap();
+    }
+    let r = st.report();
+    let fl = r["flatness"].as_f64().unwrap();
+    let se = r["flatness_se"].as_f64().unwrap();
+    assert!((fl - 3.0).abs() < 4.0 * se + 0.01, "flatness {fl} ± {se}");
+    assert!(se < 0.05, "standard error {se}");
+}
+
+#[test]
+fn lognormal_densities_recover_sigma_and_the_per_volume_mean() {
+    // Per-mass samples s ~ N(+σ²/2, σ²): per volume (weights 1/ρ) the mean is −σ²/2.
+    let (n, frames, sigma) = (20000, 10, 0.4f64);
+    let mut st = DensityStats::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let g: Normal<f64> = Normal::new(0.5 * sigma * sigma, sigma).unwrap();
+    for s in 0..frames {
+        let mut f = frame(s, 0.1, [vec![], vec![], vec![]]);
+        f.rho = (0..n).map(|_| g.sample(&mut rng).exp()).collect();
+        st.consume(&f).unwrap();
+    }
+    let m = st.ln_rho_per_mass();
+    let vl = st.ln_rho_per_volume();
+    let s2 = sigma * sigma;
+    assert!(
+        (m.variance() / s2 - 1.0).abs() < 0.02,
+        "per-mass σ² {}",
+        m.variance()
+    );
+    assert!(
+        (vl.variance() / s2 - 1.0).abs() < 0.02,
+        "per-volume σ² {}",
+        vl.variance()
+    );
+    assert!(
+        (m.mean() - s2 / 2.0).abs() < 0.01,
+        "per-mass mean {}",
+        m.mean()
+    );
+    assert!(
+        (vl.mean() + s2 / 2.0).abs() < 0.01,
+        "per-volume mean {}",
+        vl.mean()
+    );
+    assert!(m.skewness().abs() < 0.05 && (m.kurtosis() - 3.0).abs() < 0.1);
+}
+
+/// A small real run, trajectories kept in the test only.
+fn recorded_frames() -> Vec<Frame> {
+    let toml = r#"
+[particles]
+n = 10
+[eos]
+target_mach = 1.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[forcing]
+model = "kida-orszag"
+fr = 0.01
+[time]
+end = 100.0
+fixed_dt = 0.05
+"#;
+    let cfg = common::resolved(toml, &[]);
+    let mut sim = Simulation::new(&cfg);
+    let needs = sphturb::pipeline::Needs {
+        velocity: true,
+        acceleration: true,
+        forcing: true,
+        density: true,
+        position: false,
+    };
+    (0..120)
+        .map(|_| {
+            sim.step().unwrap();
+            Frame::from_sim(&sim, needs)
+        })
+        .collect()
+}
+
+#[test]
+fn online_stages_equal_offline_definitions_on_a_real_run() {
+    let frames = recorded_frames();
+    let lags = vec![1, 5, 20];
+    let mut sf = StructureFunctions::new(lags.clone(), None).unwrap();
+    let mut acc = AccelerationStats::new(10);
+    let mut den = DensityStats::default();
+    for f in &frames {
+        sf.consume(f).unwrap();
+        acc.consume(f).unwrap();
+        den.consume(f).unwrap();
+    }
+    let n = frames[0].v[0].len();
+    // S_p offline: every particle, every time origin, every component.
+    for (i, &lag) in lags.iter().enumerate() {
+        for p in [1, 2, 4, 6] {
+            let (mut sum, mut cnt) = (0.0, 0.0);
+            for t in lag..frames.len() {
+                for c in 0..3 {
+                    for k in 0..n {
+                        sum += (frames[t].v[c][k] - frames[t - lag].v[c][k])
+                            .abs()
+                            .powi(p as i32);
+                        cnt += 1.0;
+                    }
+                }
+            }
+            let off = sum / cnt;
+            let on = sf.s(i, p);
+            assert!(
+                (on - off).abs() <= 1e-10 * off.abs(),
+                "S_{p}({lag}): online {on}, offline {off}"
+            );
+        }
+    }
+    // Flatness offline: (1/3) Σ_c ⟨a_c⁴⟩/⟨a_c²⟩² over all frames and particles.
+    let mut fl = 0.0;
+    for c in 0..3 {
+        let (mut m2, mut m4, mut k) = (0.0, 0.0, 0.0);
+        for f in &frames {
+            for &a in &f.a[c] {
+                m2 += a * a;
+                m4 += a.powi(4);
+                k += 1.0;
+            }
+        }
+        fl += (m4 / k) / (m2 / k).powi(2) / 3.0;
+    }
+    assert!(
+        (acc.flatness() - fl).abs() < 1e-9 * fl,
+        "flatness online {} offline {fl}",
+        acc.flatness()
+    );
+    // ln ρ skewness per mass offline.
+    let s: Vec<f64> = frames
+        .iter()
+        .flat_map(|f| f.rho.iter().map(|r| r.ln()))
+        .collect();
+    let mean = s.iter().sum::<f64>() / s.len() as f64;
+    let c2 = s.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / s.len() as f64;
+    let c3 = s.iter().map(|x| (x - mean).powi(3)).sum::<f64>() / s.len() as f64;
+    let sk = c3 / c2.powf(1.5);
+    let on = den.ln_rho_per_mass().skewness();
+    assert!(
+        (on - sk).abs() < 1e-8 * sk.abs().max(1e-3),
+        "skewness online {on} offline {sk}"
+    );
+}
+
+#[test]
+fn threaded_and_inline_pipelines_give_identical_reports() {
+    let frames = recorded_frames();
+    let make = || -> Vec<Box<dyn Stage>> {
+        vec![
+            Box::new(StructureFunctions::new(vec![1, 4, 16], None).unwrap()),
+            Box::new(AccelerationStats::new(10)),
+            Box::new(DensityStats::default()),
+        ]
+    };
+    let mut a = Pipeline::new(make(), Mode::Inline);
+    let mut b = Pipeline::new(make(), Mode::Threaded { capacity: 2 });
+    for f in &frames {
+        a.push(f.clone()).unwrap();
+        b.push(f.clone()).unwrap();
+    }
+    let ra = a.finish().unwrap();
+    let rb = b.finish().unwrap();
+    assert_eq!(ra.len(), 3);
+    for ((na, va), (nb, vb)) in ra.iter().zip(&rb) {
+        assert_eq!(na, nb);
+        assert_eq!(va, vb, "stage {na} differs between inline and threaded");
+    }
+}
+
+#[test]
+fn structure_functions_refuse_a_varying_time_step() {
+    let mut sf = StructureFunctions::new(vec![1], None).unwrap();
+    let v = [vec![0.0; 4], vec![0.0; 4], vec![0.0; 4]];
+    sf.consume(&frame(0, 0.1, v.clone())).unwrap();
+    let mut f = frame(1, 0.1, v);
+    f.dt = 0.2;
+    let e = sf.consume(&f).unwrap_err();
+    assert!(e.contains("fixed_dt"), "{e}");
+}
+
+proptest! {
+    #[test]
+    fn power_sums_merge_is_associative(xs in proptest::collection::vec(-50.0f64..50.0, 3..60), cut1 in 0usize..60, cut2 in 0usize..60) {
+        let n = xs.len();
+        let (c1, c2) = (cut1.min(n), cut2.min(n));
+        let (lo, hi) = (c1.min(c2), c1.max(c2));
+        let acc = |s: &[f64]| { let mut p = PowerSums::default(); for &x in s { p.add(x, 1.0); } p };
+        let (a, b, c) = (acc(&xs[..lo]), acc(&xs[lo..hi]), acc(&xs[hi..]));
+        let mut left = a; left.merge(&b); left.merge(&c);
+        let mut bc = b; bc.merge(&c);
+        let mut right = a; right.merge(&bc);
+        let whole = acc(&xs);
+        for (u, v) in [(left, whole), (right, whole)] {
+            prop_assert!((u.mean() - v.mean()).abs() < 1e-9 * (1.0 + v.mean().abs()));
+            prop_assert!((u.variance() - v.variance()).abs() < 1e-7 * (1.0 + v.variance()));
+            prop_assert!((u.raw(4) - v.raw(4)).abs() < 1e-7 * (1.0 + v.raw(4)));
+        }
+    }
+}
