@@ -64,6 +64,15 @@ pub enum Command {
         /// Frames a threaded stage may queue before the simulation waits.
         #[arg(long, default_value_t = 4)]
         capacity: usize,
+        /// Spectrum stage: transform every this many frames.
+        #[arg(long, default_value_t = 10)]
+        spectrum_every: u64,
+        /// Spectrum stage: grid points per side (default: particles per side).
+        #[arg(long)]
+        spectrum_grid: Option<usize>,
+        /// Spectrum stage: slope fit range KMIN:KMAX (default 2:n/3).
+        #[arg(long)]
+        spectrum_fit: Option<String>,
         /// Feed frames to the stages from this simulated time on (stationary window).
         #[arg(long, default_value_t = 0.0)]
         start: f64,

@@ -87,9 +87,25 @@ fn real_main() -> Result<ExitCode> {
             capacity,
             batch,
             start,
+            spectrum_every,
+            spectrum_grid,
+            spectrum_fit,
             threads,
             output,
         } => {
+            let spectrum_fit = match spectrum_fit {
+                None => None,
+                Some(f) => {
+                    let parts: Vec<Option<f64>> = f.split(':').map(|p| p.parse().ok()).collect();
+                    match parts.as_slice() {
+                        [Some(a), Some(b)] => Some((*a, *b)),
+                        _ => anyhow::bail!("invalid value for `--spectrum-fit`: {f}; expected KMIN:KMAX, e.g. 2:10"),
+                    }
+                }
+            };
+            if spectrum_every == 0 {
+                anyhow::bail!("invalid value for `--spectrum-every`: 0; must be ≥ 1");
+            }
             if !start.is_finite() || start < 0.0 {
                 anyhow::bail!("invalid value for `--start`: {start}; must be a finite time ≥ 0");
             }
@@ -119,6 +135,9 @@ fn real_main() -> Result<ExitCode> {
                 threads,
                 batch,
                 start,
+                spectrum_every,
+                spectrum_grid,
+                spectrum_fit,
             };
             // Reject bad stage options before any output.
             build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;

@@ -209,7 +209,11 @@ pub struct StabilityCfg {
 }
 
 fn default_min_pair() -> f64 {
-    0.002
+    // Practically coincident. Close passes to ~1e-3 Δx happen by chance at high Mach
+    // (particles are nearly ballistic on the scale of Δx; a Poisson set of 32³ points
+    // has a pair closer than 0.002 Δx with probability ~5e-4 per snapshot), so a larger
+    // threshold stops healthy runs; 1e-4 Δx by chance has probability ~1e-7.
+    1e-4
 }
 fn default_dt_floor() -> f64 {
     1e-4

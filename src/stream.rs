@@ -10,6 +10,7 @@ use crate::scene::Resolved;
 use crate::sph::engine::Simulation;
 use crate::stats::acceleration::AccelerationStats;
 use crate::stats::density::DensityStats;
+use crate::stats::spectrum::Spectrum;
 use crate::stats::structure::StructureFunctions;
 use serde_json::{json, Value};
 use std::io::{self, Write};
@@ -28,6 +29,11 @@ pub struct StreamOptions {
     /// Simulated time from which frames are fed to the stages (the stationary
     /// window); earlier steps only advance the flow.
     pub start: f64,
+    /// Spectrum: transform every this many frames, on an n_g³ grid (default n), and fit
+    /// the slope over [k_min, k_max] (default [2, n/3]).
+    pub spectrum_every: u64,
+    pub spectrum_grid: Option<usize>,
+    pub spectrum_fit: Option<(f64, f64)>,
 }
 
 /// Parses `--lags`: a comma list (`1,2,4`) or `log:MIN:MAX:COUNT` (log-spaced,
@@ -88,10 +94,16 @@ pub fn build_stages(cfg: &Resolved, opts: &StreamOptions) -> Result<Vec<Box<dyn 
             }
             "acceleration" => out.push(Box::new(AccelerationStats::new(opts.batch))),
             "density" => out.push(Box::new(DensityStats::default())),
+            "spectrum" => out.push(Box::new(Spectrum::new(
+                opts.spectrum_grid.unwrap_or(cfg.n),
+                cfg.l,
+                opts.spectrum_every,
+                opts.spectrum_fit.unwrap_or((2.0, (cfg.n as f64 / 3.0).max(3.0))),
+            )?)),
             other => {
                 return Err(format!(
-                "invalid value for `--stages`: {other}; allowed: structure, acceleration, density"
-            ))
+                    "invalid value for `--stages`: {other}; allowed: structure, acceleration, density, spectrum"
+                ))
             }
         }
     }

@@ -1,12 +1,13 @@
 //! Periodic cell lists sorted by cell, with per-particle candidate ranges and a skin.
 //!
-//! The box [0, L)³ is cut into `nc³` cells of side ≥ r_list/2, r_list = h + skin. On
-//! every rebuild the particles are counting-sorted by cell (struct-of-arrays permuted
-//! in place, so neighbours are close in memory) and, for each particle, the cells
-//! within REACH cells of its own that can hold a point closer than r_list are found
-//! (the stencil spans ±REACH cells). Because the particles are sorted by cell, the surviving
-//! cells of one x-row are one contiguous index range: each particle stores its ~25
-//! ranges instead of a list of neighbour indices. The pair passes then read
+//! The box [0, L)³ is cut into cells of side ≥ r_list/2 across (y, z) and
+//! r_list/8 along x, r_list = h + skin. On every rebuild the particles are
+//! counting-sorted by cell (struct-of-arrays permuted in place, so neighbours are
+//! close in memory) and, for each particle, the rows of cells within two cells of
+//! its own in y and z that can hold a point closer than r_list are found, and in
+//! each row the thin x-cells that meet the sphere's chord. Because the particles are
+//! sorted by cell, those cells are one contiguous index range: each particle stores
+//! its ~21 ranges instead of a list of neighbour indices. The pair passes then read
 //! contiguous slices (vectorised loads, no gather), and the kernels, which vanish
 //! for r ≥ h, discard the candidates outside the support without a branch. The
 //! ranges stay valid until some particle has moved more than skin/2 since the
@@ -17,7 +18,7 @@
 //!
 //! Invariants: r_list < L/2, so a pair has at most one image within reach (minimum
 //! image, no ghost copies); the ranges of one particle are disjoint (with fewer than
-//! 2·REACH + 1 cells per side every cell is listed once, unpruned), so no pair is
+//! 2·REACH + 1 cells across, all particles form one range), so no pair is
 //! counted twice; the ranges include the particle itself (its self-contribution
 //! W(0) to the density). Ranges are stored per fixed-size chunk of particles
 //! ([`CHUNK`]), so every parallel pass splits the work the same way whatever the
@@ -26,10 +27,13 @@
 use super::state::Particles;
 use rayon::prelude::*;
 
-/// Cells per search radius: cells of side ≥ r_list/REACH, a stencil of
-/// (2·REACH + 1)³ cells. Smaller cells fit the sphere more tightly (fewer
-/// candidates per particle) at the price of more, shorter ranges.
+/// Cells per search radius across a row (y and z): cells of side ≥ r_list/REACH, a
+/// stencil of (2·REACH + 1)² rows.
 pub const REACH: usize = 2;
+/// Cells per search radius along a row (x): thin cells, so the candidate range of a
+/// row is clipped to the sphere's chord (measured: a third fewer candidates than
+/// cubic cells of side r_list/2, at no extra range count).
+pub const REACH_X: usize = 8;
 const SPAN: usize = 2 * REACH + 1;
 const MAX_RANGES: usize = 2 * SPAN * SPAN;
 
@@ -70,6 +74,7 @@ pub struct NeighbourList {
     pub radius: f64,
     pub skin: f64,
     nc: usize,
+    ncx: usize,
     pub chunks: Vec<ChunkList>,
     cell_start: Vec<u32>,
     cell_of: Vec<u32>,
@@ -89,13 +94,15 @@ impl NeighbourList {
             "neighbour radius must be below L/2 (validated by the scene)"
         );
         let nc = ((REACH as f64 * l / radius).floor() as usize).max(1);
+        let ncx = ((REACH_X as f64 * l / radius).floor() as usize).max(1);
         NeighbourList {
             l,
             radius,
             skin,
             nc,
+            ncx,
             chunks: vec![ChunkList::default(); n.div_ceil(CHUNK)],
-            cell_start: vec![0; nc * nc * nc + 1],
+            cell_start: vec![0; nc * nc * ncx + 1],
             cell_of: vec![0; n],
             order: vec![0; n],
             scratch: Vec::with_capacity(n),
@@ -125,22 +132,22 @@ impl NeighbourList {
     }
 
     #[inline(always)]
-    fn cell_coord(&self, x: f64) -> usize {
-        let c = (x * self.nc as f64 / self.l) as usize;
-        c.min(self.nc - 1)
+    fn cell_coord(&self, x: f64, cells: usize) -> usize {
+        let c = (x * cells as f64 / self.l) as usize;
+        c.min(cells - 1)
     }
 
     /// Sorts the particles by cell and rebuilds every chunk's list.
     pub fn rebuild(&mut self, p: &mut Particles) {
         let n = p.n;
-        let nc = self.nc;
-        let ncell = nc * nc * nc;
+        let (nc, ncx) = (self.nc, self.ncx);
+        let ncell = nc * nc * ncx;
         // 1. Cell of every particle.
         for i in 0..n {
-            let cx = self.cell_coord(p.x[0][i]);
-            let cy = self.cell_coord(p.x[1][i]);
-            let cz = self.cell_coord(p.x[2][i]);
-            self.cell_of[i] = ((cz * nc + cy) * nc + cx) as u32;
+            let cx = self.cell_coord(p.x[0][i], ncx);
+            let cy = self.cell_coord(p.x[1][i], nc);
+            let cz = self.cell_coord(p.x[2][i], nc);
+            self.cell_of[i] = ((cz * nc + cy) * ncx + cx) as u32;
         }
         // 2. Counting sort (stable: ties keep their previous order).
         self.cell_start.iter_mut().for_each(|c| *c = 0);
@@ -173,7 +180,7 @@ impl NeighbourList {
         }
         // 3. Candidate ranges, chunk by chunk in parallel.
         let r2max = self.radius * self.radius;
-        let side = self.l / nc as f64;
+        let grid = Grid { nc, ncx, l: self.l };
         let cell_start = &self.cell_start;
         let cell_of = &self.cell_of;
         let x = &p.x;
@@ -191,9 +198,8 @@ impl NeighbourList {
                     let xi = [x[0][i], x[1][i], x[2][i]];
                     let k = candidate_ranges(
                         cell_of[i] as usize,
-                        nc,
+                        &grid,
                         xi,
-                        side,
                         r2max,
                         cell_start,
                         &mut ranges,
@@ -249,48 +255,52 @@ impl NeighbourList {
     }
 }
 
+/// Cells per side across rows (`nc`, y and z) and along rows (`ncx`, x).
+struct Grid {
+    nc: usize,
+    ncx: usize,
+    l: f64,
+}
+
 /// The particle index ranges to scan for neighbours of a particle at `xi` in
-/// `cell`: the cells within two cells of it that can hold a point closer than
-/// √r2max. Particles are sorted by cell, so the cells of one x-row that survive the
-/// pruning form one contiguous range (two when the row wraps around the box). With
-/// fewer than 2·REACH + 1 cells per side the stencil would wrap onto itself, so
-/// every cell of the box is listed once instead, unpruned. Returns the number of ranges.
+/// `cell`: for each of the (2·REACH + 1)² rows of cells around it whose nearest
+/// point in y and z is closer than √r2max, the x-cells that meet the sphere's chord
+/// in that row. Particles are sorted by cell, so these cells form one contiguous
+/// range (two when the row wraps around the box, one full row when the chord spans
+/// the box). With fewer than 2·REACH + 1 cells across, the rows would wrap onto
+/// each other, so all particles form one range instead. Returns the number of ranges.
 fn candidate_ranges(
     cell: usize,
-    nc: usize,
+    g: &Grid,
     xi: [f64; 3],
-    side: f64,
     r2max: f64,
     cell_start: &[u32],
     out: &mut [(u32, u32); MAX_RANGES],
 ) -> usize {
-    let c = [cell % nc, (cell / nc) % nc, cell / (nc * nc)];
-    let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
-    let mut k = 0;
-    let reach = REACH as i64;
+    let (nc, ncx) = (g.nc, g.ncx);
     if nc < SPAN {
-        // Few cells per side: the stencil would wrap onto itself and cover every
-        // cell, so the candidates are all particles, once: one range.
-        out[0] = (0, cell_start[nc * nc * nc]);
+        out[0] = (0, cell_start[nc * nc * ncx]);
         return 1;
     }
-    // Squared distance from xi to the slab of cell offset d along one axis.
+    let c = [cell % ncx, (cell / ncx) % nc, cell / (ncx * nc)];
+    let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
+    let side = g.l / nc as f64;
+    // Squared distance from xi to the slab of cell offset d along y (1) or z (2).
     let gap = |axis: usize, d: i64| -> f64 {
         let lo = (c[axis] as i64 + d) as f64 * side;
-        let g = if d < 0 {
+        let gp = if d < 0 {
             xi[axis] - (lo + side)
         } else if d > 0 {
             lo - xi[axis]
         } else {
             0.0
         };
-        let g = g.max(0.0);
-        g * g
+        let gp = gp.max(0.0);
+        gp * gp
     };
-    let mut gx = [0.0; SPAN];
-    for (t, g) in gx.iter_mut().enumerate() {
-        *g = gap(0, t as i64 - reach);
-    }
+    let reach = REACH as i64;
+    let scale = ncx as f64 / g.l;
+    let mut k = 0;
     for dz in -reach..=reach {
         let gz = gap(2, dz);
         if gz >= r2max {
@@ -301,31 +311,29 @@ fn candidate_ranges(
             if gyz >= r2max {
                 continue;
             }
-            // The x-offsets that survive form an interval around 0.
-            let mut dlo = -reach;
-            while gyz + gx[(dlo + reach) as usize] >= r2max {
-                dlo += 1;
-            }
-            let mut dhi = reach;
-            while gyz + gx[(dhi + reach) as usize] >= r2max {
-                dhi -= 1;
-            }
-            let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * nc;
-            let (x0, x1) = (c[0] as i64 + dlo, c[0] as i64 + dhi);
-            let nci = nc as i64;
-            if x0 >= 0 && x1 < nci {
+            // Every particle of this row within r_list of xi has |dx| < chord. A
+            // relative margin of 1e-12 covers the rounding of the cell coordinate.
+            let chord = (r2max - gyz).sqrt() * (1.0 + 1e-12) + 1e-12 * g.l;
+            let x0 = ((xi[0] - chord) * scale).floor() as i64;
+            let x1 = ((xi[0] + chord) * scale).floor() as i64;
+            let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * ncx;
+            let n = ncx as i64;
+            if x1 - x0 + 1 >= n {
+                out[k] = (cell_start[row], cell_start[row + ncx]);
+                k += 1;
+            } else if x0 >= 0 && x1 < n {
                 out[k] = (
                     cell_start[row + x0 as usize],
                     cell_start[row + x1 as usize + 1],
                 );
                 k += 1;
             } else if x0 < 0 {
-                out[k] = (cell_start[row + (x0 + nci) as usize], cell_start[row + nc]);
+                out[k] = (cell_start[row + (x0 + n) as usize], cell_start[row + ncx]);
                 out[k + 1] = (cell_start[row], cell_start[row + x1 as usize + 1]);
                 k += 2;
             } else {
-                out[k] = (cell_start[row + x0 as usize], cell_start[row + nc]);
-                out[k + 1] = (cell_start[row], cell_start[row + (x1 - nci) as usize + 1]);
+                out[k] = (cell_start[row + x0 as usize], cell_start[row + ncx]);
+                out[k + 1] = (cell_start[row], cell_start[row + (x1 - n) as usize + 1]);
                 k += 2;
             }
         }

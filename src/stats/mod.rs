@@ -4,4 +4,5 @@ pub mod acceleration;
 pub mod batch;
 pub mod density;
 pub mod moments;
+pub mod spectrum;
 pub mod structure;

@@ -1,0 +1,292 @@
+//! Kinetic-energy spectrum (paper Sec. IV A, eq 15, Fig. 2).
+//!
+//! Velocities are deposited on an n_g³ grid (spacing Δ = L/n_g) with the M4′ kernel
+//! of Cottet & Koumoutsakos, per axis W(s) = 1 − 5s²/2 + 3s³/2 (s < 1),
+//! (2 − s)²(1 − s)/2 (1 ≤ s < 2), s = |x|/Δ, volume-weighted:
+//! u(X) = Σ_i (m_i/ρ_i) v_i W(X − x_i) / Δ³, so that a disordered particle set does not
+//! bias it. The FFT (rustfft) gives V(k) = n_g⁻³ Σ_X u(X) e^{−ik·X}, E(k) = ½|V(k)|²
+//! (eq 15). Two forms are reported, time-averaged over the frames analysed:
+//! * the shell sum E(k) = Σ_{k−½ ≤ |k| < k+½} ½|V(k)|², whose sum over shells equals the
+//!   kinetic energy per unit volume of the gridded field, ½⟨|u|²⟩ (Parseval; tested);
+//! * the paper's 4πk²⟨E(k)⟩, ⟨⟩ the mean over the modes of the shell.
+//!
+//! Also the solenoidal and dilatational parts, V_d = k(k·V)/|k|², V_s = V − V_d, and the
+//! least-squares slope of ln E(k) against ln k over [k_min, k_max] (the paper fits up to
+//! k ≈ 10 at 32³; slope −1.9 at Ma = 10).
+//!
+//! The stage transforms only every `every`-th frame it receives.
+
+use crate::pipeline::{Frame, Needs, Stage};
+use rustfft::num_complex::Complex64;
+use rustfft::{Fft, FftPlanner};
+use serde_json::{json, Value};
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+/// M4′ weight at |x|/Δ = s.
+#[inline]
+pub fn m4prime(s: f64) -> f64 {
+    let s = s.abs();
+    if s < 1.0 {
+        1.0 - 2.5 * s * s + 1.5 * s * s * s
+    } else if s < 2.0 {
+        0.5 * (2.0 - s) * (2.0 - s) * (1.0 - s)
+    } else {
+        0.0
+    }
+}
+
+pub struct Spectrum {
+    ng: usize,
+    l: f64,
+    every: u64,
+    seen: u64,
+    analysed: u64,
+    k_fit: (f64, f64),
+    fft: Arc<dyn Fft<f64>>,
+    grid: [Vec<Complex64>; 3],
+    line: Vec<Complex64>,
+    /// Accumulated shell sums: total, solenoidal, dilatational; and mode counts.
+    shell: [Vec<f64>; 3],
+    modes: Vec<u64>,
+    /// ½⟨|u|²⟩ of the gridded field, accumulated (Parseval check).
+    grid_energy: f64,
+}
+
+impl Spectrum {
+    pub fn new(ng: usize, l: f64, every: u64, k_fit: (f64, f64)) -> Result<Self, String> {
+        if ng < 4 {
+            return Err(format!("spectrum grid n_g = {ng}: must be ≥ 4"));
+        }
+        if !(k_fit.0 >= 1.0 && k_fit.1 > k_fit.0) {
+            return Err(format!(
+                "spectrum fit range [{}, {}]: need 1 ≤ k_min < k_max",
+                k_fit.0, k_fit.1
+            ));
+        }
+        let n3 = ng * ng * ng;
+        let kmax = (3.0f64.sqrt() * (ng / 2) as f64).ceil() as usize + 2;
+        Ok(Spectrum {
+            ng,
+            l,
+            every: every.max(1),
+            seen: 0,
+            analysed: 0,
+            k_fit,
+            fft: FftPlanner::new().plan_fft_forward(ng),
+            grid: [0, 1, 2].map(|_| vec![Complex64::new(0.0, 0.0); n3]),
+            line: vec![Complex64::new(0.0, 0.0); ng],
+            shell: [0, 1, 2].map(|_| vec![0.0; kmax]),
+            modes: vec![0; kmax],
+            grid_energy: 0.0,
+        })
+    }
+
+    /// Deposits (m/ρ) v W / Δ³ from particles (positions, velocities, volumes).
+    pub fn deposit(&mut self, x: &[Vec<f64>; 3], v: &[Vec<f64>; 3], vol: &[f64]) {
+        let ng = self.ng;
+        let d = self.l / ng as f64;
+        for g in &mut self.grid {
+            g.iter_mut().for_each(|c| *c = Complex64::new(0.0, 0.0));
+        }
+        let inv_d3 = 1.0 / (d * d * d);
+        for i in 0..vol.len() {
+            let mut idx = [[0usize; 4]; 3];
+            let mut w = [[0.0f64; 4]; 3];
+            for a in 0..3 {
+                let s = x[a][i] / d;
+                let base = s.floor() as i64 - 1;
+                for t in 0..4 {
+                    let node = base + t as i64;
+                    w[a][t] = m4prime(s - node as f64);
+                    idx[a][t] = node.rem_euclid(ng as i64) as usize;
+                }
+            }
+            let q = vol[i] * inv_d3;
+            for tz in 0..4 {
+                for ty in 0..4 {
+                    let wyz = w[2][tz] * w[1][ty] * q;
+                    let row = (idx[2][tz] * ng + idx[1][ty]) * ng;
+                    for tx in 0..4 {
+                        let ww = wyz * w[0][tx];
+                        let cell = row + idx[0][tx];
+                        for c in 0..3 {
+                            self.grid[c][cell].re += ww * v[c][i];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// In-place 3D FFT of one grid, normalised by n_g³.
+    fn transform(&mut self, c: usize) {
+        let ng = self.ng;
+        let g = &mut self.grid[c];
+        // Along x (contiguous lines).
+        for line in g.chunks_mut(ng) {
+            self.fft.process(line);
+        }
+        // Along y (base z·n² + x, stride n) and z (base y·n + x, stride n²), through a
+        // line buffer.
+        for axis in [1, 2] {
+            let stride = if axis == 1 { ng } else { ng * ng };
+            for o in 0..ng * ng {
+                let base = if axis == 1 {
+                    (o / ng) * ng * ng + o % ng
+                } else {
+                    o
+                };
+                for t in 0..ng {
+                    self.line[t] = g[base + t * stride];
+                }
+                self.fft.process(&mut self.line);
+                for t in 0..ng {
+                    g[base + t * stride] = self.line[t];
+                }
+            }
+        }
+        let norm = 1.0 / (ng * ng * ng) as f64;
+        g.iter_mut().for_each(|z| *z *= norm);
+    }
+
+    /// Adds the shell sums of the current (deposited) grid.
+    pub fn analyse_grid(&mut self) {
+        let ng = self.ng;
+        let e_grid: f64 = (0..ng * ng * ng)
+            .map(|k| 0.5 * (0..3).map(|c| self.grid[c][k].re.powi(2)).sum::<f64>())
+            .sum::<f64>()
+            / (ng * ng * ng) as f64;
+        self.grid_energy += e_grid;
+        for c in 0..3 {
+            self.transform(c);
+        }
+        let wave = |i: usize| -> f64 {
+            if i <= ng / 2 {
+                i as f64
+            } else {
+                i as f64 - ng as f64
+            }
+        };
+        let first_pass = self.analysed == 0;
+        for iz in 0..ng {
+            for iy in 0..ng {
+                for ix in 0..ng {
+                    let k = [wave(ix), wave(iy), wave(iz)];
+                    let k2 = k[0] * k[0] + k[1] * k[1] + k[2] * k[2];
+                    let shell = (k2.sqrt() + 0.5).floor() as usize;
+                    let cell = (iz * ng + iy) * ng + ix;
+                    let vv = [self.grid[0][cell], self.grid[1][cell], self.grid[2][cell]];
+                    let e: f64 = 0.5 * vv.iter().map(|z| z.norm_sqr()).sum::<f64>();
+                    let ed = if k2 > 0.0 {
+                        // |k·V|²/|k|² is the dilatational energy (×½).
+                        let kv = vv[0] * k[0] + vv[1] * k[1] + vv[2] * k[2];
+                        0.5 * kv.norm_sqr() / k2
+                    } else {
+                        0.0
+                    };
+                    self.shell[0][shell] += e;
+                    self.shell[1][shell] += e - ed;
+                    self.shell[2][shell] += ed;
+                    if first_pass {
+                        self.modes[shell] += 1;
+                    }
+                }
+            }
+        }
+        self.analysed += 1;
+    }
+
+    /// Time-averaged shell sums E(k) (total).
+    pub fn shell_sum(&self) -> Vec<f64> {
+        self.shell[0]
+            .iter()
+            .map(|e| e / self.analysed.max(1) as f64)
+            .collect()
+    }
+
+    /// Time-averaged ½⟨|u|²⟩ of the gridded field.
+    pub fn grid_energy(&self) -> f64 {
+        self.grid_energy / self.analysed.max(1) as f64
+    }
+
+    /// Least-squares slope of ln E against ln k over the fit range.
+    pub fn slope(&self) -> Option<f64> {
+        let e = self.shell_sum();
+        let pts: Vec<(f64, f64)> = e
+            .iter()
+            .enumerate()
+            .filter(|(k, v)| {
+                (*k as f64) >= self.k_fit.0 && (*k as f64) <= self.k_fit.1 && **v > 0.0
+            })
+            .map(|(k, v)| ((k as f64).ln(), v.ln()))
+            .collect();
+        if pts.len() < 2 {
+            return None;
+        }
+        let n = pts.len() as f64;
+        let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (mx, my) = (sx / n, sy / n);
+        let num: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let den: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        Some(num / den)
+    }
+}
+
+impl Stage for Spectrum {
+    fn name(&self) -> &'static str {
+        "spectrum"
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            velocity: true,
+            density: true,
+            position: true,
+            ..Needs::default()
+        }
+    }
+
+    fn consume(&mut self, f: &Frame) -> Result<(), String> {
+        self.seen += 1;
+        if (self.seen - 1) % self.every != 0 {
+            return Ok(());
+        }
+        if f.x[0].is_empty() || f.rho.is_empty() || f.v[0].is_empty() {
+            return Err("frames need positions, velocities and densities".into());
+        }
+        let n = f.rho.len() as f64;
+        // m/ρ with m = ρ0 L³/N (equal masses).
+        let m = f.rho0 * self.l.powi(3) / n;
+        let vol: Vec<f64> = f.rho.iter().map(|r| m / r).collect();
+        self.deposit(&f.x, &f.v, &vol);
+        self.analyse_grid();
+        Ok(())
+    }
+
+    fn report(&self) -> Value {
+        let a = self.analysed.max(1) as f64;
+        let shells = self.shell[0].len();
+        let paper: Vec<Option<f64>> = (0..shells)
+            .map(|k| {
+                (self.modes[k] > 0).then(|| {
+                    4.0 * PI * (k * k) as f64 * self.shell[0][k] / a / self.modes[k] as f64
+                })
+            })
+            .collect();
+        json!({
+            "frames_analysed": self.analysed,
+            "grid": self.ng,
+            "k": (0..shells).collect::<Vec<_>>(),
+            "E_shell": self.shell_sum(),
+            "E_solenoidal": self.shell[1].iter().map(|e| e / a).collect::<Vec<_>>(),
+            "E_dilatational": self.shell[2].iter().map(|e| e / a).collect::<Vec<_>>(),
+            "E_paper": paper,
+            "modes_per_shell": self.modes,
+            "grid_energy": self.grid_energy(),
+            "slope": self.slope(),
+            "slope_fit_k": [self.k_fit.0, self.k_fit.1],
+            "units": "E in (length/time)² per unit mass (shell sums); k in units of 2π/L",
+        })
+    }
+}
