@@ -93,5 +93,26 @@ fn steps(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, passes, steps);
+/// The skin trades candidates per particle against rebuilds per step.
+fn skins(c: &mut Criterion) {
+    let mut g = c.benchmark_group("skin");
+    g.sample_size(10).measurement_time(Duration::from_secs(6));
+    for (label, mach) in [("ma1", "1"), ("ma0.1", "0.1")] {
+        for skin in ["0.1", "0.3", "0.6"] {
+            let sets = [
+                format!("eos.target_mach={mach}"),
+                format!("time.skin={skin}"),
+            ];
+            let sets: Vec<&str> = sets.iter().map(|s| s.as_str()).collect();
+            let mut sim = developed(32, 40, &sets);
+            g.throughput(Throughput::Elements(sim.p.n as u64));
+            g.bench_function(BenchmarkId::new(label, format!("skin{skin}")), |b| {
+                b.iter(|| sim.step().unwrap())
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, passes, steps, skins);
 criterion_main!(benches);
