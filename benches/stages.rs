@@ -36,6 +36,7 @@ fn all_needs() -> Needs {
         forcing: true,
         density: true,
         position: true,
+        globals: false,
     }
 }
 

@@ -45,10 +45,10 @@ pub enum Command {
         /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT.
         #[arg(long, default_value = "1,2,4,8,16,32")]
         lags: String,
-        /// Stages to run (comma list): structure, acceleration, density.
+        /// Stages to run (comma list): global, structure, acceleration, density, spectrum.
         #[arg(
             long,
-            default_value = "structure,acceleration,density",
+            default_value = "global,structure,acceleration,density",
             value_delimiter = ','
         )]
         stages: Vec<String>,

@@ -27,6 +27,8 @@ pub struct Needs {
     pub forcing: bool,
     pub density: bool,
     pub position: bool,
+    /// The global diagnostics of the step (`diagnostics::Diagnostics`).
+    pub globals: bool,
 }
 
 impl Needs {
@@ -37,6 +39,7 @@ impl Needs {
             forcing: self.forcing || o.forcing,
             density: self.density || o.density,
             position: self.position || o.position,
+            globals: self.globals || o.globals,
         }
     }
 }
@@ -58,6 +61,7 @@ pub struct Frame {
     pub force: [Vec<f64>; 3],
     pub rho: Vec<f64>,
     pub x: [Vec<f64>; 3],
+    pub globals: Option<crate::diagnostics::Diagnostics>,
 }
 
 impl Frame {
@@ -108,6 +112,9 @@ impl Frame {
         }
         if needs.position {
             fr.x = gather3(&sim.p.x);
+        }
+        if needs.globals {
+            fr.globals = Some(crate::diagnostics::Diagnostics::of(sim));
         }
         fr
     }

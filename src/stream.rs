@@ -10,6 +10,7 @@ use crate::scene::Resolved;
 use crate::sph::engine::Simulation;
 use crate::stats::acceleration::AccelerationStats;
 use crate::stats::density::DensityStats;
+use crate::stats::global::GlobalStats;
 use crate::stats::spectrum::Spectrum;
 use crate::stats::structure::StructureFunctions;
 use serde_json::{json, Value};
@@ -94,6 +95,13 @@ pub fn build_stages(cfg: &Resolved, opts: &StreamOptions) -> Result<Vec<Box<dyn 
             }
             "acceleration" => out.push(Box::new(AccelerationStats::new(opts.batch))),
             "density" => out.push(Box::new(DensityStats::default())),
+            "global" => out.push(Box::new(GlobalStats::new(
+                cfg.l,
+                cfg.nu,
+                cfg.forcing.map(|(fc, fr)| fc + fr),
+                opts.batch,
+                5 * opts.batch,
+            ))),
             "spectrum" => out.push(Box::new(Spectrum::new(
                 opts.spectrum_grid.unwrap_or(cfg.n),
                 cfg.l,
@@ -102,7 +110,7 @@ pub fn build_stages(cfg: &Resolved, opts: &StreamOptions) -> Result<Vec<Box<dyn 
             )?)),
             other => {
                 return Err(format!(
-                    "invalid value for `--stages`: {other}; allowed: structure, acceleration, density, spectrum"
+                    "invalid value for `--stages`: {other}; allowed: structure, acceleration, density, spectrum, global"
                 ))
             }
         }

@@ -261,8 +261,9 @@ fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
         .iter()
         .map(|l| l["stage"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["structure", "acceleration", "density"]);
-    assert!(finals[0]["report"]["lags"][0]["S"][1].as_f64().unwrap() > 0.0);
+    assert_eq!(names, ["global", "structure", "acceleration", "density"]);
+    assert!(finals[1]["report"]["lags"][0]["S"][1].as_f64().unwrap() > 0.0);
+    assert!(finals[0]["report"]["e_kin"]["mean"].as_f64().unwrap() > 0.0);
     let summary = lines.last().unwrap();
     assert_eq!(summary["record"], "summary");
     assert_eq!(summary["frames"], 30);

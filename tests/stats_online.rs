@@ -190,6 +190,7 @@ fixed_dt = 0.05
         forcing: true,
         density: true,
         position: false,
+        globals: true,
     };
     (0..120)
         .map(|_| {
@@ -322,4 +323,30 @@ proptest! {
             prop_assert!((u.raw(4) - v.raw(4)).abs() < 1e-7 * (1.0 + v.raw(4)));
         }
     }
+}
+
+#[test]
+fn global_stage_averages_equal_offline_means_and_measure_the_injection() {
+    use sphturb::stats::global::GlobalStats;
+    let frames = recorded_frames();
+    let mut g = GlobalStats::new(std::f64::consts::TAU, Some(1e-3), Some(0.01), 10, 20);
+    for f in &frames {
+        g.consume(f).unwrap();
+    }
+    let r = g.report();
+    let ek: f64 = frames
+        .iter()
+        .map(|f| f.globals.as_ref().unwrap().e_kin)
+        .sum::<f64>()
+        / frames.len() as f64;
+    let on = r["e_kin"]["mean"].as_f64().unwrap();
+    assert!(
+        (on - ek).abs() < 1e-12 * ek,
+        "E_k mean online {on} offline {ek}"
+    );
+    // The injection rate measured from the forcing's work is F_C + F_R on average;
+    // over 120 frames from rest its sampling error is large, so only the order is tested.
+    let inj = r["eps_injected"]["mean"].as_f64().unwrap();
+    assert!(inj > 0.002 && inj < 0.05, "measured injection rate {inj}");
+    assert!(r["re_lambda"].as_f64().is_some() && r["t_dyn"].as_f64().is_some());
 }

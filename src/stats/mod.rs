@@ -3,6 +3,7 @@
 pub mod acceleration;
 pub mod batch;
 pub mod density;
+pub mod global;
 pub mod moments;
 pub mod spectrum;
 pub mod structure;

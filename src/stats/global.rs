@@ -1,0 +1,179 @@
+//! Global statistics of the stationary state: time averages, with batch-means
+//! standard errors, of E_k, v′, Ma, the explicit viscous dissipation rate ε_visc and
+//! the measured injection rate ε_inj (the forcing's work between frames divided by
+//! the time between them), against ε0 = F_C + F_R; from them u′ = v′/√3,
+//! λ = (15νu′²/ε)^½, Re_λ = u′λ/ν (with ε = ⟨ε_visc⟩ and with ε0), T_D = L/(2v′),
+//! τ_η = (ν/ε)^½ and η = (ν³/ε)^¼ (measured ε), per the README's definitions.
+//!
+//! Stationarity: E_k is averaged over consecutive windows of `window` frames; the
+//! flow is reported stationary from the end of the first window whose mean differs
+//! from the previous window's by less than 5% (`stationary_since`). Averages start at
+//! the stream's `--start` time; the detector tells the user where to put it.
+
+use super::batch::BatchMeans;
+use crate::pipeline::{Frame, Needs, Stage};
+use serde_json::{json, Value};
+
+struct Series {
+    sum: f64,
+    n: u64,
+    batch_sum: f64,
+    in_batch: usize,
+    errors: BatchMeans,
+}
+
+impl Series {
+    fn new(per_batch: usize) -> Self {
+        Series {
+            sum: 0.0,
+            n: 0,
+            batch_sum: 0.0,
+            in_batch: 0,
+            errors: BatchMeans::new(per_batch),
+        }
+    }
+    fn push(&mut self, x: f64) {
+        self.sum += x;
+        self.n += 1;
+        self.batch_sum += x;
+        self.in_batch += 1;
+        if self.in_batch == self.errors.frames_per_batch {
+            self.errors.push(self.batch_sum / self.in_batch as f64);
+            self.batch_sum = 0.0;
+            self.in_batch = 0;
+        }
+    }
+    fn mean(&self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
+    fn json(&self) -> Value {
+        json!({"mean": self.mean(), "se": self.errors.standard_error(), "batches": self.errors.batches()})
+    }
+}
+
+pub struct GlobalStats {
+    l: f64,
+    nu: Option<f64>,
+    eps0: Option<f64>,
+    e_kin: Series,
+    v_rms: Series,
+    mach: Series,
+    eps_visc: Series,
+    eps_inj: Series,
+    last: Option<(f64, f64)>,
+    window: usize,
+    win_sum: f64,
+    win_n: usize,
+    prev_window: Option<f64>,
+    stationary_since: Option<f64>,
+}
+
+impl GlobalStats {
+    pub fn new(
+        l: f64,
+        nu: Option<f64>,
+        eps0: Option<f64>,
+        per_batch: usize,
+        window: usize,
+    ) -> Self {
+        GlobalStats {
+            l,
+            nu,
+            eps0,
+            e_kin: Series::new(per_batch),
+            v_rms: Series::new(per_batch),
+            mach: Series::new(per_batch),
+            eps_visc: Series::new(per_batch),
+            eps_inj: Series::new(per_batch),
+            last: None,
+            window: window.max(1),
+            win_sum: 0.0,
+            win_n: 0,
+            prev_window: None,
+            stationary_since: None,
+        }
+    }
+
+    pub fn stationary_since(&self) -> Option<f64> {
+        self.stationary_since
+    }
+}
+
+impl Stage for GlobalStats {
+    fn name(&self) -> &'static str {
+        "global"
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            globals: true,
+            ..Needs::default()
+        }
+    }
+
+    fn consume(&mut self, f: &Frame) -> Result<(), String> {
+        let d = f
+            .globals
+            .as_ref()
+            .ok_or("frames carry no global diagnostics")?;
+        self.e_kin.push(d.e_kin);
+        self.v_rms.push(d.v_rms);
+        self.mach.push(d.mach);
+        if let Some(e) = d.eps_visc {
+            self.eps_visc.push(e);
+        }
+        if let Some((t0, w0)) = self.last {
+            if f.t > t0 && d.injection_rate_nominal.is_some() {
+                self.eps_inj.push((d.injected - w0) / (f.t - t0));
+            }
+        }
+        self.last = Some((f.t, d.injected));
+        self.win_sum += d.e_kin;
+        self.win_n += 1;
+        if self.win_n == self.window {
+            let m = self.win_sum / self.win_n as f64;
+            if let (Some(p), None) = (self.prev_window, self.stationary_since) {
+                if (m - p).abs() < 0.05 * p.abs() {
+                    self.stationary_since = Some(f.t);
+                }
+            }
+            self.prev_window = Some(m);
+            self.win_sum = 0.0;
+            self.win_n = 0;
+        }
+        Ok(())
+    }
+
+    fn report(&self) -> Value {
+        let v = self.v_rms.mean();
+        let u = v.map(|v| v / 3f64.sqrt());
+        let eps = self.eps_visc.mean();
+        let re_l = |e: Option<f64>| match (u, self.nu, e) {
+            (Some(u), Some(nu), Some(e)) => crate::diagnostics::re_lambda(u, nu, e),
+            _ => None,
+        };
+        let (tau_eta, eta) = match (self.nu, eps) {
+            (Some(nu), Some(e)) if e > 0.0 => {
+                (Some((nu / e).sqrt()), Some((nu.powi(3) / e).powf(0.25)))
+            }
+            _ => (None, None),
+        };
+        json!({
+            "frames": self.e_kin.n,
+            "e_kin": self.e_kin.json(),
+            "v_rms": self.v_rms.json(),
+            "mach": self.mach.json(),
+            "eps_visc": self.eps_visc.json(),
+            "eps_injected": self.eps_inj.json(),
+            "eps0": self.eps0,
+            "re_lambda": re_l(eps),
+            "re_lambda_nominal": re_l(self.eps0),
+            "t_dyn": v.filter(|&v| v > 0.0).map(|v| self.l / (2.0 * v)),
+            "tau_eta": tau_eta,
+            "eta": eta,
+            "stationary_since": self.stationary_since,
+            "stationarity_window_frames": self.window,
+            "units": "energies per unit mass; rates per unit mass and time; v′ in length/time",
+        })
+    }
+}
