@@ -64,6 +64,13 @@ pub enum Command {
         /// Frames a threaded stage may queue before the simulation waits.
         #[arg(long, default_value_t = 4)]
         capacity: usize,
+        /// Analyse recorded frames from DIR (t.npy, v.npy, optional a.npy, rho.npy,
+        /// x.npy) instead of running a scene.
+        #[arg(long, value_name = "DIR")]
+        from: Option<String>,
+        /// Recorded frames: the sound speed for Mach numbers (density stage).
+        #[arg(long)]
+        cs: Option<f64>,
         /// Spectrum stage: transform every this many frames.
         #[arg(long, default_value_t = 10)]
         spectrum_every: u64,

@@ -4,7 +4,9 @@ use sphturb::cli::{Cli, Command, SceneArgs};
 use sphturb::pipeline::Mode;
 use sphturb::run::{run, RunEnd, RunOptions};
 use sphturb::scene::{Resolved, Scene};
-use sphturb::stream::{build_stages, parse_lags, stream, StreamEnd, StreamOptions};
+use sphturb::stream::{
+    build_stages, parse_lags, stream, stream_recorded, StreamEnd, StreamOptions,
+};
 use std::io::Write;
 use std::process::ExitCode;
 
@@ -90,6 +92,8 @@ fn real_main() -> Result<ExitCode> {
             spectrum_every,
             spectrum_grid,
             spectrum_fit,
+            from,
+            cs,
             threads,
             output,
         } => {
@@ -109,7 +113,6 @@ fn real_main() -> Result<ExitCode> {
             if !start.is_finite() || start < 0.0 {
                 anyhow::bail!("invalid value for `--start`: {start}; must be a finite time ≥ 0");
             }
-            let cfg = load(&scene)?;
             let lags = parse_lags(&lags).map_err(anyhow::Error::msg)?;
             for (name, v) in [
                 ("--stride", stride),
@@ -139,9 +142,24 @@ fn real_main() -> Result<ExitCode> {
                 spectrum_grid,
                 spectrum_fit,
             };
-            // Reject bad stage options before any output.
-            build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
-            let end = pool.install(|| with_output(&output, |w| stream(&cfg, &opts, w)))?;
+            let end = if let Some(dir) = from {
+                if scene.scene.is_some() || !scene.set.is_empty() {
+                    anyhow::bail!("`--from` analyses recorded frames: give no scene and no --set");
+                }
+                if let Some(c) = cs {
+                    if !c.is_finite() || c <= 0.0 {
+                        anyhow::bail!("invalid value for `--cs`: {c}; must be a finite number > 0");
+                    }
+                }
+                let mut rec = sphturb::recorded::Recorded::open(std::path::Path::new(&dir))
+                    .with_context(|| format!("cannot read recorded frames from {dir}"))?;
+                pool.install(|| with_output(&output, |w| stream_recorded(&mut rec, &opts, cs, w)))?
+            } else {
+                let cfg = load(&scene)?;
+                // Reject bad stage options before any output.
+                build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
+                pool.install(|| with_output(&output, |w| stream(&cfg, &opts, w)))?
+            };
             match end {
                 StreamEnd::Completed | StreamEnd::OutputClosed => Ok(ExitCode::SUCCESS),
                 StreamEnd::Failed(e) => {

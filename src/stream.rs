@@ -5,7 +5,8 @@
 
 use crate::buildinfo::build_info;
 use crate::diagnostics::Diagnostics;
-use crate::pipeline::{Frame, Mode, Pipeline, Stage};
+use crate::pipeline::{Frame, Mode, Needs, Pipeline, Stage};
+use crate::recorded::Recorded;
 use crate::scene::Resolved;
 use crate::sph::engine::Simulation;
 use crate::stats::acceleration::AccelerationStats;
@@ -75,47 +76,71 @@ pub fn parse_lags(s: &str) -> Result<Vec<usize>, String> {
     Ok(v)
 }
 
-/// Builds the requested stages; errors name the offending option.
-pub fn build_stages(cfg: &Resolved, opts: &StreamOptions) -> Result<Vec<Box<dyn Stage>>, String> {
-    let tau_eta = match (cfg.nu, cfg.forcing) {
-        (Some(nu), Some((fc, fr))) if nu > 0.0 => Some((nu / (fc + fr)).sqrt()),
-        _ => None,
-    };
-    let mut out: Vec<Box<dyn Stage>> = Vec::new();
-    for s in &opts.stages {
-        match s.as_str() {
-            "structure" => {
-                if cfg.scene.time.fixed_dt.is_none() {
-                    return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
-                }
-                out.push(Box::new(StructureFunctions::new(
-                    opts.lags.clone(),
-                    tau_eta,
-                )?));
-            }
-            "acceleration" => out.push(Box::new(AccelerationStats::new(opts.batch))),
-            "density" => out.push(Box::new(DensityStats::default())),
-            "global" => out.push(Box::new(GlobalStats::new(
-                cfg.l,
-                cfg.nu,
-                cfg.forcing.map(|(fc, fr)| fc + fr),
-                opts.batch,
-                5 * opts.batch,
-            ))),
-            "spectrum" => out.push(Box::new(Spectrum::new(
-                opts.spectrum_grid.unwrap_or(cfg.n),
-                cfg.l,
-                opts.spectrum_every,
-                opts.spectrum_fit.unwrap_or((2.0, (cfg.n as f64 / 3.0).max(3.0))),
-            )?)),
-            other => {
-                return Err(format!(
-                    "invalid value for `--stages`: {other}; allowed: structure, acceleration, density, spectrum, global"
-                ))
-            }
+/// What the stages need to know about the source of the frames.
+#[derive(Clone, Debug)]
+pub struct StageContext {
+    /// Particles per side (default spectrum grid).
+    pub n_side: usize,
+    pub l: f64,
+    pub nu: Option<f64>,
+    pub eps0: Option<f64>,
+    /// The frames are evenly spaced in time with a fixed Δt.
+    pub fixed_dt: bool,
+}
+
+impl StageContext {
+    pub fn of(cfg: &Resolved) -> StageContext {
+        StageContext {
+            n_side: cfg.n,
+            l: cfg.l,
+            nu: cfg.nu,
+            eps0: cfg.forcing.map(|(fc, fr)| fc + fr),
+            fixed_dt: cfg.scene.time.fixed_dt.is_some(),
         }
     }
-    Ok(out)
+}
+
+/// Builds one requested stage; errors name the offending option.
+pub fn build_stage(
+    name: &str,
+    ctx: &StageContext,
+    opts: &StreamOptions,
+) -> Result<Box<dyn Stage>, String> {
+    let tau_eta = match (ctx.nu, ctx.eps0) {
+        (Some(nu), Some(e)) if nu > 0.0 => Some((nu / e).sqrt()),
+        _ => None,
+    };
+    Ok(match name {
+        "structure" => {
+            if !ctx.fixed_dt {
+                return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
+            }
+            Box::new(StructureFunctions::new(opts.lags.clone(), tau_eta)?)
+        }
+        "acceleration" => Box::new(AccelerationStats::new(opts.batch)),
+        "density" => Box::new(DensityStats::default()),
+        "global" => Box::new(GlobalStats::new(ctx.l, ctx.nu, ctx.eps0, opts.batch, 5 * opts.batch)),
+        "spectrum" => Box::new(Spectrum::new(
+            opts.spectrum_grid.unwrap_or(ctx.n_side),
+            ctx.l,
+            opts.spectrum_every,
+            opts.spectrum_fit.unwrap_or((2.0, (ctx.n_side as f64 / 3.0).max(3.0))),
+        )?),
+        other => {
+            return Err(format!(
+                "invalid value for `--stages`: {other}; allowed: global, structure, acceleration, density, spectrum"
+            ))
+        }
+    })
+}
+
+/// Builds the requested stages for a scene.
+pub fn build_stages(cfg: &Resolved, opts: &StreamOptions) -> Result<Vec<Box<dyn Stage>>, String> {
+    let ctx = StageContext::of(cfg);
+    opts.stages
+        .iter()
+        .map(|s| build_stage(s, &ctx, opts))
+        .collect()
 }
 
 fn emit(out: &mut dyn Write, v: &Value) -> io::Result<()> {
@@ -150,6 +175,199 @@ fn stats_records(
         .into_iter()
         .map(|(name, r)| json!({"record": "stats", "stage": name, "step": step, "t": t, "final": is_final, "report": r}))
         .collect()
+}
+
+/// Pushes one frame; writes the stages' reports every `every` frames. Returns the
+/// failure, if a stage failed.
+fn feed(
+    pipe: &mut Pipeline,
+    frame: Frame,
+    opts: &StreamOptions,
+    out: &mut dyn Write,
+) -> io::Result<Option<String>> {
+    let (step, t) = (frame.step, frame.t);
+    if let Err(e) = pipe.push(frame) {
+        return Ok(Some(e));
+    }
+    if pipe.frames() % opts.every == 0 {
+        match pipe.reports() {
+            Ok(r) => {
+                for rec in stats_records(step, t, false, r) {
+                    emit(out, &rec)?;
+                }
+            }
+            Err(e) => return Ok(Some(e)),
+        }
+    }
+    Ok(None)
+}
+
+/// Final reports (whatever stopped the stream), then the error record if any.
+/// Returns the frame count and the per-stage waits.
+fn close(
+    pipe: Pipeline,
+    step: u64,
+    t: f64,
+    failure: &mut Option<String>,
+    out: &mut dyn Write,
+) -> io::Result<(u64, Vec<(&'static str, f64)>)> {
+    let waits = pipe.waits();
+    let frames = pipe.frames();
+    let finals = match pipe.finish() {
+        Ok(r) => r,
+        Err(e) => {
+            failure.get_or_insert(e);
+            Vec::new()
+        }
+    };
+    for rec in stats_records(step, t, true, finals) {
+        emit(out, &rec)?;
+    }
+    if let Some(e) = failure.as_ref() {
+        emit(
+            out,
+            &json!({"record": "error", "step": step, "t": t, "message": e}),
+        )?;
+    }
+    Ok((frames, waits))
+}
+
+fn waits_json(waits: Vec<(&'static str, f64)>) -> Vec<Value> {
+    waits
+        .into_iter()
+        .map(|(n, w)| json!({"stage": n, "wait_s": w}))
+        .collect()
+}
+
+/// Which frame fields a stage cannot do without.
+fn required(stage: &str) -> Needs {
+    let mut n = Needs::default();
+    match stage {
+        "structure" => n.velocity = true,
+        "acceleration" => n.acceleration = true,
+        "density" => n.density = true,
+        "spectrum" => {
+            n.velocity = true;
+            n.density = true;
+            n.position = true;
+        }
+        "global" => n.globals = true,
+        _ => {}
+    }
+    n
+}
+
+/// Streams recorded frames (`--from DIR`) through the stages. Stages whose inputs
+/// the recording lacks are skipped with a `notice` record (and a line on stderr).
+pub fn stream_recorded(
+    rec: &mut Recorded,
+    opts: &StreamOptions,
+    cs: Option<f64>,
+    out: &mut dyn Write,
+) -> io::Result<StreamEnd> {
+    match stream_recorded_inner(rec, opts, cs, out) {
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(StreamEnd::OutputClosed),
+        r => r,
+    }
+}
+
+fn stream_recorded_inner(
+    rec: &mut Recorded,
+    opts: &StreamOptions,
+    cs: Option<f64>,
+    out: &mut dyn Write,
+) -> io::Result<StreamEnd> {
+    let wall = Instant::now();
+    let have = rec.provides();
+    let ctx = StageContext {
+        n_side: (rec.n as f64).cbrt().round() as usize,
+        l: crate::scene::BOX,
+        nu: None,
+        eps0: None,
+        fixed_dt: rec.evenly_spaced(),
+    };
+    let mut stages = Vec::new();
+    let mut used = Vec::new();
+    let mut notices = Vec::new();
+    for name in &opts.stages {
+        let r = required(name);
+        let missing = (r.acceleration && !have.acceleration)
+            || (r.density && !have.density)
+            || (r.position && !have.position)
+            || (r.globals && !have.globals);
+        if missing {
+            let what = match name.as_str() {
+                "acceleration" => "a.npy",
+                "density" => "rho.npy",
+                "spectrum" => "x.npy and rho.npy",
+                "global" => "the engine's global diagnostics (not in recordings)",
+                _ => "its inputs",
+            };
+            notices.push(format!("stage {name} skipped: the recording has no {what}"));
+            continue;
+        }
+        match build_stage(name, &ctx, opts) {
+            Ok(s) => {
+                stages.push(s);
+                used.push(name.clone());
+            }
+            Err(e) => return Ok(StreamEnd::Failed(e)),
+        }
+    }
+    emit(
+        out,
+        &json!({
+            "record": "header",
+            "source": "recorded",
+            "n_particles": rec.n,
+            "frames_recorded": rec.t.len(),
+            "stages": used,
+            "lags_frames": opts.lags,
+            "stride_frames": opts.stride,
+            "start_time": opts.start,
+            "build": build_info(),
+        }),
+    )?;
+    for n in &notices {
+        eprintln!("sphturb: {n}");
+        emit(out, &json!({"record": "notice", "message": n}))?;
+    }
+    let mut pipe = Pipeline::new(stages, opts.mode);
+    let needs = pipe.needs();
+    let mut failure = None;
+    let (mut step, mut t) = (0, 0.0);
+    for k in 0..rec.t.len() {
+        if rec.t[k] < opts.start || k as u64 % opts.stride != 0 {
+            continue;
+        }
+        let frame = match rec.frame(k, needs, cs.unwrap_or(0.0)) {
+            Ok(f) => f,
+            Err(e) => {
+                failure = Some(e.to_string());
+                break;
+            }
+        };
+        (step, t) = (frame.step, frame.t);
+        if let Some(e) = feed(&mut pipe, frame, opts, out)? {
+            failure = Some(e);
+            break;
+        }
+    }
+    let (frames, waits) = close(pipe, step, t, &mut failure, out)?;
+    emit(
+        out,
+        &json!({
+            "record": "summary",
+            "status": if failure.is_some() { "failed" } else { "completed" },
+            "frames": frames,
+            "wall_s": wall.elapsed().as_secs_f64(),
+            "stage_wait_s": waits_json(waits),
+        }),
+    )?;
+    Ok(match failure {
+        Some(e) => StreamEnd::Failed(e),
+        None => StreamEnd::Completed,
+    })
 }
 
 fn stream_inner(
@@ -198,44 +416,13 @@ fn stream_inner(
             break;
         }
         if sim.t >= opts.start && sim.step % opts.stride == 0 {
-            if let Err(e) = pipe.push(Frame::from_sim(&sim, needs)) {
+            if let Some(e) = feed(&mut pipe, Frame::from_sim(&sim, needs), opts, out)? {
                 failure = Some(e);
                 break;
             }
-            if pipe.frames() % opts.every == 0 {
-                match pipe.reports() {
-                    Ok(r) => {
-                        for rec in stats_records(sim.step, sim.t, false, r) {
-                            emit(out, &rec)?;
-                        }
-                    }
-                    Err(e) => {
-                        failure = Some(e);
-                        break;
-                    }
-                }
-            }
         }
     }
-    let waits = pipe.waits();
-    let frames = pipe.frames();
-    // Write what the stages have, whatever stopped the run.
-    let finals = match pipe.finish() {
-        Ok(r) => r,
-        Err(e) => {
-            failure.get_or_insert(e);
-            Vec::new()
-        }
-    };
-    for rec in stats_records(sim.step, sim.t, true, finals) {
-        emit(out, &rec)?;
-    }
-    if let Some(e) = &failure {
-        emit(
-            out,
-            &json!({"record": "error", "step": sim.step, "t": sim.t, "message": e}),
-        )?;
-    }
+    let (frames, waits) = close(pipe, sim.step, sim.t, &mut failure, out)?;
     let secs = wall.elapsed().as_secs_f64();
     emit(
         out,
@@ -247,7 +434,7 @@ fn stream_inner(
             "t": sim.t,
             "wall_s": secs,
             "particle_steps_per_s": sim.step as f64 * cfg.n_particles as f64 / secs,
-            "stage_wait_s": waits.into_iter().map(|(n, w)| json!({"stage": n, "wait_s": w})).collect::<Vec<_>>(),
+            "stage_wait_s": waits_json(waits),
             "final": Diagnostics::of(&sim),
         }),
     )?;
