@@ -6,13 +6,30 @@
 //! rms, F = (1/3) Σ_c ⟨a_c⁴⟩/⟨a_c²⟩² (3 for a Gaussian). The standard error comes from
 //! batch means over frames. The forcing's own flatness is reported beside it (the
 //! Kida–Orszag force is a sum of Gaussian fields: 3 on average).
+//!
+//! PDF: each component is binned (width 0.02 in units of its rms in the first frame,
+//! over ±400 of those units; samples beyond are counted in `outside_range`, never
+//! dropped silently). At report time every bin is re-expressed in units of the
+//! component's current rms, ã = a/σ_c, and the three components are pooled into bins
+//! of width 0.05 (`pdf`: bin centres and densities). The La Porta form is fitted to the
+//! pooled counts by maximum likelihood (`laporta`: β, σ, γ and its flatness integrated
+//! over all a, `flatness_fit`), as the paper does.
 
 use super::batch::BatchMeans;
+use super::laporta;
 use super::moments::PowerSums;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
+const BIN: f64 = 0.02;
+const HALF_RANGE: f64 = 400.0;
+const OUT_BIN: f64 = 0.05;
+
 pub struct AccelerationStats {
+    /// Per-component histogram in units of `scale[c]` (the first frame's rms).
+    hist: [Vec<u64>; 3],
+    scale: [f64; 3],
+    outside: u64,
     total: [PowerSums; 3],
     batch: [PowerSums; 3],
     forcing: [PowerSums; 3],
@@ -24,6 +41,9 @@ pub struct AccelerationStats {
 impl AccelerationStats {
     pub fn new(frames_per_batch: usize) -> Self {
         AccelerationStats {
+            hist: [0, 1, 2].map(|_| Vec::new()),
+            scale: [0.0; 3],
+            outside: 0,
             total: [PowerSums::with_shift(0.0); 3],
             batch: [PowerSums::with_shift(0.0); 3],
             forcing: [PowerSums::with_shift(0.0); 3],
@@ -35,6 +55,39 @@ impl AccelerationStats {
 
     fn pooled(s: &[PowerSums; 3]) -> f64 {
         s.iter().map(|c| c.flatness_about_zero()).sum::<f64>() / 3.0
+    }
+
+    /// The pooled PDF of ã = a/σ_c: (bin centres, counts), bins of width `OUT_BIN`.
+    pub fn pooled_pdf(&self) -> (Vec<f64>, Vec<f64>) {
+        let nb = (2.0 * HALF_RANGE / OUT_BIN).ceil() as usize;
+        let mut out = vec![0.0f64; nb];
+        for c in 0..3 {
+            let sigma = self.total[c].raw(2).sqrt();
+            if self.hist[c].is_empty() || sigma <= 0.0 {
+                continue;
+            }
+            for (b, &n) in self.hist[c].iter().enumerate() {
+                if n == 0 {
+                    continue;
+                }
+                let a = (-HALF_RANGE + (b as f64 + 0.5) * BIN) * self.scale[c] / sigma;
+                let k = ((a + HALF_RANGE) / OUT_BIN).floor();
+                if k >= 0.0 && (k as usize) < nb {
+                    out[k as usize] += n as f64;
+                }
+            }
+        }
+        out.iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0.0)
+            .map(|(k, &n)| (-HALF_RANGE + (k as f64 + 0.5) * OUT_BIN, n))
+            .unzip()
+    }
+
+    /// The La Porta fit to the pooled PDF.
+    pub fn laporta(&self) -> Option<laporta::LaPorta> {
+        let (c, n) = self.pooled_pdf();
+        laporta::fit(&c, &n, OUT_BIN)
     }
 
     /// Pooled flatness of a′ so far.
@@ -60,10 +113,24 @@ impl Stage for AccelerationStats {
         if f.a[0].is_empty() {
             return Err("frames carry no acceleration".into());
         }
+        let nb = (2.0 * HALF_RANGE / BIN) as usize;
         for c in 0..3 {
+            if self.hist[c].is_empty() {
+                let n = f.a[c].len() as f64;
+                let rms = (f.a[c].iter().map(|a| a * a).sum::<f64>() / n).sqrt();
+                self.scale[c] = if rms > 0.0 { rms } else { 1.0 };
+                self.hist[c] = vec![0; nb];
+            }
+            let inv = 1.0 / (self.scale[c] * BIN);
             for &a in &f.a[c] {
                 self.total[c].add(a, 1.0);
                 self.batch[c].add(a, 1.0);
+                let b = (a * inv + HALF_RANGE / BIN).floor();
+                if b >= 0.0 && (b as usize) < nb {
+                    self.hist[c][b as usize] += 1;
+                } else {
+                    self.outside += 1;
+                }
             }
             for &a in &f.force[c] {
                 self.forcing[c].add(a, 1.0);
@@ -82,9 +149,20 @@ impl Stage for AccelerationStats {
     fn report(&self) -> Value {
         let per: Vec<f64> = self.total.iter().map(|c| c.flatness_about_zero()).collect();
         let rms: Vec<f64> = self.total.iter().map(|c| c.raw(2).sqrt()).collect();
+        let (centres, counts) = self.pooled_pdf();
+        let total: f64 = counts.iter().sum();
+        let fit = laporta::fit(&centres, &counts, OUT_BIN);
         json!({
             "frames": self.frames,
             "flatness": self.flatness(),
+            "pdf": {
+                "a_over_rms": centres,
+                "density": counts.iter().map(|n| n / (total * OUT_BIN)).collect::<Vec<_>>(),
+                "bin_width": OUT_BIN,
+            },
+            "outside_range": self.outside,
+            "laporta": fit,
+            "flatness_fit": fit.map(|p| p.flatness()),
             "flatness_se": self.errors.standard_error(),
             "flatness_se_batches": self.errors.batches(),
             "flatness_se_frames_per_batch": self.errors.frames_per_batch,

@@ -4,6 +4,7 @@ pub mod acceleration;
 pub mod batch;
 pub mod density;
 pub mod global;
+pub mod laporta;
 pub mod moments;
 pub mod spectrum;
 pub mod structure;

@@ -1,0 +1,148 @@
+//! The La Porta form: normalisation, flatness over all a, and the maximum-likelihood
+//! fit recovering known parameters from samples drawn from it.
+
+use rand::{Rng, SeedableRng};
+use sphturb::stats::laporta::{fit, LaPorta};
+
+#[test]
+fn gaussian_limit_and_normalisation() {
+    // γ → 0: (1 + |x|^γ) → 2, P → Gaussian of variance σ²: flatness 3.
+    let p = LaPorta {
+        beta: 0.5,
+        sigma: 0.8,
+        gamma: 1e-9,
+    };
+    assert!((p.flatness() - 3.0).abs() < 1e-6, "{}", p.flatness());
+    assert!((p.variance() - 0.64).abs() < 1e-6);
+    // ∫P = 1 on a plain linear grid too.
+    let q = LaPorta {
+        beta: 0.54,
+        sigma: 0.51,
+        gamma: 1.59,
+    };
+    let c = q.ln_norm();
+    let (mut s, da) = (0.0, 1e-3);
+    for i in -2_000_000..=2_000_000 {
+        s += q.pdf_with(c, i as f64 * da) * da;
+    }
+    // The part beyond |a| = 2000 is missing from the linear sum.
+    assert!(s > 0.999 && s <= 1.0 + 1e-9, "∫P over |a| ≤ 2000 = {s}");
+}
+
+fn sample(p: &LaPorta, n: usize, seed: u64) -> Vec<f64> {
+    // Rejection from a Cauchy proposal g(a) = 1/(π s (1 + (a/s)²)).
+    let s = p.variance().sqrt();
+    let g = |a: f64| 1.0 / (std::f64::consts::PI * s * (1.0 + (a / s).powi(2)));
+    let c = p.ln_norm();
+    let pdf = |a: f64| p.pdf_with(c, a);
+    let mut m: f64 = 0.0;
+    for i in 0..20_000 {
+        let a = (i as f64 * 1e-3).exp() - 1.0;
+        m = m.max(pdf(a) / g(a));
+    }
+    let m = m * 1.05;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let uni = |r: &mut rand_chacha::ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        let a = s * (std::f64::consts::PI * (uni(&mut rng) - 0.5)).tan();
+        if uni(&mut rng) * m * g(a) < pdf(a) {
+            out.push(a);
+        }
+    }
+    out
+}
+
+#[test]
+fn fit_recovers_parameters_and_flatness_from_samples() {
+    let truth = LaPorta {
+        beta: 0.54,
+        sigma: 0.51,
+        gamma: 1.59,
+    };
+    let xs = sample(&truth, 400_000, 1);
+    let width = 0.02;
+    let (lo, nb) = (-400.0, 40_000usize);
+    let mut counts = vec![0.0; nb];
+    for &a in &xs {
+        let b = ((a - lo) / width).floor();
+        if b >= 0.0 && (b as usize) < nb {
+            counts[b as usize] += 1.0;
+        }
+    }
+    let (centres, counts): (Vec<f64>, Vec<f64>) = counts
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| c > 0.0)
+        .map(|(i, &c)| (lo + (i as f64 + 0.5) * width, c))
+        .unzip();
+    let f = fit(&centres, &counts, width).expect("fit");
+    eprintln!(
+        "fit {f:?} (truth {truth:?}); flatness fit {} true {}",
+        f.flatness(),
+        truth.flatness()
+    );
+    assert!((f.gamma - truth.gamma).abs() < 0.05, "γ {}", f.gamma);
+    assert!((f.beta / truth.beta - 1.0).abs() < 0.15, "β {}", f.beta);
+    assert!((f.sigma / truth.sigma - 1.0).abs() < 0.1, "σ {}", f.sigma);
+    assert!(
+        (f.flatness() / truth.flatness() - 1.0).abs() < 0.25,
+        "flatness {} vs {}",
+        f.flatness(),
+        truth.flatness()
+    );
+}
+
+#[test]
+fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
+    use sphturb::pipeline::{Frame, Stage};
+    use sphturb::stats::acceleration::AccelerationStats;
+    let truth = LaPorta {
+        beta: 0.54,
+        sigma: 0.51,
+        gamma: 1.59,
+    };
+    let xs = sample(&truth, 3 * 100_000, 2);
+    let mut st = AccelerationStats::new(5);
+    for k in 0..10 {
+        let chunk = &xs[k * 30_000..(k + 1) * 30_000];
+        let f = Frame {
+            step: k as u64,
+            a: [
+                chunk[..10_000].to_vec(),
+                chunk[10_000..20_000].to_vec(),
+                chunk[20_000..].to_vec(),
+            ],
+            ..Default::default()
+        };
+        st.consume(&f).unwrap();
+    }
+    let r = st.report();
+    // The stage normalises by the rms, so σ is in rms units; β and γ do not change.
+    let g = r["laporta"]["gamma"].as_f64().unwrap();
+    let b = r["laporta"]["beta"].as_f64().unwrap();
+    assert!((g - truth.gamma).abs() < 0.08, "γ {g}");
+    assert!((b / truth.beta - 1.0).abs() < 0.2, "β {b}");
+    let s_rms = truth.sigma / truth.variance().sqrt();
+    let s = r["laporta"]["sigma"].as_f64().unwrap();
+    assert!((s / s_rms - 1.0).abs() < 0.1, "σ {s} vs {s_rms}");
+    // The PDF integrates to 1 and has unit variance.
+    let a: Vec<f64> = r["pdf"]["a_over_rms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let p: Vec<f64> = r["pdf"]["density"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let w = r["pdf"]["bin_width"].as_f64().unwrap();
+    let norm: f64 = p.iter().sum::<f64>() * w;
+    let var: f64 = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
+    assert!((norm - 1.0).abs() < 1e-12, "∫pdf = {norm}");
+    assert!((var - 1.0).abs() < 0.02, "variance of ã = {var}");
+    assert_eq!(r["outside_range"], 0);
+}
