@@ -11,6 +11,7 @@ pub mod cli;
 pub mod diagnostics;
 pub mod error;
 pub mod npy;
+pub mod pilot;
 pub mod pipeline;
 pub mod recorded;
 pub mod run;

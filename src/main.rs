@@ -15,6 +15,11 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
     Ok(scene.resolve()?)
 }
 
+/// The scene to run: after its pilot run, if it asks for one.
+fn calibrated(cfg: Resolved) -> Result<Resolved> {
+    sphturb::pilot::calibrate(&cfg).map_err(|u| anyhow::anyhow!("{u}"))
+}
+
 fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {
     if threads == Some(0) {
         anyhow::bail!("invalid value for `--threads`: 0; must be ≥ 1");
@@ -69,6 +74,7 @@ fn real_main() -> Result<ExitCode> {
         } => {
             let cfg = load(&scene)?;
             let (pool, threads) = pool(threads)?;
+            let cfg = pool.install(|| calibrated(cfg))?;
             let opts = RunOptions { threads, timing };
             let end = pool.install(|| with_output(&output, |w| run(&cfg, &opts, w)))?;
             match end {
@@ -156,8 +162,9 @@ fn real_main() -> Result<ExitCode> {
                 pool.install(|| with_output(&output, |w| stream_recorded(&mut rec, &opts, cs, w)))?
             } else {
                 let cfg = load(&scene)?;
-                // Reject bad stage options before any output.
+                // Reject bad stage options before any output (and before the pilot).
                 build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
+                let cfg = pool.install(|| calibrated(cfg))?;
                 pool.install(|| with_output(&output, |w| stream(&cfg, &opts, w)))?
             };
             match end {

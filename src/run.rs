@@ -55,6 +55,7 @@ pub fn header(cfg: &Resolved, opts: &RunOptions) -> serde_json::Value {
         "nu": cfg.nu,
         "forcing": cfg.forcing.map(|(fc, fr)| json!({"fc": fc, "fr": fr})),
         "v_rms_estimate": cfg.v_rms_estimate,
+        "pilot": cfg.pilot,
         "t_end": cfg.t_end,
         "seed": cfg.scene.seed,
         "threads": opts.threads,

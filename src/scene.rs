@@ -86,6 +86,13 @@ pub struct EosCfg {
     /// Target rms Mach number v′/c_s; c_s is then set from the estimate of v′.
     #[serde(default)]
     pub target_mach: Option<f64>,
+    /// With `target_mach`: calibrate v′ by a pilot run of this many (estimated)
+    /// dynamical times instead of the dimensional estimate.
+    #[serde(default)]
+    pub pilot_dynamical_times: Option<f64>,
+    /// Particles per side of the pilot run (default: n/2, at least 2κ + 1).
+    #[serde(default)]
+    pub pilot_n: Option<usize>,
     #[serde(default = "default_gamma")]
     pub gamma: f64,
     #[serde(default = "default_d")]
@@ -287,6 +294,8 @@ pub struct Resolved {
     pub v_rms_estimate: Option<f64>,
     pub t_end: f64,
     pub effects: Effects,
+    /// The pilot run that set c_s, when the scene asked for one (see `pilot.rs`).
+    pub pilot: Option<crate::pilot::PilotReport>,
 }
 
 fn finite_pos(field: &str, v: f64) -> Result<(), SceneError> {
@@ -425,6 +434,25 @@ impl Scene {
                 ))
             }
         };
+        if let Some(td) = e.pilot_dynamical_times {
+            finite_pos("eos.pilot_dynamical_times", td)?;
+            if e.target_mach.is_none() {
+                return Err(SceneError::invalid(
+                    "eos.pilot_dynamical_times",
+                    td,
+                    "needs eos.target_mach (a pilot run calibrates c_s for a target Mach number)",
+                ));
+            }
+        }
+        if let Some(pn) = e.pilot_n {
+            if (pn as f64) <= 2.0 * kappa || pn > 512 {
+                return Err(SceneError::invalid(
+                    "eos.pilot_n",
+                    pn,
+                    &format!("need 2κ = {} < pilot_n ≤ 512", 2.0 * kappa),
+                ));
+            }
+        }
         match &self.init {
             InitCfg::Lattice => {}
             InitCfg::TaylorGreen { amplitude } => {
@@ -562,6 +590,7 @@ impl Scene {
             v_rms_estimate: v_est,
             t_end,
             effects,
+            pilot: None,
         })
     }
 }

@@ -41,6 +41,12 @@ fn bad_values_name_field_value_and_allowed_range() {
         ("time.end=-1", "time.end", "-1"),
         ("time.cfl=0", "time.cfl", "0"),
         ("time.skin=100", "time.skin", "100"),
+        ("eos.pilot_n=3", "eos.pilot_n", "3"),
+        (
+            "eos.pilot_dynamical_times=2",
+            "eos.pilot_dynamical_times",
+            "2",
+        ),
     ] {
         let e = err_of(GOOD, &[set]);
         assert!(
