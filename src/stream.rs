@@ -117,6 +117,12 @@ pub fn build_stage(
             }
             Box::new(StructureFunctions::new(opts.lags.clone(), tau_eta)?)
         }
+        "structure-unforced" => {
+            if !ctx.fixed_dt {
+                return Err("stage `structure-unforced` needs a fixed time step: set time.fixed_dt".into());
+            }
+            Box::new(StructureFunctions::unforced(opts.lags.clone(), tau_eta)?)
+        }
         "acceleration" => Box::new(AccelerationStats::new(opts.batch)),
         "density" => Box::new(DensityStats::default()),
         "global" => Box::new(GlobalStats::new(ctx.l, ctx.nu, ctx.eps0, opts.batch, 5 * opts.batch)),
@@ -128,7 +134,7 @@ pub fn build_stage(
         )?),
         other => {
             return Err(format!(
-                "invalid value for `--stages`: {other}; allowed: global, structure, acceleration, density, spectrum"
+                "invalid value for `--stages`: {other}; allowed: global, structure, structure-unforced, acceleration, density, spectrum"
             ))
         }
     })
@@ -244,6 +250,10 @@ fn required(stage: &str) -> Needs {
     let mut n = Needs::default();
     match stage {
         "structure" => n.velocity = true,
+        "structure-unforced" => {
+            n.velocity = true;
+            n.forcing = true;
+        }
         "acceleration" => n.acceleration = true,
         "density" => n.density = true,
         "spectrum" => {
@@ -292,11 +302,13 @@ fn stream_recorded_inner(
     for name in &opts.stages {
         let r = required(name);
         let missing = (r.acceleration && !have.acceleration)
+            || (r.forcing && !have.forcing)
             || (r.density && !have.density)
             || (r.position && !have.position)
             || (r.globals && !have.globals);
         if missing {
             let what = match name.as_str() {
+                "structure-unforced" => "forcing (not in recordings)",
                 "acceleration" => "a.npy",
                 "density" => "rho.npy",
                 "spectrum" => "x.npy and rho.npy",

@@ -350,3 +350,34 @@ fn global_stage_averages_equal_offline_means_and_measure_the_injection() {
     assert!(inj > 0.002 && inj < 0.05, "measured injection rate {inj}");
     assert!(r["re_lambda"].as_f64().is_some() && r["t_dyn"].as_f64().is_some());
 }
+
+#[test]
+fn unforced_structure_functions_remove_the_forcing_random_walk() {
+    // v driven only by the force (v += F Δt): v − ∫F dt is constant, so S_p = 0,
+    // while S_p of v itself is the random walk's.
+    let (n, steps, dt) = (500, 50, 0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let g = Normal::new(0.0, 1.0).unwrap();
+    let mut plain = StructureFunctions::new(vec![1, 4], None).unwrap();
+    let mut unforced = StructureFunctions::unforced(vec![1, 4], None).unwrap();
+    let mut v = [vec![0.3; n], vec![0.0; n], vec![-0.2; n]];
+    for s in 0..steps {
+        let force: [Vec<f64>; 3] = [0, 1, 2].map(|_| (0..n).map(|_| g.sample(&mut rng)).collect());
+        for c in 0..3 {
+            for i in 0..n {
+                v[c][i] += force[c][i] * dt;
+            }
+        }
+        let mut f = frame(s, dt, v.clone());
+        f.force = force;
+        plain.consume(&f).unwrap();
+        unforced.consume(&f).unwrap();
+    }
+    assert!(plain.s(0, 2) > 0.005, "S2 of v = {}", plain.s(0, 2));
+    assert!(
+        unforced.s(0, 2) < 1e-28 && unforced.s(1, 2) < 1e-28,
+        "S2 of v − ∫F dt = {}",
+        unforced.s(1, 2)
+    );
+    assert_eq!(unforced.name(), "structure-unforced");
+}

@@ -11,6 +11,12 @@
 //!
 //! ζ_p(τ) = d log S_p / d log S_2 (eq 19) by centred differences between the
 //! neighbouring lags (one-sided at the first and last lag).
+//!
+//! The `structure-unforced` variant analyses w = v − ∫F dt instead of v: the white-noise
+//! forcing adds random-walk increments to v, comparable to the flow's own near τ_η. The
+//! integral is accumulated per particle as Σ F(frame) × (time since the previous frame),
+//! with F the force at the end of each frame's step (exact for a force constant along
+//! the step; first-order otherwise).
 
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
@@ -33,9 +39,20 @@ pub struct StructureFunctions {
     frame_dt: Option<f64>,
     last_t: Option<f64>,
     tau_eta: Option<f64>,
+    /// Analyse v − ∫F dt (the `structure-unforced` stage).
+    subtract_forcing: bool,
+    integral: [Vec<f64>; 3],
+    signal: [Vec<f64>; 3],
 }
 
 impl StructureFunctions {
+    /// The `structure-unforced` variant: structure functions of v − ∫F dt.
+    pub fn unforced(lags: Vec<usize>, tau_eta: Option<f64>) -> Result<Self, String> {
+        let mut s = Self::new(lags, tau_eta)?;
+        s.subtract_forcing = true;
+        Ok(s)
+    }
+
     /// `lags` in frames (sorted, deduplicated, each ≥ 1); `tau_eta` for τ/τ_η.
     pub fn new(mut lags: Vec<usize>, tau_eta: Option<f64>) -> Result<Self, String> {
         lags.sort_unstable();
@@ -58,6 +75,9 @@ impl StructureFunctions {
             frame_dt: None,
             last_t: None,
             tau_eta,
+            subtract_forcing: false,
+            integral: [vec![], vec![], vec![]],
+            signal: [vec![], vec![], vec![]],
         })
     }
 
@@ -104,12 +124,17 @@ impl StructureFunctions {
 
 impl Stage for StructureFunctions {
     fn name(&self) -> &'static str {
-        "structure"
+        if self.subtract_forcing {
+            "structure-unforced"
+        } else {
+            "structure"
+        }
     }
 
     fn needs(&self) -> Needs {
         Needs {
             velocity: true,
+            forcing: self.subtract_forcing,
             ..Needs::default()
         }
     }
@@ -142,7 +167,29 @@ impl Stage for StructureFunctions {
                 _ => {}
             }
         }
+        let since_last = self.last_t.map(|t0| f.t - t0).unwrap_or(f.dt);
         self.last_t = Some(f.t);
+        // The signal: v, or v − ∫F dt.
+        let signal: &[Vec<f64>; 3] = if self.subtract_forcing {
+            if f.force[0].len() != n {
+                return Err(
+                    "structure-unforced needs the forcing in the frames (a forced scene)".into(),
+                );
+            }
+            if self.integral[0].is_empty() {
+                self.integral = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+                self.signal = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+            }
+            for c in 0..3 {
+                for i in 0..n {
+                    self.integral[c][i] += f.force[c][i] * since_last;
+                    self.signal[c][i] = f.v[c][i] - self.integral[c][i];
+                }
+            }
+            &self.signal
+        } else {
+            &f.v
+        };
         if self.ring.is_empty() {
             self.ring = (0..self.depth)
                 .map(|_| [vec![0.0; n], vec![0.0; n], vec![0.0; n]])
@@ -156,7 +203,7 @@ impl Stage for StructureFunctions {
             let past = &self.ring[(self.head + self.depth - lag) % self.depth];
             for c in 0..3 {
                 let (mut a, mut sg) = ([0.0; ORDERS], [0.0; 3]);
-                for (vn, vo) in f.v[c].iter().zip(&past[c]) {
+                for (vn, vo) in signal[c].iter().zip(&past[c]) {
                     let d = vn - vo;
                     let ad = d.abs();
                     let d2 = d * d;
@@ -181,7 +228,7 @@ impl Stage for StructureFunctions {
             self.count[li] += n as u64;
         }
         for c in 0..3 {
-            self.ring[self.head][c].copy_from_slice(&f.v[c]);
+            self.ring[self.head][c].copy_from_slice(&signal[c]);
         }
         self.head = (self.head + 1) % self.depth;
         self.filled = (self.filled + 1).min(self.depth - 1);
