@@ -71,6 +71,10 @@ pub enum Command {
         /// Recorded frames: the sound speed for Mach numbers (density stage).
         #[arg(long)]
         cs: Option<f64>,
+        /// Structure functions: frames kept per history layer; lags beyond it are served
+        /// by coarser layers (fewer time origins, lags rounded by at most 1/D).
+        #[arg(long, default_value_t = 64)]
+        history_depth: usize,
         /// Spectrum stage: transform every this many frames.
         #[arg(long, default_value_t = 10)]
         spectrum_every: u64,

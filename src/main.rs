@@ -98,6 +98,7 @@ fn real_main() -> Result<ExitCode> {
             spectrum_every,
             spectrum_grid,
             spectrum_fit,
+            history_depth,
             from,
             cs,
             threads,
@@ -113,6 +114,9 @@ fn real_main() -> Result<ExitCode> {
                     }
                 }
             };
+            if history_depth == 0 {
+                anyhow::bail!("invalid value for `--history-depth`: 0; must be ≥ 1");
+            }
             if spectrum_every == 0 {
                 anyhow::bail!("invalid value for `--spectrum-every`: 0; must be ≥ 1");
             }
@@ -147,6 +151,7 @@ fn real_main() -> Result<ExitCode> {
                 spectrum_every,
                 spectrum_grid,
                 spectrum_fit,
+                history_depth,
             };
             let end = if let Some(dir) = from {
                 if scene.scene.is_some() || !scene.set.is_empty() {

@@ -36,6 +36,8 @@ pub struct StreamOptions {
     pub spectrum_every: u64,
     pub spectrum_grid: Option<usize>,
     pub spectrum_fit: Option<(f64, f64)>,
+    /// Structure functions: history depth D per layer (see `stats/structure.rs`).
+    pub history_depth: usize,
 }
 
 /// Parses `--lags`: a comma list (`1,2,4`) or `log:MIN:MAX:COUNT` (log-spaced,
@@ -115,13 +117,15 @@ pub fn build_stage(
             if !ctx.fixed_dt {
                 return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
             }
-            Box::new(StructureFunctions::new(opts.lags.clone(), tau_eta)?)
+            Box::new(StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?)
         }
         "structure-unforced" => {
             if !ctx.fixed_dt {
                 return Err("stage `structure-unforced` needs a fixed time step: set time.fixed_dt".into());
             }
-            Box::new(StructureFunctions::unforced(opts.lags.clone(), tau_eta)?)
+            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?;
+            sf.set_unforced();
+            Box::new(sf)
         }
         "acceleration" => Box::new(AccelerationStats::new(opts.batch)),
         "density" => Box::new(DensityStats::default()),
@@ -392,12 +396,15 @@ fn stream_inner(
         Ok(s) => s,
         Err(e) => return Ok(StreamEnd::Failed(e)),
     };
-    let max_lag = opts.lags.iter().copied().max().unwrap_or(0);
-    let history = if opts.stages.iter().any(|s| s == "structure") {
-        StructureFunctions::history_bytes_for(cfg.n_particles, max_lag)
-    } else {
-        0
-    };
+    let history: usize = opts
+        .stages
+        .iter()
+        .filter(|s| s.starts_with("structure"))
+        .filter_map(|_| {
+            StructureFunctions::with_depth(opts.lags.clone(), None, opts.history_depth).ok()
+        })
+        .map(|sf| sf.history_bytes(cfg.n_particles))
+        .sum();
     emit(
         out,
         &json!({

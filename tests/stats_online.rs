@@ -381,3 +381,48 @@ fn unforced_structure_functions_remove_the_forcing_random_walk() {
     );
     assert_eq!(unforced.name(), "structure-unforced");
 }
+
+#[test]
+fn layered_history_serves_long_lags_from_fewer_origins_exactly() {
+    // Depth 4: lags 1–4 exact from every origin; lag 6 → level 1 (stride 2, origins at
+    // even frames), lag 13 → level 2 (rounded to 12, origins at multiples of 4), lag 30 →
+    // level 3 (rounded to 32, origins at multiples of 8).
+    let (n, steps, dt) = (40, 120, 0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let g = Normal::new(0.0, 1.0).unwrap();
+    let mut sf = StructureFunctions::with_depth(vec![1, 3, 6, 13, 30], None, 4).unwrap();
+    let mut frames = Vec::new();
+    let mut v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    for s in 0..steps {
+        for c in 0..3 {
+            for x in v[c].iter_mut() {
+                *x += g.sample(&mut rng);
+            }
+        }
+        let f = frame(s, dt, v.clone());
+        sf.consume(&f).unwrap();
+        frames.push(f);
+    }
+    assert_eq!(sf.lags(), &[1, 3, 6, 12, 32]);
+    let rep = sf.report();
+    for (i, (&lag, stride)) in sf.lags().iter().zip([1usize, 1, 2, 4, 8]).enumerate() {
+        assert_eq!(rep["lags"][i]["origin_every_frames"], stride);
+        let (mut sum, mut cnt) = (0.0, 0.0);
+        for t in (lag..frames.len()).filter(|t| t % stride == 0) {
+            for c in 0..3 {
+                for k in 0..n {
+                    sum += (frames[t].v[c][k] - frames[t - lag].v[c][k]).powi(2);
+                    cnt += 1.0;
+                }
+            }
+        }
+        let off = sum / cnt;
+        assert!(
+            (sf.s(i, 2) - off).abs() < 1e-12 * off,
+            "lag {lag}: {} vs {off}",
+            sf.s(i, 2)
+        );
+    }
+    // Four levels of five slots instead of 33 flat frames.
+    assert_eq!(sf.history_bytes(n), 4 * 5 * 24 * n);
+}

@@ -5,9 +5,15 @@
 //! three, over every particle and every time origin t available; the signed
 //! ⟨(δv)^p⟩ for odd p. Lags are whole numbers of frames; τ = lag × (frame spacing),
 //! and the stage requires a fixed Δt (`time.fixed_dt`), since with an adaptive Δt a
-//! lag in frames is not a fixed τ. The velocity history is a ring of the last
-//! max(lag) + 1 frames, in f64, never averaged (averaging would bias S_p for p > 2);
-//! its size is reported (`history_bytes`).
+//! lag in frames is not a fixed τ.
+//!
+//! History: layered rings of past frames, in f64, never averaged (averaging would
+//! bias S_p for p > 2). Level ℓ keeps the last D + 1 frames whose index is a multiple
+//! of 2^ℓ (D = the history depth); a lag L ≤ D is served exactly by level 0 from every
+//! time origin; a longer lag by the first level with L ≤ D·2^ℓ, rounded to a multiple of
+//! 2^ℓ (relative change ≤ 1/D; the lags used are reported), from every 2^ℓ-th time
+//! origin only (fewer origins, same frames: no bias). Memory: levels × (D + 1) × 24 N
+//! bytes (`history_bytes`), instead of (max lag + 1) × 24 N for one flat ring.
 //!
 //! ζ_p(τ) = d log S_p / d log S_2 (eq 19) by centred differences between the
 //! neighbouring lags (one-sided at the first and last lag).
@@ -23,13 +29,25 @@ use serde_json::{json, Value};
 
 pub const ORDERS: usize = 6;
 
-pub struct StructureFunctions {
-    lags: Vec<usize>,
-    depth: usize,
-    /// Ring of past velocity frames (component-major), `depth` slots.
+/// Default history depth D (lags up to D frames are exact, from every origin).
+pub const DEFAULT_DEPTH: usize = 64;
+
+/// One layer of the history: frames whose index is a multiple of `stride`.
+struct Level {
+    stride: usize,
+    slots: usize,
     ring: Vec<[Vec<f64>; 3]>,
     filled: usize,
     head: usize,
+}
+
+pub struct StructureFunctions {
+    lags: Vec<usize>,
+    requested: Vec<usize>,
+    levels: Vec<Level>,
+    /// For each lag: (level, lag in units of the level's stride).
+    served: Vec<(usize, usize)>,
+    frames_seen: usize,
     /// |δv|^p sums, [lag][component][p − 1].
     abs: Vec<[[f64; ORDERS]; 3]>,
     /// (δv)^p sums for p = 1, 3, 5, [lag][component][k].
@@ -53,21 +71,63 @@ impl StructureFunctions {
         Ok(s)
     }
 
+    /// Turns this stage into the `structure-unforced` variant.
+    pub fn set_unforced(&mut self) {
+        self.subtract_forcing = true;
+    }
+
     /// `lags` in frames (sorted, deduplicated, each ≥ 1); `tau_eta` for τ/τ_η.
-    pub fn new(mut lags: Vec<usize>, tau_eta: Option<f64>) -> Result<Self, String> {
-        lags.sort_unstable();
-        lags.dedup();
-        if lags.is_empty() || lags[0] == 0 {
+    pub fn new(lags: Vec<usize>, tau_eta: Option<f64>) -> Result<Self, String> {
+        Self::with_depth(lags, tau_eta, DEFAULT_DEPTH)
+    }
+
+    /// With history depth `depth` (see the module header).
+    pub fn with_depth(
+        mut requested: Vec<usize>,
+        tau_eta: Option<f64>,
+        depth: usize,
+    ) -> Result<Self, String> {
+        requested.sort_unstable();
+        requested.dedup();
+        if requested.is_empty() || requested[0] == 0 {
             return Err("lags must be whole numbers of frames ≥ 1".into());
         }
-        let depth = lags[lags.len() - 1] + 1;
+        if depth == 0 {
+            return Err("history depth must be ≥ 1".into());
+        }
+        let mut pairs: Vec<(usize, usize, usize)> = requested
+            .iter()
+            .map(|&l| {
+                let mut lev = 0;
+                while l > depth << lev {
+                    lev += 1;
+                }
+                let stride = 1usize << lev;
+                let m = ((l as f64 / stride as f64).round() as usize).max(1);
+                (m * stride, lev, m)
+            })
+            .collect();
+        pairs.sort_unstable();
+        pairs.dedup();
+        let nlev = pairs.iter().map(|p| p.1).max().unwrap_or(0) + 1;
+        let levels = (0..nlev)
+            .map(|l| Level {
+                stride: 1 << l,
+                slots: depth.min(requested[requested.len() - 1]) + 1,
+                ring: Vec::new(),
+                filled: 0,
+                head: 0,
+            })
+            .collect();
+        let lags: Vec<usize> = pairs.iter().map(|p| p.0).collect();
+        let served = pairs.iter().map(|p| (p.1, p.2)).collect();
         let k = lags.len();
         Ok(StructureFunctions {
             lags,
-            depth,
-            ring: Vec::new(),
-            filled: 0,
-            head: 0,
+            requested,
+            levels,
+            served,
+            frames_seen: 0,
             abs: vec![[[0.0; ORDERS]; 3]; k],
             signed: vec![[[0.0; 3]; 3]; k],
             count: vec![0; k],
@@ -81,9 +141,9 @@ impl StructureFunctions {
         })
     }
 
-    /// Bytes of velocity history for `n` particles and these lags.
-    pub fn history_bytes_for(n: usize, max_lag: usize) -> usize {
-        (max_lag + 1) * 3 * n * 8
+    /// Bytes of velocity history this stage will hold for `n` particles.
+    pub fn history_bytes(&self, n: usize) -> usize {
+        self.levels.iter().map(|l| l.slots * 3 * n * 8).sum()
     }
 
     /// S_p(lag) averaged over components (p = 1…6).
@@ -190,17 +250,22 @@ impl Stage for StructureFunctions {
         } else {
             &f.v
         };
-        if self.ring.is_empty() {
-            self.ring = (0..self.depth)
-                .map(|_| [vec![0.0; n], vec![0.0; n], vec![0.0; n]])
-                .collect();
+        if self.levels[0].ring.is_empty() {
+            for lv in &mut self.levels {
+                lv.ring = (0..lv.slots)
+                    .map(|_| [vec![0.0; n], vec![0.0; n], vec![0.0; n]])
+                    .collect();
+            }
         }
-        // Increments against the stored past frames.
-        for (li, &lag) in self.lags.iter().enumerate() {
-            if lag > self.filled {
+        let k = self.frames_seen;
+        self.frames_seen += 1;
+        // Increments against the stored past frames, level by level.
+        for (li, &(lev, m)) in self.served.iter().enumerate() {
+            let lv = &self.levels[lev];
+            if k % lv.stride != 0 || m > lv.filled {
                 continue;
             }
-            let past = &self.ring[(self.head + self.depth - lag) % self.depth];
+            let past = &lv.ring[(lv.head + lv.slots - m) % lv.slots];
             for c in 0..3 {
                 let (mut a, mut sg) = ([0.0; ORDERS], [0.0; 3]);
                 for (vn, vo) in signal[c].iter().zip(&past[c]) {
@@ -221,17 +286,21 @@ impl Stage for StructureFunctions {
                 for p in 0..ORDERS {
                     self.abs[li][c][p] += a[p];
                 }
-                for k in 0..3 {
-                    self.signed[li][c][k] += sg[k];
+                for q in 0..3 {
+                    self.signed[li][c][q] += sg[q];
                 }
             }
             self.count[li] += n as u64;
         }
-        for c in 0..3 {
-            self.ring[self.head][c].copy_from_slice(&signal[c]);
+        for lv in &mut self.levels {
+            if k % lv.stride == 0 {
+                for c in 0..3 {
+                    lv.ring[lv.head][c].copy_from_slice(&signal[c]);
+                }
+                lv.head = (lv.head + 1) % lv.slots;
+                lv.filled = (lv.filled + 1).min(lv.slots - 1);
+            }
         }
-        self.head = (self.head + 1) % self.depth;
-        self.filled = (self.filled + 1).min(self.depth - 1);
         Ok(())
     }
 
@@ -247,8 +316,10 @@ impl Stage for StructureFunctions {
                 let sp: Vec<Option<f64>> = (1..=ORDERS).map(|p| (c > 0.0).then(|| self.s(i, p))).collect();
                 let s2c: Vec<Option<f64>> = (0..3).map(|k| (c > 0.0).then(|| self.abs[i][k][1] / c)).collect();
                 let s3signed: Option<f64> = (c > 0.0).then(|| (0..3).map(|k| self.signed[i][k][1]).sum::<f64>() / (3.0 * c));
+                let (lev, _) = self.served[i];
                 json!({
                     "lag_frames": lag,
+                    "origin_every_frames": self.levels[lev].stride,
                     "tau": tau,
                     "tau_over_tau_eta": match (tau, self.tau_eta) { (Some(t), Some(e)) => Some(t / e), _ => None },
                     "samples": self.count[i],
@@ -264,7 +335,9 @@ impl Stage for StructureFunctions {
         json!({
             "lags": lags,
             "zeta": zeta,
-            "history_bytes": self.ring.iter().map(|r| 24 * r[0].len()).sum::<usize>(),
+            "history_bytes": self.levels.iter().map(|l| l.ring.iter().map(|r| 24 * r[0].len()).sum::<usize>()).sum::<usize>(),
+            "history_levels": self.levels.len(),
+            "lags_requested": self.requested,
             "units": "S_p in (box units/time)^p, averaged over components; tau in time units; zeta by centred differences of log S_p against log S_2",
         })
     }
