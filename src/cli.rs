@@ -22,6 +22,8 @@ pub struct SceneArgs {
     pub set: Vec<String>,
 }
 
+// Parsed once per process: the size of the `Stream` variant does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run a scene, printing JSON lines: header, live diagnostics, summary.
@@ -42,9 +44,9 @@ pub enum Command {
     Stream {
         #[command(flatten)]
         scene: SceneArgs,
-        /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT.
-        #[arg(long, default_value = "1,2,4,8,16,32")]
-        lags: String,
+        /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT (default 1,2,4,8,16,32).
+        #[arg(long)]
+        lags: Option<String>,
         /// Stages to run (comma list): global, structure, acceleration, density, spectrum.
         #[arg(
             long,
@@ -58,6 +60,16 @@ pub enum Command {
         /// Write the stages' reports every this many frames.
         #[arg(long, default_value_t = 100)]
         every: u64,
+        /// Write the reports every this much simulated time instead.
+        #[arg(long, conflicts_with = "every_wall")]
+        every_time: Option<f64>,
+        /// Write the reports every this many wall-clock seconds instead.
+        #[arg(long)]
+        every_wall: Option<f64>,
+        /// Lags in units of the nominal τ_η = (ν/ε0)^½ (comma list), instead of --lags;
+        /// converted to whole frames with the fixed Δt and the stride.
+        #[arg(long, conflicts_with = "lags")]
+        lags_tau_eta: Option<String>,
         /// Run the stages on the simulation thread instead of one thread each.
         #[arg(long)]
         inline: bool,
@@ -84,9 +96,10 @@ pub enum Command {
         /// Spectrum stage: slope fit range KMIN:KMAX (default 2:n/3).
         #[arg(long)]
         spectrum_fit: Option<String>,
-        /// Feed frames to the stages from this simulated time on (stationary window).
-        #[arg(long, default_value_t = 0.0)]
-        start: f64,
+        /// Feed frames to the stages from this simulated time on (stationary window),
+        /// or `auto`: from when the E_k detector finds the flow stationary.
+        #[arg(long, default_value = "0")]
+        start: String,
         /// Frames per batch for batch-means standard errors.
         #[arg(long, default_value_t = 20)]
         batch: usize,

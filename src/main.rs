@@ -55,6 +55,26 @@ fn with_output<T>(
     }
 }
 
+/// Lags given in units of the nominal τ_η, as whole frames of the fixed Δt × stride.
+fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usize>> {
+    let (Some(nu), Some((fc, fr))) = (cfg.nu, cfg.forcing) else {
+        anyhow::bail!("`--lags-tau-eta` needs viscosity and forcing (τ_η = (ν/ε0)^½)");
+    };
+    let Some(dt) = cfg.scene.time.fixed_dt else {
+        anyhow::bail!("`--lags-tau-eta` needs time.fixed_dt (lags are whole frames)");
+    };
+    let tau_eta = (nu / (fc + fr)).sqrt();
+    let frame = dt * stride as f64;
+    let mut out = Vec::new();
+    for p in list.split(',') {
+        let x: f64 = p.trim().parse().ok().filter(|x: &f64| x.is_finite() && *x > 0.0).ok_or_else(|| {
+            anyhow::anyhow!("invalid value for `--lags-tau-eta`: {p}; expected positive numbers like 0.5,1,2,5")
+        })?;
+        out.push(((x * tau_eta / frame).round() as usize).max(1));
+    }
+    Ok(out)
+}
+
 fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
@@ -91,6 +111,9 @@ fn real_main() -> Result<ExitCode> {
             stages,
             stride,
             every,
+            every_time,
+            every_wall,
+            lags_tau_eta,
             inline,
             capacity,
             batch,
@@ -120,10 +143,26 @@ fn real_main() -> Result<ExitCode> {
             if spectrum_every == 0 {
                 anyhow::bail!("invalid value for `--spectrum-every`: 0; must be ≥ 1");
             }
-            if !start.is_finite() || start < 0.0 {
-                anyhow::bail!("invalid value for `--start`: {start}; must be a finite time ≥ 0");
+
+            let lags_frames = parse_lags(lags.as_deref().unwrap_or("1,2,4,8,16,32"))
+                .map_err(anyhow::Error::msg)?;
+            for (name, v) in [("--every-time", every_time), ("--every-wall", every_wall)] {
+                if let Some(v) = v {
+                    if !v.is_finite() || v <= 0.0 {
+                        anyhow::bail!(
+                            "invalid value for `{name}`: {v}; must be a finite number > 0"
+                        );
+                    }
+                }
             }
-            let lags = parse_lags(&lags).map_err(anyhow::Error::msg)?;
+            let (start, start_auto) = if start == "auto" {
+                (0.0, true)
+            } else {
+                match start.parse::<f64>() {
+                    Ok(v) if v.is_finite() && v >= 0.0 => (v, false),
+                    _ => anyhow::bail!("invalid value for `--start`: {start}; allowed: a finite time ≥ 0 or `auto`"),
+                }
+            };
             for (name, v) in [
                 ("--stride", stride),
                 ("--every", every),
@@ -135,11 +174,14 @@ fn real_main() -> Result<ExitCode> {
                 }
             }
             let (pool, threads) = pool(threads)?;
-            let opts = StreamOptions {
+            let mut opts = StreamOptions {
                 stages,
-                lags,
+                lags: lags_frames,
                 stride,
                 every,
+                every_time,
+                every_wall,
+                start_auto,
                 mode: if inline {
                     Mode::Inline
                 } else {
@@ -154,6 +196,14 @@ fn real_main() -> Result<ExitCode> {
                 history_depth,
             };
             let end = if let Some(dir) = from {
+                if lags_tau_eta.is_some() {
+                    anyhow::bail!("`--lags-tau-eta` needs a scene (τ_η comes from ν and ε0); give --lags in frames");
+                }
+                if start_auto {
+                    anyhow::bail!(
+                        "`--start auto` needs a scene (the detector reads the engine's E_k)"
+                    );
+                }
                 if scene.scene.is_some() || !scene.set.is_empty() {
                     anyhow::bail!("`--from` analyses recorded frames: give no scene and no --set");
                 }
@@ -167,6 +217,9 @@ fn real_main() -> Result<ExitCode> {
                 pool.install(|| with_output(&output, |w| stream_recorded(&mut rec, &opts, cs, w)))?
             } else {
                 let cfg = load(&scene)?;
+                if let Some(list) = &lags_tau_eta {
+                    opts.lags = lags_from_tau_eta(&cfg, list, stride)?;
+                }
                 // Reject bad stage options before any output (and before the pilot).
                 build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
                 let cfg = pool.install(|| calibrated(cfg))?;

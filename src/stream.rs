@@ -24,13 +24,19 @@ pub struct StreamOptions {
     /// Lags in frames.
     pub lags: Vec<usize>,
     pub stride: u64,
+    /// Report interval: every this many frames, or (if set) this much simulated time,
+    /// or this many wall-clock seconds.
     pub every: u64,
+    pub every_time: Option<f64>,
+    pub every_wall: Option<f64>,
     pub mode: Mode,
     pub threads: usize,
     pub batch: usize,
     /// Simulated time from which frames are fed to the stages (the stationary
     /// window); earlier steps only advance the flow.
     pub start: f64,
+    /// Start feeding frames when the E_k detector finds the flow stationary.
+    pub start_auto: bool,
     /// Spectrum: transform every this many frames, on an n_g³ grid (default n), and fit
     /// the slope over [k_min, k_max] (default [2, n/3]).
     pub spectrum_every: u64,
@@ -78,6 +84,42 @@ pub fn parse_lags(s: &str) -> Result<Vec<usize>, String> {
     Ok(v)
 }
 
+/// E_k averaged over consecutive windows of `window` frames: stationary at the end
+/// of the first window whose mean differs from the previous one's by less than 5%
+/// (the same rule as the global stage's `stationary_since`).
+pub struct StationarityDetector {
+    window: usize,
+    sum: f64,
+    n: usize,
+    prev: Option<f64>,
+}
+
+impl StationarityDetector {
+    pub fn new(window: usize) -> Self {
+        StationarityDetector {
+            window: window.max(1),
+            sum: 0.0,
+            n: 0,
+            prev: None,
+        }
+    }
+
+    /// Takes E_k at time t; returns t once the flow is stationary.
+    pub fn push(&mut self, t: f64, e_kin: f64) -> Option<f64> {
+        self.sum += e_kin;
+        self.n += 1;
+        if self.n < self.window {
+            return None;
+        }
+        let m = self.sum / self.n as f64;
+        self.sum = 0.0;
+        self.n = 0;
+        let stationary = self.prev.is_some_and(|p| (m - p).abs() < 0.05 * p.abs());
+        self.prev = Some(m);
+        stationary.then_some(t)
+    }
+}
+
 /// What the stages need to know about the source of the frames.
 #[derive(Clone, Debug)]
 pub struct StageContext {
@@ -117,7 +159,9 @@ pub fn build_stage(
             if !ctx.fixed_dt {
                 return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
             }
-            Box::new(StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?)
+            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?;
+            sf.set_batch(opts.batch);
+            Box::new(sf)
         }
         "structure-unforced" => {
             if !ctx.fixed_dt {
@@ -125,10 +169,11 @@ pub fn build_stage(
             }
             let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?;
             sf.set_unforced();
+            sf.set_batch(opts.batch);
             Box::new(sf)
         }
         "acceleration" => Box::new(AccelerationStats::new(opts.batch)),
-        "density" => Box::new(DensityStats::default()),
+        "density" => Box::new(DensityStats::with_batch(opts.batch)),
         "global" => Box::new(GlobalStats::new(ctx.l, ctx.nu, ctx.eps0, opts.batch, 5 * opts.batch)),
         "spectrum" => Box::new(Spectrum::new(
             opts.spectrum_grid.unwrap_or(ctx.n_side),
@@ -187,19 +232,61 @@ fn stats_records(
         .collect()
 }
 
-/// Pushes one frame; writes the stages' reports every `every` frames. Returns the
-/// failure, if a stage failed.
+/// When the next report is due.
+struct Reporter {
+    next_t: Option<f64>,
+    next_wall: Option<Instant>,
+}
+
+impl Reporter {
+    fn new(opts: &StreamOptions) -> Self {
+        Reporter {
+            next_t: None,
+            next_wall: opts
+                .every_wall
+                .map(|s| Instant::now() + std::time::Duration::from_secs_f64(s)),
+        }
+    }
+
+    fn due(&mut self, frames: u64, t: f64, opts: &StreamOptions) -> bool {
+        if let Some(dt) = opts.every_time {
+            let next = *self.next_t.get_or_insert(t + dt);
+            if t >= next {
+                let mut n = next;
+                while n <= t {
+                    n += dt;
+                }
+                self.next_t = Some(n);
+                return true;
+            }
+            return false;
+        }
+        if let (Some(s), Some(next)) = (opts.every_wall, self.next_wall) {
+            if Instant::now() >= next {
+                self.next_wall = Some(Instant::now() + std::time::Duration::from_secs_f64(s));
+                return true;
+            }
+            return false;
+        }
+        frames % opts.every == 0
+    }
+}
+
+/// Pushes one frame; writes the stages' reports when due (every `every` frames, or
+/// `every_time` of simulated time, or `every_wall` seconds). Returns the failure, if
+/// a stage failed.
 fn feed(
     pipe: &mut Pipeline,
     frame: Frame,
     opts: &StreamOptions,
+    rep: &mut Reporter,
     out: &mut dyn Write,
 ) -> io::Result<Option<String>> {
     let (step, t) = (frame.step, frame.t);
     if let Err(e) = pipe.push(frame) {
         return Ok(Some(e));
     }
-    if pipe.frames() % opts.every == 0 {
+    if rep.due(pipe.frames(), t, opts) {
         match pipe.reports() {
             Ok(r) => {
                 for rec in stats_records(step, t, false, r) {
@@ -351,6 +438,7 @@ fn stream_recorded_inner(
     let mut pipe = Pipeline::new(stages, opts.mode);
     let needs = pipe.needs();
     let mut failure = None;
+    let mut rep = Reporter::new(opts);
     let (mut step, mut t) = (0, 0.0);
     for k in 0..rec.t.len() {
         if rec.t[k] < opts.start || k as u64 % opts.stride != 0 {
@@ -364,7 +452,7 @@ fn stream_recorded_inner(
             }
         };
         (step, t) = (frame.step, frame.t);
-        if let Some(e) = feed(&mut pipe, frame, opts, out)? {
+        if let Some(e) = feed(&mut pipe, frame, opts, &mut rep, out)? {
             failure = Some(e);
             break;
         }
@@ -415,6 +503,7 @@ fn stream_inner(
             "lags_frames": opts.lags,
             "stride_steps": opts.stride,
             "start_time": opts.start,
+            "start_auto": opts.start_auto,
             "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
             "structure_history_bytes": history,
             "n_particles": cfg.n_particles,
@@ -429,6 +518,9 @@ fn stream_inner(
     )?;
     let mut pipe = Pipeline::new(stages, opts.mode);
     let needs = pipe.needs();
+    let mut rep = Reporter::new(opts);
+    let mut detector = StationarityDetector::new(5 * opts.batch);
+    let mut started: Option<f64> = None;
     let mut sim = Simulation::new(cfg);
     let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
     let mut failure: Option<String> = None;
@@ -437,8 +529,22 @@ fn stream_inner(
             failure = Some(u.to_string());
             break;
         }
-        if sim.t >= opts.start && sim.step % opts.stride == 0 {
-            if let Some(e) = feed(&mut pipe, Frame::from_sim(&sim, needs), opts, out)? {
+        if sim.step % opts.stride != 0 {
+            continue;
+        }
+        if opts.start_auto && started.is_none() {
+            if let Some(t) = detector.push(sim.t, crate::diagnostics::Diagnostics::of(&sim).e_kin) {
+                started = Some(t);
+                emit(
+                    out,
+                    &json!({"record": "notice", "message": format!("flow stationary at t = {t}: statistics start"), "t": t}),
+                )?;
+            } else {
+                continue;
+            }
+        }
+        if sim.t >= opts.start {
+            if let Some(e) = feed(&mut pipe, Frame::from_sim(&sim, needs), opts, &mut rep, out)? {
                 failure = Some(e);
                 break;
             }
@@ -457,6 +563,7 @@ fn stream_inner(
             "wall_s": secs,
             "particle_steps_per_s": sim.step as f64 * cfg.n_particles as f64 / secs,
             "stage_wait_s": waits_json(waits),
+            "statistics_started_at": started.or(if opts.start_auto { None } else { Some(opts.start) }),
             "final": Diagnostics::of(&sim),
         }),
     )?;

@@ -277,3 +277,64 @@ fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--lags"));
 }
+
+#[test]
+fn stream_lags_in_tau_eta_auto_start_and_time_interval() {
+    // τ_η = (ν/ε0)^½ = (1e-4/0.01)^½ = 0.1; Δt = 0.05: 0.5, 1, 2 τ_η → 1, 2, 4 frames.
+    let o = sphturb(&[
+        "stream",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "viscosity.nu=1e-4",
+        "--set",
+        "time.dynamical_times=",
+        "--set",
+        "time.end=12.0",
+        "--set",
+        "time.fixed_dt=0.05",
+        "--lags-tau-eta",
+        "0.5,1,2",
+        "--start",
+        "auto",
+        "--batch",
+        "4",
+        "--every-time",
+        "2.0",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines[0]["lags_frames"], serde_json::json!([1, 2, 4]));
+    let summary = lines.last().unwrap();
+    let started = summary["statistics_started_at"]
+        .as_f64()
+        .expect("the detector fired");
+    assert!(lines.iter().any(|l| l["record"] == "notice"));
+    // Live reports (not final) come at least 2 time units apart, all after the start.
+    let ts: Vec<f64> = lines
+        .iter()
+        .filter(|l| l["record"] == "stats" && l["final"] == false && l["stage"] == "global")
+        .map(|l| l["t"].as_f64().unwrap())
+        .collect();
+    assert!(!ts.is_empty());
+    assert!(ts.iter().all(|&t| t >= started));
+    assert!(ts.windows(2).all(|w| w[1] - w[0] >= 2.0 - 1e-9), "{ts:?}");
+    let o = sphturb(&[
+        "stream",
+        "--lags-tau-eta",
+        "1",
+        "--set",
+        "time.fixed_dt=0.1",
+        "--set",
+        "viscosity.model=none",
+        "--set",
+        "viscosity.nu=",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("needs viscosity"));
+}

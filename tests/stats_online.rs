@@ -163,6 +163,20 @@ fn lognormal_densities_recover_sigma_and_the_per_volume_mean() {
         vl.mean()
     );
     assert!(m.skewness().abs() < 0.05 && (m.kurtosis() - 3.0).abs() < 0.1);
+    // Batch-means errors exist (10 frames, batches of 2) and cover the variance.
+    let mut st2 = DensityStats::with_batch(2);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for s in 0..frames {
+        let mut f = frame(s, 0.1, [vec![], vec![], vec![]]);
+        f.rho = (0..n).map(|_| g.sample(&mut rng).exp()).collect();
+        st2.consume(&f).unwrap();
+    }
+    let r = st2.report();
+    let se = r["ln_rho_se"]["per_mass"]["variance"].as_f64().unwrap();
+    assert!(
+        (st2.ln_rho_per_mass().variance() - s2).abs() < 5.0 * se,
+        "σ² ± {se}"
+    );
 }
 
 /// A small real run, trajectories kept in the test only.

@@ -9,6 +9,7 @@
 //! velocity, mean removed) and σ² the per-volume variance of s (eq 17 is a
 //! volume-weighted statement: ⟨s⟩_V = −σ²/2).
 
+use super::batch::BatchMeans;
 use super::moments::PowerSums;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
@@ -20,6 +21,11 @@ pub struct DensityStats {
     r_vol: PowerSums,
     mach_sum: f64,
     frames: u64,
+    /// Batch means of the per-batch variance and skewness of s, per mass and per volume.
+    batch: [PowerSums; 2],
+    in_batch: usize,
+    errors: [[BatchMeans; 2]; 2],
+    frames_per_batch: usize,
 }
 
 impl Default for DensityStats {
@@ -31,6 +37,10 @@ impl Default for DensityStats {
             r_vol: PowerSums::default(),
             mach_sum: 0.0,
             frames: 0,
+            batch: [PowerSums::default(); 2],
+            in_batch: 0,
+            errors: std::array::from_fn(|_| std::array::from_fn(|_| BatchMeans::new(20))),
+            frames_per_batch: 20,
         }
     }
 }
@@ -40,6 +50,16 @@ fn summary(p: &PowerSums) -> Value {
 }
 
 impl DensityStats {
+    /// With `frames` per batch for the standard errors.
+    pub fn with_batch(frames: usize) -> Self {
+        let f = frames.max(1);
+        DensityStats {
+            errors: std::array::from_fn(|_| std::array::from_fn(|_| BatchMeans::new(f))),
+            frames_per_batch: f,
+            ..Default::default()
+        }
+    }
+
     /// b of eq 18 from the per-volume variance of s and the mean rms Mach number.
     pub fn b(&self) -> Option<f64> {
         let m = self.mach_sum / self.frames as f64;
@@ -78,6 +98,8 @@ impl Stage for DensityStats {
             let s = x.ln();
             self.s_mass.add(s, 1.0);
             self.s_vol.add(s, 1.0 / x);
+            self.batch[0].add(s, 1.0);
+            self.batch[1].add(s, 1.0 / x);
             self.r_mass.add(x, 1.0);
             self.r_vol.add(x, 1.0 / x);
         }
@@ -91,6 +113,15 @@ impl Stage for DensityStats {
             self.mach_sum += v2.sqrt() / f.cs;
         }
         self.frames += 1;
+        self.in_batch += 1;
+        if self.in_batch == self.frames_per_batch {
+            for w in 0..2 {
+                self.errors[w][0].push(self.batch[w].variance());
+                self.errors[w][1].push(self.batch[w].skewness());
+                self.batch[w] = PowerSums::default();
+            }
+            self.in_batch = 0;
+        }
         Ok(())
     }
 
@@ -103,6 +134,11 @@ impl Stage for DensityStats {
             "rho_per_volume": summary(&self.r_vol),
             "mach_rms_mean": if self.frames > 0 { Some(self.mach_sum / self.frames as f64) } else { None },
             "b": self.b(),
+            "ln_rho_se": {
+                "per_mass": {"variance": self.errors[0][0].standard_error(), "skewness": self.errors[0][1].standard_error()},
+                "per_volume": {"variance": self.errors[1][0].standard_error(), "skewness": self.errors[1][1].standard_error()},
+                "frames_per_batch": self.frames_per_batch,
+            },
             "units": "s = ln(ρ/ρ0) dimensionless; b from σ² = ln(1 + b²M²), σ² per volume, M = ⟨v′/c_s⟩",
         })
     }

@@ -24,6 +24,7 @@
 //! with F the force at the end of each frame's step (exact for a force constant along
 //! the step; first-order otherwise).
 
+use super::batch::BatchMeans;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
@@ -53,6 +54,13 @@ pub struct StructureFunctions {
     /// (δv)^p sums for p = 1, 3, 5, [lag][component][k].
     signed: Vec<[[f64; 3]; 3]>,
     count: Vec<u64>,
+    /// Batch means: per lag, the current batch's Σ|δv|^p (component-summed) and count,
+    /// and the batch values of S_p.
+    batch_abs: Vec<[f64; ORDERS]>,
+    batch_count: Vec<u64>,
+    batch_errors: Vec<[BatchMeans; ORDERS]>,
+    frames_per_batch: usize,
+    in_batch: usize,
     dt: Option<f64>,
     frame_dt: Option<f64>,
     last_t: Option<f64>,
@@ -69,6 +77,14 @@ impl StructureFunctions {
         let mut s = Self::new(lags, tau_eta)?;
         s.subtract_forcing = true;
         Ok(s)
+    }
+
+    /// Frames per batch for the standard errors of S_p (default 20).
+    pub fn set_batch(&mut self, frames: usize) {
+        self.frames_per_batch = frames.max(1);
+        for e in &mut self.batch_errors {
+            *e = std::array::from_fn(|_| BatchMeans::new(self.frames_per_batch));
+        }
     }
 
     /// Turns this stage into the `structure-unforced` variant.
@@ -131,6 +147,13 @@ impl StructureFunctions {
             abs: vec![[[0.0; ORDERS]; 3]; k],
             signed: vec![[[0.0; 3]; 3]; k],
             count: vec![0; k],
+            batch_abs: vec![[0.0; ORDERS]; k],
+            batch_count: vec![0; k],
+            batch_errors: (0..k)
+                .map(|_| std::array::from_fn(|_| BatchMeans::new(20)))
+                .collect(),
+            frames_per_batch: 20,
+            in_batch: 0,
             dt: None,
             frame_dt: None,
             last_t: None,
@@ -285,12 +308,28 @@ impl Stage for StructureFunctions {
                 }
                 for p in 0..ORDERS {
                     self.abs[li][c][p] += a[p];
+                    self.batch_abs[li][p] += a[p];
                 }
                 for q in 0..3 {
                     self.signed[li][c][q] += sg[q];
                 }
             }
             self.count[li] += n as u64;
+            self.batch_count[li] += 3 * n as u64;
+        }
+        self.in_batch += 1;
+        if self.in_batch == self.frames_per_batch {
+            for li in 0..self.lags.len() {
+                if self.batch_count[li] > 0 {
+                    for p in 0..ORDERS {
+                        self.batch_errors[li][p]
+                            .push(self.batch_abs[li][p] / self.batch_count[li] as f64);
+                    }
+                }
+                self.batch_abs[li] = [0.0; ORDERS];
+                self.batch_count[li] = 0;
+            }
+            self.in_batch = 0;
         }
         for lv in &mut self.levels {
             if k % lv.stride == 0 {
@@ -324,6 +363,7 @@ impl Stage for StructureFunctions {
                     "tau_over_tau_eta": match (tau, self.tau_eta) { (Some(t), Some(e)) => Some(t / e), _ => None },
                     "samples": self.count[i],
                     "S": sp,
+                    "S_se": self.batch_errors[i].iter().map(|e| e.standard_error()).collect::<Vec<_>>(),
                     "S2_components": s2c,
                     "S3_signed": s3signed,
                 })
