@@ -163,6 +163,26 @@ fn lognormal_densities_recover_sigma_and_the_per_volume_mean() {
         vl.mean()
     );
     assert!(m.skewness().abs() < 0.05 && (m.kurtosis() - 3.0).abs() < 0.1);
+    // The per-volume PDF of s integrates to 1 and has mean −σ²/2.
+    let r = st.report();
+    let w = r["pdf_per_volume"]["bin_width"].as_f64().unwrap();
+    let xs: Vec<f64> = r["pdf_per_volume"]["s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let ps: Vec<f64> = r["pdf_per_volume"]["density"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let norm: f64 = ps.iter().sum::<f64>() * w;
+    let mean: f64 = xs.iter().zip(&ps).map(|(x, p)| x * p * w).sum();
+    assert!((norm - 1.0).abs() < 1e-12, "∫pdf = {norm}");
+    assert!((mean + s2 / 2.0).abs() < 0.01, "pdf mean {mean}");
+    assert!((r["lognormal"]["sigma"].as_f64().unwrap() - sigma).abs() < 0.01);
     // Batch-means errors exist (10 frames, batches of 2) and cover the variance.
     let mut st2 = DensityStats::with_batch(2);
     let mut rng = ChaCha8Rng::seed_from_u64(4);

@@ -14,7 +14,14 @@ use super::moments::PowerSums;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
+/// PDF bins of s = ln(ρ/ρ0): width and half-range.
+const S_BIN: f64 = 0.02;
+const S_RANGE: f64 = 10.0;
+
 pub struct DensityStats {
+    /// Histograms of s, per mass and per volume (weights 1/ρ), and what fell outside.
+    hist: [Vec<f64>; 2],
+    outside: u64,
     s_mass: PowerSums,
     s_vol: PowerSums,
     r_mass: PowerSums,
@@ -30,7 +37,10 @@ pub struct DensityStats {
 
 impl Default for DensityStats {
     fn default() -> Self {
+        let nb = (2.0 * S_RANGE / S_BIN) as usize;
         DensityStats {
+            hist: [vec![0.0; nb], vec![0.0; nb]],
+            outside: 0,
             s_mass: PowerSums::default(),
             s_vol: PowerSums::default(),
             r_mass: PowerSums::default(),
@@ -100,6 +110,13 @@ impl Stage for DensityStats {
             self.s_vol.add(s, 1.0 / x);
             self.batch[0].add(s, 1.0);
             self.batch[1].add(s, 1.0 / x);
+            let b = ((s + S_RANGE) / S_BIN).floor();
+            if b >= 0.0 && (b as usize) < self.hist[0].len() {
+                self.hist[0][b as usize] += 1.0;
+                self.hist[1][b as usize] += 1.0 / x;
+            } else {
+                self.outside += 1;
+            }
             self.r_mass.add(x, 1.0);
             self.r_vol.add(x, 1.0 / x);
         }
@@ -126,8 +143,29 @@ impl Stage for DensityStats {
     }
 
     fn report(&self) -> Value {
+        let pdf = |h: &Vec<f64>| -> Value {
+            let total: f64 = h.iter().sum();
+            let (s, p): (Vec<f64>, Vec<f64>) = h
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0.0)
+                .map(|(k, &c)| (-S_RANGE + (k as f64 + 0.5) * S_BIN, c / (total * S_BIN)))
+                .unzip();
+            json!({"s": s, "density": p, "bin_width": S_BIN})
+        };
+        // The lognormal fit of eqs 16–17: s Gaussian with the measured mean and σ
+        // (the maximum-likelihood Gaussian), per volume.
+        let lognormal = json!({
+            "mean_s": self.s_vol.mean(),
+            "sigma": self.s_vol.variance().sqrt(),
+            "eq17_mean_s": -0.5 * self.s_vol.variance(),
+        });
         json!({
             "frames": self.frames,
+            "pdf_per_mass": pdf(&self.hist[0]),
+            "pdf_per_volume": pdf(&self.hist[1]),
+            "outside_range": self.outside,
+            "lognormal": lognormal,
             "ln_rho_per_mass": summary(&self.s_mass),
             "ln_rho_per_volume": summary(&self.s_vol),
             "rho_per_mass": summary(&self.r_mass),

@@ -16,6 +16,7 @@
 //!
 //! The stage transforms only every `every`-th frame it receives.
 
+use super::batch::BatchMeans;
 use crate::pipeline::{Frame, Needs, Stage};
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
@@ -51,6 +52,9 @@ pub struct Spectrum {
     modes: Vec<u64>,
     /// ½⟨|u|²⟩ of the gridded field, accumulated (Parseval check).
     grid_energy: f64,
+    /// Slopes of single analysed frames, for a batch-means error of the slope.
+    frame_shell: Vec<f64>,
+    slope_errors: BatchMeans,
 }
 
 impl Spectrum {
@@ -79,6 +83,8 @@ impl Spectrum {
             shell: [0, 1, 2].map(|_| vec![0.0; kmax]),
             modes: vec![0; kmax],
             grid_energy: 0.0,
+            frame_shell: vec![0.0; kmax],
+            slope_errors: BatchMeans::new(1),
         })
     }
 
@@ -186,6 +192,7 @@ impl Spectrum {
                         0.0
                     };
                     self.shell[0][shell] += e;
+                    self.frame_shell[shell] += e;
                     self.shell[1][shell] += e - ed;
                     self.shell[2][shell] += ed;
                     if first_pass {
@@ -195,6 +202,12 @@ impl Spectrum {
             }
         }
         self.analysed += 1;
+        // The slope of this frame alone (its spread gives the error of the mean slope).
+        let one = fit_slope(&self.frame_shell, self.k_fit);
+        if let Some(sl) = one {
+            self.slope_errors.push(sl);
+        }
+        self.frame_shell.iter_mut().for_each(|e| *e = 0.0);
     }
 
     /// Time-averaged shell sums E(k) (total).
@@ -212,25 +225,27 @@ impl Spectrum {
 
     /// Least-squares slope of ln E against ln k over the fit range.
     pub fn slope(&self) -> Option<f64> {
-        let e = self.shell_sum();
-        let pts: Vec<(f64, f64)> = e
-            .iter()
-            .enumerate()
-            .filter(|(k, v)| {
-                (*k as f64) >= self.k_fit.0 && (*k as f64) <= self.k_fit.1 && **v > 0.0
-            })
-            .map(|(k, v)| ((k as f64).ln(), v.ln()))
-            .collect();
-        if pts.len() < 2 {
-            return None;
-        }
-        let n = pts.len() as f64;
-        let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
-        let (mx, my) = (sx / n, sy / n);
-        let num: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-        let den: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-        Some(num / den)
+        fit_slope(&self.shell_sum(), self.k_fit)
     }
+}
+
+/// Least-squares slope of ln E(k) against ln k for k in `range`.
+fn fit_slope(e: &[f64], range: (f64, f64)) -> Option<f64> {
+    let pts: Vec<(f64, f64)> = e
+        .iter()
+        .enumerate()
+        .filter(|(k, v)| (*k as f64) >= range.0 && (*k as f64) <= range.1 && **v > 0.0)
+        .map(|(k, v)| ((k as f64).ln(), v.ln()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mx, my) = (sx / n, sy / n);
+    let num: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let den: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    Some(num / den)
 }
 
 impl Stage for Spectrum {
@@ -285,6 +300,8 @@ impl Stage for Spectrum {
             "modes_per_shell": self.modes,
             "grid_energy": self.grid_energy(),
             "slope": self.slope(),
+            "slope_se": self.slope_errors.standard_error(),
+            "slope_se_note": "spread of single-frame slopes / √frames (frames a spectrum stride apart)",
             "slope_fit_k": [self.k_fit.0, self.k_fit.1],
             "units": "E in (length/time)² per unit mass (shell sums); k in units of 2π/L",
         })

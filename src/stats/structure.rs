@@ -354,7 +354,12 @@ impl Stage for StructureFunctions {
                 let c = self.count[i] as f64;
                 let sp: Vec<Option<f64>> = (1..=ORDERS).map(|p| (c > 0.0).then(|| self.s(i, p))).collect();
                 let s2c: Vec<Option<f64>> = (0..3).map(|k| (c > 0.0).then(|| self.abs[i][k][1] / c)).collect();
-                let s3signed: Option<f64> = (c > 0.0).then(|| (0..3).map(|k| self.signed[i][k][1]).sum::<f64>() / (3.0 * c));
+                let signed: Vec<Option<f64>> = (0..3)
+                    .map(|q| (c > 0.0).then(|| (0..3).map(|k| self.signed[i][k][q]).sum::<f64>() / (3.0 * c)))
+                    .collect();
+                let per_component: Vec<Vec<Option<f64>>> = (0..3)
+                    .map(|k| (0..ORDERS).map(|p| (c > 0.0).then(|| self.abs[i][k][p] / c)).collect())
+                    .collect();
                 let (lev, _) = self.served[i];
                 json!({
                     "lag_frames": lag,
@@ -365,7 +370,9 @@ impl Stage for StructureFunctions {
                     "S": sp,
                     "S_se": self.batch_errors[i].iter().map(|e| e.standard_error()).collect::<Vec<_>>(),
                     "S2_components": s2c,
-                    "S3_signed": s3signed,
+                    "S3_signed": signed[1],
+                    "S_signed_odd": signed,
+                    "S_components": per_component,
                 })
             })
             .collect();
