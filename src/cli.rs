@@ -84,9 +84,10 @@ pub enum Command {
         #[arg(long)]
         cs: Option<f64>,
         /// Structure functions: frames kept per history layer; lags beyond it are served
-        /// by coarser layers (fewer time origins, lags rounded by at most 1/D).
-        #[arg(long, default_value_t = 64)]
-        history_depth: usize,
+        /// by coarser layers (fewer time origins, lags rounded by at most 1/D). Default:
+        /// the largest of 64, 32, 16, … whose history fits 1 GiB.
+        #[arg(long)]
+        history_depth: Option<usize>,
         /// Spectrum stage: transform every this many frames.
         #[arg(long, default_value_t = 10)]
         spectrum_every: u64,

@@ -137,7 +137,7 @@ fn real_main() -> Result<ExitCode> {
                     }
                 }
             };
-            if history_depth == 0 {
+            if history_depth == Some(0) {
                 anyhow::bail!("invalid value for `--history-depth`: 0; must be ≥ 1");
             }
             if spectrum_every == 0 {

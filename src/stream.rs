@@ -42,8 +42,9 @@ pub struct StreamOptions {
     pub spectrum_every: u64,
     pub spectrum_grid: Option<usize>,
     pub spectrum_fit: Option<(f64, f64)>,
-    /// Structure functions: history depth D per layer (see `stats/structure.rs`).
-    pub history_depth: usize,
+    /// Structure functions: history depth D per layer (see `stats/structure.rs`);
+    /// None: the largest D ≤ 64 (halving) whose history fits `HISTORY_BUDGET`.
+    pub history_depth: Option<usize>,
 }
 
 /// Parses `--lags`: a comma list (`1,2,4`) or `log:MIN:MAX:COUNT` (log-spaced,
@@ -120,11 +121,31 @@ impl StationarityDetector {
     }
 }
 
+/// Memory the structure-function history may take when its depth is automatic.
+pub const HISTORY_BUDGET: usize = 1 << 30;
+
+/// The history depth: as given, or the largest D ≤ 64 (halving, at least 2) whose
+/// layered history for `n` particles fits [`HISTORY_BUDGET`].
+pub fn history_depth(lags: &[usize], n: usize, given: Option<usize>) -> usize {
+    if let Some(d) = given {
+        return d;
+    }
+    let mut d = crate::stats::structure::DEFAULT_DEPTH;
+    while d > 2 {
+        match StructureFunctions::with_depth(lags.to_vec(), None, d) {
+            Ok(sf) if sf.history_bytes(n) > HISTORY_BUDGET => d /= 2,
+            _ => break,
+        }
+    }
+    d
+}
+
 /// What the stages need to know about the source of the frames.
 #[derive(Clone, Debug)]
 pub struct StageContext {
     /// Particles per side (default spectrum grid).
     pub n_side: usize,
+    pub n_particles: usize,
     pub l: f64,
     pub nu: Option<f64>,
     pub eps0: Option<f64>,
@@ -136,6 +157,7 @@ impl StageContext {
     pub fn of(cfg: &Resolved) -> StageContext {
         StageContext {
             n_side: cfg.n,
+            n_particles: cfg.n_particles,
             l: cfg.l,
             nu: cfg.nu,
             eps0: cfg.forcing.map(|(fc, fr)| fc + fr),
@@ -159,7 +181,8 @@ pub fn build_stage(
             if !ctx.fixed_dt {
                 return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
             }
-            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?;
+            let d = history_depth(&opts.lags, ctx.n_particles, opts.history_depth);
+            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, d)?;
             sf.set_batch(opts.batch);
             Box::new(sf)
         }
@@ -167,7 +190,8 @@ pub fn build_stage(
             if !ctx.fixed_dt {
                 return Err("stage `structure-unforced` needs a fixed time step: set time.fixed_dt".into());
             }
-            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, opts.history_depth)?;
+            let d = history_depth(&opts.lags, ctx.n_particles, opts.history_depth);
+            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, d)?;
             sf.set_unforced();
             sf.set_batch(opts.batch);
             Box::new(sf)
@@ -382,6 +406,7 @@ fn stream_recorded_inner(
     let have = rec.provides();
     let ctx = StageContext {
         n_side: (rec.n as f64).cbrt().round() as usize,
+        n_particles: rec.n,
         l: crate::scene::BOX,
         nu: None,
         eps0: None,
@@ -489,7 +514,8 @@ fn stream_inner(
         .iter()
         .filter(|s| s.starts_with("structure"))
         .filter_map(|_| {
-            StructureFunctions::with_depth(opts.lags.clone(), None, opts.history_depth).ok()
+            let d = history_depth(&opts.lags, cfg.n_particles, opts.history_depth);
+            StructureFunctions::with_depth(opts.lags.clone(), None, d).ok()
         })
         .map(|sf| sf.history_bytes(cfg.n_particles))
         .sum();
@@ -506,6 +532,7 @@ fn stream_inner(
             "start_auto": opts.start_auto,
             "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
             "structure_history_bytes": history,
+            "structure_history_depth": history_depth(&opts.lags, cfg.n_particles, opts.history_depth),
             "n_particles": cfg.n_particles,
             "cs": cfg.cs,
             "v_rms_estimate": cfg.v_rms_estimate,

@@ -460,3 +460,21 @@ fn layered_history_serves_long_lags_from_fewer_origins_exactly() {
     // Four levels of five slots instead of 33 flat frames.
     assert_eq!(sf.history_bytes(n), 4 * 5 * 24 * n);
 }
+
+#[test]
+fn automatic_history_depth_keeps_64_cubed_with_lags_to_1000_within_1_gib() {
+    use sphturb::stream::{history_depth, parse_lags, HISTORY_BUDGET};
+    let lags = parse_lags("log:1:1000:20").unwrap();
+    let n = 64 * 64 * 64;
+    let d = history_depth(&lags, n, None);
+    let sf = StructureFunctions::with_depth(lags.clone(), None, d).unwrap();
+    assert!(
+        sf.history_bytes(n) <= HISTORY_BUDGET,
+        "{} bytes",
+        sf.history_bytes(n)
+    );
+    assert_eq!(d, 16);
+    // Small runs keep the exact default depth; a given depth is used as given.
+    assert_eq!(history_depth(&lags, 16 * 16 * 16, None), 64);
+    assert_eq!(history_depth(&lags, n, Some(8)), 8);
+}

@@ -384,6 +384,7 @@ impl Stage for StructureFunctions {
             "zeta": zeta,
             "history_bytes": self.levels.iter().map(|l| l.ring.iter().map(|r| 24 * r[0].len()).sum::<usize>()).sum::<usize>(),
             "history_levels": self.levels.len(),
+            "history_depth": self.levels.first().map(|l| l.slots - 1),
             "lags_requested": self.requested,
             "units": "S_p in (box units/time)^p, averaged over components; tau in time units; zeta by centred differences of log S_p against log S_2",
         })
