@@ -9,6 +9,7 @@ use sphturb::scene::Scene;
 use sphturb::sph::engine::Simulation;
 use sphturb::stats::acceleration::AccelerationStats;
 use sphturb::stats::density::DensityStats;
+use sphturb::stats::global::GlobalStats;
 use sphturb::stats::spectrum::Spectrum;
 use sphturb::stats::structure::StructureFunctions;
 use std::time::Duration;
@@ -72,7 +73,7 @@ fn per_stage(c: &mut Criterion) {
     g.finish();
 }
 
-/// A step plus the default stream (structure, acceleration, density, threaded),
+/// A step plus the default stream (global, structure, acceleration, density),
 /// against a bare step, at 32³.
 fn with_and_without(c: &mut Criterion) {
     let mut g = c.benchmark_group("stream32");
@@ -85,7 +86,9 @@ fn with_and_without(c: &mut Criterion) {
         ("inline", Mode::Inline),
     ] {
         let mut s = sim(32);
+        // The CLI's default stage set.
         let stages: Vec<Box<dyn Stage>> = vec![
+            Box::new(GlobalStats::new(s.cfg.l, s.cfg.nu, Some(0.01), 20, 100)),
             Box::new(StructureFunctions::new(vec![1, 2, 4, 8, 16, 32], None).unwrap()),
             Box::new(AccelerationStats::new(20)),
             Box::new(DensityStats::default()),
