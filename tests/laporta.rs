@@ -103,7 +103,7 @@ fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
         gamma: 1.59,
     };
     let xs = sample(&truth, 3 * 100_000, 2);
-    let mut st = AccelerationStats::new(5);
+    let mut st = AccelerationStats::new(1);
     for k in 0..10 {
         let chunk = &xs[k * 30_000..(k + 1) * 30_000];
         let f = Frame {
@@ -145,4 +145,7 @@ fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
     assert!((norm - 1.0).abs() < 1e-12, "∫pdf = {norm}");
     assert!((var - 1.0).abs() < 0.02, "variance of ã = {var}");
     assert_eq!(r["outside_range"], 0);
+    // Two fit batches of 5 frames: the fitted flatness has a standard error.
+    let fse = r["flatness_fit_se"].as_f64().expect("fit error");
+    assert!(fse.is_finite() && fse > 0.0);
 }

@@ -13,7 +13,8 @@
 //! component's current rms, ã = a/σ_c, and the three components are pooled into bins
 //! of width 0.05 (`pdf`: bin centres and densities). The La Porta form is fitted to the
 //! pooled counts by maximum likelihood (`laporta`: β, σ, γ and its flatness integrated
-//! over all a, `flatness_fit`), as the paper does.
+//! over all a, `flatness_fit`), as the paper does; its standard error comes from fits
+//! of consecutive batches of 5 × `batch` frames (`flatness_fit_se`).
 
 use super::batch::BatchMeans;
 use super::laporta;
@@ -24,6 +25,8 @@ use serde_json::{json, Value};
 const BIN: f64 = 0.02;
 const HALF_RANGE: f64 = 400.0;
 const OUT_BIN: f64 = 0.05;
+/// Error batches per fit batch for the error of the fitted flatness.
+const FIT_BATCHES: usize = 5;
 
 pub struct AccelerationStats {
     /// Per-component histogram in units of `scale[c]` (the first frame's rms).
@@ -32,6 +35,12 @@ pub struct AccelerationStats {
     outside: u64,
     total: [PowerSums; 3],
     batch: [PowerSums; 3],
+    /// Fit batches (FIT_BATCHES × the error batch): their own histograms and sums,
+    /// fitted when full; the spread of the fitted flatness gives its error.
+    fit_hist: [Vec<u64>; 3],
+    fit_sums: [PowerSums; 3],
+    fit_frames: usize,
+    fit_errors: BatchMeans,
     forcing: [PowerSums; 3],
     in_batch: usize,
     frames: u64,
@@ -46,6 +55,10 @@ impl AccelerationStats {
             outside: 0,
             total: [PowerSums::with_shift(0.0); 3],
             batch: [PowerSums::with_shift(0.0); 3],
+            fit_hist: [0, 1, 2].map(|_| Vec::new()),
+            fit_sums: [PowerSums::with_shift(0.0); 3],
+            fit_frames: 0,
+            fit_errors: BatchMeans::new(FIT_BATCHES * frames_per_batch),
             forcing: [PowerSums::with_shift(0.0); 3],
             in_batch: 0,
             frames: 0,
@@ -59,29 +72,7 @@ impl AccelerationStats {
 
     /// The pooled PDF of ã = a/σ_c: (bin centres, counts), bins of width `OUT_BIN`.
     pub fn pooled_pdf(&self) -> (Vec<f64>, Vec<f64>) {
-        let nb = (2.0 * HALF_RANGE / OUT_BIN).ceil() as usize;
-        let mut out = vec![0.0f64; nb];
-        for c in 0..3 {
-            let sigma = self.total[c].raw(2).sqrt();
-            if self.hist[c].is_empty() || sigma <= 0.0 {
-                continue;
-            }
-            for (b, &n) in self.hist[c].iter().enumerate() {
-                if n == 0 {
-                    continue;
-                }
-                let a = (-HALF_RANGE + (b as f64 + 0.5) * BIN) * self.scale[c] / sigma;
-                let k = ((a + HALF_RANGE) / OUT_BIN).floor();
-                if k >= 0.0 && (k as usize) < nb {
-                    out[k as usize] += n as f64;
-                }
-            }
-        }
-        out.iter()
-            .enumerate()
-            .filter(|(_, &n)| n > 0.0)
-            .map(|(k, &n)| (-HALF_RANGE + (k as f64 + 0.5) * OUT_BIN, n))
-            .unzip()
+        pool(&self.hist, &self.total, &self.scale)
     }
 
     /// The La Porta fit to the pooled PDF.
@@ -94,6 +85,33 @@ impl AccelerationStats {
     pub fn flatness(&self) -> f64 {
         Self::pooled(&self.total)
     }
+}
+
+/// Pools per-component histograms (in units of `scale`) into bins of ã = a/σ_c.
+fn pool(hist: &[Vec<u64>; 3], sums: &[PowerSums; 3], scale: &[f64; 3]) -> (Vec<f64>, Vec<f64>) {
+    let nb = (2.0 * HALF_RANGE / OUT_BIN).ceil() as usize;
+    let mut out = vec![0.0f64; nb];
+    for c in 0..3 {
+        let sigma = sums[c].raw(2).sqrt();
+        if hist[c].is_empty() || sigma <= 0.0 {
+            continue;
+        }
+        for (b, &n) in hist[c].iter().enumerate() {
+            if n == 0 {
+                continue;
+            }
+            let a = (-HALF_RANGE + (b as f64 + 0.5) * BIN) * scale[c] / sigma;
+            let k = ((a + HALF_RANGE) / OUT_BIN).floor();
+            if k >= 0.0 && (k as usize) < nb {
+                out[k as usize] += n as f64;
+            }
+        }
+    }
+    out.iter()
+        .enumerate()
+        .filter(|(_, &n)| n > 0.0)
+        .map(|(k, &n)| (-HALF_RANGE + (k as f64 + 0.5) * OUT_BIN, n))
+        .unzip()
 }
 
 impl Stage for AccelerationStats {
@@ -120,14 +138,17 @@ impl Stage for AccelerationStats {
                 let rms = (f.a[c].iter().map(|a| a * a).sum::<f64>() / n).sqrt();
                 self.scale[c] = if rms > 0.0 { rms } else { 1.0 };
                 self.hist[c] = vec![0; nb];
+                self.fit_hist[c] = vec![0; nb];
             }
             let inv = 1.0 / (self.scale[c] * BIN);
             for &a in &f.a[c] {
                 self.total[c].add(a, 1.0);
                 self.batch[c].add(a, 1.0);
                 let b = (a * inv + HALF_RANGE / BIN).floor();
+                self.fit_sums[c].add(a, 1.0);
                 if b >= 0.0 && (b as usize) < nb {
                     self.hist[c][b as usize] += 1;
+                    self.fit_hist[c][b as usize] += 1;
                 } else {
                     self.outside += 1;
                 }
@@ -137,6 +158,18 @@ impl Stage for AccelerationStats {
             }
         }
         self.frames += 1;
+        self.fit_frames += 1;
+        if self.fit_frames == self.fit_errors.frames_per_batch {
+            let (c, n) = pool(&self.fit_hist, &self.fit_sums, &self.scale);
+            if let Some(p) = laporta::fit(&c, &n, OUT_BIN) {
+                self.fit_errors.push(p.flatness());
+            }
+            for h in &mut self.fit_hist {
+                h.iter_mut().for_each(|x| *x = 0);
+            }
+            self.fit_sums = [PowerSums::with_shift(0.0); 3];
+            self.fit_frames = 0;
+        }
         self.in_batch += 1;
         if self.in_batch == self.errors.frames_per_batch {
             self.errors.push(Self::pooled(&self.batch));
@@ -163,6 +196,8 @@ impl Stage for AccelerationStats {
             "outside_range": self.outside,
             "laporta": fit,
             "flatness_fit": fit.map(|p| p.flatness()),
+            "flatness_fit_se": self.fit_errors.standard_error(),
+            "flatness_fit_se_frames_per_batch": self.fit_errors.frames_per_batch,
             "flatness_se": self.errors.standard_error(),
             "flatness_se_batches": self.errors.batches(),
             "flatness_se_frames_per_batch": self.errors.frames_per_batch,

@@ -28,10 +28,13 @@ pub struct DensityStats {
     r_vol: PowerSums,
     mach_sum: f64,
     frames: u64,
-    /// Batch means of the per-batch variance and skewness of s, per mass and per volume.
+    /// Batch means of the per-batch mean, variance, skewness and kurtosis of s, per mass
+    /// and per volume, and of b.
     batch: [PowerSums; 2],
+    batch_mach: f64,
     in_batch: usize,
-    errors: [[BatchMeans; 2]; 2],
+    errors: [[BatchMeans; 4]; 2],
+    b_errors: BatchMeans,
     frames_per_batch: usize,
 }
 
@@ -48,11 +51,17 @@ impl Default for DensityStats {
             mach_sum: 0.0,
             frames: 0,
             batch: [PowerSums::default(); 2],
+            batch_mach: 0.0,
             in_batch: 0,
             errors: std::array::from_fn(|_| std::array::from_fn(|_| BatchMeans::new(20))),
+            b_errors: BatchMeans::new(20),
             frames_per_batch: 20,
         }
     }
+}
+
+fn se4(e: &[BatchMeans; 4]) -> Value {
+    json!({"mean": e[0].standard_error(), "variance": e[1].standard_error(), "skewness": e[2].standard_error(), "kurtosis": e[3].standard_error()})
 }
 
 fn summary(p: &PowerSums) -> Value {
@@ -65,6 +74,7 @@ impl DensityStats {
         let f = frames.max(1);
         DensityStats {
             errors: std::array::from_fn(|_| std::array::from_fn(|_| BatchMeans::new(f))),
+            b_errors: BatchMeans::new(f),
             frames_per_batch: f,
             ..Default::default()
         }
@@ -128,15 +138,27 @@ impl Stage for DensityStats {
                 v2 += f.v[c].iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
             }
             self.mach_sum += v2.sqrt() / f.cs;
+            self.batch_mach += v2.sqrt() / f.cs;
         }
         self.frames += 1;
         self.in_batch += 1;
         if self.in_batch == self.frames_per_batch {
+            let m = self.batch_mach / self.in_batch as f64;
+            let s2 = self.batch[1].variance();
+            if m > 0.0 && s2 > 0.0 {
+                self.b_errors.push((s2.exp() - 1.0).sqrt() / m);
+            }
             for w in 0..2 {
-                self.errors[w][0].push(self.batch[w].variance());
-                self.errors[w][1].push(self.batch[w].skewness());
+                let b = &self.batch[w];
+                for (k, v) in [b.mean(), b.variance(), b.skewness(), b.kurtosis()]
+                    .into_iter()
+                    .enumerate()
+                {
+                    self.errors[w][k].push(v);
+                }
                 self.batch[w] = PowerSums::default();
             }
+            self.batch_mach = 0.0;
             self.in_batch = 0;
         }
         Ok(())
@@ -172,9 +194,10 @@ impl Stage for DensityStats {
             "rho_per_volume": summary(&self.r_vol),
             "mach_rms_mean": if self.frames > 0 { Some(self.mach_sum / self.frames as f64) } else { None },
             "b": self.b(),
+            "b_se": self.b_errors.standard_error(),
             "ln_rho_se": {
-                "per_mass": {"variance": self.errors[0][0].standard_error(), "skewness": self.errors[0][1].standard_error()},
-                "per_volume": {"variance": self.errors[1][0].standard_error(), "skewness": self.errors[1][1].standard_error()},
+                "per_mass": se4(&self.errors[0]),
+                "per_volume": se4(&self.errors[1]),
                 "frames_per_batch": self.frames_per_batch,
             },
             "units": "s = ln(ρ/ρ0) dimensionless; b from σ² = ln(1 + b²M²), σ² per volume, M = ⟨v′/c_s⟩",

@@ -55,6 +55,8 @@ pub struct Spectrum {
     /// Slopes of single analysed frames, for a batch-means error of the slope.
     frame_shell: Vec<f64>,
     slope_errors: BatchMeans,
+    /// Per-shell errors from the single-frame shell sums.
+    shell_errors: Vec<BatchMeans>,
 }
 
 impl Spectrum {
@@ -85,6 +87,7 @@ impl Spectrum {
             grid_energy: 0.0,
             frame_shell: vec![0.0; kmax],
             slope_errors: BatchMeans::new(1),
+            shell_errors: (0..kmax).map(|_| BatchMeans::new(1)).collect(),
         })
     }
 
@@ -207,6 +210,9 @@ impl Spectrum {
         if let Some(sl) = one {
             self.slope_errors.push(sl);
         }
+        for (e, b) in self.frame_shell.iter().zip(self.shell_errors.iter_mut()) {
+            b.push(*e);
+        }
         self.frame_shell.iter_mut().for_each(|e| *e = 0.0);
     }
 
@@ -294,6 +300,7 @@ impl Stage for Spectrum {
             "grid": self.ng,
             "k": (0..shells).collect::<Vec<_>>(),
             "E_shell": self.shell_sum(),
+            "E_shell_se": self.shell_errors.iter().map(|b| b.standard_error()).collect::<Vec<_>>(),
             "E_solenoidal": self.shell[1].iter().map(|e| e / a).collect::<Vec<_>>(),
             "E_dilatational": self.shell[2].iter().map(|e| e / a).collect::<Vec<_>>(),
             "E_paper": paper,

@@ -42,6 +42,17 @@ struct Level {
     head: usize,
 }
 
+/// The lags a centred difference at lag index i uses (one-sided at the ends).
+fn neighbours(i: usize, k: usize) -> (usize, usize) {
+    if i == 0 {
+        (0, 1)
+    } else if i == k - 1 {
+        (k - 2, k - 1)
+    } else {
+        (i - 1, i + 1)
+    }
+}
+
 pub struct StructureFunctions {
     lags: Vec<usize>,
     requested: Vec<usize>,
@@ -61,6 +72,8 @@ pub struct StructureFunctions {
     batch_errors: Vec<[BatchMeans; ORDERS]>,
     frames_per_batch: usize,
     in_batch: usize,
+    /// Batch values of ζ_p per lag, [lag][p − 1].
+    zeta_errors: Vec<[BatchMeans; ORDERS]>,
     dt: Option<f64>,
     frame_dt: Option<f64>,
     last_t: Option<f64>,
@@ -83,6 +96,9 @@ impl StructureFunctions {
     pub fn set_batch(&mut self, frames: usize) {
         self.frames_per_batch = frames.max(1);
         for e in &mut self.batch_errors {
+            *e = std::array::from_fn(|_| BatchMeans::new(self.frames_per_batch));
+        }
+        for e in &mut self.zeta_errors {
             *e = std::array::from_fn(|_| BatchMeans::new(self.frames_per_batch));
         }
     }
@@ -154,6 +170,9 @@ impl StructureFunctions {
                 .collect(),
             frames_per_batch: 20,
             in_batch: 0,
+            zeta_errors: (0..k)
+                .map(|_| std::array::from_fn(|_| BatchMeans::new(20)))
+                .collect(),
             dt: None,
             frame_dt: None,
             last_t: None,
@@ -186,13 +205,7 @@ impl StructureFunctions {
                 if k < 2 {
                     return None;
                 }
-                let (a, b) = if i == 0 {
-                    (0, 1)
-                } else if i == k - 1 {
-                    (k - 2, k - 1)
-                } else {
-                    (i - 1, i + 1)
-                };
+                let (a, b) = neighbours(i, k);
                 if self.count[a] == 0 || self.count[b] == 0 {
                     return None;
                 }
@@ -319,6 +332,19 @@ impl Stage for StructureFunctions {
         }
         self.in_batch += 1;
         if self.in_batch == self.frames_per_batch {
+            // ζ_p of this batch alone, from its S_p (where every lag has samples).
+            let nl = self.lags.len();
+            if nl >= 2 && self.batch_count.iter().all(|&c| c > 0) {
+                let sb =
+                    |li: usize, p: usize| self.batch_abs[li][p - 1] / self.batch_count[li] as f64;
+                for li in 0..nl {
+                    let (a, b) = neighbours(li, nl);
+                    for p in 1..=ORDERS {
+                        let z = (sb(b, p).ln() - sb(a, p).ln()) / (sb(b, 2).ln() - sb(a, 2).ln());
+                        self.zeta_errors[li][p - 1].push(z);
+                    }
+                }
+            }
             for li in 0..self.lags.len() {
                 if self.batch_count[li] > 0 {
                     for p in 0..ORDERS {
@@ -377,7 +403,14 @@ impl Stage for StructureFunctions {
             })
             .collect();
         let zeta: Vec<Value> = (1..=ORDERS)
-            .map(|p| json!({"p": p, "zeta": self.zeta(p)}))
+            .map(|p| {
+                let se: Vec<Option<f64>> = self
+                    .zeta_errors
+                    .iter()
+                    .map(|e| e[p - 1].standard_error())
+                    .collect();
+                json!({"p": p, "zeta": self.zeta(p), "zeta_se": se})
+            })
             .collect();
         json!({
             "lags": lags,
