@@ -338,3 +338,38 @@ fn stream_lags_in_tau_eta_auto_start_and_time_interval() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("needs viscosity"));
 }
+
+#[test]
+fn stream_into_a_closed_pipe_is_not_an_error() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args([
+            "stream",
+            "--set",
+            "particles.n=8",
+            "--set",
+            "time.fixed_dt=0.05",
+            "--set",
+            "time.dynamical_times=",
+            "--set",
+            "time.end=50",
+            "--every",
+            "1",
+            "--threads",
+            "1",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = child.stdout.take().unwrap();
+    let mut buf = [0u8; 256];
+    out.read_exact(&mut buf).unwrap();
+    drop(out); // like `| head -c 256`
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "exit status {status:?} after the reader closed the pipe"
+    );
+}

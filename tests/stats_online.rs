@@ -199,11 +199,11 @@ fn lognormal_densities_recover_sigma_and_the_per_volume_mean() {
     );
 }
 
-/// A small real run, trajectories kept in the test only.
+/// A small real run (12³, 200 steps), trajectories kept in the test only.
 fn recorded_frames() -> Vec<Frame> {
     let toml = r#"
 [particles]
-n = 10
+n = 12
 [eos]
 target_mach = 1.0
 [viscosity]
@@ -226,7 +226,7 @@ fixed_dt = 0.05
         position: false,
         globals: true,
     };
-    (0..120)
+    (0..200)
         .map(|_| {
             sim.step().unwrap();
             Frame::from_sim(&sim, needs)
