@@ -14,6 +14,7 @@
 
 use crate::sph::engine::Simulation;
 use crossbeam_channel::{bounded, Receiver, Sender};
+use rayon::prelude::*;
 use serde_json::Value;
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -72,11 +73,12 @@ impl Frame {
     /// Builds a frame from the engine state with the fields `needs` asks for.
     pub fn from_sim(sim: &Simulation, needs: Needs) -> Frame {
         let n = sim.p.n;
+        // Components gathered into id order in parallel (three independent scatters).
         let gather3 = |f: &[Vec<f64>; 3]| -> [Vec<f64>; 3] {
             let mut out = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-            for c in 0..3 {
-                sim.by_id(&f[c], &mut out[c]);
-            }
+            out.par_iter_mut()
+                .zip(f.par_iter())
+                .for_each(|(o, src)| sim.by_id(src, o));
             out
         };
         let mut fr = Frame {

@@ -52,6 +52,9 @@ impl Tait {
         let g1 = self.gamma - 1.0;
         let power_part = if g1.abs() < 1e-12 {
             x.ln() / self.rho0
+        } else if g1.fract() == 0.0 && g1.abs() < 64.0 {
+            // Integer exponents (the paper's γ = 7): powi is several times faster.
+            (x.powi(g1 as i32) - 1.0) / (g1 * self.rho0)
         } else {
             (x.powf(g1) - 1.0) / (g1 * self.rho0)
         };
