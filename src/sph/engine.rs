@@ -58,6 +58,9 @@ pub struct Simulation {
     pub dt0: f64,
     pub budget: Budget,
     pub timers: Timers,
+    /// Per-chunk partial results of the step's reductions (no allocation per step).
+    scratch_ext: Vec<super::integrator::Extremes>,
+    scratch_kick: Vec<super::integrator::KickWork>,
 }
 
 impl Simulation {
@@ -96,6 +99,8 @@ impl Simulation {
             dt0: 0.0,
             budget: Budget::default(),
             timers: Timers::default(),
+            scratch_ext: Vec::new(),
+            scratch_kick: Vec::new(),
         };
         sim.nl.rebuild(&mut sim.p);
         sim.compute_sph_forces();
@@ -136,7 +141,7 @@ impl Simulation {
 
     /// The adaptive bound for the next step (ignores `fixed_dt`).
     pub fn next_dt_bound(&self) -> (f64, Limiter) {
-        let e = extremes(&self.eos, &self.p);
+        let e = extremes(&self.eos, &self.p, &mut Vec::new());
         adaptive_dt(&self.bounds, self.cfg.dx, self.cfg.nu, &e)
     }
 
@@ -151,7 +156,7 @@ impl Simulation {
     /// Advances one step.
     pub fn step(&mut self) -> Result<(), Unstable> {
         let t0 = Instant::now();
-        let e = extremes(&self.eos, &self.p);
+        let e = extremes(&self.eos, &self.p, &mut self.scratch_ext);
         if e.non_finite {
             return Err(
                 self.unstable("non-finite position, velocity, density or acceleration".into())
@@ -177,7 +182,7 @@ impl Simulation {
             self.timers.forcing += t.elapsed();
         }
         let t = Instant::now();
-        let w1 = kick(&mut self.p, 0.5 * dt);
+        let w1 = kick(&mut self.p, 0.5 * dt, &mut self.scratch_kick);
         drift(&mut self.p, dt, self.cfg.l);
         self.timers.integrate += t.elapsed();
         let t = Instant::now();
@@ -186,13 +191,13 @@ impl Simulation {
         }
         self.timers.neighbours += t.elapsed();
         self.compute_sph_forces();
-        if let Some(f) = self.forcing.as_ref() {
+        if let Some(f) = self.forcing.as_mut() {
             let t = Instant::now();
             f.evaluate(&self.p.x, &mut self.p.force);
             self.timers.forcing += t.elapsed();
         }
         let t = Instant::now();
-        let w2 = kick(&mut self.p, 0.5 * dt);
+        let w2 = kick(&mut self.p, 0.5 * dt, &mut self.scratch_kick);
         self.budget.injected += w1.forcing + w2.forcing;
         self.budget.viscous_work += w1.viscous + w2.viscous;
         self.t += dt;

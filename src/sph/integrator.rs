@@ -50,40 +50,37 @@ pub struct Extremes {
     pub non_finite: bool,
 }
 
-pub fn extremes(eos: &Tait, p: &Particles) -> Extremes {
+/// The extremes, with the per-chunk partials in `parts` (reused across steps).
+pub fn extremes(eos: &Tait, p: &Particles, parts: &mut Vec<Extremes>) -> Extremes {
     let n = p.n;
     let visc = p.viscous();
-    let parts: Vec<Extremes> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let mut e = Extremes::default();
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                let v2 = p.v[0][i] * p.v[0][i] + p.v[1][i] * p.v[1][i] + p.v[2][i] * p.v[2][i];
-                let mut a = [p.acc_p[0][i], p.acc_p[1][i], p.acc_p[2][i]];
-                if visc {
-                    for (k, ak) in a.iter_mut().enumerate() {
-                        *ak += p.acc_v[k][i];
-                    }
+    parts.resize(n.div_ceil(CHUNK), Extremes::default());
+    parts.par_iter_mut().enumerate().for_each(|(c, out)| {
+        let mut e = Extremes::default();
+        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            let v2 = p.v[0][i] * p.v[0][i] + p.v[1][i] * p.v[1][i] + p.v[2][i] * p.v[2][i];
+            let mut a = [p.acc_p[0][i], p.acc_p[1][i], p.acc_p[2][i]];
+            if visc {
+                for (k, ak) in a.iter_mut().enumerate() {
+                    *ak += p.acc_v[k][i];
                 }
-                let a2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-                let sig = eos.sound_speed(p.rho[i]) + v2.sqrt();
-                let x_ok = p.x[0][i].is_finite() && p.x[1][i].is_finite() && p.x[2][i].is_finite();
-                if !(sig.is_finite() && a2.is_finite() && x_ok) {
-                    e.non_finite = true;
-                }
-                e.max_signal = e.max_signal.max(sig);
-                e.max_acc = e.max_acc.max(a2.sqrt());
             }
-            e
-        })
-        .collect();
-    parts
-        .into_iter()
-        .fold(Extremes::default(), |a, b| Extremes {
-            max_signal: a.max_signal.max(b.max_signal),
-            max_acc: a.max_acc.max(b.max_acc),
-            non_finite: a.non_finite || b.non_finite,
-        })
+            let a2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+            let sig = eos.sound_speed(p.rho[i]) + v2.sqrt();
+            let x_ok = p.x[0][i].is_finite() && p.x[1][i].is_finite() && p.x[2][i].is_finite();
+            if !(sig.is_finite() && a2.is_finite() && x_ok) {
+                e.non_finite = true;
+            }
+            e.max_signal = e.max_signal.max(sig);
+            e.max_acc = e.max_acc.max(a2.sqrt());
+        }
+        *out = e;
+    });
+    parts.iter().fold(Extremes::default(), |a, b| Extremes {
+        max_signal: a.max_signal.max(b.max_signal),
+        max_acc: a.max_acc.max(b.max_acc),
+        non_finite: a.non_finite || b.non_finite,
+    })
 }
 
 /// The adaptive step from the three bounds, and which one set it.
@@ -116,19 +113,21 @@ pub struct KickWork {
     pub viscous: f64,
 }
 
-/// v += (a^p + a^v + F) h, returning the work of the forcing and of viscosity.
-pub fn kick(p: &mut Particles, h: f64) -> KickWork {
+/// v += (a^p + a^v + F) h, returning the work of the forcing and of viscosity; the
+/// per-chunk partial sums go to `parts` (reused across steps).
+pub fn kick(p: &mut Particles, h: f64, parts: &mut Vec<KickWork>) -> KickWork {
     let m = p.mass;
     let visc = p.viscous();
     let forced = p.forced();
     let [vx, vy, vz] = &mut p.v;
     let (ap, av, f) = (&p.acc_p, &p.acc_v, &p.force);
-    let parts: Vec<KickWork> = vx
-        .par_chunks_mut(CHUNK)
+    parts.resize(p.n.div_ceil(CHUNK), KickWork::default());
+    vx.par_chunks_mut(CHUNK)
         .zip(vy.par_chunks_mut(CHUNK))
         .zip(vz.par_chunks_mut(CHUNK))
+        .zip(parts.par_iter_mut())
         .enumerate()
-        .map(|(c, ((vx, vy), vz))| {
+        .for_each(|(c, (((vx, vy), vz), out))| {
             let lo = c * CHUNK;
             let mut w = KickWork::default();
             let vs: [&mut [f64]; 3] = [vx, vy, vz];
@@ -152,15 +151,12 @@ pub fn kick(p: &mut Particles, h: f64) -> KickWork {
                 w.forcing += m * h * wf;
                 w.viscous += m * h * wv;
             }
-            w
-        })
-        .collect();
-    parts
-        .into_iter()
-        .fold(KickWork::default(), |a, b| KickWork {
-            forcing: a.forcing + b.forcing,
-            viscous: a.viscous + b.viscous,
-        })
+            *out = w;
+        });
+    parts.iter().fold(KickWork::default(), |a, b| KickWork {
+        forcing: a.forcing + b.forcing,
+        viscous: a.viscous + b.viscous,
+    })
 }
 
 /// x += v Δt, wrapped into [0, L).

@@ -9,26 +9,34 @@ use rayon::prelude::*;
 use std::marker::PhantomData;
 
 /// Sum of `f(i)` over `0..n`, split in fixed chunks and added in chunk order.
+/// Allocates its partial sums: for diagnostics; the step loop uses [`det_sum_with`].
 pub fn det_sum<const K: usize, F>(n: usize, f: F) -> [f64; K]
 where
     F: Fn(usize) -> [f64; K] + Sync,
 {
+    det_sum_with(n, &mut Vec::new(), f)
+}
+
+/// [`det_sum`] with the per-chunk partial sums in a caller-held buffer, so that the
+/// step loop does not allocate once the buffer has grown.
+pub fn det_sum_with<const K: usize, F>(n: usize, partials: &mut Vec<[f64; K]>, f: F) -> [f64; K]
+where
+    F: Fn(usize) -> [f64; K] + Sync,
+{
     let nchunks = n.div_ceil(CHUNK);
-    let partial: Vec<[f64; K]> = (0..nchunks)
-        .into_par_iter()
-        .map(|c| {
-            let mut s = [0.0; K];
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                let v = f(i);
-                for k in 0..K {
-                    s[k] += v[k];
-                }
+    partials.resize(nchunks, [0.0; K]);
+    partials.par_iter_mut().enumerate().for_each(|(c, out)| {
+        let mut s = [0.0; K];
+        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            let v = f(i);
+            for k in 0..K {
+                s[k] += v[k];
             }
-            s
-        })
-        .collect();
+        }
+        *out = s;
+    });
     let mut s = [0.0; K];
-    for p in partial {
+    for p in partials.iter() {
         for k in 0..K {
             s[k] += p[k];
         }

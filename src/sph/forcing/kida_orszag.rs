@@ -15,7 +15,7 @@
 //! forcing matrices depends on no crate's choice of algorithm.
 
 use crate::sph::neighbours::CHUNK;
-use crate::sph::par::{det_sum, DisjointMut};
+use crate::sph::par::{det_sum_with, DisjointMut};
 use crate::sph::state::Vec3s;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
@@ -64,6 +64,8 @@ pub struct KidaOrszag {
     pub a: Mat3,
     pub b: Mat3,
     rng: ChaCha12Rng,
+    /// Partial sums of the mean-force reduction (reused every step).
+    partials: Vec<[f64; 3]>,
 }
 
 impl KidaOrszag {
@@ -74,6 +76,7 @@ impl KidaOrszag {
             a: [[0.0; 3]; 3],
             b: [[0.0; 3]; 3],
             rng: ChaCha12Rng::seed_from_u64(seed),
+            partials: Vec::new(),
         }
     }
 
@@ -110,7 +113,7 @@ impl KidaOrszag {
 
     /// Evaluates eq 10 at every particle into `force`, then removes the mean (all
     /// masses are equal, so the mass-weighted mean is the plain mean).
-    pub fn evaluate(&self, x: &Vec3s, force: &mut Vec3s) {
+    pub fn evaluate(&mut self, x: &Vec3s, force: &mut Vec3s) {
         let n = x[0].len();
         let (a, b) = (&self.a, &self.b);
         {
@@ -132,7 +135,9 @@ impl KidaOrszag {
                 }
             });
         }
-        let s = det_sum(n, |i| [force[0][i], force[1][i], force[2][i]]);
+        let s = det_sum_with(n, &mut self.partials, |i| {
+            [force[0][i], force[1][i], force[2][i]]
+        });
         for c in 0..3 {
             let mean = s[c] / n as f64;
             force[c].par_iter_mut().for_each(|f| *f -= mean);
