@@ -5,22 +5,10 @@ mod common;
 use sphturb::sph::engine::Simulation;
 
 fn final_state(threads: usize, seed: u64) -> (Vec<u64>, f64) {
-    let toml = r#"
-[particles]
-n = 12
-[eos]
-target_mach = 1.0
-[viscosity]
-model = "espanol-revenga"
-nu = 1e-3
-[forcing]
-model = "kida-orszag"
-fc = 0.002
-fr = 0.01
-[time]
-end = 1.0
-"#;
-    let cfg = common::resolved(toml, &[&format!("seed={seed}")]);
+    let cfg = common::resolved(
+        &common::forced(12),
+        &[&format!("seed={seed}"), "forcing.fc=0.002"],
+    );
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

@@ -1,6 +1,7 @@
 //! The step loop does not allocate once its buffers have grown: a counting global
 //! allocator around steps of a forced, viscous run.
 
+mod common;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -31,24 +32,7 @@ static A: Counting = Counting;
 
 #[test]
 fn steps_do_not_allocate_after_warm_up() {
-    let toml = r#"
-[particles]
-n = 12
-[eos]
-target_mach = 1.0
-[viscosity]
-model = "espanol-revenga"
-nu = 1e-3
-[forcing]
-model = "kida-orszag"
-fr = 0.01
-[time]
-end = 100.0
-"#;
-    let cfg = sphturb::scene::Scene::from_toml(toml, "<test>", &[])
-        .unwrap()
-        .resolve()
-        .unwrap();
+    let cfg = common::resolved(&common::forced(12), &[]);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()

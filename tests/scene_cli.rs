@@ -192,33 +192,38 @@ fn run_prints_header_diagnostics_and_summary_as_json_lines() {
     assert!(fin["t"].as_f64().unwrap() >= 2.0);
 }
 
-#[test]
-fn a_closed_pipe_is_not_an_error() {
+/// Runs sphturb, reads a few bytes of its output and closes the pipe, like `| head`.
+fn exits_cleanly_on_closed_pipe(args: &[&str]) {
     use std::io::Read;
     use std::process::Stdio;
     let mut child = Command::new(env!("CARGO_BIN_EXE_sphturb"))
-        .args([
-            "run",
-            "--set",
-            "particles.n=8",
-            "--set",
-            "output.every_steps=1",
-            "--threads",
-            "1",
-        ])
+        .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let mut out = child.stdout.take().unwrap();
-    let mut buf = [0u8; 64];
+    let mut buf = [0u8; 256];
     out.read_exact(&mut buf).unwrap();
-    drop(out); // like `| head -c 64`
+    drop(out);
     let status = child.wait().unwrap();
     assert!(
         status.success(),
         "exit status {status:?} after the reader closed the pipe"
     );
+}
+
+#[test]
+fn a_closed_pipe_is_not_an_error() {
+    exits_cleanly_on_closed_pipe(&[
+        "run",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "output.every_steps=1",
+        "--threads",
+        "1",
+    ]);
 }
 
 #[test]
@@ -341,35 +346,19 @@ fn stream_lags_in_tau_eta_auto_start_and_time_interval() {
 
 #[test]
 fn stream_into_a_closed_pipe_is_not_an_error() {
-    use std::io::Read;
-    use std::process::Stdio;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sphturb"))
-        .args([
-            "stream",
-            "--set",
-            "particles.n=8",
-            "--set",
-            "time.fixed_dt=0.05",
-            "--set",
-            "time.dynamical_times=",
-            "--set",
-            "time.end=50",
-            "--every",
-            "1",
-            "--threads",
-            "1",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut out = child.stdout.take().unwrap();
-    let mut buf = [0u8; 256];
-    out.read_exact(&mut buf).unwrap();
-    drop(out); // like `| head -c 256`
-    let status = child.wait().unwrap();
-    assert!(
-        status.success(),
-        "exit status {status:?} after the reader closed the pipe"
-    );
+    exits_cleanly_on_closed_pipe(&[
+        "stream",
+        "--set",
+        "particles.n=8",
+        "--set",
+        "time.fixed_dt=0.05",
+        "--set",
+        "time.dynamical_times=",
+        "--set",
+        "time.end=50",
+        "--every",
+        "1",
+        "--threads",
+        "1",
+    ]);
 }

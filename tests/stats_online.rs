@@ -201,22 +201,7 @@ fn lognormal_densities_recover_sigma_and_the_per_volume_mean() {
 
 /// A small real run (12³, 200 steps), trajectories kept in the test only.
 fn recorded_frames() -> Vec<Frame> {
-    let toml = r#"
-[particles]
-n = 12
-[eos]
-target_mach = 1.0
-[viscosity]
-model = "espanol-revenga"
-nu = 1e-3
-[forcing]
-model = "kida-orszag"
-fr = 0.01
-[time]
-end = 100.0
-fixed_dt = 0.05
-"#;
-    let cfg = common::resolved(toml, &[]);
+    let cfg = common::resolved(&common::forced(12), &["time.fixed_dt=0.05"]);
     let mut sim = Simulation::new(&cfg);
     let needs = sphturb::pipeline::Needs {
         velocity: true,

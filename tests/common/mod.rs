@@ -35,3 +35,23 @@ pub fn run_until(sim: &mut Simulation, t_end: f64) {
         sim.step().unwrap_or_else(|e| panic!("{e}"));
     }
 }
+
+/// A forced, viscous scene at `n`³: target Ma = 1, ν = 1e-3, F_R = 0.01, t_end = 100.
+pub fn forced(n: usize) -> String {
+    format!(
+        r#"
+[particles]
+n = {n}
+[eos]
+target_mach = 1.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[forcing]
+model = "kida-orszag"
+fr = 0.01
+[time]
+end = 100.0
+"#
+    )
+}
