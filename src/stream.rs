@@ -519,30 +519,28 @@ fn stream_inner(
         })
         .map(|sf| sf.history_bytes(cfg.n_particles))
         .sum();
-    emit(
-        out,
-        &json!({
-            "record": "header",
-            "scene": cfg.scene,
-            "effects": cfg.effects.list(),
-            "stages": opts.stages,
-            "lags_frames": opts.lags,
-            "stride_steps": opts.stride,
-            "start_time": opts.start,
-            "start_auto": opts.start_auto,
-            "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
-            "structure_history_bytes": history,
-            "structure_history_depth": history_depth(&opts.lags, cfg.n_particles, opts.history_depth),
-            "n_particles": cfg.n_particles,
-            "cs": cfg.cs,
-            "v_rms_estimate": cfg.v_rms_estimate,
-            "pilot": cfg.pilot,
-            "t_end": cfg.t_end,
-            "seed": cfg.scene.seed,
-            "threads": opts.threads,
-            "build": build_info(),
-        }),
-    )?;
+    // The run header (scene, effects, sizes, seed, build), extended with the stream's.
+    let mut head = crate::run::header(
+        cfg,
+        &crate::run::RunOptions {
+            threads: opts.threads,
+            timing: false,
+        },
+    );
+    let extra = json!({
+        "stages": opts.stages,
+        "lags_frames": opts.lags,
+        "stride_steps": opts.stride,
+        "start_time": opts.start,
+        "start_auto": opts.start_auto,
+        "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
+        "structure_history_bytes": history,
+        "structure_history_depth": history_depth(&opts.lags, cfg.n_particles, opts.history_depth),
+    });
+    if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
+        h.extend(e);
+    }
+    emit(out, &head)?;
     let mut pipe = Pipeline::new(stages, opts.mode);
     let needs = pipe.needs();
     let mut rep = Reporter::new(opts);

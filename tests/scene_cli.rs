@@ -123,6 +123,14 @@ fn default_and_shipped_scenes_validate() {
     assert!(count >= 10, "expected the shipped scene set, found {count}");
 }
 
+/// The JSON records of a run's stdout, one per line.
+fn json_lines(o: &std::process::Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect()
+}
+
 fn sphturb(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_sphturb"))
         .args(args)
@@ -175,10 +183,7 @@ fn run_prints_header_diagnostics_and_summary_as_json_lines() {
         "1",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
-        .collect();
+    let lines = json_lines(&o);
     assert_eq!(lines[0]["record"], "header");
     assert_eq!(lines.last().unwrap()["record"], "summary");
     assert_eq!(lines.last().unwrap()["status"], "completed");
@@ -258,10 +263,7 @@ fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
         "1",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
-        .collect();
+    let lines = json_lines(&o);
     assert_eq!(lines[0]["record"], "header");
     assert_eq!(lines[0]["lags_frames"], serde_json::json!([1, 2, 4, 8]));
     let finals: Vec<&serde_json::Value> = lines

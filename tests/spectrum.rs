@@ -41,15 +41,32 @@ fn lattice(
     (x, v, vec![d * d * d; ng * ng * ng])
 }
 
+/// One frame's spectrum on an n_g³ grid.
+fn analysed(ng: usize, x: &[Vec<f64>; 3], v: &[Vec<f64>; 3], vol: &[f64]) -> Spectrum {
+    let mut s = Spectrum::new(ng, TAU, 1, (2.0, 5.0)).unwrap();
+    s.deposit(x, v, vol);
+    s.analyse_grid();
+    s
+}
+
+/// The sum over shells of one of the report's spectra.
+fn total_of(s: &Spectrum, key: &str) -> f64 {
+    let rep = sphturb::pipeline::Stage::report(s);
+    rep[key]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .sum()
+}
+
 #[test]
 fn a_single_mode_puts_all_energy_in_its_shell() {
     let ng = 16;
     // v_y = A sin(3x): solenoidal, |k| = 3, energy ½⟨v²⟩ = A²/4.
     let a = 0.8;
     let (x, v, vol) = lattice(ng, |p| [0.0, a * (3.0 * p[0]).sin(), 0.0]);
-    let mut s = Spectrum::new(ng, TAU, 1, (2.0, 5.0)).unwrap();
-    s.deposit(&x, &v, &vol);
-    s.analyse_grid();
+    let s = analysed(ng, &x, &v, &vol);
     let e = s.shell_sum();
     let total: f64 = e.iter().sum();
     assert!((total - a * a / 4.0).abs() < 1e-12, "total {total}");
@@ -58,29 +75,15 @@ fn a_single_mode_puts_all_energy_in_its_shell() {
         "shell 3 holds {} of {total}",
         e[3]
     );
-    let rep = sphturb::pipeline::Stage::report(&s);
-    let dil: f64 = rep["E_dilatational"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .sum();
+    let dil = total_of(&s, "E_dilatational");
     assert!(
         dil < 1e-20,
         "a transverse wave has no dilatational energy: {dil}"
     );
     // A longitudinal wave is all dilatational.
     let (x, v, vol) = lattice(ng, |p| [a * (2.0 * p[0]).cos(), 0.0, 0.0]);
-    let mut s = Spectrum::new(ng, TAU, 1, (2.0, 5.0)).unwrap();
-    s.deposit(&x, &v, &vol);
-    s.analyse_grid();
-    let rep = sphturb::pipeline::Stage::report(&s);
-    let sol: f64 = rep["E_solenoidal"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .sum();
+    let s = analysed(ng, &x, &v, &vol);
+    let sol = total_of(&s, "E_solenoidal");
     assert!(
         sol.abs() < 1e-14,
         "a longitudinal wave has no solenoidal energy: {sol}"
