@@ -108,12 +108,67 @@ pub enum Command {
         #[arg(long)]
         threads: Option<usize>,
         /// Write the JSON lines to this file instead of stdout.
-        #[arg(long, short)]
+        #[arg(long, short, conflicts_with = "out")]
         output: Option<String>,
+        #[command(flatten)]
+        long_run: LongRunArgs,
+    },
+    /// Continue a run directory from its latest checkpoint, bit for bit.
+    Resume {
+        /// The run directory (`stream --out DIR`).
+        dir: String,
+        /// Worker threads (default: all cores; results do not depend on it).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+        /// Continue from the previous checkpoint (checkpoint.prev.bin), e.g. when
+        /// the latest is corrupt.
+        #[arg(long)]
+        previous: bool,
+        /// Resume even though this binary's git revision, compiler or flags differ
+        /// from the checkpoint's (same program version required); the continuation
+        /// is then not guaranteed to be bit-identical.
+        #[arg(long)]
+        allow_build_change: bool,
+    },
+    /// Write the report (markdown + SVG figures) of a run directory.
+    Report {
+        /// The run directory (`stream --out DIR`).
+        dir: String,
     },
     /// Validate a scene and print what it implies, without running it.
     Check {
         #[command(flatten)]
         scene: SceneArgs,
     },
+}
+
+/// Options of long unattended runs (`stream --out DIR`).
+#[derive(Debug, Args)]
+pub struct LongRunArgs {
+    /// Run directory: resolved scene, run description, stats, checkpoints,
+    /// snapshots, report (see README, "Run directories").
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<String>,
+    /// Replace an earlier run directory at DIR.
+    #[arg(long, requires = "out")]
+    pub force: bool,
+    /// Checkpoint every this many steps.
+    #[arg(long, requires = "out", value_name = "STEPS")]
+    pub checkpoint_every: Option<u64>,
+    /// Checkpoint every this much simulated time.
+    #[arg(long, requires = "out", value_name = "T")]
+    pub checkpoint_every_time: Option<f64>,
+    /// Checkpoint every this many wall-clock seconds (default 600 when no other
+    /// interval is given).
+    #[arg(long, requires = "out", value_name = "SECONDS")]
+    pub checkpoint_every_wall: Option<f64>,
+    /// Write a particle snapshot (.npy and .vtk) every this many steps.
+    #[arg(long, requires = "out", value_name = "STEPS")]
+    pub snapshot_every: Option<u64>,
+    /// No progress bar (it is drawn only when stderr is a terminal anyway).
+    #[arg(long, short)]
+    pub quiet: bool,
 }

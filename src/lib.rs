@@ -7,15 +7,22 @@
 
 pub mod buildinfo;
 pub mod check;
+pub mod checkpoint;
 pub mod cli;
 pub mod diagnostics;
 pub mod error;
+pub mod longrun;
 pub mod npy;
 pub mod pilot;
 pub mod pipeline;
+pub mod plots;
+pub mod progress;
 pub mod recorded;
+pub mod report;
 pub mod run;
+pub mod rundir;
 pub mod scene;
+pub mod snapshot;
 pub mod sph;
 pub mod stats;
 pub mod stream;

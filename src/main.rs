@@ -1,14 +1,18 @@
 use anyhow::{Context, Result};
 use clap::Parser;
-use sphturb::cli::{Cli, Command, SceneArgs};
+use sphturb::cli::{Cli, Command, LongRunArgs, SceneArgs};
+use sphturb::longrun::Prepared;
 use sphturb::pipeline::Mode;
 use sphturb::run::{run, RunEnd, RunOptions};
+use sphturb::rundir::CheckpointPlan;
 use sphturb::scene::{Resolved, Scene};
 use sphturb::stream::{
-    build_stages, parse_lags, stream, stream_recorded, StreamEnd, StreamOptions,
+    build_stages, parse_lags, stream_recorded, stream_with, Control, Sink, StreamEnd, StreamOptions,
 };
 use std::io::Write;
 use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 fn load(args: &SceneArgs) -> Result<Resolved> {
     let scene = Scene::load(args.scene.as_deref(), &args.set)?;
@@ -75,6 +79,100 @@ fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usiz
     Ok(out)
 }
 
+/// A flag that SIGINT and SIGTERM set (a second signal ends the process at once).
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag))
+            .context("cannot install the signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&flag))
+            .context("cannot install the signal handlers")?;
+    }
+    Ok(flag)
+}
+
+/// Exit code of a stream: 0 done (or closed pipe), 3 failed, 130 stopped on request.
+fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
+    match end {
+        StreamEnd::Completed | StreamEnd::OutputClosed => ExitCode::SUCCESS,
+        StreamEnd::Failed(e) => {
+            eprintln!("sphturb: {e}");
+            ExitCode::from(3)
+        }
+        StreamEnd::Interrupted { step, t } => {
+            match dir {
+                Some(d) => eprintln!(
+                    "sphturb: stopped at step {step}, t = {t}; checkpoint written: `sphturb resume {}` continues",
+                    d.display()
+                ),
+                None => eprintln!("sphturb: stopped at step {step}, t = {t}"),
+            }
+            ExitCode::from(130)
+        }
+    }
+}
+
+/// Streams into a prepared run directory, then writes its report.
+fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<ExitCode> {
+    let Prepared {
+        cfg,
+        opts,
+        dir,
+        stats,
+        offset,
+    } = p;
+    let root = dir.dir.root.clone();
+    let mut ctl = Control {
+        stop: Some(stop_flag()?),
+        dir: Some(dir),
+        progress: !quiet,
+    };
+    let mut file = stats.try_clone().context("cannot reopen stats.jsonl")?;
+    let end = pool.install(|| {
+        let mut sink = Sink::for_file(&mut file, offset, stats);
+        stream_with(&cfg, &opts, &mut ctl, &mut sink)
+    })?;
+    if !matches!(end, StreamEnd::OutputClosed) {
+        match sphturb::report::write(&root) {
+            Ok(p) => {
+                if !quiet {
+                    eprintln!("sphturb: report written to {}", p.display());
+                }
+            }
+            Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
+        }
+    }
+    Ok(stream_exit(end, Some(&root)))
+}
+
+fn checkpoint_plan(a: &LongRunArgs) -> Result<CheckpointPlan> {
+    if a.checkpoint_every == Some(0) {
+        anyhow::bail!("invalid value for `--checkpoint-every`: 0; must be ≥ 1 step");
+    }
+    if a.snapshot_every == Some(0) {
+        anyhow::bail!("invalid value for `--snapshot-every`: 0; must be ≥ 1 step");
+    }
+    for (name, v) in [
+        ("--checkpoint-every-time", a.checkpoint_every_time),
+        ("--checkpoint-every-wall", a.checkpoint_every_wall),
+    ] {
+        if let Some(v) = v {
+            if !v.is_finite() || v <= 0.0 {
+                anyhow::bail!("invalid value for `{name}`: {v}; must be a finite number > 0");
+            }
+        }
+    }
+    let mut plan = CheckpointPlan {
+        every_steps: a.checkpoint_every,
+        every_time: a.checkpoint_every_time,
+        every_wall_s: a.checkpoint_every_wall,
+    };
+    if plan == CheckpointPlan::default() {
+        plan.every_wall_s = Some(600.0);
+    }
+    Ok(plan)
+}
+
 fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
@@ -126,6 +224,7 @@ fn real_main() -> Result<ExitCode> {
             cs,
             threads,
             output,
+            long_run,
         } => {
             let spectrum_fit = match spectrum_fit {
                 None => None,
@@ -195,7 +294,7 @@ fn real_main() -> Result<ExitCode> {
                 spectrum_fit,
                 history_depth,
             };
-            let end = if let Some(dir) = from {
+            if let Some(dir) = from {
                 if lags_tau_eta.is_some() {
                     anyhow::bail!("`--lags-tau-eta` needs a scene (τ_η comes from ν and ε0); give --lags in frames");
                 }
@@ -207,6 +306,9 @@ fn real_main() -> Result<ExitCode> {
                 if scene.scene.is_some() || !scene.set.is_empty() {
                     anyhow::bail!("`--from` analyses recorded frames: give no scene and no --set");
                 }
+                if long_run.out.is_some() {
+                    anyhow::bail!("`--out` runs a scene; `--from` analyses recordings: give one");
+                }
                 if let Some(c) = cs {
                     if !c.is_finite() || c <= 0.0 {
                         anyhow::bail!("invalid value for `--cs`: {c}; must be a finite number > 0");
@@ -214,24 +316,88 @@ fn real_main() -> Result<ExitCode> {
                 }
                 let mut rec = sphturb::recorded::Recorded::open(std::path::Path::new(&dir))
                     .with_context(|| format!("cannot read recorded frames from {dir}"))?;
-                pool.install(|| with_output(&output, |w| stream_recorded(&mut rec, &opts, cs, w)))?
-            } else {
-                let cfg = load(&scene)?;
-                if let Some(list) = &lags_tau_eta {
-                    opts.lags = lags_from_tau_eta(&cfg, list, stride)?;
-                }
-                // Reject bad stage options before any output (and before the pilot).
-                build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
-                let cfg = pool.install(|| calibrated(cfg))?;
-                pool.install(|| with_output(&output, |w| stream(&cfg, &opts, w)))?
+                let end = pool.install(|| {
+                    with_output(&output, |w| stream_recorded(&mut rec, &opts, cs, w))
+                })?;
+                return Ok(stream_exit(end, None));
+            }
+            let cfg = load(&scene)?;
+            if let Some(list) = &lags_tau_eta {
+                opts.lags = lags_from_tau_eta(&cfg, list, stride)?;
+            }
+            // Reject bad stage options before any output (and before the pilot).
+            build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
+            let plan = match &long_run.out {
+                Some(_) => Some(checkpoint_plan(&long_run)?),
+                None => None,
             };
-            match end {
-                StreamEnd::Completed | StreamEnd::OutputClosed => Ok(ExitCode::SUCCESS),
-                StreamEnd::Failed(e) => {
-                    eprintln!("sphturb: {e}");
-                    Ok(ExitCode::from(3))
+            // Refuse a non-empty directory before the pilot runs.
+            if let Some(out) = &long_run.out {
+                let p = std::path::Path::new(out);
+                if !long_run.force
+                    && p.read_dir()
+                        .map(|mut d| d.next().is_some())
+                        .unwrap_or(false)
+                {
+                    sphturb::rundir::RunDir::create(p, false)?;
                 }
             }
+            let cfg = pool.install(|| calibrated(cfg))?;
+            match (&long_run.out, plan) {
+                (Some(out), Some(plan)) => {
+                    let argv: Vec<String> = std::env::args().collect();
+                    let prepared = sphturb::longrun::start(
+                        std::path::Path::new(out),
+                        long_run.force,
+                        &cfg,
+                        &opts,
+                        plan,
+                        long_run.snapshot_every,
+                        &argv,
+                    )?;
+                    stream_dir(prepared, &pool, long_run.quiet)
+                }
+                _ => {
+                    let mut ctl = Control {
+                        stop: Some(stop_flag()?),
+                        dir: None,
+                        progress: !long_run.quiet && output.is_some(),
+                    };
+                    let end = pool.install(|| {
+                        with_output(&output, |w| {
+                            let mut sink = Sink::new(w);
+                            stream_with(&cfg, &opts, &mut ctl, &mut sink)
+                        })
+                    })?;
+                    Ok(stream_exit(end, None))
+                }
+            }
+        }
+        Command::Resume {
+            dir,
+            threads,
+            quiet,
+            previous,
+            allow_build_change,
+        } => {
+            let (pool, threads) = pool(threads)?;
+            let prepared = sphturb::longrun::resume(
+                std::path::Path::new(&dir),
+                previous,
+                allow_build_change,
+                threads,
+            )?;
+            if let Some(n) = &prepared.dir.resume_notice {
+                if !quiet {
+                    eprintln!("sphturb: {n}");
+                }
+            }
+            stream_dir(prepared, &pool, quiet)
+        }
+        Command::Report { dir } => {
+            let p = sphturb::report::write(std::path::Path::new(&dir))?;
+            println!("{}", p.display());
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

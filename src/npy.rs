@@ -1,4 +1,4 @@
-//! Minimal reader for NumPy `.npy` arrays (format versions 1–3), little-endian
+//! Minimal reader (and float64 writer, for snapshots) of NumPy `.npy` arrays (format versions 1–3), little-endian
 //! float32 or float64, C order — what `numpy.save` writes. Frames are read one at a
 //! time by seeking, never the whole file into memory.
 
@@ -149,4 +149,29 @@ impl NpyArray {
         }
         Ok(())
     }
+}
+
+/// Writes a little-endian float64 C-order array (format version 1.0) to `path`.
+pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> std::io::Result<()> {
+    use std::io::Write;
+    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_txt = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape_txt}, }}");
+    // Magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64.
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.div_ceil(64) * 64 - unpadded));
+    header.push('\n');
+    let mut w = std::io::BufWriter::new(File::create(path)?);
+    w.write_all(b"\x93NUMPY\x01\x00")?;
+    w.write_all(&(header.len() as u16).to_le_bytes())?;
+    w.write_all(header.as_bytes())?;
+    for v in data {
+        w.write_all(&v.to_le_bytes())?;
+    }
+    w.flush()
 }

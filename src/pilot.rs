@@ -10,9 +10,9 @@ use crate::diagnostics::Diagnostics;
 use crate::error::Unstable;
 use crate::scene::{Resolved, BOX};
 use crate::sph::engine::Simulation;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct PilotReport {
     pub n: usize,
     pub t_end: f64,
@@ -64,19 +64,27 @@ pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {
         }
     }
     let v = sum / k;
-    let mut out = cfg.clone();
-    out.cs = v / ma;
-    out.v_rms_estimate = Some(v);
-    if let Some(td_run) = cfg.scene.time.dynamical_times {
-        out.t_end = td_run * BOX / (2.0 * v);
-    }
-    out.pilot = Some(PilotReport {
+    let report = PilotReport {
         n,
         t_end: pilot_cfg.t_end,
         steps: sim.step,
         v_rms_estimate: v_est,
         v_rms_pilot: v,
-        cs: out.cs,
-    });
-    Ok(out)
+        cs: v / ma,
+    };
+    Ok(apply(cfg, &report))
+}
+
+/// The scene as calibrated by a pilot's result (also how a resumed run gets the
+/// calibration back without running the pilot again).
+pub fn apply(cfg: &Resolved, report: &PilotReport) -> Resolved {
+    let v = report.v_rms_pilot;
+    let mut out = cfg.clone();
+    out.cs = report.cs;
+    out.v_rms_estimate = Some(v);
+    if let Some(td_run) = cfg.scene.time.dynamical_times {
+        out.t_end = td_run * BOX / (2.0 * v);
+    }
+    out.pilot = Some(report.clone());
+    out
 }

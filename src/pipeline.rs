@@ -130,15 +130,49 @@ pub trait Stage: Send {
     fn consume(&mut self, frame: &Frame) -> Result<(), String>;
     /// The current estimates, with their definitions' units, as one JSON object.
     fn report(&self) -> Value;
+    /// Every accumulator and history buffer, as bytes (for a checkpoint).
+    fn save(&self) -> Vec<u8>;
+    /// Replaces the whole state with bytes from [`Stage::save`] of the same stage.
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String>;
+}
+
+/// A stage's state as bytes (postcard: floats stored bit for bit).
+pub fn save_state<T: serde::Serialize>(t: &T) -> Vec<u8> {
+    postcard::to_stdvec(t).expect("stage state serialises")
+}
+
+/// Decodes [`save_state`]'s bytes, naming the stage when they do not decode.
+pub fn load_state<T: serde::de::DeserializeOwned>(name: &str, bytes: &[u8]) -> Result<T, String> {
+    postcard::from_bytes(bytes)
+        .map_err(|e| format!("stage {name}: saved state does not decode: {e}"))
+}
+
+/// Restores freshly built stages from saved states (same names, same order).
+pub fn restore_stages(
+    stages: &mut [Box<dyn Stage>],
+    saved: &[(String, Vec<u8>)],
+) -> Result<(), String> {
+    let names: Vec<&str> = stages.iter().map(|s| s.name()).collect();
+    let saved_names: Vec<&str> = saved.iter().map(|(n, _)| n.as_str()).collect();
+    if names != saved_names {
+        return Err(format!(
+            "the checkpoint holds stages {saved_names:?}, the run has {names:?}"
+        ));
+    }
+    for (s, (_, bytes)) in stages.iter_mut().zip(saved) {
+        s.restore(bytes)?;
+    }
+    Ok(())
 }
 
 enum Msg {
     Frame(Arc<Frame>),
     Report(Sender<Result<Value, String>>),
+    Save(Sender<Result<Vec<u8>, String>>),
 }
 
 /// How the stages run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
     Inline,
     /// One thread per stage, each behind a bounded channel of this capacity.
@@ -182,6 +216,13 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
                         let r = match &failed {
                             Some(e) => Err(e.clone()),
                             None => Ok(stage.report()),
+                        };
+                        let _ = reply.send(r);
+                    }
+                    Msg::Save(reply) => {
+                        let r = match &failed {
+                            Some(e) => Err(e.clone()),
+                            None => Ok(stage.save()),
                         };
                         let _ = reply.send(r);
                     }
@@ -264,6 +305,31 @@ impl Pipeline {
             out.push((w.name, r.map_err(|e| format!("stage {}: {e}", w.name))?));
         }
         Ok(out)
+    }
+
+    /// Every stage's saved state, in stage order. Like a report, the request travels
+    /// behind the frames already sent, so the state includes every one of them (the
+    /// stages are drained).
+    pub fn save(&mut self) -> Result<Vec<(&'static str, Vec<u8>)>, String> {
+        let mut out = Vec::new();
+        for s in &self.inline {
+            out.push((s.name(), s.save()));
+        }
+        for w in &mut self.workers {
+            let (tx, rx) = bounded(1);
+            let t = Instant::now();
+            w.tx.send(Msg::Save(tx))
+                .map_err(|_| format!("stage {} stopped", w.name))?;
+            let r = rx.recv().map_err(|_| format!("stage {} stopped", w.name))?;
+            w.waited += t.elapsed();
+            out.push((w.name, r.map_err(|e| format!("stage {}: {e}", w.name))?));
+        }
+        Ok(out)
+    }
+
+    /// Sets the frame count (after a restore: the report schedule counts frames).
+    pub fn set_frames(&mut self, frames: u64) {
+        self.frames = frames;
     }
 
     /// Seconds the simulation spent waiting on each threaded stage.

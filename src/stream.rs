@@ -4,9 +4,13 @@
 //! the time the simulation waited on each stage.
 
 use crate::buildinfo::build_info;
+use crate::checkpoint::{self, DriverState, Header, Payload};
 use crate::diagnostics::Diagnostics;
+use crate::pipeline::restore_stages;
 use crate::pipeline::{Frame, Mode, Needs, Pipeline, Stage};
+use crate::progress::Progress;
 use crate::recorded::Recorded;
+use crate::rundir::{CheckpointPlan, RunDir, RunSpec};
 use crate::scene::Resolved;
 use crate::sph::engine::Simulation;
 use crate::stats::acceleration::AccelerationStats;
@@ -16,9 +20,11 @@ use crate::stats::spectrum::Spectrum;
 use crate::stats::structure::StructureFunctions;
 use serde_json::{json, Value};
 use std::io::{self, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct StreamOptions {
     pub stages: Vec<String>,
     /// Lags in frames.
@@ -103,6 +109,15 @@ impl StationarityDetector {
             n: 0,
             prev: None,
         }
+    }
+
+    /// (running sum, count, previous window mean), for a checkpoint.
+    pub fn state(&self) -> (f64, usize, Option<f64>) {
+        (self.sum, self.n, self.prev)
+    }
+
+    pub fn set_state(&mut self, s: (f64, usize, Option<f64>)) {
+        (self.sum, self.n, self.prev) = s;
     }
 
     /// Takes E_k at time t; returns t once the flow is stationary.
@@ -230,17 +245,149 @@ fn emit(out: &mut dyn Write, v: &Value) -> io::Result<()> {
 }
 
 /// How a stream ended.
-#[derive(Debug)]
+#[derive(Debug, PartialEq)]
 pub enum StreamEnd {
     Completed,
     OutputClosed,
     Failed(String),
+    /// Stopped on request (SIGINT/SIGTERM) at this step; with a run directory, after
+    /// writing a checkpoint to resume from.
+    Interrupted {
+        step: u64,
+        t: f64,
+    },
 }
 
+/// Streams a scene to `out` (no run directory, no signal handling).
 pub fn stream(cfg: &Resolved, opts: &StreamOptions, out: &mut dyn Write) -> io::Result<StreamEnd> {
-    match stream_inner(cfg, opts, out) {
+    let mut sink = Sink::new(out);
+    stream_with(cfg, opts, &mut Control::default(), &mut sink)
+}
+
+/// Streams a scene with the extras of `ctl`: a stop flag, a run directory
+/// (checkpoints, snapshots, resume), progress on the terminal.
+pub fn stream_with(
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    ctl: &mut Control,
+    out: &mut Sink,
+) -> io::Result<StreamEnd> {
+    match stream_inner(cfg, opts, ctl, out) {
         Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(StreamEnd::OutputClosed),
         r => r,
+    }
+}
+
+/// The stats output: counts the bytes written (the offset a checkpoint records) and,
+/// for a run directory's file, can make them durable before a checkpoint.
+pub struct Sink<'a> {
+    w: &'a mut dyn Write,
+    written: u64,
+    file: Option<std::fs::File>,
+}
+
+impl<'a> Sink<'a> {
+    pub fn new(w: &'a mut dyn Write) -> Self {
+        Sink {
+            w,
+            written: 0,
+            file: None,
+        }
+    }
+
+    /// A sink over a file already `written` bytes long; `file` is a handle to it
+    /// for fsync.
+    pub fn for_file(w: &'a mut dyn Write, written: u64, file: std::fs::File) -> Self {
+        Sink {
+            w,
+            written,
+            file: Some(file),
+        }
+    }
+
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Flushes and (for a file) fsyncs what was written.
+    pub fn sync(&mut self) -> io::Result<()> {
+        self.w.flush()?;
+        match &self.file {
+            Some(f) => f.sync_data(),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Write for Sink<'_> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let k = self.w.write(buf)?;
+        self.written += k as u64;
+        Ok(k)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.w.flush()
+    }
+}
+
+/// A run directory's part of a stream.
+pub struct DirControl {
+    pub dir: RunDir,
+    pub spec: RunSpec,
+    pub fingerprint: String,
+    /// The checkpoint to continue from (`sphturb resume`).
+    pub resume: Option<Payload>,
+    /// A line for the stats file saying what the resume dropped or changed.
+    pub resume_notice: Option<String>,
+}
+
+/// What a stream does besides computing statistics.
+#[derive(Default)]
+pub struct Control {
+    /// Set by SIGINT/SIGTERM: stop after the current step (checkpoint first).
+    pub stop: Option<Arc<AtomicBool>>,
+    pub dir: Option<DirControl>,
+    /// Draw a progress bar on stderr (when it is a terminal).
+    pub progress: bool,
+}
+
+/// When the next checkpoint is due.
+struct CheckpointClock {
+    plan: CheckpointPlan,
+    next_t: Option<f64>,
+    next_wall: Option<Instant>,
+}
+
+impl CheckpointClock {
+    fn new(plan: &CheckpointPlan, next_t: Option<f64>) -> Self {
+        CheckpointClock {
+            plan: plan.clone(),
+            next_t: next_t.or(plan.every_time),
+            next_wall: plan
+                .every_wall_s
+                .map(|s| Instant::now() + std::time::Duration::from_secs_f64(s)),
+        }
+    }
+
+    fn due(&mut self, step: u64, t: f64) -> bool {
+        let mut due = self.plan.every_steps.is_some_and(|k| step % k == 0);
+        if let (Some(dt), Some(next)) = (self.plan.every_time, self.next_t) {
+            if t >= next {
+                let mut n = next;
+                while n <= t {
+                    n += dt;
+                }
+                self.next_t = Some(n);
+                due = true;
+            }
+        }
+        if let (Some(s), Some(next)) = (self.plan.every_wall_s, self.next_wall) {
+            if due || Instant::now() >= next {
+                self.next_wall = Some(Instant::now() + std::time::Duration::from_secs_f64(s));
+                due = true;
+            }
+        }
+        due
     }
 }
 
@@ -332,6 +479,19 @@ fn close(
     failure: &mut Option<String>,
     out: &mut dyn Write,
 ) -> io::Result<(u64, Vec<(&'static str, f64)>)> {
+    close_as(pipe, step, t, true, failure, out)
+}
+
+/// As [`close`]; `is_final` false marks the reports of an interrupted run (which a
+/// resume replaces).
+fn close_as(
+    pipe: Pipeline,
+    step: u64,
+    t: f64,
+    is_final: bool,
+    failure: &mut Option<String>,
+    out: &mut dyn Write,
+) -> io::Result<(u64, Vec<(&'static str, f64)>)> {
     let waits = pipe.waits();
     let frames = pipe.frames();
     let finals = match pipe.finish() {
@@ -341,7 +501,7 @@ fn close(
             Vec::new()
         }
     };
-    for rec in stats_records(step, t, true, finals) {
+    for rec in stats_records(step, t, is_final, finals) {
         emit(out, &rec)?;
     }
     if let Some(e) = failure.as_ref() {
@@ -499,16 +659,277 @@ fn stream_recorded_inner(
     })
 }
 
+/// Saves the engine, the (drained) stages and the driver's state; the stats written
+/// so far are made durable first, so the offset the checkpoint records is on disk.
+fn write_checkpoint(
+    sim: &Simulation,
+    pipe: &mut Pipeline,
+    driver: DriverState,
+    d: &DirControl,
+    out: &mut Sink,
+    finished: bool,
+) -> Result<(), String> {
+    let stages = pipe.save()?;
+    out.sync()
+        .map_err(|e| format!("cannot sync {}: {e}", d.dir.stats().display()))?;
+    let mut header = Header::new(d.fingerprint.clone(), sim.step, sim.t, out.written());
+    header.finished = finished;
+    let payload = Payload {
+        engine: sim.save(),
+        stages: stages
+            .into_iter()
+            .map(|(n, b)| (n.to_string(), b))
+            .collect(),
+        driver,
+    };
+    let path = d.dir.checkpoint();
+    checkpoint::write_atomic(&path, &checkpoint::encode(&header, &payload))
+        .map_err(|e| format!("cannot write checkpoint {}: {e}", path.display()))
+}
+
 fn stream_inner(
     cfg: &Resolved,
     opts: &StreamOptions,
-    out: &mut dyn Write,
+    ctl: &mut Control,
+    out: &mut Sink,
 ) -> io::Result<StreamEnd> {
     let wall = Instant::now();
-    let stages = match build_stages(cfg, opts) {
+    let mut stages = match build_stages(cfg, opts) {
         Ok(s) => s,
         Err(e) => return Ok(StreamEnd::Failed(e)),
     };
+    let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
+    let (mut sim, driver) = match resume {
+        Some(p) => {
+            let sim = match Simulation::restore(cfg, &p.engine) {
+                Ok(s) => s,
+                Err(e) => return Ok(StreamEnd::Failed(format!("cannot resume: {e}"))),
+            };
+            if let Err(e) = restore_stages(&mut stages, &p.stages) {
+                return Ok(StreamEnd::Failed(format!("cannot resume: {e}")));
+            }
+            let mut msg = format!(
+                "resumed from the checkpoint at step {}, t = {}",
+                sim.step, sim.t
+            );
+            if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
+                msg.push_str(&format!("; {n}"));
+            }
+            emit(
+                out,
+                &json!({"record": "notice", "message": msg, "step": sim.step, "t": sim.t}),
+            )?;
+            (sim, p.driver)
+        }
+        None => {
+            emit(out, &stream_header(cfg, opts))?;
+            (Simulation::new(cfg), DriverState::default())
+        }
+    };
+    let mut pipe = Pipeline::new(stages, opts.mode);
+    pipe.set_frames(driver.frames);
+    let needs = pipe.needs();
+    let mut rep = Reporter::new(opts);
+    rep.next_t = driver.next_report_t;
+    let mut detector = StationarityDetector::new(5 * opts.batch);
+    detector.set_state(driver.detector);
+    let mut started: Option<f64> = driver.started;
+    let resumed_at = (driver.frames > 0 || sim.step > 0).then_some(sim.step);
+    let mut ckpt = ctl
+        .dir
+        .as_ref()
+        .map(|d| CheckpointClock::new(&d.spec.checkpoint, driver.next_checkpoint_t));
+    let snapshot_every = ctl.dir.as_ref().and_then(|d| d.spec.snapshot_every);
+    let mut snapshots = driver.snapshots;
+    let progress = Progress::new(ctl.progress, cfg.t_end, sim.t);
+    let state_now = |pipe: &Pipeline,
+                     rep: &Reporter,
+                     det: &StationarityDetector,
+                     started: Option<f64>,
+                     ckpt: &Option<CheckpointClock>,
+                     snapshots: u64| DriverState {
+        frames: pipe.frames(),
+        next_report_t: rep.next_t,
+        detector: det.state(),
+        started,
+        next_checkpoint_t: ckpt.as_ref().and_then(|c| c.next_t),
+        wall_s: driver.wall_s + wall.elapsed().as_secs_f64(),
+        snapshots,
+    };
+    let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
+    let mut failure: Option<String> = None;
+    let mut interrupted = false;
+    let mut checkpointed_at: Option<u64> = None;
+    while sim.t < cfg.t_end && sim.step < max_steps {
+        if ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+            interrupted = true;
+            break;
+        }
+        if let Err(u) = sim.step() {
+            failure = Some(u.to_string());
+            break;
+        }
+        let waited: f64 = pipe.waits().iter().map(|w| w.1).sum();
+        progress.update(
+            sim.step,
+            sim.t,
+            sim.last_dt,
+            (!pipe.waits().is_empty()).then(|| waited / wall.elapsed().as_secs_f64().max(1e-9)),
+        );
+        if sim.step % opts.stride == 0 {
+            let mut feed_now = true;
+            if opts.start_auto && started.is_none() {
+                feed_now = false;
+                if let Some(t) = detector.push(sim.t, Diagnostics::of(&sim).e_kin) {
+                    started = Some(t);
+                    feed_now = true;
+                    emit(
+                        out,
+                        &json!({"record": "notice", "message": format!("flow stationary at t = {t}: statistics start"), "t": t}),
+                    )?;
+                }
+            }
+            if feed_now && sim.t >= opts.start {
+                let due = rep.due(pipe.frames() + 1, sim.t, opts);
+                let (step, t) = (sim.step, sim.t);
+                if let Err(e) = pipe.push(Frame::from_sim(&sim, needs)) {
+                    failure = Some(e);
+                    break;
+                }
+                if due {
+                    match pipe.reports() {
+                        Ok(r) => {
+                            emit(
+                                out,
+                                &serde_json::to_value(Diagnostics::of(&sim)).expect("serialise"),
+                            )?;
+                            for rec in stats_records(step, t, false, r) {
+                                emit(out, &rec)?;
+                            }
+                        }
+                        Err(e) => {
+                            failure = Some(e);
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(d) = &ctl.dir {
+            if snapshot_every.is_some_and(|k| sim.step % k == 0) {
+                match crate::snapshot::write(&sim, &d.dir.snapshots()) {
+                    Ok(_) => snapshots += 1,
+                    Err(e) => {
+                        failure = Some(format!(
+                            "cannot write the snapshot of step {}: {e}",
+                            sim.step
+                        ));
+                        break;
+                    }
+                }
+            }
+            if ckpt.as_mut().is_some_and(|c| c.due(sim.step, sim.t)) {
+                let st = state_now(&pipe, &rep, &detector, started, &ckpt, snapshots);
+                match write_checkpoint(&sim, &mut pipe, st, d, out, false) {
+                    Ok(()) => checkpointed_at = Some(sim.step),
+                    Err(e) => {
+                        // The previous checkpoint is intact; the run goes on.
+                        let msg =
+                            format!("{e}; the previous checkpoint is kept and the run goes on");
+                        progress.println(&format!("sphturb: {msg}"));
+                        emit(
+                            out,
+                            &json!({"record": "notice", "message": msg, "step": sim.step}),
+                        )?;
+                    }
+                }
+            }
+        }
+    }
+    progress.finish();
+    // An interrupted run with a directory: a checkpoint of where it stopped first.
+    if interrupted && failure.is_none() {
+        if let Some(d) = &ctl.dir {
+            if checkpointed_at != Some(sim.step) {
+                let st = state_now(&pipe, &rep, &detector, started, &ckpt, snapshots);
+                if let Err(e) = write_checkpoint(&sim, &mut pipe, st, d, out, false) {
+                    failure = Some(e);
+                }
+            }
+        }
+    }
+    let st_end = state_now(&pipe, &rep, &detector, started, &ckpt, snapshots);
+    let stop_step = sim.step;
+    // The stages' states for the finished checkpoint (before `close` consumes them).
+    let finished_stages = if ctl.dir.is_some() && !interrupted {
+        pipe.save().ok()
+    } else {
+        None
+    };
+    let (frames, waits) = close_as(pipe, sim.step, sim.t, !interrupted, &mut failure, out)?;
+    let secs = wall.elapsed().as_secs_f64();
+    let status = if failure.is_some() {
+        "failed"
+    } else if interrupted {
+        "interrupted"
+    } else {
+        "completed"
+    };
+    let mut summary = json!({
+        "record": "summary",
+        "status": status,
+        "steps": sim.step,
+        "frames": frames,
+        "t": sim.t,
+        "wall_s": secs,
+        "wall_s_total": driver.wall_s + secs,
+        "particle_steps_per_s": (sim.step - resumed_at.unwrap_or(0)) as f64 * cfg.n_particles as f64 / secs,
+        "stage_wait_s": waits_json(waits),
+        "statistics_started_at": started.or(if opts.start_auto { None } else { Some(opts.start) }),
+        "final": Diagnostics::of(&sim),
+    });
+    if let Some(s) = resumed_at {
+        summary["resumed_from_step"] = json!(s);
+    }
+    if interrupted {
+        if let Some(d) = &ctl.dir {
+            summary["resume"] = json!(format!("sphturb resume {}", d.dir.root.display()));
+        }
+    }
+    emit(out, &summary)?;
+    // A finished run's last checkpoint says so (a resume then refuses).
+    if let (Some(d), Some(stages)) = (&ctl.dir, finished_stages) {
+        out.sync()?;
+        let mut header = Header::new(d.fingerprint.clone(), sim.step, sim.t, out.written());
+        header.finished = true;
+        let payload = Payload {
+            engine: sim.save(),
+            stages: stages
+                .into_iter()
+                .map(|(n, b)| (n.to_string(), b))
+                .collect(),
+            driver: st_end,
+        };
+        let path = d.dir.checkpoint();
+        if let Err(e) = checkpoint::write_atomic(&path, &checkpoint::encode(&header, &payload)) {
+            eprintln!(
+                "sphturb: cannot write the final checkpoint {}: {e}",
+                path.display()
+            );
+        }
+    }
+    Ok(match failure {
+        Some(e) => StreamEnd::Failed(e),
+        None if interrupted => StreamEnd::Interrupted {
+            step: stop_step,
+            t: sim.t,
+        },
+        None => StreamEnd::Completed,
+    })
+}
+
+/// The scene stream's header: the run header extended with the stream's options.
+fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
     let history: usize = opts
         .stages
         .iter()
@@ -519,7 +940,6 @@ fn stream_inner(
         })
         .map(|sf| sf.history_bytes(cfg.n_particles))
         .sum();
-    // The run header (scene, effects, sizes, seed, build), extended with the stream's.
     let mut head = crate::run::header(
         cfg,
         &crate::run::RunOptions {
@@ -540,60 +960,5 @@ fn stream_inner(
     if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
         h.extend(e);
     }
-    emit(out, &head)?;
-    let mut pipe = Pipeline::new(stages, opts.mode);
-    let needs = pipe.needs();
-    let mut rep = Reporter::new(opts);
-    let mut detector = StationarityDetector::new(5 * opts.batch);
-    let mut started: Option<f64> = None;
-    let mut sim = Simulation::new(cfg);
-    let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
-    let mut failure: Option<String> = None;
-    while sim.t < cfg.t_end && sim.step < max_steps {
-        if let Err(u) = sim.step() {
-            failure = Some(u.to_string());
-            break;
-        }
-        if sim.step % opts.stride != 0 {
-            continue;
-        }
-        if opts.start_auto && started.is_none() {
-            if let Some(t) = detector.push(sim.t, crate::diagnostics::Diagnostics::of(&sim).e_kin) {
-                started = Some(t);
-                emit(
-                    out,
-                    &json!({"record": "notice", "message": format!("flow stationary at t = {t}: statistics start"), "t": t}),
-                )?;
-            } else {
-                continue;
-            }
-        }
-        if sim.t >= opts.start {
-            if let Some(e) = feed(&mut pipe, Frame::from_sim(&sim, needs), opts, &mut rep, out)? {
-                failure = Some(e);
-                break;
-            }
-        }
-    }
-    let (frames, waits) = close(pipe, sim.step, sim.t, &mut failure, out)?;
-    let secs = wall.elapsed().as_secs_f64();
-    emit(
-        out,
-        &json!({
-            "record": "summary",
-            "status": if failure.is_some() { "failed" } else { "completed" },
-            "steps": sim.step,
-            "frames": frames,
-            "t": sim.t,
-            "wall_s": secs,
-            "particle_steps_per_s": sim.step as f64 * cfg.n_particles as f64 / secs,
-            "stage_wait_s": waits_json(waits),
-            "statistics_started_at": started.or(if opts.start_auto { None } else { Some(opts.start) }),
-            "final": Diagnostics::of(&sim),
-        }),
-    )?;
-    Ok(match failure {
-        Some(e) => StreamEnd::Failed(e),
-        None => StreamEnd::Completed,
-    })
+    head
 }

@@ -149,3 +149,59 @@ fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
     let fse = r["flatness_fit_se"].as_f64().expect("fit error");
     assert!(fse.is_finite() && fse > 0.0);
 }
+
+/// Regression: statistics started from rest (a first frame with accelerations
+/// 10⁶ times smaller than later ones) once sent almost every later sample outside
+/// the histogram, whose range was fixed by the first frame's rms; the range now
+/// grows by exact pairwise merging, and the PDF keeps every sample.
+#[test]
+fn acceleration_pdf_keeps_every_sample_when_the_first_frame_is_at_rest() {
+    use sphturb::pipeline::{Frame, Stage};
+    use sphturb::stats::acceleration::AccelerationStats;
+    let truth = LaPorta {
+        beta: 0.54,
+        sigma: 0.51,
+        gamma: 1.59,
+    };
+    let xs = sample(&truth, 3 * 60_000, 5);
+    let mut st = AccelerationStats::new(1);
+    let tiny: Vec<f64> = xs[..1000].iter().map(|x| x * 1e-6).collect();
+    st.consume(&Frame {
+        a: [tiny.clone(), tiny.clone(), tiny],
+        ..Default::default()
+    })
+    .unwrap();
+    for k in 0..6 {
+        let chunk = &xs[k * 30_000..(k + 1) * 30_000];
+        st.consume(&Frame {
+            step: k as u64 + 1,
+            a: [
+                chunk[..10_000].to_vec(),
+                chunk[10_000..20_000].to_vec(),
+                chunk[20_000..].to_vec(),
+            ],
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    let r = st.report();
+    assert_eq!(r["outside_range"], 0);
+    let p: Vec<f64> = r["pdf"]["density"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let a: Vec<f64> = r["pdf"]["a_over_rms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let w = r["pdf"]["bin_width"].as_f64().unwrap();
+    let var: f64 = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
+    // Unit variance of ã within the binning error (bins of 0.02 × 2^k first-frame rms).
+    assert!((var - 1.0).abs() < 0.03, "variance of ã = {var}");
+    let g = r["laporta"]["gamma"].as_f64().unwrap();
+    assert!((g - truth.gamma).abs() < 0.1, "γ {g}");
+}

@@ -19,7 +19,28 @@ use crate::error::Unstable;
 use crate::scene::Resolved;
 use crate::with_kernel;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::time::{Duration, Instant};
+
+/// Everything that decides the future of a run, as a checkpoint stores it: the
+/// particles in their current (cell-sorted) order with their permanent ids, the
+/// neighbour ranges and the reference positions of the skin criterion (so the list
+/// ages exactly as it would have), the forcing generator's position, time, step,
+/// the Δt floor's reference and the energy budget. The scene is not in it: a
+/// checkpoint is restored against the scene it was written for.
+#[derive(Serialize, Deserialize)]
+struct SavedState<'a> {
+    p: Cow<'a, Particles>,
+    nl: Cow<'a, NeighbourList>,
+    forcing: Cow<'a, Option<KidaOrszag>>,
+    t: f64,
+    step: u64,
+    last_dt: f64,
+    last_limiter: Limiter,
+    dt0: f64,
+    budget: Budget,
+}
 
 /// Wall time spent in each phase of the step.
 #[derive(Clone, Debug, Default)]
@@ -32,7 +53,7 @@ pub struct Timers {
 }
 
 /// Cumulative energy bookkeeping (totals, not per unit mass).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Budget {
     /// E_k + E_int at t = 0.
     pub e0: f64,
@@ -108,6 +129,74 @@ impl Simulation {
         sim.dt0 = dt0;
         sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
         sim
+    }
+
+    /// The engine state as bytes (see [`SavedState`]); `restore` inverts it exactly.
+    pub fn save(&self) -> Vec<u8> {
+        let s = SavedState {
+            p: Cow::Borrowed(&self.p),
+            nl: Cow::Borrowed(&self.nl),
+            forcing: Cow::Borrowed(&self.forcing),
+            t: self.t,
+            step: self.step,
+            last_dt: self.last_dt,
+            last_limiter: self.last_limiter,
+            dt0: self.dt0,
+            budget: self.budget,
+        };
+        postcard::to_stdvec(&s).expect("the engine state serialises")
+    }
+
+    /// Rebuilds the engine from `save`'s bytes for the scene `cfg`; refuses state
+    /// whose sizes or effects do not match the scene.
+    pub fn restore(cfg: &Resolved, bytes: &[u8]) -> Result<Simulation, String> {
+        let s: SavedState = postcard::from_bytes(bytes)
+            .map_err(|e| format!("the engine state does not decode: {e}"))?;
+        let p = s.p.into_owned();
+        let mut nl = s.nl.into_owned();
+        let forcing = s.forcing.into_owned();
+        let n = cfg.n_particles;
+        let lens_ok = p.n == n
+            && p.id.len() == n
+            && (0..3).all(|c| p.x[c].len() == n && p.v[c].len() == n && p.x_ref[c].len() == n)
+            && p.viscous() == cfg.nu.is_some()
+            && p.forced() == cfg.forcing.is_some()
+            && forcing.is_some() == cfg.forcing.is_some()
+            && nl.chunks.len() == n.div_ceil(CHUNK);
+        if !lens_ok {
+            return Err(format!(
+                "the engine state does not fit the scene ({} particles saved, {n} in the scene, or other effects)",
+                p.n
+            ));
+        }
+        nl.reserve_scratch();
+        let t = &cfg.scene.time;
+        Ok(Simulation {
+            cfg: cfg.clone(),
+            p,
+            nl,
+            eos: Tait {
+                cs: cfg.cs,
+                gamma: cfg.gamma,
+                d: cfg.d,
+                rho0: cfg.rho0,
+            },
+            forcing,
+            bounds: DtBounds {
+                cfl: t.cfl,
+                viscous: t.viscous,
+                acceleration: t.acceleration,
+            },
+            t: s.t,
+            step: s.step,
+            last_dt: s.last_dt,
+            last_limiter: s.last_limiter,
+            dt0: s.dt0,
+            budget: s.budget,
+            timers: Timers::default(),
+            scratch_ext: Vec::new(),
+            scratch_kick: Vec::new(),
+        })
     }
 
     /// Density, pressure and pair forces at the current positions.

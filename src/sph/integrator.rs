@@ -22,7 +22,7 @@ use super::state::Particles;
 use rayon::prelude::*;
 
 /// Which bound set the step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Limiter {
     Sound,

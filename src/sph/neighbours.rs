@@ -53,7 +53,7 @@ pub fn min_image(d: f64, l: f64, half: f64) -> f64 {
 }
 
 /// Candidate ranges of the particles of one chunk (CSR layout).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct ChunkList {
     /// `offsets[k]..offsets[k+1]` indexes `ranges` for the k-th particle of the chunk.
     pub offsets: Vec<u32>,
@@ -68,7 +68,7 @@ impl ChunkList {
     }
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct NeighbourList {
     pub l: f64,
     pub radius: f64,
@@ -79,7 +79,10 @@ pub struct NeighbourList {
     cell_start: Vec<u32>,
     cell_of: Vec<u32>,
     order: Vec<u32>,
+    /// Work buffers of the rebuild (not part of the state; not checkpointed).
+    #[serde(skip)]
     scratch: Vec<f64>,
+    #[serde(skip)]
     scratch_u: Vec<u32>,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
@@ -109,6 +112,14 @@ impl NeighbourList {
             scratch_u: Vec::with_capacity(n),
             rebuilds: 0,
         }
+    }
+
+    /// Reallocates the rebuild's work buffers (after a restore from a checkpoint,
+    /// which does not carry them), so the step loop stays allocation-free.
+    pub fn reserve_scratch(&mut self) {
+        let n = self.cell_of.len();
+        self.scratch = Vec::with_capacity(n);
+        self.scratch_u = Vec::with_capacity(n);
     }
 
     pub fn cells_per_side(&self) -> usize {

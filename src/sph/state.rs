@@ -16,7 +16,7 @@ pub fn zeros3(n: usize) -> Vec3s {
     [vec![0.0; n], vec![0.0; n], vec![0.0; n]]
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
     pub n: usize,
     /// Particle mass m = ρ0 Δx³ (all equal).

@@ -8,8 +8,10 @@
 //! Kida–Orszag force is a sum of Gaussian fields: 3 on average).
 //!
 //! PDF: each component is binned (width 0.02 in units of its rms in the first frame,
-//! over ±400 of those units; samples beyond are counted in `outside_range`, never
-//! dropped silently). At report time every bin is re-expressed in units of the
+//! over ±400 of those units). A frame with a sample beyond the range doubles it first,
+//! merging bins pairwise (exact for the counts, half the resolution), as often as
+//! needed — so a run whose statistics start from rest, where the first frame's rms is
+//! tiny, loses nothing; only non-finite samples are counted in `outside_range`. At report time every bin is re-expressed in units of the
 //! component's current rms, ã = a/σ_c, and the three components are pooled into bins
 //! of width 0.05 (`pdf`: bin centres and densities). The La Porta form is fitted to the
 //! pooled counts by maximum likelihood (`laporta`: β, σ, γ and its flatness integrated
@@ -28,6 +30,7 @@ const OUT_BIN: f64 = 0.05;
 /// Error batches per fit batch for the error of the fitted flatness.
 const FIT_BATCHES: usize = 5;
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct AccelerationStats {
     /// Per-component histogram in units of `scale[c]` (the first frame's rms).
     hist: [Vec<u64>; 3],
@@ -87,6 +90,16 @@ impl AccelerationStats {
     }
 }
 
+/// Doubles a symmetric histogram's range in place: new bin j (of nb, nb divisible by
+/// 4) holds old bins 2j − nb/2 and 2j − nb/2 + 1; the outer quarters start empty.
+fn widen(h: &mut [u64]) {
+    let nb = h.len();
+    debug_assert_eq!(nb % 4, 0);
+    let merged: Vec<u64> = (0..nb / 2).map(|k| h[2 * k] + h[2 * k + 1]).collect();
+    h.iter_mut().for_each(|x| *x = 0);
+    h[nb / 4..nb / 4 + nb / 2].copy_from_slice(&merged);
+}
+
 /// Pools per-component histograms (in units of `scale`) into bins of ã = a/σ_c.
 fn pool(hist: &[Vec<u64>; 3], sums: &[PowerSums; 3], scale: &[f64; 3]) -> (Vec<f64>, Vec<f64>) {
     let nb = (2.0 * HALF_RANGE / OUT_BIN).ceil() as usize;
@@ -140,6 +153,15 @@ impl Stage for AccelerationStats {
                 self.hist[c] = vec![0; nb];
                 self.fit_hist[c] = vec![0; nb];
             }
+            let max_abs = f.a[c]
+                .iter()
+                .filter(|a| a.is_finite())
+                .fold(0.0f64, |m, a| m.max(a.abs()));
+            while max_abs >= 0.999 * HALF_RANGE * self.scale[c] {
+                widen(&mut self.hist[c]);
+                widen(&mut self.fit_hist[c]);
+                self.scale[c] *= 2.0;
+            }
             let inv = 1.0 / (self.scale[c] * BIN);
             for &a in &f.a[c] {
                 self.total[c].add(a, 1.0);
@@ -176,6 +198,15 @@ impl Stage for AccelerationStats {
             self.batch = [PowerSums::with_shift(0.0); 3];
             self.in_batch = 0;
         }
+        Ok(())
+    }
+
+    fn save(&self) -> Vec<u8> {
+        crate::pipeline::save_state(self)
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = crate::pipeline::load_state(self.name(), bytes)?;
         Ok(())
     }
 

@@ -4,7 +4,7 @@
 //! independent only if they span more than the correlation time: the batch length
 //! is reported with the error.
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct BatchMeans {
     pub frames_per_batch: usize,
     values: Vec<f64>,

@@ -18,6 +18,7 @@ use serde_json::{json, Value};
 const S_BIN: f64 = 0.02;
 const S_RANGE: f64 = 10.0;
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct DensityStats {
     /// Histograms of s, per mass and per volume (weights 1/ρ), and what fell outside.
     hist: [Vec<f64>; 2],
@@ -161,6 +162,15 @@ impl Stage for DensityStats {
             self.batch_mach = 0.0;
             self.in_batch = 0;
         }
+        Ok(())
+    }
+
+    fn save(&self) -> Vec<u8> {
+        crate::pipeline::save_state(self)
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = crate::pipeline::load_state(self.name(), bytes)?;
         Ok(())
     }
 

@@ -14,6 +14,7 @@ use super::batch::BatchMeans;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Series {
     sum: f64,
     n: u64,
@@ -51,6 +52,7 @@ impl Series {
     }
 }
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct GlobalStats {
     l: f64,
     nu: Option<f64>,
@@ -141,6 +143,15 @@ impl Stage for GlobalStats {
             self.win_sum = 0.0;
             self.win_n = 0;
         }
+        Ok(())
+    }
+
+    fn save(&self) -> Vec<u8> {
+        crate::pipeline::save_state(self)
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = crate::pipeline::load_state(self.name(), bytes)?;
         Ok(())
     }
 

@@ -5,7 +5,7 @@
 //! kurtosis; kurtosis here is the full fourth standardised moment, 3 for a Gaussian,
 //! not the excess).
 
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PowerSums {
     pub shift: f64,
     pub w: f64,

@@ -37,6 +37,7 @@ pub fn m4prime(s: f64) -> f64 {
     }
 }
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct Spectrum {
     ng: usize,
     l: f64,
@@ -44,8 +45,12 @@ pub struct Spectrum {
     seen: u64,
     analysed: u64,
     k_fit: (f64, f64),
+    /// Work buffers and the FFT plan: rebuilt on restore, not checkpointed.
+    #[serde(skip, default = "placeholder_plan")]
     fft: Arc<dyn Fft<f64>>,
+    #[serde(skip)]
     grid: [Vec<Complex64>; 3],
+    #[serde(skip)]
     line: Vec<Complex64>,
     /// Accumulated shell sums: total, solenoidal, dilatational; and mode counts.
     shell: [Vec<f64>; 3],
@@ -57,6 +62,11 @@ pub struct Spectrum {
     slope_errors: BatchMeans,
     /// Per-shell errors from the single-frame shell sums.
     shell_errors: Vec<BatchMeans>,
+}
+
+/// A plan of length 1, replaced by [`Spectrum::restore`]'s real one.
+fn placeholder_plan() -> Arc<dyn Fft<f64>> {
+    FftPlanner::new().plan_fft_forward(1)
 }
 
 impl Spectrum {
@@ -89,6 +99,14 @@ impl Spectrum {
             slope_errors: BatchMeans::new(1),
             shell_errors: (0..kmax).map(|_| BatchMeans::new(1)).collect(),
         })
+    }
+
+    /// The FFT plan and the grid buffers, for the current n_g (after a restore).
+    fn rebuild_work(&mut self) {
+        let ng = self.ng;
+        self.fft = FftPlanner::new().plan_fft_forward(ng);
+        self.grid = [0, 1, 2].map(|_| vec![Complex64::new(0.0, 0.0); ng * ng * ng]);
+        self.line = vec![Complex64::new(0.0, 0.0); ng];
     }
 
     /// Deposits (m/ρ) v W / Δ³ from particles (positions, velocities, volumes).
@@ -282,6 +300,16 @@ impl Stage for Spectrum {
         let vol: Vec<f64> = f.rho.iter().map(|r| m / r).collect();
         self.deposit(&f.x, &f.v, &vol);
         self.analyse_grid();
+        Ok(())
+    }
+
+    fn save(&self) -> Vec<u8> {
+        crate::pipeline::save_state(self)
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = crate::pipeline::load_state(self.name(), bytes)?;
+        self.rebuild_work();
         Ok(())
     }
 

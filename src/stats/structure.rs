@@ -34,6 +34,7 @@ pub const ORDERS: usize = 6;
 pub const DEFAULT_DEPTH: usize = 64;
 
 /// One layer of the history: frames whose index is a multiple of `stride`.
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Level {
     stride: usize,
     slots: usize,
@@ -53,6 +54,7 @@ fn neighbours(i: usize, k: usize) -> (usize, usize) {
     }
 }
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct StructureFunctions {
     lags: Vec<usize>,
     requested: Vec<usize>,
@@ -366,6 +368,15 @@ impl Stage for StructureFunctions {
                 lv.filled = (lv.filled + 1).min(lv.slots - 1);
             }
         }
+        Ok(())
+    }
+
+    fn save(&self) -> Vec<u8> {
+        crate::pipeline::save_state(self)
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+        *self = crate::pipeline::load_state(self.name(), bytes)?;
         Ok(())
     }
 

@@ -57,7 +57,8 @@ pub fn standard_normal_pair<R: Rng>(rng: &mut R) -> (f64, f64) {
     (r * th.cos(), r * th.sin())
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(into = "ForcingState", from = "ForcingState")]
 pub struct KidaOrszag {
     pub fc: f64,
     pub fr: f64,
@@ -66,6 +67,51 @@ pub struct KidaOrszag {
     rng: ChaCha12Rng,
     /// Partial sums of the mean-force reduction (reused every step).
     partials: Vec<[f64; 3]>,
+}
+
+/// What a checkpoint keeps of the forcing: the amplitudes, the current matrices and
+/// the generator's position (seed, stream, word position) — not the generator's
+/// internal buffer, so the format does not depend on rand_chacha's layout.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct ForcingState {
+    fc: f64,
+    fr: f64,
+    a: Mat3,
+    b: Mat3,
+    seed: [u8; 32],
+    stream: u64,
+    word_pos: u128,
+}
+
+impl From<KidaOrszag> for ForcingState {
+    fn from(k: KidaOrszag) -> Self {
+        let (seed, stream, word_pos) = k.rng_state();
+        ForcingState {
+            fc: k.fc,
+            fr: k.fr,
+            a: k.a,
+            b: k.b,
+            seed,
+            stream,
+            word_pos,
+        }
+    }
+}
+
+impl From<ForcingState> for KidaOrszag {
+    fn from(s: ForcingState) -> Self {
+        let mut rng = ChaCha12Rng::from_seed(s.seed);
+        rng.set_stream(s.stream);
+        rng.set_word_pos(s.word_pos);
+        KidaOrszag {
+            fc: s.fc,
+            fr: s.fr,
+            a: s.a,
+            b: s.b,
+            rng,
+            partials: Vec::new(),
+        }
+    }
 }
 
 impl KidaOrszag {

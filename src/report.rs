@@ -1,0 +1,620 @@
+//! `sphturb report DIR` (also run at the end of every `stream --out DIR`): reads the
+//! run's `stats.jsonl` and writes `DIR/report/`:
+//!
+//! * `report.md` — the run (scene, status, steps, time, wall time) and a table of the
+//!   key estimates, each with its batch-means standard error and definition, taken
+//!   verbatim from the latest report of every stage (the final one when the run
+//!   ended); ζ_p(τ) per lag; links to the figures;
+//! * `report.json` — the same table, machine-readable;
+//! * `spectrum.svg` (E(k), solenoidal and dilatational parts, the fitted power law),
+//!   `density_pdf.svg` (PDF of s = ln ρ/ρ0 per volume, log ordinate, the lognormal
+//!   fit), `acceleration_pdf.svg` (PDF of a′/a′_rms, log ordinate, La Porta fit and a
+//!   unit Gaussian), `structure.svg` (S_p(τ) log–log and ζ_p(τ) against τ/τ_η),
+//!   `timeseries.svg` (E_k, Ma, Δt against t from the `diag` records).
+//!
+//! A torn last line (a run killed mid-write) is skipped, not an error.
+
+use crate::plots::{write_svg, Curve, Panel};
+use crate::stats::laporta::LaPorta;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ReportError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path} line {line}: not a JSON record ({message})")]
+    Malformed {
+        path: String,
+        line: usize,
+        message: String,
+    },
+    #[error("{0}")]
+    Plot(String),
+}
+
+/// The records of one run.
+#[derive(Debug, Default)]
+pub struct RunRecords {
+    pub header: Option<Value>,
+    pub diags: Vec<Value>,
+    /// The latest `stats` record of each stage (whole record: step, t, final, report).
+    pub stats: BTreeMap<String, Value>,
+    pub summary: Option<Value>,
+}
+
+/// Reads a stats file (JSON lines), skipping a torn last line.
+pub fn read(path: &Path) -> Result<RunRecords, ReportError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ReportError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })?;
+    let lines: Vec<&str> = text.lines().collect();
+    let torn_last = !text.ends_with('\n');
+    let mut r = RunRecords::default();
+    for (i, l) in lines.iter().enumerate() {
+        let v: Value = match serde_json::from_str(l) {
+            Ok(v) => v,
+            Err(_) if torn_last && i + 1 == lines.len() => break,
+            Err(e) => {
+                return Err(ReportError::Malformed {
+                    path: path.display().to_string(),
+                    line: i + 1,
+                    message: e.to_string(),
+                })
+            }
+        };
+        match v["record"].as_str() {
+            Some("header") => r.header = Some(v),
+            Some("diag") => r.diags.push(v),
+            Some("stats") => {
+                let stage = v["stage"].as_str().unwrap_or("?").to_string();
+                r.stats.insert(stage, v);
+            }
+            Some("summary") => r.summary = Some(v),
+            _ => {}
+        }
+    }
+    Ok(r)
+}
+
+/// One line of the key-numbers table.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Row {
+    pub stage: String,
+    /// JSON path of the value inside the stage's report.
+    pub key: String,
+    pub name: String,
+    pub value: f64,
+    pub se: Option<f64>,
+    pub definition: String,
+}
+
+fn at<'a>(v: &'a Value, path: &str) -> &'a Value {
+    path.split('.').fold(v, |v, k| &v[k])
+}
+
+/// The key estimates, from the latest report of each stage.
+pub fn rows(rec: &RunRecords) -> Vec<Row> {
+    // (stage, value path, se path, name, definition)
+    const SPEC: &[(&str, &str, &str, &str, &str)] = &[
+        (
+            "global",
+            "e_kin.mean",
+            "e_kin.se",
+            "⟨E_k⟩",
+            "kinetic energy per unit mass, ½⟨v·v⟩ (mass-weighted), time mean",
+        ),
+        (
+            "global",
+            "v_rms.mean",
+            "v_rms.se",
+            "v′",
+            "3D rms velocity, mean removed, time mean",
+        ),
+        ("global", "mach.mean", "mach.se", "Ma", "v′/c_s, time mean"),
+        (
+            "global",
+            "eps_visc.mean",
+            "eps_visc.se",
+            "ε_visc",
+            "explicit viscous dissipation rate per unit mass",
+        ),
+        (
+            "global",
+            "eps_injected.mean",
+            "eps_injected.se",
+            "ε_inj",
+            "forcing work rate per unit mass (nominal ε0 = F_C + F_R)",
+        ),
+        (
+            "global",
+            "re_lambda",
+            "",
+            "Re_λ",
+            "u′λ/ν, λ = √(15νu′²/ε_visc)",
+        ),
+        (
+            "global",
+            "re_lambda_nominal",
+            "",
+            "Re_λ (nominal)",
+            "as Re_λ with ε0",
+        ),
+        (
+            "acceleration",
+            "flatness",
+            "flatness_se",
+            "F_a",
+            "⟨a′⁴⟩/⟨a′²⟩² per component, averaged (a′ = a − F, Sec. IV C)",
+        ),
+        (
+            "acceleration",
+            "flatness_fit",
+            "flatness_fit_se",
+            "F_a (La Porta)",
+            "flatness of the fitted La Porta PDF (eq 22)",
+        ),
+        (
+            "acceleration",
+            "laporta.beta",
+            "",
+            "β",
+            "La Porta fit (eq 22)",
+        ),
+        (
+            "acceleration",
+            "laporta.sigma",
+            "",
+            "σ",
+            "La Porta fit (eq 22)",
+        ),
+        (
+            "acceleration",
+            "laporta.gamma",
+            "",
+            "γ",
+            "La Porta fit (eq 22)",
+        ),
+        (
+            "density",
+            "ln_rho_per_volume.skewness",
+            "ln_rho_se.per_volume.skewness",
+            "skew ln ρ (volume)",
+            "skewness of s = ln ρ/ρ0, volume-weighted",
+        ),
+        (
+            "density",
+            "ln_rho_per_mass.skewness",
+            "ln_rho_se.per_mass.skewness",
+            "skew ln ρ (mass)",
+            "skewness of s, mass-weighted",
+        ),
+        (
+            "density",
+            "ln_rho_per_volume.variance",
+            "ln_rho_se.per_volume.variance",
+            "σ_s²",
+            "variance of s, volume-weighted",
+        ),
+        (
+            "density",
+            "lognormal.sigma",
+            "",
+            "σ (lognormal)",
+            "width of the lognormal fit (eq 17)",
+        ),
+        ("density", "b", "b_se", "b", "σ_s² = ln(1 + b²Ma²) (eq 18)"),
+        (
+            "spectrum",
+            "slope",
+            "slope_se",
+            "spectrum slope",
+            "least-squares d ln E/d ln k over the fit range (eq 15)",
+        ),
+    ];
+    let mut out = Vec::new();
+    for &(stage, key, se, name, def) in SPEC {
+        let Some(rec) = rec.stats.get(stage) else {
+            continue;
+        };
+        let r = &rec["report"];
+        let Some(value) = at(r, key).as_f64() else {
+            continue;
+        };
+        out.push(Row {
+            stage: stage.into(),
+            key: key.into(),
+            name: name.into(),
+            value,
+            se: if se.is_empty() {
+                None
+            } else {
+                at(r, se).as_f64()
+            },
+            definition: def.into(),
+        });
+    }
+    out
+}
+
+/// Six significant digits.
+fn fmt(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-3..1e5).contains(&v.abs()) {
+        let d = (5 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.d$}")
+    } else {
+        format!("{v:.5e}")
+    }
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
+fn spectrum_panel(r: &Value) -> Panel {
+    let k = floats(&r["k"]);
+    let series = |key: &str| -> Vec<(f64, f64)> {
+        k.iter()
+            .zip(floats(&r[key]))
+            .filter(|(k, _)| **k >= 1.0)
+            .map(|(&k, e)| (k, e))
+            .collect()
+    };
+    let mut curves = vec![
+        Curve::line("E(k), shell sum", series("E_shell")),
+        Curve::line("solenoidal", series("E_solenoidal")),
+        Curve::line("dilatational", series("E_dilatational")),
+    ];
+    let fit = floats(&r["slope_fit_k"]);
+    if let (Some(slope), [k0, k1]) = (r["slope"].as_f64(), fit.as_slice()) {
+        // The fitted power law through the fit-range points (least-squares intercept).
+        let pts: Vec<(f64, f64)> = series("E_shell")
+            .into_iter()
+            .filter(|(k, e)| *k >= *k0 && *k <= *k1 && *e > 0.0)
+            .collect();
+        if !pts.is_empty() {
+            let c = pts
+                .iter()
+                .map(|(k, e)| e.ln() - slope * k.ln())
+                .sum::<f64>()
+                / pts.len() as f64;
+            let line = [*k0, *k1].map(|k| (k, (c + slope * k.ln()).exp())).to_vec();
+            curves.push(Curve::line(&format!("fit: slope {slope:.3}"), line));
+        }
+    }
+    Panel {
+        title: "Energy spectrum (eq 15)".into(),
+        x_label: "k  [2π/L]".into(),
+        y_label: "E(k)  [(L/T)² per unit mass]".into(),
+        log_x: true,
+        log_y: true,
+        curves,
+    }
+}
+
+fn density_panel(r: &Value) -> Panel {
+    let s = floats(&r["pdf_per_volume"]["s"]);
+    let d = floats(&r["pdf_per_volume"]["density"]);
+    let mut curves = vec![Curve::markers(
+        "PDF of s (volume-weighted)",
+        s.iter().copied().zip(d.iter().copied()).collect(),
+    )];
+    if let (Some(m), Some(sig)) = (
+        r["lognormal"]["mean_s"].as_f64(),
+        r["lognormal"]["sigma"].as_f64(),
+    ) {
+        if sig > 0.0 {
+            let g = s
+                .iter()
+                .map(|&x| {
+                    let z = (x - m) / sig;
+                    (
+                        x,
+                        (-0.5 * z * z).exp() / (sig * (2.0 * std::f64::consts::PI).sqrt()),
+                    )
+                })
+                .collect();
+            curves.push(Curve::line("lognormal fit (eq 17)", g));
+        }
+    }
+    Panel {
+        title: "Density PDF".into(),
+        x_label: "s = ln(ρ/ρ0)  [dimensionless]".into(),
+        y_label: "PDF".into(),
+        log_x: false,
+        log_y: true,
+        curves,
+    }
+}
+
+fn acceleration_panel(r: &Value) -> Panel {
+    let a = floats(&r["pdf"]["a_over_rms"]);
+    let d = floats(&r["pdf"]["density"]);
+    let mut curves = vec![Curve::markers(
+        "PDF of a′/a′_rms",
+        a.iter().copied().zip(d.iter().copied()).collect(),
+    )];
+    let lp = &r["laporta"];
+    if let (Some(beta), Some(sigma), Some(gamma)) = (
+        lp["beta"].as_f64(),
+        lp["sigma"].as_f64(),
+        lp["gamma"].as_f64(),
+    ) {
+        let f = LaPorta { beta, sigma, gamma };
+        let ln = f.ln_norm();
+        curves.push(Curve::line(
+            "La Porta fit (eq 22)",
+            a.iter().map(|&x| (x, f.pdf_with(ln, x))).collect(),
+        ));
+    }
+    curves.push(Curve::line(
+        "Gaussian",
+        a.iter()
+            .map(|&x| {
+                (
+                    x,
+                    (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt(),
+                )
+            })
+            .collect(),
+    ));
+    Panel {
+        title: "Acceleration PDF (forcing subtracted)".into(),
+        x_label: "a′/a′_rms  [dimensionless]".into(),
+        y_label: "PDF".into(),
+        log_x: false,
+        log_y: true,
+        curves,
+    }
+}
+
+fn structure_panels(r: &Value) -> Vec<Panel> {
+    let lags = r["lags"].as_array().cloned().unwrap_or_default();
+    let with_eta = lags
+        .first()
+        .is_some_and(|l| l["tau_over_tau_eta"].as_f64().is_some());
+    let x_of = |l: &Value| {
+        if with_eta {
+            l["tau_over_tau_eta"].as_f64().unwrap_or(f64::NAN)
+        } else {
+            l["tau"].as_f64().unwrap_or(f64::NAN)
+        }
+    };
+    let x_label = if with_eta {
+        "τ/τ_η  [dimensionless]"
+    } else {
+        "τ  [T]"
+    };
+    let s_curves = (0..6)
+        .map(|p| {
+            let pts = lags
+                .iter()
+                .map(|l| (x_of(l), floats(&l["S"]).get(p).copied().unwrap_or(f64::NAN)))
+                .collect();
+            Curve::line(&format!("S_{}", p + 1), pts)
+        })
+        .collect();
+    let zeta = r["zeta"].as_array().cloned().unwrap_or_default();
+    let z_curves = zeta
+        .iter()
+        .map(|z| {
+            let p = z["p"].as_u64().unwrap_or(0);
+            let vals = floats(&z["zeta"]);
+            let pts = lags.iter().zip(&vals).map(|(l, &v)| (x_of(l), v)).collect();
+            let mut c = Curve::line(&format!("ζ_{p}"), pts);
+            c.errors = Some(floats(&z["zeta_se"]));
+            c
+        })
+        .collect();
+    vec![
+        Panel {
+            title: "Lagrangian structure functions (eq 20)".into(),
+            x_label: x_label.into(),
+            y_label: "S_p(τ)  [(L/T)^p]".into(),
+            log_x: true,
+            log_y: true,
+            curves: s_curves,
+        },
+        Panel {
+            title: "Local scaling exponents ζ_p = d log S_p / d log S_2 (eq 19)".into(),
+            x_label: x_label.into(),
+            y_label: "ζ_p".into(),
+            log_x: true,
+            log_y: false,
+            curves: z_curves,
+        },
+    ]
+}
+
+fn timeseries_panels(diags: &[Value]) -> Vec<Panel> {
+    let series = |key: &str| -> Vec<(f64, f64)> {
+        diags
+            .iter()
+            .filter_map(|d| Some((d["t"].as_f64()?, d[key].as_f64()?)))
+            .collect()
+    };
+    [
+        ("E_k", "e_kin", "E_k  [(L/T)² per unit mass]"),
+        ("Ma", "mach", "Ma = v′/c_s"),
+        ("Δt", "dt", "Δt  [T]"),
+    ]
+    .into_iter()
+    .map(|(name, key, unit)| Panel {
+        title: format!("{name} against time"),
+        x_label: "t  [T]".into(),
+        y_label: unit.into(),
+        log_x: false,
+        log_y: false,
+        curves: vec![Curve::line(name, series(key))],
+    })
+    .collect()
+}
+
+/// Writes `DIR/report/` from `DIR/stats.jsonl`; returns the report's path.
+pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
+    let rec = read(&dir.join("stats.jsonl"))?;
+    let out = dir.join("report");
+    std::fs::create_dir_all(&out).map_err(|e| ReportError::Io {
+        path: out.display().to_string(),
+        source: e,
+    })?;
+    let mut figures = Vec::new();
+    let mut fig = |name: &str, panels: Vec<Panel>| -> Result<(), ReportError> {
+        write_svg(&out.join(name), &panels).map_err(ReportError::Plot)?;
+        figures.push(name.to_string());
+        Ok(())
+    };
+    let report_of = |s: &str| rec.stats.get(s).map(|r| &r["report"]);
+    if let Some(r) = report_of("spectrum") {
+        fig("spectrum.svg", vec![spectrum_panel(r)])?;
+    }
+    if let Some(r) = report_of("density") {
+        fig("density_pdf.svg", vec![density_panel(r)])?;
+    }
+    if let Some(r) = report_of("acceleration") {
+        fig("acceleration_pdf.svg", vec![acceleration_panel(r)])?;
+    }
+    for s in ["structure", "structure-unforced"] {
+        if let Some(r) = report_of(s) {
+            fig(&format!("{s}.svg"), structure_panels(r))?;
+        }
+    }
+    if !rec.diags.is_empty() {
+        fig("timeseries.svg", timeseries_panels(&rec.diags))?;
+    }
+    let table = rows(&rec);
+    let md = markdown(&rec, &table, &figures);
+    let wr = |name: &str, text: String| {
+        let p = out.join(name);
+        std::fs::write(&p, text).map_err(|e| ReportError::Io {
+            path: p.display().to_string(),
+            source: e,
+        })
+    };
+    wr("report.md", md)?;
+    let doc = json!({
+        "rows": table,
+        "status": rec.summary.as_ref().map(|s| s["status"].clone()),
+        "figures": figures,
+    });
+    wr(
+        "report.json",
+        serde_json::to_string_pretty(&doc).expect("report serialises") + "\n",
+    )?;
+    Ok(out.join("report.md"))
+}
+
+fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
+    let mut s = String::new();
+    let h = rec.header.as_ref();
+    let name = h
+        .and_then(|h| h["scene"]["name"].as_str())
+        .unwrap_or("(unnamed scene)");
+    let _ = writeln!(s, "# sphturb report: {name}\n");
+    if let Some(h) = h {
+        let _ = writeln!(
+            s,
+            "N = {} particles, c_s = {}, ν = {}, seed {}, stages {}; build {}.\n",
+            h["n_particles"], h["cs"], h["nu"], h["seed"], h["stages"], h["build"]["git_revision"]
+        );
+    }
+    match &rec.summary {
+        Some(sm) => {
+            let _ = writeln!(
+                s,
+                "Status **{}** after {} steps, t = {}, {} frames analysed, wall time {:.1} s in this segment ({:.1} s in all).\n",
+                sm["status"].as_str().unwrap_or("?"),
+                sm["steps"],
+                sm["t"],
+                sm["frames"],
+                sm["wall_s"].as_f64().unwrap_or(f64::NAN),
+                sm["wall_s_total"].as_f64().or(sm["wall_s"].as_f64()).unwrap_or(f64::NAN),
+            );
+        }
+        None => {
+            let _ = writeln!(s, "Status: **running or stopped without a summary** — the numbers are those of the latest reports.\n");
+        }
+    }
+    let _ = writeln!(s, "## Key estimates\n");
+    let _ = writeln!(
+        s,
+        "Each value is the stage's latest report (step and time below); ± is the batch-means standard error.\n"
+    );
+    let _ = writeln!(s, "| quantity | value | ± | stage | definition |");
+    let _ = writeln!(s, "| --- | --- | --- | --- | --- |");
+    for r in table {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} (`{}`) | {} |",
+            r.name,
+            fmt(r.value),
+            r.se.map(fmt).unwrap_or_else(|| "—".into()),
+            r.stage,
+            r.key,
+            r.definition
+        );
+    }
+    let _ = writeln!(s);
+    for (stage, v) in &rec.stats {
+        let _ = writeln!(
+            s,
+            "- `{stage}`: report of step {}, t = {} ({})",
+            v["step"],
+            v["t"],
+            if v["final"].as_bool() == Some(true) {
+                "final"
+            } else {
+                "interim"
+            }
+        );
+    }
+    for st in ["structure", "structure-unforced"] {
+        let Some(r) = rec.stats.get(st).map(|v| &v["report"]) else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "\n## Local scaling exponents ζ_p (eq 19), stage `{st}`\n"
+        );
+        let _ = writeln!(
+            s,
+            "| lag (frames) | τ | τ/τ_η | ζ_1 | ζ_2 | ζ_3 | ζ_4 | ζ_5 | ζ_6 |"
+        );
+        let _ = writeln!(s, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+        let lags = r["lags"].as_array().cloned().unwrap_or_default();
+        let zeta = r["zeta"].as_array().cloned().unwrap_or_default();
+        for (i, l) in lags.iter().enumerate() {
+            let mut row = format!(
+                "| {} | {} | {} |",
+                l["lag_frames"],
+                l["tau"].as_f64().map(fmt).unwrap_or_default(),
+                l["tau_over_tau_eta"]
+                    .as_f64()
+                    .map(fmt)
+                    .unwrap_or_else(|| "—".into())
+            );
+            for z in &zeta {
+                let v = floats(&z["zeta"]).get(i).copied().unwrap_or(f64::NAN);
+                let e = floats(&z["zeta_se"]).get(i).copied().unwrap_or(f64::NAN);
+                let _ = write!(row, " {v:.3} ± {e:.3} |");
+            }
+            let _ = writeln!(s, "{row}");
+        }
+    }
+    let _ = writeln!(s, "\n## Figures\n");
+    for f in figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    s
+}

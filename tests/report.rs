@@ -1,0 +1,173 @@
+//! `sphturb report`: the report's numbers are the final records' numbers, its figures
+//! exist with labelled axes, and snapshots hold the engine's state in id order.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_sphturb");
+
+fn run_dir(tag: &str, extra: &[&str]) -> PathBuf {
+    let base = std::env::temp_dir().join(format!("sphturb-report-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir_all(&base).unwrap();
+    let scene = base.join("scene.toml");
+    std::fs::write(
+        &scene,
+        r#"
+[particles]
+n = 8
+[eos]
+cs = 5.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[forcing]
+model = "kida-orszag"
+fr = 0.05
+[time]
+end = 1000.0
+fixed_dt = 0.005
+max_steps = 240
+"#,
+    )
+    .unwrap();
+    let out = base.join("run");
+    let st = Command::new(BIN)
+        .arg("stream")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--stages",
+            "global,structure,acceleration,density,spectrum",
+            "--lags",
+            "1,2,4,8",
+            "--every",
+            "40",
+            "--quiet",
+        ])
+        .args(extra)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    out
+}
+
+fn at<'a>(v: &'a serde_json::Value, path: &str) -> &'a serde_json::Value {
+    path.split('.').fold(v, |v, k| &v[k])
+}
+
+fn final_reports(dir: &Path) -> std::collections::HashMap<String, serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("stats.jsonl")).unwrap();
+    text.lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["record"] == "stats" && v["final"] == true)
+        .map(|v| {
+            (
+                v["stage"].as_str().unwrap().to_string(),
+                v["report"].clone(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn report_numbers_equal_the_final_records_and_figures_are_labelled() {
+    let dir = run_dir("numbers", &[]);
+    let finals = final_reports(&dir);
+    assert_eq!(finals.len(), 5);
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/report.json")).unwrap())
+            .unwrap();
+    let rows = rep["rows"].as_array().unwrap();
+    assert!(rows.len() >= 15, "{} rows", rows.len());
+    let md = std::fs::read_to_string(dir.join("report/report.md")).unwrap();
+    for row in rows {
+        let stage = row["stage"].as_str().unwrap();
+        let key = row["key"].as_str().unwrap();
+        let expected = at(&finals[stage], key).as_f64().unwrap();
+        assert_eq!(row["value"].as_f64().unwrap(), expected, "{stage}.{key}");
+        // The markdown row shows the same number to 6 significant digits.
+        let line = md
+            .lines()
+            .find(|l| l.contains(&format!("(`{key}`)")) && l.contains(stage))
+            .unwrap_or_else(|| panic!("no markdown row for {stage}.{key}"));
+        let shown: f64 = line.split('|').nth(2).unwrap().trim().parse().unwrap();
+        let tol = 1e-5 * expected.abs().max(1e-300);
+        assert!(
+            (shown - expected).abs() <= tol,
+            "{stage}.{key}: {shown} vs {expected}"
+        );
+    }
+    assert!(md.contains("Status **completed** after 240 steps"));
+    for (f, label) in [
+        ("spectrum.svg", "E(k)"),
+        ("density_pdf.svg", "ln(ρ/ρ0)"),
+        ("acceleration_pdf.svg", "La Porta"),
+        ("structure.svg", "ζ_4"),
+        ("timeseries.svg", "Δt"),
+    ] {
+        let svg = std::fs::read_to_string(dir.join("report").join(f)).unwrap();
+        assert!(svg.starts_with("<svg"), "{f}");
+        assert!(svg.contains(label), "{f} lacks {label}");
+        assert!(
+            md.contains(&format!("]({f})")),
+            "report.md does not show {f}"
+        );
+    }
+    // `sphturb report` on the directory rewrites the same report.
+    let before = std::fs::read_to_string(dir.join("report/report.json")).unwrap();
+    let st = Command::new(BIN).arg("report").arg(&dir).output().unwrap();
+    assert!(st.status.success());
+    assert_eq!(
+        before,
+        std::fs::read_to_string(dir.join("report/report.json")).unwrap()
+    );
+}
+
+fn read_npy_f64(p: &Path) -> (Vec<usize>, Vec<f64>) {
+    let mut a = sphturb::npy::NpyArray::open(p).unwrap();
+    let shape = a.shape.clone();
+    let mut out = vec![0.0; shape.iter().product()];
+    // One "frame" is everything after the first axis.
+    let per = a.frame_len();
+    for k in 0..out.len() / per {
+        a.read_frame(k, &mut out[k * per..(k + 1) * per]).unwrap();
+    }
+    (shape, out)
+}
+
+#[test]
+fn snapshots_hold_the_state_in_id_order() {
+    let dir = run_dir("snap", &["--snapshot-every", "120"]);
+    let snap = dir.join("snapshots/step_0000000240");
+    let (shape, x) = read_npy_f64(&snap.join("x.npy"));
+    assert_eq!(shape, vec![512, 3]);
+    let (rs, rho) = read_npy_f64(&snap.join("rho.npy"));
+    assert_eq!(rs, vec![512]);
+    // Positions in the box, densities near ρ0, and the same final state as a
+    // direct engine run of the scene in id order.
+    let text = std::fs::read_to_string(dir.join("scene.toml")).unwrap();
+    let cfg = sphturb::scene::Scene::from_toml(&text, "scene.toml", &[])
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
+    for _ in 0..240 {
+        sim.step().unwrap();
+    }
+    let (xs, _) = sim.state_by_id();
+    for i in 0..512 {
+        for c in 0..3 {
+            assert_eq!(x[3 * i + c], xs[c][i], "particle {i} component {c}");
+        }
+        assert!(rho[i] > 0.5 && rho[i] < 1.5);
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(snap.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["step"], 240);
+    let vtk = std::fs::read(dir.join("snapshots/step_0000000120.vtk")).unwrap();
+    assert!(vtk.starts_with(b"# vtk DataFile Version 3.0"));
+    // Header, 512 points × 3 doubles, vertices, 2 vectors, 2 scalars.
+    assert!(vtk.len() > 512 * 8 * (3 + 3 + 3 + 1) + 512 * 4 * 3);
+}
