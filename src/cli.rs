@@ -133,6 +133,38 @@ pub enum Command {
         #[arg(long)]
         allow_build_change: bool,
     },
+    /// Run a study: a matrix of settings, each timed, with its accuracy measures.
+    Study {
+        /// The study file (see configs/study-*.toml).
+        study: String,
+        /// Output directory (default: study-NAME).
+        #[arg(long, value_name = "DIR")]
+        out: Option<String>,
+        /// Replace the files of an earlier study in DIR.
+        #[arg(long)]
+        force: bool,
+        /// Worker threads of every run (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No line per finished setting on stderr.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Run the scene set behind the paper's Figs. 2–8 and compare with its numbers.
+    Reproduce {
+        /// quick (16³–32³, minutes), paper (32³ and 64³, hours) or tiny (tests).
+        #[arg(long, default_value = "quick")]
+        tier: String,
+        /// Output directory (default: reproduce-TIER); running again continues it.
+        #[arg(long, value_name = "DIR")]
+        out: Option<String>,
+        /// Worker threads of every run (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No line per run on stderr.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Write the report (markdown + SVG figures) of a run directory.
     Report {
         /// The run directory (`stream --out DIR`).

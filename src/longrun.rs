@@ -133,6 +133,12 @@ pub fn resume(
                     root.display()
                 )));
             }
+            if matches!(e, CheckpointError::Missing(_)) && !previous {
+                return Err(LongRunError::Refused(format!(
+                    "{e}: the run stopped before its first checkpoint; start it again with `sphturb stream ... --out {} --force`",
+                    root.display()
+                )));
+            }
             return Err(e.into());
         }
     };

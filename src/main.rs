@@ -394,6 +394,83 @@ fn real_main() -> Result<ExitCode> {
             }
             stream_dir(prepared, &pool, quiet)
         }
+        Command::Study {
+            study,
+            out,
+            force,
+            threads,
+            quiet,
+        } => {
+            let (spec, base) = sphturb::study::load(std::path::Path::new(&study))?;
+            let dir =
+                std::path::PathBuf::from(out.unwrap_or_else(|| format!("study-{}", spec.name)));
+            if !force
+                && dir
+                    .read_dir()
+                    .map(|mut d| d.next().is_some())
+                    .unwrap_or(false)
+            {
+                anyhow::bail!(
+                    "output directory {} is not empty; choose another with --out, or pass --force",
+                    dir.display()
+                );
+            }
+            let (pool, threads) = pool(threads)?;
+            let result = pool.install(|| {
+                sphturb::study::run(&spec, &base, threads, |r| {
+                    if !quiet {
+                        eprintln!(
+                            "sphturb study: {} — {:.2} s, {} steps",
+                            r.setting.label, r.wall_s, r.steps
+                        );
+                    }
+                })
+            })?;
+            sphturb::study::write(&result, &dir)?;
+            let mut o = std::io::stdout().lock();
+            let _ = o.write_all(sphturb::study::markdown(&result).as_bytes());
+            let _ = writeln!(o, "\n(written to {})", dir.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Reproduce {
+            tier,
+            out,
+            threads,
+            quiet,
+        } => {
+            let t = sphturb::reproduce::Tier::parse(&tier).map_err(anyhow::Error::msg)?;
+            let dir = std::path::PathBuf::from(out.unwrap_or_else(|| format!("reproduce-{tier}")));
+            let (pool, threads) = pool(threads)?;
+            let stop = stop_flag()?;
+            let wall = std::time::Instant::now();
+            let r = pool.install(|| {
+                sphturb::reproduce::run(t, &dir, threads, &stop, |id| {
+                    if !quiet {
+                        eprintln!(
+                            "sphturb reproduce: run {id} (at {:.0} s)",
+                            wall.elapsed().as_secs_f64()
+                        );
+                    }
+                })
+            });
+            match r {
+                Ok(p) => {
+                    println!("{}", p.display());
+                    if !quiet {
+                        eprintln!(
+                            "sphturb reproduce: done in {:.0} s",
+                            wall.elapsed().as_secs_f64()
+                        );
+                    }
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(sphturb::reproduce::ReproduceError::Interrupted(id)) => {
+                    eprintln!("sphturb: stopped during run {id}; the same command continues");
+                    Ok(ExitCode::from(130))
+                }
+                Err(e) => Err(e.into()),
+            }
+        }
         Command::Report { dir } => {
             let p = sphturb::report::write(std::path::Path::new(&dir))?;
             println!("{}", p.display());

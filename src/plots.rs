@@ -15,6 +15,8 @@ pub struct Curve {
     pub markers: bool,
     /// Vertical error bars (half-widths), one per point, when known.
     pub errors: Option<Vec<f64>>,
+    /// A text beside each point, when given.
+    pub labels: Option<Vec<String>>,
 }
 
 impl Curve {
@@ -24,6 +26,7 @@ impl Curve {
             points,
             markers: false,
             errors: None,
+            labels: None,
         }
     }
     pub fn markers(label: &str, points: Vec<(f64, f64)>) -> Curve {
@@ -32,6 +35,7 @@ impl Curve {
             points,
             markers: true,
             errors: None,
+            labels: None,
         }
     }
 }
@@ -102,8 +106,9 @@ fn plot_err(e: impl std::fmt::Display) -> String {
 
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
-    p: &Panel,
+    panel: &Panel,
 ) -> Result<(), String> {
+    let p = panel;
     let visible = |c: &Curve| -> Vec<(f64, f64)> {
         c.points
             .iter()
@@ -114,6 +119,20 @@ fn draw_panel<DB: DrawingBackend>(
             .collect()
     };
     let all: Vec<(f64, f64)> = p.curves.iter().flat_map(visible).collect();
+    // A log axis over less than a decade would carry no tick labels: linear then.
+    let spans_decade = |v: &mut dyn Iterator<Item = f64>| {
+        let (lo, hi) = v.fold((f64::INFINITY, 0.0f64), |(a, b), x| (a.min(x), b.max(x)));
+        hi >= 10.0 * lo
+    };
+    let p = &Panel {
+        title: p.title.clone(),
+        x_label: p.x_label.clone(),
+        y_label: p.y_label.clone(),
+        log_x: p.log_x && spans_decade(&mut all.iter().map(|q| q.0)),
+        log_y: p.log_y && spans_decade(&mut all.iter().map(|q| q.1)),
+        curves: Vec::new(),
+    };
+    let curves = &panel.curves;
     let Some(xr) = range(all.iter().map(|q| q.0), p.log_x) else {
         area.titled(&format!("{} (no data yet)", p.title), ("sans-serif", 18))
             .map_err(plot_err)?;
@@ -136,7 +155,7 @@ fn draw_panel<DB: DrawingBackend>(
                 .y_label_formatter(&tick)
                 .draw()
                 .map_err(plot_err)?;
-            for (i, c) in p.curves.iter().enumerate() {
+            for (i, c) in curves.iter().enumerate() {
                 let col = PALETTE[i % PALETTE.len()];
                 let pts = visible(c);
                 if c.markers {
@@ -153,6 +172,24 @@ fn draw_panel<DB: DrawingBackend>(
                         .legend(move |(x, y)| {
                             PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
                         });
+                }
+                if let Some(labels) = &c.labels {
+                    let texts: Vec<_> = c
+                        .points
+                        .iter()
+                        .zip(labels)
+                        .filter(|((x, y), _)| {
+                            x.is_finite()
+                                && y.is_finite()
+                                && (!p.log_x || *x > 0.0)
+                                && (!p.log_y || *y > 0.0)
+                        })
+                        .map(|(&q, l)| {
+                            EmptyElement::at(q)
+                                + Text::new(l.clone(), (6, -12), ("sans-serif", 11).into_font())
+                        })
+                        .collect();
+                    chart.draw_series(texts).map_err(plot_err)?;
                 }
                 if let Some(err) = &c.errors {
                     let bars: Vec<_> = c

@@ -113,7 +113,16 @@ fn default_and_shipped_scenes_validate() {
     let mut count = 0;
     for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs")).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
+        let study = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("study-"));
+        if study {
+            // Study files: every setting of the matrix resolves.
+            let (spec, base) = sphturb::study::load(&path).unwrap();
+            let k = sphturb::study::validate(&spec, &base)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(k >= 2, "{}: {k} settings", path.display());
+        } else if path.extension().is_some_and(|e| e == "toml") {
             let p = path.to_str().unwrap();
             let scene = Scene::load(Some(p), &[]).unwrap_or_else(|e| panic!("{p}: {e}"));
             scene.resolve().unwrap_or_else(|e| panic!("{p}: {e}"));

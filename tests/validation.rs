@@ -21,16 +21,7 @@ fn tg_decay_rate(n: usize, nu: Option<f64>) -> f64 {
     let sets: Vec<&str> = sets.iter().map(|s| s.as_str()).collect();
     let cfg = common::resolved(&common::base(n, 1.0, "taylor-green"), &sets);
     let mut sim = Simulation::new(&cfg);
-    let amp = |s: &Simulation| {
-        let (mut a, mut b) = (0.0, 0.0);
-        for i in 0..s.p.n {
-            let (x, y) = (s.p.x[0][i], s.p.x[1][i]);
-            let u = [x.sin() * y.cos(), -x.cos() * y.sin()];
-            a += s.p.v[0][i] * u[0] + s.p.v[1][i] * u[1];
-            b += u[0] * u[0] + u[1] * u[1];
-        }
-        a / b
-    };
+    let amp = sphturb::study::taylor_green_amplitude;
     let (mut st, mut sy, mut stt, mut sty, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0);
     while sim.t < 2.0 {
         sim.step().unwrap();

@@ -1,0 +1,786 @@
+//! `sphturb reproduce --tier quick|paper`: the scene set behind the paper's Figs. 2–8,
+//! run as run directories, and a report with the paper's numbers beside ours.
+//!
+//! Runs (`n_lo`, `n_hi` = 32, 64 in the paper tier, 16, 32 in the quick tier, 8, 10 in
+//! the tiny tier the tests use; every run 8 dynamical times, 0.5 in the tiny tier;
+//! statistics from a quarter of the run on, past the transient):
+//! * Mach sweep at n_lo, Ma = 0.1, 0.5, 1, 3, 10 (ν = 1e-4): flatness against Ma (Fig.
+//!   5b), acceleration PDFs (Fig. 7), ζ_4(τ/τ_η) (Fig. 8). These runs use a fixed Δt (the
+//!   structure functions need one): half the smallest adaptive Δt of a probe run over the
+//!   first quarter of the run.
+//! * Reynolds sweep at Ma = 10, n_lo, ν = 2e-3, 1e-3, 5e-4, 2e-4 (and 1e-4 from the Mach
+//!   sweep): flatness against Re_λ (Figs. 4, 5a).
+//! * Resolution pairs at n_hi, Ma = 10 and Ma = 3 (partners at n_lo from the Mach sweep):
+//!   the spectrum slope (Fig. 2), ln ρ PDF, its skewness and b (Fig. 3), the flatness at
+//!   two resolutions (Fig. 6).
+//! * Sensitivity at Ma = 3, n_lo: γ = 7, d = 0 and γ = 1, d = 0 against γ = 7, d = −1
+//!   at the same effective sound speed (Sec. IV B).
+//!
+//! Each run is a run directory under `DIR/runs/<id>/` (with its own report). Running
+//! `reproduce` again on the same DIR reuses completed runs and resumes interrupted ones
+//! from their checkpoints, so the paper tier can be stopped and continued.
+
+use crate::longrun;
+use crate::plots::{write_svg, Curve, Panel};
+use crate::report::{read, RunRecords};
+use crate::rundir::CheckpointPlan;
+use crate::scene::{Resolved, Scene};
+use crate::sph::engine::Simulation;
+use crate::stream::{stream_with, Control, Sink, StreamEnd, StreamOptions};
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ReproduceError {
+    #[error("run {id}: {message}")]
+    Run { id: String, message: String },
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Other(String),
+    #[error("stopped on request during run {0}; run the same command again to continue")]
+    Interrupted(String),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tier {
+    Tiny,
+    Quick,
+    Paper,
+}
+
+impl Tier {
+    pub fn parse(s: &str) -> Result<Tier, String> {
+        match s {
+            "tiny" => Ok(Tier::Tiny),
+            "quick" => Ok(Tier::Quick),
+            "paper" => Ok(Tier::Paper),
+            _ => Err(format!(
+                "invalid value for `--tier`: {s}; allowed: quick (16³–32³, minutes), paper (32³ and 64³, hours), tiny (8³–10³, for tests)"
+            )),
+        }
+    }
+    fn sizes(self) -> (usize, usize) {
+        match self {
+            Tier::Tiny => (8, 10),
+            Tier::Quick => (16, 32),
+            Tier::Paper => (32, 64),
+        }
+    }
+}
+
+const SCENES: &[(&str, &str)] = &[
+    (
+        "paper-32-ma0.1",
+        include_str!("../configs/paper-32-ma0.1.toml"),
+    ),
+    (
+        "paper-32-ma0.5",
+        include_str!("../configs/paper-32-ma0.5.toml"),
+    ),
+    ("paper-32-ma1", include_str!("../configs/paper-32-ma1.toml")),
+    ("paper-32-ma3", include_str!("../configs/paper-32-ma3.toml")),
+    (
+        "paper-32-ma10",
+        include_str!("../configs/paper-32-ma10.toml"),
+    ),
+    (
+        "paper-32-ma10-nu2e-3",
+        include_str!("../configs/paper-32-ma10-nu2e-3.toml"),
+    ),
+    (
+        "paper-32-ma10-nu1e-3",
+        include_str!("../configs/paper-32-ma10-nu1e-3.toml"),
+    ),
+    (
+        "paper-32-ma10-nu5e-4",
+        include_str!("../configs/paper-32-ma10-nu5e-4.toml"),
+    ),
+    (
+        "paper-32-ma10-nu2e-4",
+        include_str!("../configs/paper-32-ma10-nu2e-4.toml"),
+    ),
+    (
+        "paper-32-ma3-gamma7-d0",
+        include_str!("../configs/paper-32-ma3-gamma7-d0.toml"),
+    ),
+    (
+        "paper-32-ma3-gamma1-d0",
+        include_str!("../configs/paper-32-ma3-gamma1-d0.toml"),
+    ),
+];
+
+#[derive(Clone, Debug)]
+struct Entry {
+    id: String,
+    scene: &'static str,
+    n: usize,
+    /// Fixed Δt from a probe and the structure stage (Mach sweep).
+    structure: bool,
+    spectrum: bool,
+}
+
+fn entries(tier: Tier) -> Vec<Entry> {
+    let (lo, hi) = tier.sizes();
+    let e = |id: &str, scene: &'static str, n, structure, spectrum| Entry {
+        id: id.to_string(),
+        scene,
+        n,
+        structure,
+        spectrum,
+    };
+    vec![
+        e("ma0.1", "paper-32-ma0.1", lo, true, false),
+        e("ma0.5", "paper-32-ma0.5", lo, true, false),
+        e("ma1", "paper-32-ma1", lo, true, false),
+        e("ma3", "paper-32-ma3", lo, true, false),
+        e("ma10", "paper-32-ma10", lo, true, true),
+        e("ma10-nu2e-3", "paper-32-ma10-nu2e-3", lo, false, false),
+        e("ma10-nu1e-3", "paper-32-ma10-nu1e-3", lo, false, false),
+        e("ma10-nu5e-4", "paper-32-ma10-nu5e-4", lo, false, false),
+        e("ma10-nu2e-4", "paper-32-ma10-nu2e-4", lo, false, false),
+        e("ma10-hi", "paper-32-ma10", hi, false, true),
+        e("ma3-hi", "paper-32-ma3", hi, false, false),
+        e("ma3-gamma7-d0", "paper-32-ma3-gamma7-d0", lo, false, false),
+        e("ma3-gamma1-d0", "paper-32-ma3-gamma1-d0", lo, false, false),
+    ]
+}
+
+fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
+    let text = SCENES
+        .iter()
+        .find(|(n, _)| *n == e.scene)
+        .map(|(_, t)| *t)
+        .expect("every entry names an embedded scene");
+    let mut sets = vec![
+        format!("particles.n={}", e.n),
+        format!("name=\"reproduce-{}\"", e.id),
+    ];
+    if tier == Tier::Tiny {
+        sets.push("time.dynamical_times=0.5".into());
+    }
+    Scene::from_toml(text, e.scene, &sets)
+        .and_then(|s| s.resolve())
+        .map_err(|m| ReproduceError::Run {
+            id: e.id.clone(),
+            message: m.to_string(),
+        })
+}
+
+/// Half the smallest adaptive Δt of a probe over the first quarter of the run.
+fn probe_dt(cfg: &Resolved, id: &str) -> Result<f64, ReproduceError> {
+    let mut sim = Simulation::new(cfg);
+    let t_probe = 0.25 * cfg.t_end;
+    let mut min_dt = f64::INFINITY;
+    while sim.t < t_probe {
+        sim.step().map_err(|u| ReproduceError::Run {
+            id: id.into(),
+            message: format!("probe run: {u}"),
+        })?;
+        if sim.t > 0.5 * t_probe {
+            min_dt = min_dt.min(sim.last_dt);
+        }
+    }
+    Ok(0.5 * min_dt)
+}
+
+fn options(e: &Entry, cfg: &Resolved, threads: usize) -> StreamOptions {
+    let mut stages = vec!["global", "acceleration", "density"];
+    if e.structure {
+        stages.push("structure");
+    }
+    if e.spectrum {
+        stages.push("spectrum");
+    }
+    // Lags log-spaced over 0.1–20 τ_η (nominal), in whole frames of the fixed Δt.
+    let mut lags = Vec::new();
+    if let (Some(dt), Some(nu), Some((fc, fr))) = (cfg.scene.time.fixed_dt, cfg.nu, cfg.forcing) {
+        let tau = (nu / (fc + fr)).sqrt();
+        for k in 0..14 {
+            let x = 0.1 * (200f64).powf(k as f64 / 13.0);
+            let l = ((x * tau / dt).round() as usize).max(1);
+            if lags.last() != Some(&l) {
+                lags.push(l);
+            }
+        }
+    }
+    if lags.len() < 2 {
+        lags = vec![1, 2, 4, 8];
+    }
+    StreamOptions {
+        stages: stages.into_iter().map(String::from).collect(),
+        lags,
+        stride: 1,
+        every: 200,
+        every_time: None,
+        every_wall: None,
+        mode: crate::pipeline::Mode::Threaded { capacity: 4 },
+        threads,
+        batch: 20,
+        start: 0.25 * cfg.t_end,
+        start_auto: false,
+        spectrum_every: 10,
+        spectrum_grid: None,
+        spectrum_fit: Some((2.0, (cfg.n as f64 / 3.0).max(3.0))),
+        history_depth: None,
+    }
+}
+
+fn completed(dir: &Path) -> bool {
+    read(&dir.join("stats.jsonl"))
+        .ok()
+        .and_then(|r| r.summary)
+        .is_some_and(|s| s["status"] == "completed")
+}
+
+/// Runs (or reuses, or resumes) one entry's run directory.
+fn run_entry(
+    e: &Entry,
+    tier: Tier,
+    root: &Path,
+    threads: usize,
+    stop: &Arc<AtomicBool>,
+) -> Result<(), ReproduceError> {
+    let dir = root.join("runs").join(&e.id);
+    if completed(&dir) {
+        return Ok(());
+    }
+    let err = |m: String| ReproduceError::Run {
+        id: e.id.clone(),
+        message: m,
+    };
+    let prepared = if dir.join("checkpoint.bin").exists() {
+        longrun::resume(&dir, false, false, threads).map_err(|x| err(x.to_string()))?
+    } else {
+        let mut cfg = scene_of(e, tier)?;
+        if e.structure {
+            let dt = probe_dt(&cfg, &e.id)?;
+            let mut scene = cfg.scene.clone();
+            scene.time.fixed_dt = Some(dt);
+            cfg = scene.resolve().map_err(|x| err(x.to_string()))?;
+        }
+        let opts = options(e, &cfg, threads);
+        let plan = CheckpointPlan {
+            every_wall_s: Some(600.0),
+            ..CheckpointPlan::default()
+        };
+        longrun::start(
+            &dir,
+            true,
+            &cfg,
+            &opts,
+            plan,
+            None,
+            &[format!("sphturb reproduce ({})", e.id)],
+        )
+        .map_err(|x| err(x.to_string()))?
+    };
+    let longrun::Prepared {
+        cfg,
+        opts,
+        dir: dctl,
+        stats,
+        offset,
+    } = prepared;
+    let mut ctl = Control {
+        stop: Some(Arc::clone(stop)),
+        dir: Some(dctl),
+        progress: false,
+    };
+    let mut file = stats.try_clone().map_err(|x| err(x.to_string()))?;
+    let mut sink = Sink::for_file(&mut file, offset, stats);
+    let end = stream_with(&cfg, &opts, &mut ctl, &mut sink).map_err(|x| err(x.to_string()))?;
+    let _ = crate::report::write(&dir);
+    match end {
+        StreamEnd::Completed | StreamEnd::OutputClosed => Ok(()),
+        StreamEnd::Failed(m) => Err(err(m)),
+        StreamEnd::Interrupted { .. } => Err(ReproduceError::Interrupted(e.id.clone())),
+    }
+}
+
+/// Runs the tier into `root`, then writes the comparison report. `progress` is told
+/// each run's id before it starts. A run that fails is reported, not fatal.
+pub fn run(
+    tier: Tier,
+    root: &Path,
+    threads: usize,
+    stop: &Arc<AtomicBool>,
+    mut progress: impl FnMut(&str),
+) -> Result<PathBuf, ReproduceError> {
+    let mut failures = Vec::new();
+    for e in entries(tier) {
+        progress(&e.id);
+        match run_entry(&e, tier, root, threads, stop) {
+            Ok(()) => {}
+            Err(ReproduceError::Interrupted(id)) => return Err(ReproduceError::Interrupted(id)),
+            Err(x) => failures.push((e.id.clone(), x.to_string())),
+        }
+    }
+    write_report(tier, root, &failures)
+}
+
+/// The latest (final) report of a stage in a run.
+fn stage<'a>(runs: &'a [(String, RunRecords)], id: &str, stage: &str) -> Option<&'a Value> {
+    runs.iter()
+        .find(|(i, _)| i == id)
+        .and_then(|(_, r)| r.stats.get(stage))
+        .map(|v| &v["report"])
+}
+
+fn num(v: Option<&Value>, path: &str) -> Option<f64> {
+    path.split('.').fold(v, |v, k| v.map(|v| &v[k]))?.as_f64()
+}
+
+/// Three decimals in [1e-3, 1e4), else three significant digits in scientific form.
+fn f3(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e4).contains(&v.abs()) {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+fn show(v: Option<f64>, se: Option<f64>) -> String {
+    match (v, se) {
+        (Some(v), Some(s)) => format!("{} ± {}", f3(v), f3(s)),
+        (Some(v), None) => f3(v),
+        _ => "— (run missing or failed)".into(),
+    }
+}
+
+fn diff(ours: Option<f64>, paper: f64) -> String {
+    match ours {
+        Some(o) => {
+            let rel = 100.0 * (o - paper) / paper.abs();
+            let sign = if o >= paper { "+" } else { "" };
+            format!("{sign}{} ({sign}{}%)", f3(o - paper), f3(rel))
+        }
+        None => "—".into(),
+    }
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
+fn write_report(
+    tier: Tier,
+    root: &Path,
+    failures: &[(String, String)],
+) -> Result<PathBuf, ReproduceError> {
+    let (lo, hi) = tier.sizes();
+    let runs: Vec<(String, RunRecords)> = entries(tier)
+        .into_iter()
+        .filter_map(|e| {
+            read(&root.join("runs").join(&e.id).join("stats.jsonl"))
+                .ok()
+                .map(|r| (e.id, r))
+        })
+        .collect();
+    let g = |id: &str, s: &str, p: &str| num(stage(&runs, id, s), p);
+    let mut md = String::new();
+    let mut rows: Vec<Value> = Vec::new();
+    let _ = writeln!(
+        md,
+        "# Reproduction of Shi, Ellero & Adams (2012), tier `{tier:?}`\n"
+    );
+    let _ = writeln!(
+        md,
+        "Runs at {lo}³ (sweeps) and {hi}³ (resolution partners); the paper used 32³ and 64³. Every number of ours is the final report of a run under `runs/<id>/` (± batch-means standard error). Definitions: README, *Stages and their definitions*.\n"
+    );
+    let mut row = |md: &mut String,
+                   fig: &str,
+                   what: &str,
+                   paper: &str,
+                   ours: String,
+                   d: String,
+                   id: &str| {
+        let _ = writeln!(md, "| {fig} | {what} | {paper} | {ours} | {d} | `{id}` |");
+        rows.push(json!({"figure": fig, "quantity": what, "paper": paper, "ours": ours, "difference": d, "run": id}));
+    };
+    let _ = writeln!(md, "## The paper's numbers beside ours\n");
+    let _ = writeln!(
+        md,
+        "| figure | quantity | paper | ours | ours − paper | run |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
+    let slope = g("ma10-hi", "spectrum", "slope");
+    row(
+        &mut md,
+        "Fig. 2",
+        &format!("spectrum slope, Ma = 10, {hi}³"),
+        "−1.9",
+        show(slope, g("ma10-hi", "spectrum", "slope_se")),
+        diff(slope, -1.9),
+        "ma10-hi",
+    );
+    let slope_lo = g("ma10", "spectrum", "slope");
+    row(
+        &mut md,
+        "Fig. 2",
+        &format!("spectrum slope, Ma = 10, {lo}³"),
+        "−1.9",
+        show(slope_lo, g("ma10", "spectrum", "slope_se")),
+        diff(slope_lo, -1.9),
+        "ma10",
+    );
+    for (id, n) in [("ma3", lo), ("ma3-hi", hi)] {
+        let b = g(id, "density", "b");
+        row(
+            &mut md,
+            "Fig. 3",
+            &format!("b of the lognormal fit, Ma = 3, {n}³"),
+            "≈ 0.14",
+            show(b, g(id, "density", "b_se")),
+            diff(b, 0.14),
+            id,
+        );
+    }
+    for (id, n, paper) in [("ma3", lo, 0.833), ("ma3-hi", hi, 0.838)] {
+        let s = g(id, "density", "ln_rho_per_volume.skewness");
+        row(
+            &mut md,
+            "Fig. 3",
+            &format!("skewness of ln ρ (volume), Ma = 3, {n}³"),
+            &format!("{paper}"),
+            show(s, g(id, "density", "ln_rho_se.per_volume.skewness")),
+            diff(s, paper),
+            id,
+        );
+        let s = g(id, "density", "rho_per_volume.skewness");
+        row(
+            &mut md,
+            "Fig. 3",
+            &format!("skewness of ρ (volume), Ma = 3, {n}³"),
+            &format!("{paper}"),
+            show(s, None),
+            diff(s, paper),
+            id,
+        );
+    }
+    let (s1, s2) = (
+        g("ma3", "density", "ln_rho_per_volume.skewness"),
+        g("ma3-hi", "density", "ln_rho_per_volume.skewness"),
+    );
+    row(
+        &mut md,
+        "Fig. 3",
+        &format!("relative change of the ln ρ skewness, {lo}³ → {hi}³"),
+        "< 1% (0.6%)",
+        match (s1, s2) {
+            (Some(a), Some(b)) => format!("{:.1}%", 100.0 * (b - a).abs() / a.abs()),
+            _ => "—".into(),
+        },
+        "".into(),
+        "ma3, ma3-hi",
+    );
+    for (id, n, paper) in [("ma10", lo, 47.3), ("ma10-hi", hi, 49.3)] {
+        let f = g(id, "acceleration", "flatness");
+        row(
+            &mut md,
+            "Fig. 6",
+            &format!("acceleration flatness, Ma = 10, {n}³"),
+            &format!("{paper}"),
+            show(f, g(id, "acceleration", "flatness_se")),
+            diff(f, paper),
+            id,
+        );
+        let f = g(id, "acceleration", "flatness_fit");
+        row(
+            &mut md,
+            "Fig. 6",
+            &format!("La Porta-fit flatness, Ma = 10, {n}³"),
+            &format!("{paper}"),
+            show(f, g(id, "acceleration", "flatness_fit_se")),
+            diff(f, paper),
+            id,
+        );
+    }
+    let (f1, f2) = (
+        g("ma10", "acceleration", "flatness"),
+        g("ma10-hi", "acceleration", "flatness"),
+    );
+    row(
+        &mut md,
+        "Fig. 6",
+        &format!("relative change of the flatness, {lo}³ → {hi}³"),
+        "< 5% (4.1%)",
+        match (f1, f2) {
+            (Some(a), Some(b)) => format!("{:.1}%", 100.0 * (b - a).abs() / a.abs()),
+            _ => "—".into(),
+        },
+        "".into(),
+        "ma10, ma10-hi",
+    );
+
+    // Flatness against Re_λ (Fig. 5a) and against Ma (Fig. 5b).
+    let _ = writeln!(
+        md,
+        "\n## Fig. 4 and Fig. 5a: flatness against Re_λ at Ma = 10 ({lo}³)\n"
+    );
+    let _ = writeln!(md, "The paper: the flatness rises steeply for 45 ≤ Re_λ ≤ 300 and levels off towards Re_λ ≈ 1000 (no table; read off its Fig. 5a).\n");
+    let _ = writeln!(
+        md,
+        "| run | ν | Re_λ measured | Re_λ nominal | Ma reached | flatness | La Porta flatness |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let mut re_pts = Vec::new();
+    let mut re_fit = Vec::new();
+    for (id, nu) in [
+        ("ma10-nu2e-3", 2e-3),
+        ("ma10-nu1e-3", 1e-3),
+        ("ma10-nu5e-4", 5e-4),
+        ("ma10-nu2e-4", 2e-4),
+        ("ma10", 1e-4),
+    ] {
+        let re = g(id, "global", "re_lambda");
+        let f = g(id, "acceleration", "flatness");
+        let ff = g(id, "acceleration", "flatness_fit");
+        let _ = writeln!(
+            md,
+            "| `{id}` | {nu:e} | {} | {} | {} | {} | {} |",
+            show(re, None),
+            show(g(id, "global", "re_lambda_nominal"), None),
+            show(g(id, "global", "mach.mean"), None),
+            show(f, g(id, "acceleration", "flatness_se")),
+            show(ff, g(id, "acceleration", "flatness_fit_se"))
+        );
+        if let (Some(r), Some(f)) = (re, f) {
+            re_pts.push((r, f));
+        }
+        if let (Some(r), Some(f)) = (re, ff) {
+            re_fit.push((r, f));
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Fig. 5b and Fig. 7: flatness against Ma ({lo}³, ν = 1e-4)\n"
+    );
+    let _ = writeln!(md, "The paper: near-Gaussian at Ma = 0.1, more intermittent with Ma, levelling off at large Ma.\n");
+    let _ = writeln!(md, "| run | Ma target | Ma reached | Re_λ measured | flatness | La Porta flatness | min ζ_4 at τ/τ_η |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let mut ma_pts = Vec::new();
+    let mut pdfs = Vec::new();
+    let mut zeta4 = Vec::new();
+    for (id, ma) in [
+        ("ma0.1", 0.1),
+        ("ma0.5", 0.5),
+        ("ma1", 1.0),
+        ("ma3", 3.0),
+        ("ma10", 10.0),
+    ] {
+        let f = g(id, "acceleration", "flatness");
+        let reached = g(id, "global", "mach.mean");
+        if let (Some(m), Some(f)) = (reached, f) {
+            ma_pts.push((m, f));
+        }
+        if let Some(a) = stage(&runs, id, "acceleration") {
+            let x = floats(&a["pdf"]["a_over_rms"]);
+            let y = floats(&a["pdf"]["density"]);
+            pdfs.push(Curve::line(
+                &format!("Ma = {ma}"),
+                x.into_iter().zip(y).collect(),
+            ));
+        }
+        let mut dip = "—".to_string();
+        if let Some(s) = stage(&runs, id, "structure") {
+            let lags = s["lags"].as_array().cloned().unwrap_or_default();
+            let z4 = s["zeta"]
+                .as_array()
+                .and_then(|z| z.iter().find(|z| z["p"] == 4))
+                .cloned();
+            if let Some(z4) = z4 {
+                let vals = floats(&z4["zeta"]);
+                let pts: Vec<(f64, f64)> = lags
+                    .iter()
+                    .zip(&vals)
+                    .map(|(l, &v)| (l["tau_over_tau_eta"].as_f64().unwrap_or(f64::NAN), v))
+                    .collect();
+                if let Some(&(t, v)) = pts
+                    .iter()
+                    .filter(|p| p.1.is_finite())
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                {
+                    dip = format!("{v:.3} at {t:.2}");
+                }
+                zeta4.push(Curve::line(&format!("Ma = {ma}"), pts));
+            }
+        }
+        let _ = writeln!(
+            md,
+            "| `{id}` | {ma} | {} | {} | {} | {} | {dip} |",
+            show(reached, g(id, "global", "mach.se")),
+            show(g(id, "global", "re_lambda"), None),
+            show(f, g(id, "acceleration", "flatness_se")),
+            show(
+                g(id, "acceleration", "flatness_fit"),
+                g(id, "acceleration", "flatness_fit_se")
+            )
+        );
+    }
+    let _ = writeln!(md, "\n## Fig. 8: ζ_4(τ/τ_η)\n");
+    let _ = writeln!(md, "The paper: ζ_4 → 2 (non-intermittent) only for τ ≪ τ_η, with the strongest deviation (a dip below 2) in τ_η ≲ τ ≲ 5τ_η, for every Ma. Ours: the minimum of ζ_4 and where it lies are in the table above (τ_η nominal, (ν/ε0)^½); the curves are in `zeta4.svg`.\n");
+    let _ = writeln!(md, "## Sensitivity to the EOS (Sec. IV B, Ma = 3, {lo}³)\n");
+    let _ = writeln!(md, "The paper: insignificant changes for γ = 1, 7 and d = 0, −1 at the same effective sound speed (here: the same c_s, as dp/dρ at ρ0 = c_s² for every γ and d).\n");
+    let _ = writeln!(
+        md,
+        "| run | γ | d | Ma reached | flatness | skewness of ln ρ | b |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    for (id, gam, d) in [
+        ("ma3", 7, -1),
+        ("ma3-gamma7-d0", 7, 0),
+        ("ma3-gamma1-d0", 1, 0),
+    ] {
+        let _ = writeln!(
+            md,
+            "| `{id}` | {gam} | {d} | {} | {} | {} | {} |",
+            show(g(id, "global", "mach.mean"), None),
+            show(
+                g(id, "acceleration", "flatness"),
+                g(id, "acceleration", "flatness_se")
+            ),
+            show(
+                g(id, "density", "ln_rho_per_volume.skewness"),
+                g(id, "density", "ln_rho_se.per_volume.skewness")
+            ),
+            show(g(id, "density", "b"), g(id, "density", "b_se"))
+        );
+    }
+    if !failures.is_empty() {
+        let _ = writeln!(md, "\n## Runs that failed\n");
+        for (id, m) in failures {
+            let _ = writeln!(md, "- `{id}`: {m}");
+        }
+    }
+    let mut figures = Vec::new();
+    let mut fig = |name: &str, panels: Vec<Panel>| -> Result<(), ReproduceError> {
+        write_svg(&root.join(name), &panels).map_err(ReproduceError::Other)?;
+        figures.push(name.to_string());
+        Ok(())
+    };
+    if let Some(s) = stage(&runs, "ma10-hi", "spectrum").or(stage(&runs, "ma10", "spectrum")) {
+        let k = floats(&s["k"]);
+        let e = floats(&s["E_paper"]);
+        let pts: Vec<(f64, f64)> = k.into_iter().zip(e).filter(|p| p.0 >= 1.0).collect();
+        let guide: Vec<(f64, f64)> = pts
+            .first()
+            .map(|&(k0, e0)| {
+                [1.0, 10.0f64]
+                    .map(|k| (k, e0 * (k / k0).powf(-1.9)))
+                    .to_vec()
+            })
+            .unwrap_or_default();
+        fig(
+            "fig2_spectrum.svg",
+            vec![Panel {
+                title: "Fig. 2: energy spectrum at Ma = 10".into(),
+                x_label: "k  [2π/L]".into(),
+                y_label: "4πk²⟨E(k)⟩  [(L/T)² per unit mass]".into(),
+                log_x: true,
+                log_y: true,
+                curves: vec![
+                    Curve::markers("ours", pts),
+                    Curve::line("slope −1.9 (paper)", guide),
+                ],
+            }],
+        )?;
+    }
+    let dens: Vec<Curve> = [("ma3", lo), ("ma3-hi", hi)]
+        .iter()
+        .filter_map(|(id, n)| {
+            let d = stage(&runs, id, "density")?;
+            let s = floats(&d["pdf_per_volume"]["s"]);
+            let p = floats(&d["pdf_per_volume"]["density"]);
+            Some(Curve::line(
+                &format!("{n}³"),
+                s.into_iter().zip(p).collect(),
+            ))
+        })
+        .collect();
+    fig(
+        "fig3_density_pdf.svg",
+        vec![Panel {
+            title: "Fig. 3: PDF of ln ρ at Ma = 3".into(),
+            x_label: "s = ln(ρ/ρ0)".into(),
+            y_label: "PDF".into(),
+            log_x: false,
+            log_y: true,
+            curves: dens,
+        }],
+    )?;
+    fig(
+        "fig5a_flatness_re.svg",
+        vec![Panel {
+            title: "Fig. 5a: flatness against Re_λ at Ma = 10".into(),
+            x_label: "Re_λ (measured)".into(),
+            y_label: "flatness ⟨a′⁴⟩/⟨a′²⟩²".into(),
+            log_x: true,
+            log_y: false,
+            curves: vec![
+                Curve::markers("direct", re_pts),
+                Curve::markers("La Porta fit", re_fit),
+            ],
+        }],
+    )?;
+    fig(
+        "fig5b_flatness_ma.svg",
+        vec![Panel {
+            title: "Fig. 5b: flatness against Ma".into(),
+            x_label: "Ma (reached)".into(),
+            y_label: "flatness ⟨a′⁴⟩/⟨a′²⟩²".into(),
+            log_x: true,
+            log_y: false,
+            curves: vec![Curve::markers("direct", ma_pts)],
+        }],
+    )?;
+    fig(
+        "fig7_acceleration_pdfs.svg",
+        vec![Panel {
+            title: "Fig. 7: acceleration PDFs for different Ma".into(),
+            x_label: "a′/a′_rms".into(),
+            y_label: "PDF".into(),
+            log_x: false,
+            log_y: true,
+            curves: pdfs,
+        }],
+    )?;
+    fig(
+        "fig8_zeta4.svg",
+        vec![Panel {
+            title: "Fig. 8: local scaling exponent ζ_4".into(),
+            x_label: "τ/τ_η".into(),
+            y_label: "ζ_4".into(),
+            log_x: true,
+            log_y: false,
+            curves: zeta4,
+        }],
+    )?;
+    let _ = writeln!(md, "\n## Figures\n");
+    for f in &figures {
+        let _ = writeln!(md, "![{f}]({f})\n");
+    }
+    let io = |p: PathBuf, t: String| {
+        std::fs::write(&p, t).map_err(|e| ReproduceError::Io {
+            path: p.display().to_string(),
+            source: e,
+        })
+    };
+    io(root.join("reproduce.md"), md)?;
+    io(
+        root.join("reproduce.json"),
+        serde_json::to_string_pretty(&json!({"tier": format!("{tier:?}"), "rows": rows, "failures": failures, "figures": figures}))
+            .expect("serialises")
+            + "\n",
+    )?;
+    Ok(root.join("reproduce.md"))
+}

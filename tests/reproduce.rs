@@ -1,0 +1,63 @@
+//! The reproduce runner on its tiny tier: the report names every figure, carries the
+//! paper's reference numbers, and a second invocation reuses the completed runs.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+#[test]
+fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
+    let dir = std::env::temp_dir().join(format!("sphturb-reproduce-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut ids = Vec::new();
+    let md_path = sphturb::reproduce::run(sphturb::reproduce::Tier::Tiny, &dir, 2, &stop, |id| {
+        ids.push(id.to_string())
+    })
+    .unwrap();
+    assert_eq!(ids.len(), 13, "{ids:?}");
+    let md = std::fs::read_to_string(&md_path).unwrap();
+    for fig in [
+        "Fig. 2", "Fig. 3", "Fig. 4", "Fig. 5a", "Fig. 5b", "Fig. 6", "Fig. 7", "Fig. 8",
+    ] {
+        assert!(md.contains(fig), "report lacks {fig}");
+    }
+    // The paper's reference numbers, beside ours.
+    for paper in [
+        "−1.9", "0.14", "0.833", "0.838", "47.3", "49.3", "< 1%", "< 5%",
+    ] {
+        assert!(md.contains(paper), "report lacks the paper's {paper}");
+    }
+    assert!(md.contains("Sensitivity to the EOS"));
+    assert!(md.contains("| `ma3-gamma1-d0` | 1 | 0 |"));
+    for f in [
+        "fig2_spectrum.svg",
+        "fig3_density_pdf.svg",
+        "fig5a_flatness_re.svg",
+        "fig5b_flatness_ma.svg",
+        "fig7_acceleration_pdfs.svg",
+        "fig8_zeta4.svg",
+    ] {
+        assert!(dir.join(f).exists(), "{f}");
+        assert!(md.contains(&format!("]({f})")), "{f} not shown");
+    }
+    // Every run is a complete run directory with its own report.
+    for id in &ids {
+        assert!(
+            dir.join("runs").join(id).join("report/report.md").exists(),
+            "{id}"
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("reproduce.json")).unwrap())
+            .unwrap();
+    assert!(
+        json["failures"].as_array().unwrap().is_empty(),
+        "{}",
+        json["failures"]
+    );
+    // A second invocation reuses the completed runs: the same report.
+    let t = std::time::Instant::now();
+    sphturb::reproduce::run(sphturb::reproduce::Tier::Tiny, &dir, 2, &stop, |_| {}).unwrap();
+    assert_eq!(md, std::fs::read_to_string(&md_path).unwrap());
+    assert!(t.elapsed().as_secs_f64() < 5.0);
+}

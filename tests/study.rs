@@ -1,0 +1,169 @@
+//! The study runner on tiny matrices: the table's shape, finite errors with error
+//! bars, the Taylor–Green error falling with resolution, reference-based errors, the
+//! Pareto front, and refusals of bad study files.
+
+use sphturb::study::{self, Measure};
+use std::path::{Path, PathBuf};
+
+fn write_study(tag: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sphturb-study-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("study.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn configs() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .display()
+        .to_string()
+}
+
+#[test]
+fn taylor_green_error_falls_with_resolution_and_the_table_has_every_setting() {
+    let p = write_study(
+        "tg",
+        &format!(
+            r#"
+name = "tiny-resolution"
+scene = "{}/taylor-green.toml"
+set = ["time.end=1.0"]
+measures = ["taylor-green", "taylor-green-total"]
+[[axis]]
+key = "particles.n"
+values = [10, 14, 18]
+"#,
+            configs()
+        ),
+    );
+    let (spec, base) = study::load(&p).unwrap();
+    let r = study::run(&spec, &base, 2, |_| {}).unwrap();
+    assert_eq!(r.settings.len(), 3);
+    let mut viscous_err = Vec::new();
+    for s in &r.settings {
+        assert!(s.wall_s > 0.0 && s.particle_steps_per_s > 0.0);
+        assert!(s.memory_bytes_estimate > 0.0);
+        assert_eq!(s.errors.len(), 2);
+        for (m, e) in &s.errors {
+            let e = e.expect("Taylor–Green errors need no reference");
+            assert!(e.value.is_finite() && e.se.unwrap().is_finite(), "{m:?}");
+        }
+        let (_, e) = s
+            .errors
+            .iter()
+            .find(|(m, _)| *m == Measure::TaylorGreen)
+            .unwrap();
+        viscous_err.push(e.unwrap().value);
+    }
+    assert!(
+        viscous_err.windows(2).all(|w| w[1] < w[0]),
+        "viscous decay-rate error should fall with n: {viscous_err:?}"
+    );
+    // Definition: the viscous part is the total rate minus the inviscid twin's rate,
+    // so it lies below the total (numerical dissipation is positive).
+    for s in &r.settings {
+        let get = |m| s.estimates.iter().find(|(mm, _)| *mm == m).unwrap().1.value;
+        assert!(get(Measure::TaylorGreen) < get(Measure::TaylorGreenTotal));
+    }
+    let out = p.parent().unwrap().join("out");
+    study::write(&r, &out).unwrap();
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    assert_eq!(md.lines().filter(|l| l.starts_with("| n=")).count(), 3);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    assert_eq!(json["settings"].as_array().unwrap().len(), 3);
+    assert!(std::fs::read_to_string(out.join("pareto.svg"))
+        .unwrap()
+        .contains("Pareto front"));
+}
+
+#[test]
+fn statistical_measures_compare_with_the_reference_setting() {
+    let p = write_study(
+        "stats",
+        &format!(
+            r#"
+name = "tiny-stats"
+scene = "{}/quick-16-ma10.toml"
+set = ["particles.n=8", "time.fixed_dt=0.05", "time.dynamical_times=", "time.end=6"]
+measures = ["flatness", "lnrho-skewness", "structure-online"]
+[stream]
+start = 2.0
+lags = "1,2,4,8"
+batch = 5
+[[axis]]
+values = [{{ "stream.history_depth" = 2, "stream.stride" = 1 }}, {{ "stream.history_depth" = 8, "stream.stride" = 1 }}]
+"#,
+            configs()
+        ),
+    );
+    let (spec, base) = study::load(&p).unwrap();
+    let r = study::run(&spec, &base, 1, |_| {}).unwrap();
+    assert_eq!(r.reference, 1);
+    let (a, b) = (&r.settings[0], &r.settings[1]);
+    // The reference has no error; the other has finite errors with error bars.
+    assert!(b.errors.iter().all(|(_, e)| e.is_none()));
+    for (m, e) in &a.errors {
+        let e = e.unwrap_or_else(|| panic!("{m:?} lacks an error"));
+        assert!(e.value.is_finite() && e.se.unwrap().is_finite(), "{m:?}");
+    }
+    // Same frames, same seed: the flatness and skewness do not depend on the history
+    // depth (error exactly 0); S_2 at lag 8 does (depth 2 serves it from fewer origins).
+    let err = |m| {
+        a.errors
+            .iter()
+            .find(|(mm, _)| *mm == m)
+            .unwrap()
+            .1
+            .unwrap()
+            .value
+    };
+    assert_eq!(err(Measure::Flatness), 0.0);
+    assert_eq!(err(Measure::LnrhoSkewness), 0.0);
+    assert!(err(Measure::StructureOnline) > 0.0);
+}
+
+#[test]
+fn pareto_front_keeps_only_undominated_settings() {
+    let pts = [(1.0, 0.5), (2.0, 0.6), (3.0, 0.1), (0.5, 0.9), (4.0, 0.1)];
+    assert_eq!(study::pareto_front(&pts), vec![3, 0, 2]);
+}
+
+#[test]
+fn bad_study_files_are_refused_with_the_field() {
+    let p = write_study(
+        "bad",
+        &format!(
+            r#"
+name = "bad"
+scene = "{}/taylor-green.toml"
+measures = ["taylor-green", "flatness"]
+[[axis]]
+key = "particles.n"
+values = [10]
+"#,
+            configs()
+        ),
+    );
+    let (spec, base) = study::load(&p).unwrap();
+    let e = study::run(&spec, &base, 1, |_| {}).unwrap_err().to_string();
+    assert!(e.contains("`measures`") && e.contains("on its own"), "{e}");
+    let p = write_study("bad2", "name = \"x\"\nscene = \"a.toml\"\nmeasures = [\"speed\"]\n[[axis]]\nkey = \"a\"\nvalues = [1]\n");
+    let e = study::load(&p).unwrap_err().to_string();
+    assert!(e.contains("speed"), "{e}");
+    let p = write_study(
+        "bad3",
+        &format!(
+            "name = \"x\"\nscene = \"{}/taylor-green.toml\"\nmeasures = [\"taylor-green\"]\n[[axis]]\nkey = \"particles.kappa\"\nvalues = [9.0]\n",
+            configs()
+        ),
+    );
+    let (spec, base) = study::load(&p).unwrap();
+    let e = study::run(&spec, &base, 1, |_| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("kappa=9") && e.contains("particles.kappa"),
+        "{e}"
+    );
+}
