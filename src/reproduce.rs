@@ -2,7 +2,8 @@
 //! run as run directories, and a report with the paper's numbers beside ours.
 //!
 //! Runs (`n_lo`, `n_hi` = 32, 64 in the paper tier, 16, 32 in the quick tier, 8, 10 in
-//! the tiny tier the tests use; every run 8 dynamical times, 0.5 in the tiny tier;
+//! the tiny tier the tests use; every run 8 dynamical times, 0.5 in the tiny tier, after
+//! a pilot of 2 (0.5) dynamical times at n/2 that sets c_s for the target Mach number;
 //! statistics from a quarter of the run on, past the transient):
 //! * Mach sweep at n_lo, Ma = 0.1, 0.5, 1, 3, 10 (ν = 1e-4): flatness against Ma (Fig.
 //!   5b), acceleration PDFs (Fig. 7), ζ_4(τ/τ_η) (Fig. 8). These runs use a fixed Δt (the
@@ -163,8 +164,13 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         format!("particles.n={}", e.n),
         format!("name=\"reproduce-{}\"", e.id),
     ];
+    // A pilot run calibrates c_s to the target Mach number (the dimensional v′
+    // estimate alone misses it by ~2×; see README, "Target Mach number").
     if tier == Tier::Tiny {
         sets.push("time.dynamical_times=0.5".into());
+        sets.push("eos.pilot_dynamical_times=0.5".into());
+    } else {
+        sets.push("eos.pilot_dynamical_times=2".into());
     }
     Scene::from_toml(text, e.scene, &sets)
         .and_then(|s| s.resolve())
@@ -259,12 +265,17 @@ fn run_entry(
     let prepared = if dir.join("checkpoint.bin").exists() {
         longrun::resume(&dir, false, false, threads).map_err(|x| err(x.to_string()))?
     } else {
-        let mut cfg = scene_of(e, tier)?;
+        let mut cfg =
+            crate::pilot::calibrate(&scene_of(e, tier)?).map_err(|u| err(u.to_string()))?;
         if e.structure {
             let dt = probe_dt(&cfg, &e.id)?;
             let mut scene = cfg.scene.clone();
             scene.time.fixed_dt = Some(dt);
+            let pilot = cfg.pilot.clone();
             cfg = scene.resolve().map_err(|x| err(x.to_string()))?;
+            if let Some(p) = &pilot {
+                cfg = crate::pilot::apply(&cfg, p);
+            }
         }
         let opts = options(e, &cfg, threads);
         let plan = CheckpointPlan {
