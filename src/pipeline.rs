@@ -212,19 +212,12 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
                             }
                         }
                     }
+                    // A failed stage answers every request with its failure.
                     Msg::Report(reply) => {
-                        let r = match &failed {
-                            Some(e) => Err(e.clone()),
-                            None => Ok(stage.report()),
-                        };
-                        let _ = reply.send(r);
+                        let _ = reply.send(failed.clone().map_or_else(|| Ok(stage.report()), Err));
                     }
                     Msg::Save(reply) => {
-                        let r = match &failed {
-                            Some(e) => Err(e.clone()),
-                            None => Ok(stage.save()),
-                        };
-                        let _ = reply.send(r);
+                        let _ = reply.send(failed.clone().map_or_else(|| Ok(stage.save()), Err));
                     }
                 }
             }
@@ -289,16 +282,21 @@ impl Pipeline {
         Ok(())
     }
 
-    /// Every stage's report, in stage order, as (name, report).
-    pub fn reports(&mut self) -> Result<Vec<(&'static str, Value)>, String> {
+    /// Asks every stage, in stage order: inline stages directly, threaded ones through
+    /// their channel (behind the frames already sent) with `request`.
+    fn ask<T>(
+        &mut self,
+        local: impl Fn(&dyn Stage) -> T,
+        request: impl Fn(Sender<Result<T, String>>) -> Msg,
+    ) -> Result<Vec<(&'static str, T)>, String> {
         let mut out = Vec::new();
         for s in &self.inline {
-            out.push((s.name(), s.report()));
+            out.push((s.name(), local(s.as_ref())));
         }
         for w in &mut self.workers {
             let (tx, rx) = bounded(1);
             let t = Instant::now();
-            w.tx.send(Msg::Report(tx))
+            w.tx.send(request(tx))
                 .map_err(|_| format!("stage {} stopped", w.name))?;
             let r = rx.recv().map_err(|_| format!("stage {} stopped", w.name))?;
             w.waited += t.elapsed();
@@ -307,24 +305,16 @@ impl Pipeline {
         Ok(out)
     }
 
+    /// Every stage's report, in stage order, as (name, report).
+    pub fn reports(&mut self) -> Result<Vec<(&'static str, Value)>, String> {
+        self.ask(|s| s.report(), Msg::Report)
+    }
+
     /// Every stage's saved state, in stage order. Like a report, the request travels
     /// behind the frames already sent, so the state includes every one of them (the
     /// stages are drained).
     pub fn save(&mut self) -> Result<Vec<(&'static str, Vec<u8>)>, String> {
-        let mut out = Vec::new();
-        for s in &self.inline {
-            out.push((s.name(), s.save()));
-        }
-        for w in &mut self.workers {
-            let (tx, rx) = bounded(1);
-            let t = Instant::now();
-            w.tx.send(Msg::Save(tx))
-                .map_err(|_| format!("stage {} stopped", w.name))?;
-            let r = rx.recv().map_err(|_| format!("stage {} stopped", w.name))?;
-            w.waited += t.elapsed();
-            out.push((w.name, r.map_err(|e| format!("stage {}: {e}", w.name))?));
-        }
-        Ok(out)
+        self.ask(|s| s.save(), Msg::Save)
     }
 
     /// Sets the frame count (after a restore: the report schedule counts frames).

@@ -14,28 +14,8 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sphturb");
 
-/// A forced, viscous 8³ scene with a fixed Δt (the structure stage needs one).
 fn scene_text(steps: u64, seed: u64) -> String {
-    format!(
-        r#"
-seed = {seed}
-[particles]
-n = 8
-[eos]
-cs = 5.0
-[viscosity]
-model = "espanol-revenga"
-nu = 1e-3
-[forcing]
-model = "kida-orszag"
-fr = 0.05
-fc = 0.01
-[time]
-end = 1000.0
-fixed_dt = 0.005
-max_steps = {steps}
-"#
-    )
+    common::forced_fixed_dt(8, steps, seed)
 }
 
 fn bits(v: &[Vec<f64>; 3]) -> Vec<u64> {

@@ -127,21 +127,7 @@ fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
     let s = r["laporta"]["sigma"].as_f64().unwrap();
     assert!((s / s_rms - 1.0).abs() < 0.1, "σ {s} vs {s_rms}");
     // The PDF integrates to 1 and has unit variance.
-    let a: Vec<f64> = r["pdf"]["a_over_rms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let p: Vec<f64> = r["pdf"]["density"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let w = r["pdf"]["bin_width"].as_f64().unwrap();
-    let norm: f64 = p.iter().sum::<f64>() * w;
-    let var: f64 = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
+    let (norm, var) = pdf_norm_and_variance(&r);
     assert!((norm - 1.0).abs() < 1e-12, "∫pdf = {norm}");
     assert!((var - 1.0).abs() < 0.02, "variance of ã = {var}");
     assert_eq!(r["outside_range"], 0);
@@ -186,22 +172,26 @@ fn acceleration_pdf_keeps_every_sample_when_the_first_frame_is_at_rest() {
     }
     let r = st.report();
     assert_eq!(r["outside_range"], 0);
-    let p: Vec<f64> = r["pdf"]["density"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let a: Vec<f64> = r["pdf"]["a_over_rms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let w = r["pdf"]["bin_width"].as_f64().unwrap();
-    let var: f64 = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
+    let (_, var) = pdf_norm_and_variance(&r);
     // Unit variance of ã within the binning error (bins of 0.02 × 2^k first-frame rms).
     assert!((var - 1.0).abs() < 0.03, "variance of ã = {var}");
     let g = r["laporta"]["gamma"].as_f64().unwrap();
     assert!((g - truth.gamma).abs() < 0.1, "γ {g}");
+}
+
+/// ∫ PDF dã and ∫ ã² PDF dã of an acceleration report's pooled PDF.
+fn pdf_norm_and_variance(r: &serde_json::Value) -> (f64, f64) {
+    let col = |k: &str| -> Vec<f64> {
+        r["pdf"][k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (a, p) = (col("a_over_rms"), col("density"));
+    let w = r["pdf"]["bin_width"].as_f64().unwrap();
+    let norm = p.iter().sum::<f64>() * w;
+    let var = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
+    (norm, var)
 }

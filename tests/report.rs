@@ -1,6 +1,8 @@
 //! `sphturb report`: the report's numbers are the final records' numbers, its figures
 //! exist with labelled axes, and snapshots hold the engine's state in id order.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -11,26 +13,7 @@ fn run_dir(tag: &str, extra: &[&str]) -> PathBuf {
     let _ = std::fs::remove_dir_all(&base);
     std::fs::create_dir_all(&base).unwrap();
     let scene = base.join("scene.toml");
-    std::fs::write(
-        &scene,
-        r#"
-[particles]
-n = 8
-[eos]
-cs = 5.0
-[viscosity]
-model = "espanol-revenga"
-nu = 1e-3
-[forcing]
-model = "kida-orszag"
-fr = 0.05
-[time]
-end = 1000.0
-fixed_dt = 0.005
-max_steps = 240
-"#,
-    )
-    .unwrap();
+    std::fs::write(&scene, common::forced_fixed_dt(8, 240, 1)).unwrap();
     let out = base.join("run");
     let st = Command::new(BIN)
         .arg("stream")

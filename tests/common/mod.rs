@@ -55,3 +55,28 @@ end = 100.0
 "#
     )
 }
+
+/// A forced, viscous scene at `n`³ with a fixed Δt = 0.005 (the structure stage needs
+/// one), c_s = 5, stopping after `steps` steps.
+pub fn forced_fixed_dt(n: usize, steps: u64, seed: u64) -> String {
+    format!(
+        r#"
+seed = {seed}
+[particles]
+n = {n}
+[eos]
+cs = 5.0
+[viscosity]
+model = "espanol-revenga"
+nu = 1e-3
+[forcing]
+model = "kida-orszag"
+fr = 0.05
+fc = 0.01
+[time]
+end = 1000.0
+fixed_dt = 0.005
+max_steps = {steps}
+"#
+    )
+}
