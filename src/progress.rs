@@ -13,12 +13,15 @@ const TICKS: u64 = 1000;
 pub struct Progress {
     bar: Option<ProgressBar>,
     t_end: f64,
+    /// The scene's step limit, when it ends the run before t_end.
+    max_steps: Option<u64>,
     quiet: bool,
 }
 
 impl Progress {
-    /// A bar when `enabled` and stderr is a terminal; otherwise a silent one.
-    pub fn new(enabled: bool, t_end: f64, t_now: f64) -> Progress {
+    /// A bar when `enabled` and stderr is a terminal; otherwise a silent one. The
+    /// run's progress is the larger of t/t_end and step/max_steps.
+    pub fn new(enabled: bool, t_end: f64, t_now: f64, max_steps: Option<u64>) -> Progress {
         let bar = (enabled && std::io::stderr().is_terminal() && t_end > 0.0).then(|| {
             let b = ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr());
             b.set_style(
@@ -34,6 +37,7 @@ impl Progress {
         Progress {
             bar,
             t_end,
+            max_steps,
             quiet: !enabled,
         }
     }
@@ -41,7 +45,9 @@ impl Progress {
     /// Updates the bar after a step.
     pub fn update(&self, step: u64, t: f64, dt: f64, wait_fraction: Option<f64>) {
         if let Some(b) = &self.bar {
-            b.set_position((((t / self.t_end).min(1.0)) * TICKS as f64) as u64);
+            let by_steps = self.max_steps.map_or(0.0, |m| step as f64 / m as f64);
+            let frac = (t / self.t_end).max(by_steps).min(1.0);
+            b.set_position((frac * TICKS as f64) as u64);
             let wait = wait_fraction
                 .map(|w| format!("  stages waited {:.0}%", 100.0 * w))
                 .unwrap_or_default();

@@ -741,7 +741,7 @@ fn stream_inner(
         .map(|d| CheckpointClock::new(&d.spec.checkpoint, driver.next_checkpoint_t));
     let snapshot_every = ctl.dir.as_ref().and_then(|d| d.spec.snapshot_every);
     let mut snapshots = driver.snapshots;
-    let progress = Progress::new(ctl.progress, cfg.t_end, sim.t);
+    let progress = Progress::new(ctl.progress, cfg.t_end, sim.t, cfg.scene.time.max_steps);
     let state_now = |pipe: &Pipeline,
                      rep: &Reporter,
                      det: &StationarityDetector,
