@@ -138,7 +138,7 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-const STREAM_ARGS: [&str; 8] = [
+const STREAM_ARGS: [&str; 10] = [
     "--stages",
     "global,structure,acceleration,density,spectrum",
     "--lags",
@@ -147,6 +147,8 @@ const STREAM_ARGS: [&str; 8] = [
     "25",
     "--checkpoint-every",
     "40",
+    "--snapshot-every",
+    "100",
 ];
 
 fn stream_cmd(scene: &Path, out: &Path, threads: &str) -> Command {
@@ -188,7 +190,26 @@ fn results(dir: &Path) -> (Vec<String>, serde_json::Value) {
     (stats, summary)
 }
 
-/// The uninterrupted reference of `steps` steps (cached per test binary run).
+/// The snapshot files of a run directory: (name, bytes), sorted by name.
+fn snapshots(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let root = dir.join("snapshots");
+    for e in std::fs::read_dir(&root).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        if p.is_dir() {
+            for f in ["x.npy", "v.npy", "a.npy", "rho.npy"] {
+                out.push((format!("{name}/{f}"), std::fs::read(p.join(f)).unwrap()));
+            }
+        } else {
+            out.push((name, std::fs::read(&p).unwrap()));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The uninterrupted reference of `steps` steps.
 fn reference(steps: u64, tag: &str) -> (PathBuf, Vec<String>, serde_json::Value) {
     let base = tmp(&format!("ref-{tag}"));
     let scene = write_scene(&base, "scene.toml", &scene_text(steps, 7));
@@ -227,6 +248,13 @@ fn kill_9_mid_run_then_resume_equals_uninterrupted() {
     let (scene, stats, summary) = reference(1200, "kill9");
     let out = tmp("kill9").join("run");
     let mut child = start_until_checkpoint(&scene, &out);
+    // Kill just after a snapshot (step 100) and usually before the next checkpoint
+    // (step 120), so the resume must delete that snapshot and write it again.
+    let t0 = Instant::now();
+    while !out.join("snapshots/step_0000000100.vtk").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no snapshot");
+        std::thread::sleep(Duration::from_millis(1));
+    }
     // SIGKILL: no handler runs, whatever was being written is cut off.
     child.kill().unwrap();
     child.wait().unwrap();
@@ -238,6 +266,12 @@ fn kill_9_mid_run_then_resume_equals_uninterrupted() {
     let r = resume(&out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_same(&out, &stats, &summary);
+    // Snapshots: those after the checkpoint were deleted and written again, so the
+    // set and every byte equal the uninterrupted run's.
+    let reference_dir = scene.parent().unwrap().join("run");
+    let (a, b) = (snapshots(&out), snapshots(&reference_dir));
+    assert_eq!(a.len(), 5 * 12, "12 snapshots of 4 .npy files and a .vtk");
+    assert!(a == b, "snapshots differ from the uninterrupted run's");
 }
 
 #[test]
