@@ -164,6 +164,10 @@ pub enum Command {
         /// No line per run on stderr.
         #[arg(long, short)]
         quiet: bool,
+        /// Resume interrupted runs even when this binary is another build of the same
+        /// version (see `resume --allow-build-change`).
+        #[arg(long)]
+        allow_build_change: bool,
     },
     /// Write the report (markdown + SVG figures) of a run directory.
     Report {

@@ -437,6 +437,7 @@ fn real_main() -> Result<ExitCode> {
             out,
             threads,
             quiet,
+            allow_build_change,
         } => {
             let t = sphturb::reproduce::Tier::parse(&tier).map_err(anyhow::Error::msg)?;
             let dir = std::path::PathBuf::from(out.unwrap_or_else(|| format!("reproduce-{tier}")));
@@ -444,7 +445,7 @@ fn real_main() -> Result<ExitCode> {
             let stop = stop_flag()?;
             let wall = std::time::Instant::now();
             let r = pool.install(|| {
-                sphturb::reproduce::run(t, &dir, threads, &stop, |id| {
+                sphturb::reproduce::run(t, &dir, threads, allow_build_change, &stop, |id| {
                     if !quiet {
                         eprintln!(
                             "sphturb reproduce: run {id} (at {:.0} s)",

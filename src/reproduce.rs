@@ -252,6 +252,7 @@ fn run_entry(
     tier: Tier,
     root: &Path,
     threads: usize,
+    allow_build_change: bool,
     stop: &Arc<AtomicBool>,
 ) -> Result<(), ReproduceError> {
     let dir = root.join("runs").join(&e.id);
@@ -263,7 +264,7 @@ fn run_entry(
         message: m,
     };
     let prepared = if dir.join("checkpoint.bin").exists() {
-        longrun::resume(&dir, false, false, threads).map_err(|x| err(x.to_string()))?
+        longrun::resume(&dir, false, allow_build_change, threads).map_err(|x| err(x.to_string()))?
     } else {
         let mut cfg =
             crate::pilot::calibrate(&scene_of(e, tier)?).map_err(|u| err(u.to_string()))?;
@@ -322,13 +323,14 @@ pub fn run(
     tier: Tier,
     root: &Path,
     threads: usize,
+    allow_build_change: bool,
     stop: &Arc<AtomicBool>,
     mut progress: impl FnMut(&str),
 ) -> Result<PathBuf, ReproduceError> {
     let mut failures = Vec::new();
     for e in entries(tier) {
         progress(&e.id);
-        match run_entry(&e, tier, root, threads, stop) {
+        match run_entry(&e, tier, root, threads, allow_build_change, stop) {
             Ok(()) => {}
             Err(ReproduceError::Interrupted(id)) => return Err(ReproduceError::Interrupted(id)),
             Err(x) => failures.push((e.id.clone(), x.to_string())),

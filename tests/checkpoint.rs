@@ -478,3 +478,56 @@ fn a_non_empty_directory_is_not_overwritten() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an sphturb run directory"));
     assert!(scene.exists());
 }
+
+/// Regression: a reproduce run could not be resumed. Floats of its run.json (the
+/// pilot's t_end, 15.804711728933233) came back 1 ulp off — serde_json's default float
+/// parser is not correctly rounded — so the resumed run's fingerprint differed from the
+/// checkpoint's and the resume was refused as "another run"; a pilot's c_s read the
+/// same way would have changed the continuation. Fixed by serde_json's
+/// `float_roundtrip`.
+#[test]
+fn resume_accepts_options_with_full_precision_floats() {
+    let base = tmp("floats");
+    let scene = write_scene(&base, "scene.toml", &scene_text(100_000, 5));
+    let out = base.join("run");
+    let mut c = stream_cmd(&scene, &out, "2");
+    // 15.804711728933233 is one that the default parser reads 1 ulp off.
+    c.args([
+        "--start",
+        "15.804711728933233",
+        "--every-time",
+        "0.0123456789012345",
+    ]);
+    let child = c.spawn().unwrap();
+    let t0 = Instant::now();
+    while !out.join("checkpoint.bin").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert_eq!(child.wait_with_output().unwrap().status.code(), Some(130));
+    let r = Command::new(BIN)
+        .arg("resume")
+        .arg(&out)
+        .arg("--quiet")
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // It resumed (it would run for long): stop it again, cleanly.
+    std::thread::sleep(Duration::from_millis(500));
+    Command::new("kill")
+        .args(["-INT", &r.id().to_string()])
+        .status()
+        .unwrap();
+    let o = r.wait_with_output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

@@ -10,9 +10,14 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
     let _ = std::fs::remove_dir_all(&dir);
     let stop = Arc::new(AtomicBool::new(false));
     let mut ids = Vec::new();
-    let md_path = sphturb::reproduce::run(sphturb::reproduce::Tier::Tiny, &dir, 2, &stop, |id| {
-        ids.push(id.to_string())
-    })
+    let md_path = sphturb::reproduce::run(
+        sphturb::reproduce::Tier::Tiny,
+        &dir,
+        2,
+        false,
+        &stop,
+        |id| ids.push(id.to_string()),
+    )
     .unwrap();
     assert_eq!(ids.len(), 13, "{ids:?}");
     let md = std::fs::read_to_string(&md_path).unwrap();
@@ -57,7 +62,15 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
     );
     // A second invocation reuses the completed runs: the same report.
     let t = std::time::Instant::now();
-    sphturb::reproduce::run(sphturb::reproduce::Tier::Tiny, &dir, 2, &stop, |_| {}).unwrap();
+    sphturb::reproduce::run(
+        sphturb::reproduce::Tier::Tiny,
+        &dir,
+        2,
+        false,
+        &stop,
+        |_| {},
+    )
+    .unwrap();
     assert_eq!(md, std::fs::read_to_string(&md_path).unwrap());
     assert!(t.elapsed().as_secs_f64() < 5.0);
 }
