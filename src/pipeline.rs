@@ -330,6 +330,12 @@ impl Pipeline {
             .collect()
     }
 
+    /// Seconds waited on all threaded stages together (None when inline).
+    pub fn waited_total(&self) -> Option<f64> {
+        (!self.workers.is_empty())
+            .then(|| self.workers.iter().map(|w| w.waited.as_secs_f64()).sum())
+    }
+
     pub fn frames(&self) -> u64 {
         self.frames
     }

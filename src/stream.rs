@@ -670,6 +670,18 @@ fn write_checkpoint(
     finished: bool,
 ) -> Result<(), String> {
     let stages = pipe.save()?;
+    write_checkpoint_with(sim, stages, driver, d, out, finished)
+}
+
+/// As [`write_checkpoint`], with the stages' states already saved.
+fn write_checkpoint_with(
+    sim: &Simulation,
+    stages: Vec<(&'static str, Vec<u8>)>,
+    driver: DriverState,
+    d: &DirControl,
+    out: &mut Sink,
+    finished: bool,
+) -> Result<(), String> {
     out.sync()
         .map_err(|e| format!("cannot sync {}: {e}", d.dir.stats().display()))?;
     let mut header = Header::new(d.fingerprint.clone(), sim.step, sim.t, out.written());
@@ -769,12 +781,12 @@ fn stream_inner(
             failure = Some(u.to_string());
             break;
         }
-        let waited: f64 = pipe.waits().iter().map(|w| w.1).sum();
         progress.update(
             sim.step,
             sim.t,
             sim.last_dt,
-            (!pipe.waits().is_empty()).then(|| waited / wall.elapsed().as_secs_f64().max(1e-9)),
+            pipe.waited_total()
+                .map(|w| w / wall.elapsed().as_secs_f64().max(1e-9)),
         );
         if sim.step % opts.stride == 0 {
             let mut feed_now = true;
@@ -899,23 +911,8 @@ fn stream_inner(
     emit(out, &summary)?;
     // A finished run's last checkpoint says so (a resume then refuses).
     if let (Some(d), Some(stages)) = (&ctl.dir, finished_stages) {
-        out.sync()?;
-        let mut header = Header::new(d.fingerprint.clone(), sim.step, sim.t, out.written());
-        header.finished = true;
-        let payload = Payload {
-            engine: sim.save(),
-            stages: stages
-                .into_iter()
-                .map(|(n, b)| (n.to_string(), b))
-                .collect(),
-            driver: st_end,
-        };
-        let path = d.dir.checkpoint();
-        if let Err(e) = checkpoint::write_atomic(&path, &checkpoint::encode(&header, &payload)) {
-            eprintln!(
-                "sphturb: cannot write the final checkpoint {}: {e}",
-                path.display()
-            );
+        if let Err(e) = write_checkpoint_with(&sim, stages, st_end, d, out, true) {
+            eprintln!("sphturb: the final checkpoint: {e}");
         }
     }
     Ok(match failure {
