@@ -163,6 +163,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ),
         (
             "acceleration",
+            "flatness_fit_beyond_data",
+            "",
+            "fit ⟨a⁴⟩ beyond data",
+            "share of the fitted form's ⟨a⁴⟩ from beyond the largest observed ã (near 1: the fitted flatness extrapolates)",
+        ),
+        (
+            "acceleration",
             "laporta.beta",
             "",
             "β",

@@ -339,6 +339,17 @@ pub fn run(
     write_report(tier, root, &failures)
 }
 
+/// The La Porta-fit flatness ± error, with the share of its ⟨a⁴⟩ that lies beyond the
+/// data (where the fit only extrapolates).
+fn fit_shown(runs: &[(String, RunRecords)], id: &str) -> String {
+    let a = stage(runs, id, "acceleration");
+    let mut s = show(num(a, "flatness_fit"), num(a, "flatness_fit_se"));
+    if let Some(b) = num(a, "flatness_fit_beyond_data") {
+        s.push_str(&format!(" ({:.0}% of ⟨a⁴⟩ beyond the data)", 100.0 * b));
+    }
+    s
+}
+
 /// The latest (final) report of a stage in a run.
 fn stage<'a>(runs: &'a [(String, RunRecords)], id: &str, stage: &str) -> Option<&'a Value> {
     runs.iter()
@@ -513,7 +524,7 @@ fn write_report(
             "Fig. 6",
             &format!("La Porta-fit flatness, Ma = 10, {n}³"),
             &format!("{paper}"),
-            show(f, g(id, "acceleration", "flatness_fit_se")),
+            fit_shown(&runs, id),
             diff(f, paper),
             id,
         );
@@ -565,7 +576,7 @@ fn write_report(
             show(g(id, "global", "re_lambda_nominal"), None),
             show(g(id, "global", "mach.mean"), None),
             show(f, g(id, "acceleration", "flatness_se")),
-            show(ff, g(id, "acceleration", "flatness_fit_se"))
+            fit_shown(&runs, id)
         );
         if let (Some(r), Some(f)) = (re, f) {
             re_pts.push((r, f));
@@ -634,10 +645,7 @@ fn write_report(
             show(reached, g(id, "global", "mach.se")),
             show(g(id, "global", "re_lambda"), None),
             show(f, g(id, "acceleration", "flatness_se")),
-            show(
-                g(id, "acceleration", "flatness_fit"),
-                g(id, "acceleration", "flatness_fit_se")
-            )
+            fit_shown(&runs, id)
         );
     }
     let _ = writeln!(md, "\n## Fig. 8: ζ_4(τ/τ_η)\n");

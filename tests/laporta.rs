@@ -195,3 +195,43 @@ fn pdf_norm_and_variance(r: &serde_json::Value) -> (f64, f64) {
     let var = a.iter().zip(&p).map(|(a, p)| a * a * p * w).sum();
     (norm, var)
 }
+
+#[test]
+fn share_of_the_fourth_moment_beyond_the_data() {
+    // Nearly a unit Gaussian (β → 0: P ∝ exp(−a²/σ²), so σ = √2): nothing of ⟨a⁴⟩
+    // beyond 12, everything beyond 0.
+    let g = LaPorta {
+        beta: 1e-6,
+        sigma: std::f64::consts::SQRT_2,
+        gamma: 0.5,
+    };
+    assert!(g.fourth_moment_beyond(12.0) < 1e-12);
+    assert!((g.fourth_moment_beyond(1e-12) - 1.0).abs() < 1e-9);
+    // The share of a unit Gaussian's ⟨a⁴⟩ beyond |a| = 2, by direct quadrature.
+    let gauss_beyond = |c: f64| {
+        let (mut inside, mut all) = (0.0, 0.0);
+        let du = 1e-4;
+        for i in 0..200_000 {
+            let a = (i as f64 + 0.5) * du;
+            let w = a.powi(4) * (-0.5 * a * a).exp();
+            all += w;
+            if a < c {
+                inside += w;
+            }
+        }
+        1.0 - inside / all
+    };
+    let beyond = g.fourth_moment_beyond(2.0);
+    assert!(
+        (beyond - gauss_beyond(2.0)).abs() < 0.02,
+        "{beyond} vs {}",
+        gauss_beyond(2.0)
+    );
+    // Heavier tails (γ → 2) put more of ⟨a⁴⟩ beyond the same cut.
+    let heavy = LaPorta {
+        beta: 0.5,
+        sigma: 0.5,
+        gamma: 1.8,
+    };
+    assert!(heavy.fourth_moment_beyond(10.0) > g.fourth_moment_beyond(10.0));
+}

@@ -16,7 +16,9 @@
 //! of width 0.05 (`pdf`: bin centres and densities). The La Porta form is fitted to the
 //! pooled counts by maximum likelihood (`laporta`: β, σ, γ and its flatness integrated
 //! over all a, `flatness_fit`), as the paper does; its standard error comes from fits
-//! of consecutive batches of 5 × `batch` frames (`flatness_fit_se`).
+//! of consecutive batches of 5 × `batch` frames (`flatness_fit_se`), and
+//! `flatness_fit_beyond_data` is the share of the fitted ⟨a⁴⟩ from beyond the largest
+//! |ã| observed (near 1: the fitted flatness extrapolates the tails).
 
 use super::batch::BatchMeans;
 use super::laporta;
@@ -227,6 +229,8 @@ impl Stage for AccelerationStats {
             "outside_range": self.outside,
             "laporta": fit,
             "flatness_fit": fit.map(|p| p.flatness()),
+            "flatness_fit_beyond_data": fit.zip(centres.iter().map(|c| c.abs()).reduce(f64::max))
+                .map(|(p, a)| p.fourth_moment_beyond(a + 0.5 * OUT_BIN)),
             "flatness_fit_se": self.fit_errors.standard_error(),
             "flatness_fit_se_frames_per_batch": self.fit_errors.frames_per_batch,
             "flatness_se": self.errors.standard_error(),

@@ -22,7 +22,13 @@ fn ln_shape(a: f64, beta: f64, sigma: f64, gamma: f64) -> f64 {
 
 /// ∫_{−∞}^{∞} a^k P̃(a) da for even k, P̃ unnormalised (trapezoid in u = ln|a|).
 fn moment(k: i32, beta: f64, sigma: f64, gamma: f64) -> f64 {
-    let (u0, u1, du) = (-40.0f64, 700.0f64, 0.01f64);
+    moment_to(k, beta, sigma, gamma, f64::INFINITY)
+}
+
+/// ∫_{|a| < a_max} a^k P̃(a) da (the same grid, cut at ln a_max).
+fn moment_to(k: i32, beta: f64, sigma: f64, gamma: f64, a_max: f64) -> f64 {
+    let (u0, du) = (-40.0f64, 0.01f64);
+    let u1 = a_max.ln().clamp(u0, 700.0);
     let m = ((u1 - u0) / du) as usize;
     let mut s = 0.0;
     for i in 0..=m {
@@ -69,6 +75,15 @@ impl LaPorta {
         let m2 = moment(2, self.beta, self.sigma, self.gamma) / m0;
         let m4 = moment(4, self.beta, self.sigma, self.gamma) / m0;
         m4 / (m2 * m2)
+    }
+
+    /// The share of the fitted form's ⟨a⁴⟩ that comes from |a| > `a_max` (e.g. the
+    /// largest |a| observed): near 1, the fitted flatness is an extrapolation of the
+    /// tails beyond the data rather than a property of them.
+    pub fn fourth_moment_beyond(&self, a_max: f64) -> f64 {
+        let all = moment(4, self.beta, self.sigma, self.gamma);
+        let inside = moment_to(4, self.beta, self.sigma, self.gamma, a_max);
+        ((all - inside) / all).clamp(0.0, 1.0)
     }
 
     /// Variance ⟨a²⟩ of the normalised form.
