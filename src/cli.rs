@@ -149,6 +149,9 @@ pub enum Command {
         /// No line per finished setting on stderr.
         #[arg(long, short)]
         quiet: bool,
+        /// Validate every setting and list them, without running.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Run the scene set behind the paper's Figs. 2–8 and compare with its numbers.
     Reproduce {

@@ -400,8 +400,17 @@ fn real_main() -> Result<ExitCode> {
             force,
             threads,
             quiet,
+            dry_run,
         } => {
             let (spec, base) = sphturb::study::load(std::path::Path::new(&study))?;
+            if dry_run {
+                sphturb::study::validate(&spec, &base)?;
+                let mut o = std::io::stdout().lock();
+                for (i, s) in sphturb::study::settings(&spec)?.iter().enumerate() {
+                    let _ = writeln!(o, "{i}: {}", s.label);
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let dir =
                 std::path::PathBuf::from(out.unwrap_or_else(|| format!("study-{}", spec.name)));
             if !force

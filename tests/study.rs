@@ -167,3 +167,33 @@ values = [10]
         "{e}"
     );
 }
+
+#[test]
+fn dry_run_lists_every_setting_of_the_matrix_and_runs_nothing() {
+    let out = std::env::temp_dir().join(format!("sphturb-study-dry-{}", std::process::id()));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args([
+            "study",
+            &format!("{}/study-kernel.toml", configs()),
+            "--dry-run",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    // 3 kernels × 4 values of κ, the last axis varying fastest.
+    assert_eq!(text.lines().count(), 12, "{text}");
+    assert!(text
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with("kernel=lucy kappa=2.5"));
+    assert!(text
+        .lines()
+        .last()
+        .unwrap()
+        .ends_with("kernel=wendland-c4 kappa=4.0"));
+    assert!(!out.exists(), "a dry run writes nothing");
+}
