@@ -221,6 +221,15 @@ fn reference(steps: u64, tag: &str) -> (PathBuf, Vec<String>, serde_json::Value)
     (scene, s, sum)
 }
 
+/// Sends SIGINT (a graceful stop: checkpoint, then exit 130).
+fn sigint(child: &std::process::Child) {
+    let st = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
 /// Starts a run and returns once its first checkpoint exists.
 fn start_until_checkpoint(scene: &Path, out: &Path) -> std::process::Child {
     let child = stream_cmd(scene, out, "2").spawn().unwrap();
@@ -279,11 +288,7 @@ fn sigint_checkpoints_then_resume_equals_uninterrupted_and_torn_line_is_dropped(
     let (scene, stats, summary) = reference(600, "sigint");
     let out = tmp("sigint").join("run");
     let child = start_until_checkpoint(&scene, &out);
-    let st = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    sigint(&child);
     let o = child.wait_with_output().unwrap();
     let text = std::fs::read_to_string(out.join("stats.jsonl")).unwrap();
     if text.contains(r#""status":"completed""#) {
@@ -328,10 +333,7 @@ fn interrupted(tag: &str, seed: u64) -> PathBuf {
     let scene = write_scene(&base, "scene.toml", &scene_text(100_000, seed));
     let out = base.join("run");
     let child = start_until_checkpoint(&scene, &out);
-    Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
+    sigint(&child);
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130));
     out
@@ -415,10 +417,7 @@ fn truncated_corrupt_foreign_and_incompatible_checkpoints_are_refused() {
         .unwrap();
     // It would run for a long time: stop it once it is clearly running.
     std::thread::sleep(Duration::from_millis(300));
-    Command::new("kill")
-        .args(["-INT", &out.id().to_string()])
-        .status()
-        .unwrap();
+    sigint(&out);
     let o = out.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130));
 }
@@ -504,10 +503,7 @@ fn resume_accepts_options_with_full_precision_floats() {
         assert!(t0.elapsed() < Duration::from_secs(60), "no checkpoint");
         std::thread::sleep(Duration::from_millis(2));
     }
-    Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
+    sigint(&child);
     assert_eq!(child.wait_with_output().unwrap().status.code(), Some(130));
     let r = Command::new(BIN)
         .arg("resume")
@@ -519,10 +515,7 @@ fn resume_accepts_options_with_full_precision_floats() {
         .unwrap();
     // It resumed (it would run for long): stop it again, cleanly.
     std::thread::sleep(Duration::from_millis(500));
-    Command::new("kill")
-        .args(["-INT", &r.id().to_string()])
-        .status()
-        .unwrap();
+    sigint(&r);
     let o = r.wait_with_output().unwrap();
     assert_eq!(
         o.status.code(),
