@@ -136,6 +136,22 @@ pub trait Stage: Send {
     fn restore(&mut self, bytes: &[u8]) -> Result<(), String>;
 }
 
+/// Implements [`Stage::save`] and [`Stage::restore`] for a stage whose whole state is
+/// its serde fields (put inside the `impl Stage for …` block).
+#[macro_export]
+macro_rules! serde_persistence {
+    () => {
+        fn save(&self) -> Vec<u8> {
+            $crate::pipeline::save_state(self)
+        }
+
+        fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
+            *self = $crate::pipeline::load_state(self.name(), bytes)?;
+            Ok(())
+        }
+    };
+}
+
 /// A stage's state as bytes (postcard: floats stored bit for bit).
 pub fn save_state<T: serde::Serialize>(t: &T) -> Vec<u8> {
     postcard::to_stdvec(t).expect("stage state serialises")

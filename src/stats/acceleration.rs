@@ -203,14 +203,7 @@ impl Stage for AccelerationStats {
         Ok(())
     }
 
-    fn save(&self) -> Vec<u8> {
-        crate::pipeline::save_state(self)
-    }
-
-    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
-        *self = crate::pipeline::load_state(self.name(), bytes)?;
-        Ok(())
-    }
+    crate::serde_persistence!();
 
     fn report(&self) -> Value {
         let per: Vec<f64> = self.total.iter().map(|c| c.flatness_about_zero()).collect();

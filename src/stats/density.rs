@@ -165,14 +165,7 @@ impl Stage for DensityStats {
         Ok(())
     }
 
-    fn save(&self) -> Vec<u8> {
-        crate::pipeline::save_state(self)
-    }
-
-    fn restore(&mut self, bytes: &[u8]) -> Result<(), String> {
-        *self = crate::pipeline::load_state(self.name(), bytes)?;
-        Ok(())
-    }
+    crate::serde_persistence!();
 
     fn report(&self) -> Value {
         let pdf = |h: &Vec<f64>| -> Value {
