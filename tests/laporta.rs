@@ -95,7 +95,7 @@ fn fit_recovers_parameters_and_flatness_from_samples() {
 
 #[test]
 fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
-    use sphturb::pipeline::{Frame, Stage};
+    use sphturb::pipeline::Stage;
     use sphturb::stats::acceleration::AccelerationStats;
     let truth = LaPorta {
         beta: 0.54,
@@ -105,17 +105,11 @@ fn acceleration_stage_pdf_and_fit_on_la_porta_samples() {
     let xs = sample(&truth, 3 * 100_000, 2);
     let mut st = AccelerationStats::new(1);
     for k in 0..10 {
-        let chunk = &xs[k * 30_000..(k + 1) * 30_000];
-        let f = Frame {
-            step: k as u64,
-            a: [
-                chunk[..10_000].to_vec(),
-                chunk[10_000..20_000].to_vec(),
-                chunk[20_000..].to_vec(),
-            ],
-            ..Default::default()
-        };
-        st.consume(&f).unwrap();
+        st.consume(&three_components(
+            k as u64,
+            &xs[k * 30_000..(k + 1) * 30_000],
+        ))
+        .unwrap();
     }
     let r = st.report();
     // The stage normalises by the rms, so σ is in rms units; β and γ do not change.
@@ -158,16 +152,10 @@ fn acceleration_pdf_keeps_every_sample_when_the_first_frame_is_at_rest() {
     })
     .unwrap();
     for k in 0..6 {
-        let chunk = &xs[k * 30_000..(k + 1) * 30_000];
-        st.consume(&Frame {
-            step: k as u64 + 1,
-            a: [
-                chunk[..10_000].to_vec(),
-                chunk[10_000..20_000].to_vec(),
-                chunk[20_000..].to_vec(),
-            ],
-            ..Default::default()
-        })
+        st.consume(&three_components(
+            k as u64 + 1,
+            &xs[k * 30_000..(k + 1) * 30_000],
+        ))
         .unwrap();
     }
     let r = st.report();
@@ -234,4 +222,18 @@ fn share_of_the_fourth_moment_beyond_the_data() {
         gamma: 1.8,
     };
     assert!(heavy.fourth_moment_beyond(10.0) > g.fourth_moment_beyond(10.0));
+}
+
+/// A frame whose three acceleration components are the thirds of `chunk`.
+fn three_components(step: u64, chunk: &[f64]) -> sphturb::pipeline::Frame {
+    let third = chunk.len() / 3;
+    sphturb::pipeline::Frame {
+        step,
+        a: [
+            chunk[..third].to_vec(),
+            chunk[third..2 * third].to_vec(),
+            chunk[2 * third..].to_vec(),
+        ],
+        ..Default::default()
+    }
 }
