@@ -28,8 +28,8 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
-/// Bumped whenever the payload's layout changes.
-pub const FORMAT: u32 = 1;
+/// Bumped whenever the payload's layout or meaning changes (2: half neighbour list).
+pub const FORMAT: u32 = 2;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

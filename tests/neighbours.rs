@@ -1,4 +1,5 @@
-//! The cell ranges against brute force on random periodic configurations, including
+//! The half list's cell ranges against brute force on random periodic
+//! configurations: every pair closer than the radius listed exactly once, including
 //! boxes with few cells per side (where a naive stencil would list a pair twice).
 #![allow(clippy::needless_range_loop)]
 
@@ -7,24 +8,22 @@ use sphturb::sph::neighbours::{brute_force_neighbours, NeighbourList};
 use sphturb::sph::state::Particles;
 
 fn listed(nl: &NeighbourList, p: &Particles, r: f64) -> Vec<Vec<u32>> {
-    // Neighbours of each particle by permanent id, sorted.
+    // Neighbours of each particle by permanent id, sorted, from the half list: a
+    // pair owned by both particles (or twice by one) would appear twice.
     let mut out = vec![Vec::new(); p.n];
     for i in 0..p.n {
-        let mut v: Vec<u32> = nl
-            .neighbours_within(p, i, r)
-            .iter()
-            .map(|&j| p.id[j as usize])
-            .collect();
+        for j in nl.owned_within(p, i, r) {
+            let (a, b) = (p.id[i], p.id[j as usize]);
+            assert_ne!(a, b, "particle {a} owns itself");
+            out[a as usize].push(b);
+            out[b as usize].push(a);
+        }
+    }
+    for (id, v) in out.iter_mut().enumerate() {
         let before = v.len();
         v.sort_unstable();
         v.dedup();
-        assert_eq!(
-            v.len(),
-            before,
-            "particle {} sees a neighbour twice",
-            p.id[i]
-        );
-        out[p.id[i] as usize] = v;
+        assert_eq!(v.len(), before, "a pair of particle {id} is listed twice");
     }
     out
 }
@@ -77,5 +76,75 @@ proptest! {
     fn cell_list_matches_brute_force(n in 2usize..400, r_frac in 0.02f64..0.49, seed in 0u64..1000) {
         let l = std::f64::consts::TAU;
         compare(n, l, r_frac * l, seed);
+    }
+}
+
+/// The safety invariant of the parallel half-list passes (`pairs.rs`): within one
+/// phase, no two blocks touch the same particle (as owner or as partner), and the
+/// blocks of all phases cover every particle exactly once.
+fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
+    use rand::{Rng, SeedableRng};
+    use sphturb::sph::neighbours::CHUNK;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut p = Particles::new(n, 1.0, false, false);
+    for c in 0..3 {
+        for i in 0..n {
+            p.x[c][i] = (rng.next_u64() as f64 / u64::MAX as f64) * l * 0.999_999;
+        }
+    }
+    let mut nl = NeighbourList::new(n, l, radius, 0.0);
+    nl.rebuild(&mut p);
+    let s = &nl.schedule;
+    let mut owned = vec![0u32; n];
+    for phase in 0..s.phases() {
+        let mut toucher = vec![usize::MAX; n];
+        for b in s.blocks(phase) {
+            for &(a, e) in s.runs(b) {
+                for i in a as usize..e as usize {
+                    owned[i] += 1;
+                    let partners = nl.chunks[i / CHUNK]
+                        .of(i % CHUNK)
+                        .iter()
+                        .flat_map(|&(a, b)| a as usize..b as usize);
+                    for j in std::iter::once(i).chain(partners) {
+                        assert!(
+                            toucher[j] == usize::MAX || toucher[j] == b,
+                            "phase {phase}: particle {j} touched by blocks {} and {b}",
+                            toucher[j]
+                        );
+                        toucher[j] = b;
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        owned.iter().all(|&c| c == 1),
+        "a particle is not in exactly one block"
+    );
+    s.block_count()
+}
+
+#[test]
+fn blocks_of_one_phase_touch_disjoint_particles() {
+    let l = std::f64::consts::TAU;
+    // Cells across nc = ⌊2L/r⌋: 25, 12, 8, 5 give 12 × 12, 6 × 6, 4 × 3 and 2 × 1
+    // blocks; nc = 4 the single block of a box whose rows wrap onto themselves.
+    for (n, r, blocks, seed) in [
+        (4000, 0.5, 144, 1),
+        (4000, 1.0, 36, 2),
+        (3000, 1.5, 12, 3),
+        (2000, 2.5, 2, 4),
+        (1000, 3.0, 1, 5),
+    ] {
+        assert_eq!(phases_disjoint(n, l, r, seed), blocks, "r = {r}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn phases_are_disjoint(n in 2usize..1500, r_frac in 0.02f64..0.49, seed in 0u64..1000) {
+        phases_disjoint(n, std::f64::consts::TAU, r_frac * std::f64::consts::TAU, seed);
     }
 }

@@ -169,7 +169,7 @@ impl Simulation {
                 p.n
             ));
         }
-        nl.reserve_scratch();
+        nl.after_restore();
         let t = &cfg.scene.time;
         Ok(Simulation {
             cfg: cfg.clone(),

@@ -10,6 +10,7 @@ pub mod init;
 pub mod integrator;
 pub mod kernel;
 pub mod neighbours;
+pub mod pairs;
 pub mod par;
 pub mod pressure;
 pub mod state;

@@ -1,4 +1,5 @@
-//! Periodic cell lists sorted by cell, with per-particle candidate ranges and a skin.
+//! Periodic cell lists sorted by cell, with per-particle candidate ranges over a
+//! half neighbour list, and a skin.
 //!
 //! The box [0, L)³ is cut into cells of side ≥ r_list/2 across (y, z) and
 //! r_list/8 along x, r_list = h + skin. On every rebuild the particles are
@@ -7,23 +8,34 @@
 //! its own in y and z that can hold a point closer than r_list are found, and in
 //! each row the thin x-cells that meet the sphere's chord. Because the particles are
 //! sorted by cell, those cells are one contiguous index range: each particle stores
-//! its ~21 ranges instead of a list of neighbour indices. The pair passes then read
+//! its ranges instead of a list of neighbour indices. The pair passes then read
 //! contiguous slices (vectorised loads, no gather), and the kernels, which vanish
 //! for r ≥ h, discard the candidates outside the support without a branch. The
 //! ranges stay valid until some particle has moved more than skin/2 since the
 //! rebuild, which guarantees that every pair closer than h is covered.
 //!
-//! Measured at 32³ (see README): this replaced a Verlet list of neighbour indices,
-//! whose gathers and compaction cost more than the arithmetic they fed.
+//! **Half list.** Every pair is listed once, by its *owner*: the particle whose
+//! z-slab of cells is behind the other's (cyclically: slab offsets +1 and +2, the
+//! last slabs owning pairs with the first), or, in the same slab, the lower index.
+//! The passes evaluate each pair once and add its contribution to both particles
+//! (`pairs.rs`); an owner's partners lie in its own z-slab or the next two, within
+//! two rows in y, so the passes can run blocks of cells far enough apart in
+//! parallel (the [`Schedule`] of `pairs.rs`).
+//!
+//! Measured at 32³ (see README): contiguous ranges replaced a Verlet list of
+//! neighbour indices, whose gathers and compaction cost more than the arithmetic
+//! they fed; the half list halves the pair evaluations.
 //!
 //! Invariants: r_list < L/2, so a pair has at most one image within reach (minimum
-//! image, no ghost copies); the ranges of one particle are disjoint (with fewer than
-//! 2·REACH + 1 cells across, all particles form one range), so no pair is
-//! counted twice; the ranges include the particle itself (its self-contribution
-//! W(0) to the density). Ranges are stored per fixed-size chunk of particles
-//! ([`CHUNK`]), so every parallel pass splits the work the same way whatever the
-//! thread count (determinism), and rebuilds reuse the buffers.
+//! image, no ghost copies); each pair closer than r_list at the rebuild is listed
+//! exactly once (ranges of one particle are disjoint, with fewer than 2·REACH + 1
+//! cells across all particles form one range, clipped to the higher indices), and a
+//! particle never lists itself. Ranges are stored per fixed-size chunk of particles
+//! ([`CHUNK`]) and the schedule depends only on the cells, so every pass splits the work
+//! the same way whatever the thread count (determinism), and rebuilds reuse the
+//! buffers.
 
+use super::pairs::Schedule;
 use super::state::Particles;
 use rayon::prelude::*;
 
@@ -34,8 +46,9 @@ pub const REACH: usize = 2;
 /// row is clipped to the sphere's chord (measured: a third fewer candidates than
 /// cubic cells of side r_list/2, at no extra range count).
 pub const REACH_X: usize = 8;
-const SPAN: usize = 2 * REACH + 1;
-const MAX_RANGES: usize = 2 * SPAN * SPAN;
+pub(crate) const SPAN: usize = 2 * REACH + 1;
+/// Rows a half list scans: the owner's slab and the REACH slabs ahead.
+const MAX_RANGES: usize = 2 * (REACH + 1) * SPAN;
 
 /// Particles per work chunk for every parallel pass.
 pub const CHUNK: usize = 512;
@@ -57,7 +70,7 @@ pub fn min_image(d: f64, l: f64, half: f64) -> f64 {
 pub struct ChunkList {
     /// `offsets[k]..offsets[k+1]` indexes `ranges` for the k-th particle of the chunk.
     pub offsets: Vec<u32>,
-    /// Half-open index ranges [a, b) of candidate neighbours (the particle included).
+    /// Half-open index ranges [a, b) of the candidate partners the particle owns.
     pub ranges: Vec<(u32, u32)>,
 }
 
@@ -79,6 +92,10 @@ pub struct NeighbourList {
     cell_start: Vec<u32>,
     cell_of: Vec<u32>,
     order: Vec<u32>,
+    /// The parallel schedule of the half-list passes (derived from `cell_start`;
+    /// not checkpointed).
+    #[serde(skip)]
+    pub schedule: Schedule,
     /// Work buffers of the rebuild (not part of the state; not checkpointed).
     #[serde(skip)]
     scratch: Vec<f64>,
@@ -108,18 +125,21 @@ impl NeighbourList {
             cell_start: vec![0; nc * nc * ncx + 1],
             cell_of: vec![0; n],
             order: vec![0; n],
+            schedule: Schedule::new(nc),
             scratch: Vec::with_capacity(n),
             scratch_u: Vec::with_capacity(n),
             rebuilds: 0,
         }
     }
 
-    /// Reallocates the rebuild's work buffers (after a restore from a checkpoint,
-    /// which does not carry them), so the step loop stays allocation-free.
-    pub fn reserve_scratch(&mut self) {
+    /// Rebuilds what a checkpoint does not carry (the rebuild's work buffers and the
+    /// slab groups), so the step loop stays allocation-free after a restore.
+    pub fn after_restore(&mut self) {
         let n = self.cell_of.len();
         self.scratch = Vec::with_capacity(n);
         self.scratch_u = Vec::with_capacity(n);
+        self.schedule = Schedule::new(self.nc);
+        self.schedule.fill(self.nc, self.ncx, &self.cell_start);
     }
 
     pub fn cells_per_side(&self) -> usize {
@@ -207,7 +227,8 @@ impl NeighbourList {
                 let mut ranges = [(0u32, 0u32); MAX_RANGES];
                 for i in lo..hi {
                     let xi = [x[0][i], x[1][i], x[2][i]];
-                    let k = candidate_ranges(
+                    let k = owned_ranges(
+                        i,
                         cell_of[i] as usize,
                         &grid,
                         xi,
@@ -221,10 +242,11 @@ impl NeighbourList {
                     chunk.offsets.push(chunk.ranges.len() as u32);
                 }
             });
+        self.schedule.fill(nc, ncx, &self.cell_start);
         self.rebuilds += 1;
     }
 
-    /// Total number of candidate pairs the passes evaluate (self pairs included).
+    /// Total number of candidate pairs the passes evaluate (each pair once).
     pub fn candidates(&self) -> usize {
         self.chunks
             .iter()
@@ -233,9 +255,9 @@ impl NeighbourList {
             .sum()
     }
 
-    /// The candidates of particle `i` (array position) closer than `r`, excluding
-    /// itself: what the passes see inside a radius (for tests and diagnostics).
-    pub fn neighbours_within(&self, p: &Particles, i: usize, r: f64) -> Vec<u32> {
+    /// The partners particle `i` (array position) owns closer than `r`: what the
+    /// passes see inside a radius (for tests and diagnostics).
+    pub fn owned_within(&self, p: &Particles, i: usize, r: f64) -> Vec<u32> {
         let chunk = &self.chunks[i / CHUNK];
         let half = 0.5 * self.l;
         let mut out = Vec::new();
@@ -244,7 +266,7 @@ impl NeighbourList {
                 let dx = min_image(p.x[0][i] - p.x[0][j], self.l, half);
                 let dy = min_image(p.x[1][i] - p.x[1][j], self.l, half);
                 let dz = min_image(p.x[2][i] - p.x[2][j], self.l, half);
-                if j != i && dx * dx + dy * dy + dz * dz < r * r {
+                if dx * dx + dy * dy + dz * dz < r * r {
                     out.push(j as u32);
                 }
             }
@@ -263,6 +285,7 @@ impl NeighbourList {
             + 4 * (self.cell_start.capacity() + self.cell_of.capacity() + self.order.capacity())
             + 8 * self.scratch.capacity()
             + 4 * self.scratch_u.capacity()
+            + self.schedule.memory_bytes()
     }
 }
 
@@ -273,14 +296,18 @@ struct Grid {
     l: f64,
 }
 
-/// The particle index ranges to scan for neighbours of a particle at `xi` in
-/// `cell`: for each of the (2·REACH + 1)² rows of cells around it whose nearest
-/// point in y and z is closer than √r2max, the x-cells that meet the sphere's chord
-/// in that row. Particles are sorted by cell, so these cells form one contiguous
-/// range (two when the row wraps around the box, one full row when the chord spans
-/// the box). With fewer than 2·REACH + 1 cells across, the rows would wrap onto
-/// each other, so all particles form one range instead. Returns the number of ranges.
-fn candidate_ranges(
+/// The index ranges of the candidate partners that particle `i`, at `xi` in
+/// `cell`, owns: for its own row of z-slab offset 0 and the REACH slabs ahead (the
+/// rows of offset −1, −2 belong to the particles behind), each row of cells within
+/// REACH across whose nearest point in y and z is closer than √r2max, and in it the
+/// x-cells that meet the sphere's chord. Particles are sorted by cell, so these
+/// cells form one contiguous range (two when the row wraps around the box, one full
+/// row when the chord spans the box); ranges in the particle's own slab are clipped
+/// to indices above `i`. With fewer than 2·REACH + 1 cells across, the rows would
+/// wrap onto each other, so the particle owns all higher indices instead. Returns the
+/// number of ranges (some may be empty).
+fn owned_ranges(
+    i: usize,
     cell: usize,
     g: &Grid,
     xi: [f64; 3],
@@ -289,8 +316,9 @@ fn candidate_ranges(
     out: &mut [(u32, u32); MAX_RANGES],
 ) -> usize {
     let (nc, ncx) = (g.nc, g.ncx);
+    let above = i as u32 + 1;
     if nc < SPAN {
-        out[0] = (0, cell_start[nc * nc * ncx]);
+        out[0] = (above, cell_start[nc * nc * ncx]);
         return 1;
     }
     let c = [cell % ncx, (cell / ncx) % nc, cell / (ncx * nc)];
@@ -312,11 +340,13 @@ fn candidate_ranges(
     let reach = REACH as i64;
     let scale = ncx as f64 / g.l;
     let mut k = 0;
-    for dz in -reach..=reach {
+    for dz in 0..=reach {
         let gz = gap(2, dz);
         if gz >= r2max {
             continue;
         }
+        // In the own slab only the higher indices are owned.
+        let clip = |r: (u32, u32)| if dz == 0 { (r.0.max(above), r.1) } else { r };
         for dy in -reach..=reach {
             let gyz = gz + gap(1, dy);
             if gyz >= r2max {
@@ -330,21 +360,21 @@ fn candidate_ranges(
             let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * ncx;
             let n = ncx as i64;
             if x1 - x0 + 1 >= n {
-                out[k] = (cell_start[row], cell_start[row + ncx]);
+                out[k] = clip((cell_start[row], cell_start[row + ncx]));
                 k += 1;
             } else if x0 >= 0 && x1 < n {
-                out[k] = (
+                out[k] = clip((
                     cell_start[row + x0 as usize],
                     cell_start[row + x1 as usize + 1],
-                );
+                ));
                 k += 1;
             } else if x0 < 0 {
-                out[k] = (cell_start[row + (x0 + n) as usize], cell_start[row + ncx]);
-                out[k + 1] = (cell_start[row], cell_start[row + x1 as usize + 1]);
+                out[k] = clip((cell_start[row + (x0 + n) as usize], cell_start[row + ncx]));
+                out[k + 1] = clip((cell_start[row], cell_start[row + x1 as usize + 1]));
                 k += 2;
             } else {
-                out[k] = (cell_start[row + x0 as usize], cell_start[row + ncx]);
-                out[k + 1] = (cell_start[row], cell_start[row + (x1 - n) as usize + 1]);
+                out[k] = clip((cell_start[row + x0 as usize], cell_start[row + ncx]));
+                out[k + 1] = clip((cell_start[row], cell_start[row + (x1 - n) as usize + 1]));
                 k += 2;
             }
         }

@@ -44,20 +44,22 @@ where
     s
 }
 
-/// A mutable slice that parallel chunks write into at disjoint indices.
-pub struct DisjointMut<'a> {
-    ptr: *mut f64,
+/// A mutable slice that parallel tasks write into at disjoint indices: each index
+/// is written by one task only during a parallel region (chunks own their indices;
+/// the half-list passes own theirs by phase, see `pairs.rs`).
+pub struct DisjointMut<'a, T = f64> {
+    ptr: *mut T,
     len: usize,
-    _life: PhantomData<&'a mut [f64]>,
+    _life: PhantomData<&'a mut [T]>,
 }
 
-// SAFETY: the only write access is `set`, whose callers write each index from one
-// task only (each chunk owns the indices `c*CHUNK .. (c+1)*CHUNK`).
-unsafe impl Sync for DisjointMut<'_> {}
-unsafe impl Send for DisjointMut<'_> {}
+// SAFETY: the only accesses are the unsafe methods below, whose callers guarantee
+// that no two tasks touch the same index during a parallel region.
+unsafe impl<T: Send> Sync for DisjointMut<'_, T> {}
+unsafe impl<T: Send> Send for DisjointMut<'_, T> {}
 
-impl<'a> DisjointMut<'a> {
-    pub fn new(s: &'a mut [f64]) -> Self {
+impl<'a, T: Copy + std::ops::AddAssign> DisjointMut<'a, T> {
+    pub fn new(s: &'a mut [T]) -> Self {
         DisjointMut {
             ptr: s.as_mut_ptr(),
             len: s.len(),
@@ -70,8 +72,40 @@ impl<'a> DisjointMut<'a> {
     /// # Safety
     /// No other thread may read or write index `i` during the parallel region.
     #[inline(always)]
-    pub unsafe fn set(&self, i: usize, v: f64) {
+    pub unsafe fn set(&self, i: usize, v: T) {
         debug_assert!(i < self.len);
         unsafe { *self.ptr.add(i) = v };
+    }
+
+    /// Adds `v` to the value at `i`.
+    ///
+    /// # Safety
+    /// As [`DisjointMut::set`].
+    #[inline(always)]
+    pub unsafe fn add(&self, i: usize, v: T) {
+        debug_assert!(i < self.len);
+        unsafe { *self.ptr.add(i) += v };
+    }
+
+    /// Adds `v[t]` at `s + t` for the first `m` lanes: a whole block as one
+    /// vector read-modify-write, a partial one lane by lane (the indices past the
+    /// range may belong to another task, so they are not touched).
+    ///
+    /// # Safety
+    /// As [`DisjointMut::set`], for every index `s .. s + m`.
+    #[inline(always)]
+    pub unsafe fn add_block<const L: usize>(&self, s: usize, m: usize, v: &[T; L]) {
+        debug_assert!(s + m <= self.len);
+        if m == L {
+            // SAFETY: s + L ≤ len, and the caller owns these indices.
+            let dst = unsafe { &mut *(self.ptr.add(s) as *mut [T; L]) };
+            for t in 0..L {
+                dst[t] += v[t];
+            }
+        } else {
+            for (t, &x) in v.iter().enumerate().take(m) {
+                unsafe { *self.ptr.add(s + t) += x };
+            }
+        }
     }
 }

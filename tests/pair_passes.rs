@@ -1,0 +1,128 @@
+//! The half-list density and force passes against all pairs by brute force, from
+//! the definitions (eqs 6, 8, 9 with the pure pair functions), on disordered states
+//! of boxes with one block (8³), 2 × 3 (12³) and 4 × 3 (16³), for every kernel.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use sphturb::sph::density::summation_density;
+use sphturb::sph::engine::Simulation;
+use sphturb::sph::forces::{pair_forces, update_pressure};
+use sphturb::sph::kernel::{Kernel, Lucy, WendlandC2, WendlandC4};
+use sphturb::sph::neighbours::min_image;
+use sphturb::sph::{pressure, viscosity::espanol_revenga};
+
+struct Reference {
+    rho: Vec<f64>,
+    n_neigh: Vec<u32>,
+    min_r2: f64,
+    acc_p: [Vec<f64>; 3],
+    acc_v: [Vec<f64>; 3],
+}
+
+fn brute_force<K: Kernel>(k: K, sim: &Simulation) -> Reference {
+    let p = &sim.p;
+    let (n, l, m) = (p.n, sim.cfg.l, p.mass);
+    let half = 0.5 * l;
+    let eta = sim.cfg.rho0 * sim.cfg.nu.unwrap();
+    let d = |i: usize, j: usize| [0, 1, 2].map(|c| min_image(p.x[c][i] - p.x[c][j], l, half));
+    let mut rho = vec![0.0; n];
+    let mut n_neigh = vec![0u32; n];
+    let mut min_r2 = f64::INFINITY;
+    for i in 0..n {
+        for j in 0..n {
+            let r = d(i, j);
+            let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+            rho[i] += m * k.w(r2.sqrt());
+            if j != i {
+                n_neigh[i] += (r2 < k.h() * k.h() * (1.0 - 1e-10)) as u32;
+                min_r2 = min_r2.min(r2);
+            }
+        }
+    }
+    // Pressure and viscous terms from the engine's ρ (the same state).
+    let pr: Vec<f64> = (0..n)
+        .map(|i| sim.eos.pressure(p.rho[i]) / (p.rho[i] * p.rho[i]))
+        .collect();
+    let mut acc_p = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let mut acc_v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    for i in 0..n {
+        for j in 0..n {
+            if j == i {
+                continue;
+            }
+            let rij = d(i, j);
+            let r2 = rij[0] * rij[0] + rij[1] * rij[1] + rij[2] * rij[2];
+            let f = k.dw_dr_over_r(r2.sqrt());
+            let ap = pressure::pair(m, pr[i], pr[j], f, rij);
+            let vij = [0, 1, 2].map(|c| p.v[c][i] - p.v[c][j]);
+            let coef = 5.0 / 3.0 * eta * m / (p.rho[i] * p.rho[j]);
+            let av = espanol_revenga::pair(coef, f, rij, r2, vij);
+            for c in 0..3 {
+                acc_p[c][i] += ap[c];
+                acc_v[c][i] += av[c];
+            }
+        }
+    }
+    Reference {
+        rho,
+        n_neigh,
+        min_r2,
+        acc_p,
+        acc_v,
+    }
+}
+
+fn max_rel(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(0.0f64, |s, x| s.max(x.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |e, (x, y)| e.max((x - y).abs() / scale))
+}
+
+fn check(n: usize, kernel: &str) {
+    let cfg = common::resolved(&common::forced(n), &[&format!("particles.kernel={kernel}")]);
+    let mut sim = Simulation::new(&cfg);
+    // Forced from rest: 30 steps disorder the lattice (rebuilds included).
+    for _ in 0..30 {
+        sim.step().unwrap();
+    }
+    // The step evaluated the forces at the half-kicked velocities: evaluate them
+    // again at the current state, through the engine's passes, then by brute force.
+    let eta = cfg.rho0 * cfg.nu.unwrap();
+    fn passes<K: Kernel>(k: K, eta: f64, sim: &mut Simulation) -> Reference {
+        summation_density(k, &sim.nl, &mut sim.p);
+        update_pressure(&sim.eos, &mut sim.p);
+        pair_forces::<_, true>(k, eta, &sim.nl, &mut sim.p);
+        brute_force(k, sim)
+    }
+    let r = match kernel {
+        "lucy" => passes(Lucy::new(cfg.h), eta, &mut sim),
+        "wendland-c2" => passes(WendlandC2::new(cfg.h), eta, &mut sim),
+        _ => passes(WendlandC4::new(cfg.h), eta, &mut sim),
+    };
+    let p = &sim.p;
+    let what = format!("{n}³ {kernel}, {} blocks", sim.nl.schedule.block_count());
+    assert!(max_rel(&p.rho, &r.rho) < 1e-13, "{what}: density");
+    assert_eq!(p.n_neigh, r.n_neigh, "{what}: neighbour counts");
+    let engine_min = p.min_r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+    assert_eq!(engine_min, r.min_r2, "{what}: nearest pair");
+    for c in 0..3 {
+        let ep = max_rel(&p.acc_p[c], &r.acc_p[c]);
+        let ev = max_rel(&p.acc_v[c], &r.acc_v[c]);
+        assert!(ep < 1e-11, "{what}: pressure acceleration {c}: {ep:e}");
+        assert!(ev < 1e-11, "{what}: viscous acceleration {c}: {ev:e}");
+    }
+}
+
+#[test]
+fn half_list_passes_equal_all_pairs() {
+    for (n, kernel) in [
+        (8, "lucy"),
+        (12, "lucy"),
+        (16, "lucy"),
+        (12, "wendland-c2"),
+        (12, "wendland-c4"),
+    ] {
+        check(n, kernel);
+    }
+}
