@@ -95,7 +95,7 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
             end = RunEnd::Unstable(u);
             break;
         }
-        let due_steps = every_steps.is_some_and(|k| sim.step % k == 0);
+        let due_steps = every_steps.is_some_and(|k| sim.step.is_multiple_of(k));
         let due_time = sim.t >= next_t;
         if due_steps || due_time {
             if due_time {

@@ -370,7 +370,10 @@ impl CheckpointClock {
     }
 
     fn due(&mut self, step: u64, t: f64) -> bool {
-        let mut due = self.plan.every_steps.is_some_and(|k| step % k == 0);
+        let mut due = self
+            .plan
+            .every_steps
+            .is_some_and(|k| step.is_multiple_of(k));
         if let (Some(dt), Some(next)) = (self.plan.every_time, self.next_t) {
             if t >= next {
                 let mut n = next;
@@ -439,7 +442,7 @@ impl Reporter {
             }
             return false;
         }
-        frames % opts.every == 0
+        frames.is_multiple_of(opts.every)
     }
 }
 
@@ -626,7 +629,7 @@ fn stream_recorded_inner(
     let mut rep = Reporter::new(opts);
     let (mut step, mut t) = (0, 0.0);
     for k in 0..rec.t.len() {
-        if rec.t[k] < opts.start || k as u64 % opts.stride != 0 {
+        if rec.t[k] < opts.start || !(k as u64).is_multiple_of(opts.stride) {
             continue;
         }
         let frame = match rec.frame(k, needs, cs.unwrap_or(0.0)) {

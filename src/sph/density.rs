@@ -7,23 +7,24 @@
 //! come in contiguous ranges walked in fixed-width blocks (`block.rs`), and the self
 //! term m W(0) is added once per particle.
 
-use super::block::{for_blocks, load, mask, LANES};
+use super::block::for_blocks;
 use super::kernel::Kernel;
 use super::neighbours::{min_image, NeighbourList};
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
+use super::simd::{F64x8, Real, M8};
 use super::state::Particles;
 use rayon::prelude::*;
 
 /// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
-    let l = nl.l;
-    let half = 0.5 * l;
+    let splat = F64x8::splat;
+    let (l, half) = (splat(nl.l), splat(0.5 * nl.l));
     // Neighbours strictly inside h; the 1e-10 margin keeps lattice pairs sitting
     // exactly at r = h (zero weight) out of the count despite rounding.
-    let h2 = k.h() * k.h() * (1.0 - 1e-10);
-    let m = p.mass;
-    let self_term = m * k.w(0.0);
+    let h2 = splat(k.h() * k.h() * (1.0 - 1e-10));
+    let m = splat(p.mass);
+    let self_term = p.mass * k.w(0.0);
     p.rho.par_iter_mut().for_each(|r| *r = 0.0);
     p.n_neigh.par_iter_mut().for_each(|c| *c = 0);
     let x = &p.x;
@@ -31,47 +32,39 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
     let cnt = DisjointMut::new(&mut p.n_neigh);
     let minr2 = DisjointMut::new(&mut p.min_r2);
     for_each_owner(nl, |i, ranges| {
-        let xi = [x[0][i], x[1][i], x[2][i]];
-        let mut acc = [0.0f64; LANES];
-        let mut c = [0u32; LANES];
-        let mut rmin2 = [f64::INFINITY; LANES];
+        let xi = [splat(x[0][i]), splat(x[1][i]), splat(x[2][i])];
+        let mut acc = F64x8::zero();
+        let mut c = 0u32;
+        let mut rmin2 = splat(f64::INFINITY);
         for &(a, b) in ranges {
             for_blocks(a, b, |s, mb| {
-                let xs = load(&x[0], s);
-                let ys = load(&x[1], s);
-                let zs = load(&x[2], s);
-                let valid = mask(mb);
-                let mut mw = [0.0f64; LANES];
-                let mut inside = [0u32; LANES];
-                for t in 0..LANES {
-                    let dx = min_image(xi[0] - xs[t], l, half);
-                    let dy = min_image(xi[1] - ys[t], l, half);
-                    let dz = min_image(xi[2] - zs[t], l, half);
-                    let r2 = dx * dx + dy * dy + dz * dz;
-                    // W(r ≥ h) = 0 exactly: no branch needed.
-                    let w = m * k.w(r2.sqrt());
-                    mw[t] = if valid[t] { w } else { 0.0 };
-                    inside[t] = (valid[t] && r2 < h2) as u32;
-                    acc[t] += mw[t];
-                    c[t] += inside[t];
-                    rmin2[t] = if valid[t] && r2 < rmin2[t] {
-                        r2
-                    } else {
-                        rmin2[t]
-                    };
-                }
+                let valid = M8::first(mb);
+                let dx = min_image(xi[0] - F64x8::load(&x[0], s, mb), l, half);
+                let dy = min_image(xi[1] - F64x8::load(&x[1], s, mb), l, half);
+                let dz = min_image(xi[2] - F64x8::load(&x[2], s, mb), l, half);
+                let r2 = dx * dx + dy * dy + dz * dz;
+                // W(r ≥ h) = 0 exactly: no branch needed.
+                let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), F64x8::zero());
+                let inside = valid & r2.lt(h2);
+                acc = acc + mw;
+                c += inside.count();
+                rmin2 = F64x8::select(valid & r2.lt(rmin2), r2, rmin2);
                 // SAFETY: the partners in `ranges` are this task's (pairs.rs).
                 unsafe {
-                    rho.add_block(s, mb, &mw);
-                    cnt.add_block(s, mb, &inside);
+                    mw.add_into(&rho, s, valid);
+                    let mut bits = inside.bits();
+                    while bits != 0 {
+                        cnt.add(s + bits.trailing_zeros() as usize, 1);
+                        bits &= bits - 1;
+                    }
                 }
             });
         }
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
-            rho.add(i, self_term + acc.iter().sum::<f64>());
-            cnt.add(i, c.iter().sum::<u32>());
-            minr2.set(i, rmin2.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
+            rho.add(i, self_term + acc.sum());
+            cnt.add(i, c);
+            minr2.set(i, rmin2.min_lane());
         }
     });
 }

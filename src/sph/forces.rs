@@ -7,12 +7,13 @@
 //! multiplication by zero). The pair terms themselves live in `pressure.rs` and
 //! `viscosity/espanol_revenga.rs`.
 
-use super::block::{for_blocks, load, mask, LANES};
+use super::block::for_blocks;
 use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{min_image, NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
+use super::simd::{F64x8, Real, M8};
 use super::state::Particles;
 use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
@@ -40,10 +41,10 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
     nl: &NeighbourList,
     p: &mut Particles,
 ) {
-    let l = nl.l;
-    let half = 0.5 * l;
-    let m = p.mass;
-    let visc_c = 5.0 / 3.0 * eta * m;
+    let splat = F64x8::splat;
+    let (l, half) = (splat(nl.l), splat(0.5 * nl.l));
+    let m = splat(p.mass);
+    let visc_c = 5.0 / 3.0 * eta * p.mass;
     for c in 0..3 {
         p.acc_p[c].par_iter_mut().for_each(|a| *a = 0.0);
         if VISCOUS {
@@ -64,79 +65,67 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         DisjointMut::new(avz),
     ];
     for_each_owner(nl, |i, ranges| {
-        let xi = [x[0][i], x[1][i], x[2][i]];
-        let vi = if VISCOUS {
-            [v[0][i], v[1][i], v[2][i]]
+        let xi = [splat(x[0][i]), splat(x[1][i]), splat(x[2][i])];
+        let pri = splat(pr[i]);
+        let (vi, ci_v) = if VISCOUS {
+            (
+                [splat(v[0][i]), splat(v[1][i]), splat(v[2][i])],
+                splat(visc_c * inv_rho[i]),
+            )
         } else {
-            [0.0; 3]
+            ([F64x8::zero(); 3], F64x8::zero())
         };
-        let pri = pr[i];
-        let ci_v = if VISCOUS { visc_c * inv_rho[i] } else { 0.0 };
-        // Per-lane partial sums of i (see block.rs): a = pressure, b = viscous.
-        let mut a = [[0.0f64; LANES]; 3];
-        let mut b = [[0.0f64; LANES]; 3];
+        // Per-lane partial sums of i: a = pressure, b = viscous.
+        let mut a = [F64x8::zero(); 3];
+        let mut b = [F64x8::zero(); 3];
         for &(ra, rb) in ranges {
-            for_blocks(ra, rb, |s, m_b| {
-                let xs = load(&x[0], s);
-                let ys = load(&x[1], s);
-                let zs = load(&x[2], s);
-                let prs = load(pr, s);
-                let valid = mask(m_b);
-                let (vxs, vys, vzs, irs) = if VISCOUS {
-                    (
-                        load(&v[0], s),
-                        load(&v[1], s),
-                        load(&v[2], s),
-                        load(inv_rho, s),
-                    )
-                } else {
-                    ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES])
-                };
-                // j-side terms: minus the i-side ones (antisymmetric pair terms).
-                let mut ja = [[0.0f64; LANES]; 3];
-                let mut jb = [[0.0f64; LANES]; 3];
-                for t in 0..LANES {
-                    let dx = min_image(xi[0] - xs[t], l, half);
-                    let dy = min_image(xi[1] - ys[t], l, half);
-                    let dz = min_image(xi[2] - zs[t], l, half);
-                    let r2 = dx * dx + dy * dy + dz * dz;
-                    // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing.
-                    let f = k.dw_dr_over_r(r2.sqrt());
-                    // Lanes past the end of the range contribute nothing.
-                    let f = if valid[t] { f } else { 0.0 };
-                    let rij = [dx, dy, dz];
-                    let ap = pressure::pair(m, pri, prs[t], f, rij);
-                    for c in 0..3 {
-                        a[c][t] += ap[c];
-                        ja[c][t] = -ap[c];
-                    }
-                    if VISCOUS {
-                        let vij = [vi[0] - vxs[t], vi[1] - vys[t], vi[2] - vzs[t]];
-                        let av = espanol_revenga::pair(ci_v * irs[t], f, rij, r2, vij);
-                        for c in 0..3 {
-                            b[c][t] += av[c];
-                            jb[c][t] = -av[c];
-                        }
-                    }
+            for_blocks(ra, rb, |s, mb| {
+                let valid = M8::first(mb);
+                let dx = min_image(xi[0] - F64x8::load(&x[0], s, mb), l, half);
+                let dy = min_image(xi[1] - F64x8::load(&x[1], s, mb), l, half);
+                let dz = min_image(xi[2] - F64x8::load(&x[2], s, mb), l, half);
+                let r2 = dx * dx + dy * dy + dz * dz;
+                // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
+                // past the end of the range are zero.
+                let f = F64x8::select(valid, k.dw_dr_over_r_at(r2.sqrt()), F64x8::zero());
+                let rij = [dx, dy, dz];
+                let ap = pressure::pair(m, pri, F64x8::load(pr, s, mb), f, rij);
+                for c in 0..3 {
+                    a[c] = a[c] + ap[c];
                 }
                 // SAFETY: the partners in `ranges` are this task's (pairs.rs).
                 unsafe {
                     for c in 0..3 {
-                        ap_out[c].add_block(s, m_b, &ja[c]);
-                        if VISCOUS {
-                            av_out[c].add_block(s, m_b, &jb[c]);
+                        // j-side: minus the i-side term (antisymmetric).
+                        (-ap[c]).add_into(&ap_out[c], s, valid);
+                    }
+                }
+                if VISCOUS {
+                    let vij = [
+                        vi[0] - F64x8::load(&v[0], s, mb),
+                        vi[1] - F64x8::load(&v[1], s, mb),
+                        vi[2] - F64x8::load(&v[2], s, mb),
+                    ];
+                    let coef = ci_v * F64x8::load(inv_rho, s, mb);
+                    let av = espanol_revenga::pair(coef, f, rij, r2, vij);
+                    for c in 0..3 {
+                        b[c] = b[c] + av[c];
+                    }
+                    // SAFETY: as above.
+                    unsafe {
+                        for c in 0..3 {
+                            (-av[c]).add_into(&av_out[c], s, valid);
                         }
                     }
                 }
             });
         }
-        let sum = |s: &[f64; LANES]| s.iter().sum::<f64>();
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             for c in 0..3 {
-                ap_out[c].add(i, sum(&a[c]));
+                ap_out[c].add(i, a[c].sum());
                 if VISCOUS {
-                    av_out[c].add(i, sum(&b[c]));
+                    av_out[c].add(i, b[c].sum());
                 }
             }
         }

@@ -13,5 +13,6 @@ pub mod neighbours;
 pub mod pairs;
 pub mod par;
 pub mod pressure;
+pub mod simd;
 pub mod state;
 pub mod viscosity;

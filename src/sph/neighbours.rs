@@ -36,6 +36,7 @@
 //! buffers.
 
 use super::pairs::Schedule;
+use super::simd::Real;
 use super::state::Particles;
 use rayon::prelude::*;
 
@@ -53,16 +54,12 @@ const MAX_RANGES: usize = 2 * (REACH + 1) * SPAN;
 /// Particles per work chunk for every parallel pass.
 pub const CHUNK: usize = 512;
 
-/// Minimum-image displacement component for |d| < L.
+/// Minimum-image displacement component for |d| < L (a scalar or a block).
 #[inline(always)]
-pub fn min_image(d: f64, l: f64, half: f64) -> f64 {
-    // Branch-free: two selects the compiler turns into blend instructions.
-    let d = if d > half { d - l } else { d };
-    if d < -half {
-        d + l
-    } else {
-        d
-    }
+pub fn min_image<R: Real>(d: R, l: R, half: R) -> R {
+    // Branch-free: two selects (blend instructions).
+    let d = R::select(d.gt(half), d - l, d);
+    R::select(d.lt(-half), d + l, d)
 }
 
 /// Candidate ranges of the particles of one chunk (CSR layout).

@@ -77,6 +77,17 @@ impl<'a, T: Copy + std::ops::AddAssign> DisjointMut<'a, T> {
         unsafe { *self.ptr.add(i) = v };
     }
 
+    /// The address of index `i`, for vector access (`simd.rs`).
+    ///
+    /// # Safety
+    /// As [`DisjointMut::set`], for every index accessed through the pointer, and
+    /// i ≤ len.
+    #[inline(always)]
+    pub unsafe fn ptr_at(&self, i: usize) -> *mut T {
+        debug_assert!(i <= self.len);
+        unsafe { self.ptr.add(i) }
+    }
+
     /// Adds `v` to the value at `i`.
     ///
     /// # Safety
@@ -85,27 +96,5 @@ impl<'a, T: Copy + std::ops::AddAssign> DisjointMut<'a, T> {
     pub unsafe fn add(&self, i: usize, v: T) {
         debug_assert!(i < self.len);
         unsafe { *self.ptr.add(i) += v };
-    }
-
-    /// Adds `v[t]` at `s + t` for the first `m` lanes: a whole block as one
-    /// vector read-modify-write, a partial one lane by lane (the indices past the
-    /// range may belong to another task, so they are not touched).
-    ///
-    /// # Safety
-    /// As [`DisjointMut::set`], for every index `s .. s + m`.
-    #[inline(always)]
-    pub unsafe fn add_block<const L: usize>(&self, s: usize, m: usize, v: &[T; L]) {
-        debug_assert!(s + m <= self.len);
-        if m == L {
-            // SAFETY: s + L ≤ len, and the caller owns these indices.
-            let dst = unsafe { &mut *(self.ptr.add(s) as *mut [T; L]) };
-            for t in 0..L {
-                dst[t] += v[t];
-            }
-        } else {
-            for (t, &x) in v.iter().enumerate().take(m) {
-                unsafe { *self.ptr.add(s + t) += x };
-            }
-        }
     }
 }

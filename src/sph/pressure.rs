@@ -5,10 +5,12 @@
 //! The pair term is antisymmetric in i ↔ j, so the total momentum is conserved to
 //! round-off; with summation density it also conserves E_k + Σ m u(ρ).
 
-/// Contribution of neighbour j to the pressure acceleration of i.
-/// `pr_i`, `pr_j` are p/ρ²; `dw_over_r` is W′(r)/r; `rij` = r_i − r_j.
+use super::simd::Real;
+
+/// Contribution of neighbour j to the pressure acceleration of i, for one pair or
+/// a block of eight. `pr_i`, `pr_j` are p/ρ²; `dw_over_r` is W′(r)/r; `rij` = r_i − r_j.
 #[inline(always)]
-pub fn pair(m: f64, pr_i: f64, pr_j: f64, dw_over_r: f64, rij: [f64; 3]) -> [f64; 3] {
-    let s = -m * (pr_i + pr_j) * dw_over_r;
+pub fn pair<R: Real>(m: R, pr_i: R, pr_j: R, dw_over_r: R, rij: [R; 3]) -> [R; 3] {
+    let s = -(m * (pr_i + pr_j) * dw_over_r);
     [s * rij[0], s * rij[1], s * rij[2]]
 }

@@ -288,7 +288,7 @@ impl Stage for Spectrum {
 
     fn consume(&mut self, f: &Frame) -> Result<(), String> {
         self.seen += 1;
-        if (self.seen - 1) % self.every != 0 {
+        if !(self.seen - 1).is_multiple_of(self.every) {
             return Ok(());
         }
         if f.x[0].is_empty() || f.rho.is_empty() || f.v[0].is_empty() {

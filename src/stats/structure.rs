@@ -300,7 +300,7 @@ impl Stage for StructureFunctions {
         // Increments against the stored past frames, level by level.
         for (li, &(lev, m)) in self.served.iter().enumerate() {
             let lv = &self.levels[lev];
-            if k % lv.stride != 0 || m > lv.filled {
+            if !k.is_multiple_of(lv.stride) || m > lv.filled {
                 continue;
             }
             let past = &lv.ring[(lv.head + lv.slots - m) % lv.slots];
@@ -360,7 +360,7 @@ impl Stage for StructureFunctions {
             self.in_batch = 0;
         }
         for lv in &mut self.levels {
-            if k % lv.stride == 0 {
+            if k.is_multiple_of(lv.stride) {
                 for c in 0..3 {
                     lv.ring[lv.head][c].copy_from_slice(&signal[c]);
                 }

@@ -3,6 +3,7 @@
 //! dW/dr = −105/(16π h⁴) · 12 q (1 − q)².
 
 use super::Kernel;
+use crate::sph::simd::Real;
 use std::f64::consts::PI;
 
 #[derive(Clone, Copy, Debug)]
@@ -32,23 +33,20 @@ impl Kernel for Lucy {
         self.h
     }
     #[inline(always)]
-    fn w(&self, r: f64) -> f64 {
+    fn w_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
-        self.w0 * (1.0 + 3.0 * q) * a * a * a
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
+        let c = |x: f64| R::splat(x);
+        c(self.w0) * (c(1.0) + c(3.0) * q) * a * a * a
     }
     #[inline(always)]
-    fn dw_dr(&self, r: f64) -> f64 {
-        r * self.dw_dr_over_r(r)
-    }
-    #[inline(always)]
-    fn dw_dr_over_r(&self, r: f64) -> f64 {
+    fn dw_dr_over_r_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
-        -self.g * a * a
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
+        R::splat(-self.g) * a * a
     }
 }

@@ -14,20 +14,36 @@ mod wendland;
 pub use lucy::Lucy;
 pub use wendland::{WendlandC2, WendlandC4};
 
+use super::simd::Real;
 use serde::{Deserialize, Serialize};
 
 /// A radial SPH kernel with compact support `h`. Implementations evaluate their
 /// polynomial at q = min(r/h, 1), where it vanishes, so the pair loops need no
 /// branch on r < h (a mispredicted branch per pair cost 40% of the density pass).
+/// Each is written once over [`Real`], so the scalar form the tests call and the
+/// eight-lane form of the passes are the same code.
 pub trait Kernel: Copy + Send + Sync {
     /// Support radius h.
     fn h(&self) -> f64;
-    /// W(r); zero for r ≥ h.
-    fn w(&self, r: f64) -> f64;
-    /// dW/dr; zero for r ≥ h, ≤ 0 inside.
-    fn dw_dr(&self, r: f64) -> f64;
+    /// W(r) for a scalar or a block of distances; zero for r ≥ h.
+    fn w_at<R: Real>(&self, r: R) -> R;
     /// W′(r)/r, finite at r → 0 (every kernel here has W′ ∝ r near the origin).
-    fn dw_dr_over_r(&self, r: f64) -> f64;
+    fn dw_dr_over_r_at<R: Real>(&self, r: R) -> R;
+    /// W(r); zero for r ≥ h.
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        self.w_at(r)
+    }
+    /// dW/dr; zero for r ≥ h, ≤ 0 inside.
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        r * self.dw_dr_over_r_at(r)
+    }
+    /// W′(r)/r.
+    #[inline(always)]
+    fn dw_dr_over_r(&self, r: f64) -> f64 {
+        self.dw_dr_over_r_at(r)
+    }
 }
 
 /// Which kernel a scene asks for.

@@ -5,6 +5,7 @@
 //! * C4: W = 495/(32π h³) (1 − q)⁶ (1 + 6q + 35q²/3); dW/dr = −495/(32π h⁴) · (56/3) q (1 + 5q)(1 − q)⁵
 
 use super::Kernel;
+use crate::sph::simd::Real;
 use std::f64::consts::PI;
 
 #[derive(Clone, Copy, Debug)]
@@ -33,25 +34,22 @@ impl Kernel for WendlandC2 {
         self.h
     }
     #[inline(always)]
-    fn w(&self, r: f64) -> f64 {
+    fn w_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
         let a2 = a * a;
-        self.w0 * a2 * a2 * (1.0 + 4.0 * q)
+        let c = |x: f64| R::splat(x);
+        c(self.w0) * a2 * a2 * (c(1.0) + c(4.0) * q)
     }
     #[inline(always)]
-    fn dw_dr(&self, r: f64) -> f64 {
-        r * self.dw_dr_over_r(r)
-    }
-    #[inline(always)]
-    fn dw_dr_over_r(&self, r: f64) -> f64 {
+    fn dw_dr_over_r_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
-        -self.g * a * a * a
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
+        R::splat(-self.g) * a * a * a
     }
 }
 
@@ -81,25 +79,23 @@ impl Kernel for WendlandC4 {
         self.h
     }
     #[inline(always)]
-    fn w(&self, r: f64) -> f64 {
+    fn w_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
         let a2 = a * a;
-        self.w0 * a2 * a2 * a2 * (1.0 + 6.0 * q + (35.0 / 3.0) * q * q)
+        let c = |x: f64| R::splat(x);
+        c(self.w0) * a2 * a2 * a2 * (c(1.0) + c(6.0) * q + c(35.0 / 3.0) * q * q)
     }
     #[inline(always)]
-    fn dw_dr(&self, r: f64) -> f64 {
-        r * self.dw_dr_over_r(r)
-    }
-    #[inline(always)]
-    fn dw_dr_over_r(&self, r: f64) -> f64 {
+    fn dw_dr_over_r_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
         // without a branch (the pair loops stay branch-free).
-        let q = (r * self.inv_h).min(1.0);
-        let a = 1.0 - q;
+        let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
+        let a = R::splat(1.0) - q;
         let a2 = a * a;
-        -self.g * (1.0 + 5.0 * q) * a2 * a2 * a
+        let c = |x: f64| R::splat(x);
+        c(-self.g) * (c(1.0) + c(5.0) * q) * a2 * a2 * a
     }
 }

@@ -10,13 +10,16 @@
 //! term with ξ = 0. The pair term is antisymmetric in i ↔ j (momentum conserving),
 //! and Σ_i m v_i · a_i^v ≤ 0 for every configuration (tested).
 
-/// Contribution of neighbour j to the viscous acceleration of i.
-/// `coef` = (5/3) η m_j / (ρ_i ρ_j); `dw_over_r` = W′(r)/r ≤ 0; `rij` = r_i − r_j;
-/// `r2` = |r_ij|²; `vij` = v_i − v_j.
+use crate::sph::simd::Real;
+
+/// Contribution of neighbour j to the viscous acceleration of i, for one pair or a
+/// block of eight. `coef` = (5/3) η m_j / (ρ_i ρ_j); `dw_over_r` = W′(r)/r ≤ 0;
+/// `rij` = r_i − r_j; `r2` = |r_ij|²; `vij` = v_i − v_j.
 #[inline(always)]
-pub fn pair(coef: f64, dw_over_r: f64, rij: [f64; 3], r2: f64, vij: [f64; 3]) -> [f64; 3] {
+pub fn pair<R: Real>(coef: R, dw_over_r: R, rij: [R; 3], r2: R, vij: [R; 3]) -> [R; 3] {
     // MIN_POSITIVE keeps a coincident pair (r = 0, then rij = 0) finite.
-    let proj = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + f64::MIN_POSITIVE);
+    let proj =
+        (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + R::splat(f64::MIN_POSITIVE));
     let s = coef * dw_over_r;
     [
         s * (vij[0] + rij[0] * proj),

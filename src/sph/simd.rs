@@ -1,0 +1,377 @@
+//! Eight f64 lanes for the pair loops, and the `Real` trait that lets one
+//! definition of a kernel or pair term serve both a scalar f64 (tests, diagnostics)
+//! and a block of eight candidates (the passes).
+//!
+//! On a CPU with AVX-512 (the build compiles for the native CPU, `.cargo/config.toml`)
+//! [`F64x8`] is one 512-bit register and a [`M8`] one mask register: loads past the
+//! end of a range are masked (no padding copy, no fault), the j-side additions of the
+//! half-list passes are masked read-modify-writes, and the arithmetic runs on full
+//! 512-bit vectors (the compiler's auto-vectoriser, tuned for these CPUs, stops at
+//! 256 bits; measured in README). Elsewhere both are plain arrays whose loops the
+//! auto-vectoriser handles. Lane arithmetic is IEEE in both (no approximate square
+//! roots or reciprocals); horizontal sums add the lanes in one fixed order per build,
+//! so results do not depend on the thread count.
+
+use std::ops::{Add, BitAnd, Div, Mul, Neg, Sub};
+
+/// Lanes per block.
+pub const LANES: usize = 8;
+
+/// Arithmetic shared by f64 and [`F64x8`]: what kernels and pair terms need.
+pub trait Real:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    type Mask: Copy;
+    fn splat(x: f64) -> Self;
+    fn sqrt(self) -> Self;
+    fn min(self, o: Self) -> Self;
+    fn max(self, o: Self) -> Self;
+    /// Lanes where self < o.
+    fn lt(self, o: Self) -> Self::Mask;
+    /// Lanes where self > o.
+    fn gt(self, o: Self) -> Self::Mask;
+    /// a where the mask is set, else b.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    #[inline(always)]
+    fn splat(x: f64) -> f64 {
+        x
+    }
+    #[inline(always)]
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn min(self, o: f64) -> f64 {
+        f64::min(self, o)
+    }
+    #[inline(always)]
+    fn max(self, o: f64) -> f64 {
+        f64::max(self, o)
+    }
+    #[inline(always)]
+    fn lt(self, o: f64) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn gt(self, o: f64) -> bool {
+        self > o
+    }
+    #[inline(always)]
+    fn select(m: bool, a: f64, b: f64) -> f64 {
+        if m {
+            a
+        } else {
+            b
+        }
+    }
+}
+
+pub use imp::{F64x8, M8};
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+mod imp {
+    use super::super::par::DisjointMut;
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Eight f64 lanes in one AVX-512 register.
+    #[derive(Clone, Copy)]
+    pub struct F64x8(__m512d);
+
+    /// A lane mask (bit t for lane t).
+    #[derive(Clone, Copy)]
+    pub struct M8(__mmask8);
+
+    impl M8 {
+        /// The first `m` lanes.
+        #[inline(always)]
+        pub fn first(m: usize) -> M8 {
+            M8(((1u32 << m) - 1) as u8)
+        }
+        #[inline(always)]
+        pub fn count(self) -> u32 {
+            self.0.count_ones()
+        }
+        #[inline(always)]
+        pub fn bits(self) -> u8 {
+            self.0
+        }
+    }
+
+    impl BitAnd for M8 {
+        type Output = M8;
+        #[inline(always)]
+        fn bitand(self, o: M8) -> M8 {
+            M8(self.0 & o.0)
+        }
+    }
+
+    impl F64x8 {
+        #[inline(always)]
+        pub fn zero() -> F64x8 {
+            // SAFETY: avx512f is enabled for this build (cfg above).
+            F64x8(unsafe { _mm512_setzero_pd() })
+        }
+        /// Lanes `src[s .. s + m]`, the others zero. Panics unless s + m ≤ len.
+        #[inline(always)]
+        pub fn load(src: &[f64], s: usize, m: usize) -> F64x8 {
+            assert!(s + m <= src.len() && m <= LANES);
+            // SAFETY: the masked load reads only lanes t < m, i.e. src[s .. s + m],
+            // in bounds by the assert; masked-off lanes never fault.
+            F64x8(unsafe { _mm512_maskz_loadu_pd(M8::first(m).0, src.as_ptr().add(s)) })
+        }
+        /// Lane sum, in the hardware reduction's fixed order.
+        #[inline(always)]
+        pub fn sum(self) -> f64 {
+            // SAFETY: avx512f is enabled for this build.
+            unsafe { _mm512_reduce_add_pd(self.0) }
+        }
+        /// Smallest lane.
+        #[inline(always)]
+        pub fn min_lane(self) -> f64 {
+            // SAFETY: avx512f is enabled for this build.
+            unsafe { _mm512_reduce_min_pd(self.0) }
+        }
+        /// The lanes as an array.
+        #[inline(always)]
+        pub fn to_array(self) -> [f64; LANES] {
+            let mut out = [0.0; LANES];
+            // SAFETY: `out` holds LANES values.
+            unsafe { _mm512_storeu_pd(out.as_mut_ptr(), self.0) };
+            out
+        }
+        /// Adds lane t to `dst[s + t]` for the lanes of `m` (masked
+        /// read-modify-write: the other indices are not touched).
+        ///
+        /// # Safety
+        /// The caller owns the indices of `m` in `dst` (see `DisjointMut`), and
+        /// they are in bounds.
+        #[inline(always)]
+        pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_pd(m.0, p);
+                _mm512_mask_storeu_pd(p, m.0, _mm512_add_pd(old, self.0));
+            }
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for F64x8 {
+                type Output = F64x8;
+                #[inline(always)]
+                fn $f(self, o: F64x8) -> F64x8 {
+                    // SAFETY: avx512f is enabled for this build.
+                    F64x8(unsafe { $intr(self.0, o.0) })
+                }
+            }
+        };
+    }
+    binop!(Add, add, _mm512_add_pd);
+    binop!(Sub, sub, _mm512_sub_pd);
+    binop!(Mul, mul, _mm512_mul_pd);
+    binop!(Div, div, _mm512_div_pd);
+
+    impl Neg for F64x8 {
+        type Output = F64x8;
+        #[inline(always)]
+        fn neg(self) -> F64x8 {
+            F64x8::zero() - self
+        }
+    }
+
+    impl Real for F64x8 {
+        type Mask = M8;
+        #[inline(always)]
+        fn splat(x: f64) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_set1_pd(x) })
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        fn min(self, o: F64x8) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_min_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: F64x8) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lt(self, o: F64x8) -> M8 {
+            // SAFETY: avx512f is enabled for this build.
+            M8(unsafe { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn gt(self, o: F64x8) -> M8 {
+            // SAFETY: avx512f is enabled for this build.
+            M8(unsafe { _mm512_cmp_pd_mask::<_CMP_GT_OQ>(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn select(m: M8, a: F64x8, b: F64x8) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_mask_blend_pd(m.0, b.0, a.0) })
+        }
+    }
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+mod imp {
+    use super::super::par::DisjointMut;
+    use super::*;
+
+    /// Eight f64 lanes as an array (the auto-vectoriser maps the lane loops).
+    #[derive(Clone, Copy)]
+    pub struct F64x8([f64; LANES]);
+
+    /// A lane mask.
+    #[derive(Clone, Copy)]
+    pub struct M8([bool; LANES]);
+
+    impl M8 {
+        /// The first `m` lanes.
+        #[inline(always)]
+        pub fn first(m: usize) -> M8 {
+            M8(std::array::from_fn(|t| t < m))
+        }
+        #[inline(always)]
+        pub fn count(self) -> u32 {
+            self.0.iter().map(|&b| b as u32).sum()
+        }
+        #[inline(always)]
+        pub fn bits(self) -> u8 {
+            self.0
+                .iter()
+                .enumerate()
+                .fold(0u8, |a, (t, &b)| a | ((b as u8) << t))
+        }
+    }
+
+    impl BitAnd for M8 {
+        type Output = M8;
+        #[inline(always)]
+        fn bitand(self, o: M8) -> M8 {
+            M8(std::array::from_fn(|t| self.0[t] & o.0[t]))
+        }
+    }
+
+    impl F64x8 {
+        #[inline(always)]
+        pub fn zero() -> F64x8 {
+            F64x8([0.0; LANES])
+        }
+        /// Lanes `src[s .. s + m]`, the others zero. Panics unless s + m ≤ len.
+        #[inline(always)]
+        pub fn load(src: &[f64], s: usize, m: usize) -> F64x8 {
+            if m == LANES {
+                F64x8(src[s..s + LANES].try_into().expect("LANES values"))
+            } else {
+                let mut out = [0.0; LANES];
+                out[..m].copy_from_slice(&src[s..s + m]);
+                F64x8(out)
+            }
+        }
+        /// Lane sum, lanes in order.
+        #[inline(always)]
+        pub fn sum(self) -> f64 {
+            self.0.iter().sum()
+        }
+        /// Smallest lane.
+        #[inline(always)]
+        pub fn min_lane(self) -> f64 {
+            self.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+        }
+        /// The lanes as an array.
+        #[inline(always)]
+        pub fn to_array(self) -> [f64; LANES] {
+            self.0
+        }
+        /// Adds lane t to `dst[s + t]` for the lanes of `m` (the other indices are
+        /// not touched).
+        ///
+        /// # Safety
+        /// The caller owns the indices of `m` in `dst` (see `DisjointMut`), and
+        /// they are in bounds.
+        #[inline(always)]
+        pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            for t in 0..LANES {
+                if m.0[t] {
+                    unsafe { dst.add(s + t, self.0[t]) };
+                }
+            }
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $op:tt) => {
+            impl $tr for F64x8 {
+                type Output = F64x8;
+                #[inline(always)]
+                fn $f(self, o: F64x8) -> F64x8 {
+                    F64x8(std::array::from_fn(|t| self.0[t] $op o.0[t]))
+                }
+            }
+        };
+    }
+    binop!(Add, add, +);
+    binop!(Sub, sub, -);
+    binop!(Mul, mul, *);
+    binop!(Div, div, /);
+
+    impl Neg for F64x8 {
+        type Output = F64x8;
+        #[inline(always)]
+        fn neg(self) -> F64x8 {
+            F64x8(self.0.map(|x| -x))
+        }
+    }
+
+    impl Real for F64x8 {
+        type Mask = M8;
+        #[inline(always)]
+        fn splat(x: f64) -> F64x8 {
+            F64x8([x; LANES])
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F64x8 {
+            F64x8(self.0.map(f64::sqrt))
+        }
+        #[inline(always)]
+        fn min(self, o: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| self.0[t].min(o.0[t])))
+        }
+        #[inline(always)]
+        fn max(self, o: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| self.0[t].max(o.0[t])))
+        }
+        #[inline(always)]
+        fn lt(self, o: F64x8) -> M8 {
+            M8(std::array::from_fn(|t| self.0[t] < o.0[t]))
+        }
+        #[inline(always)]
+        fn gt(self, o: F64x8) -> M8 {
+            M8(std::array::from_fn(|t| self.0[t] > o.0[t]))
+        }
+        #[inline(always)]
+        fn select(m: M8, a: F64x8, b: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(
+                |t| if m.0[t] { a.0[t] } else { b.0[t] },
+            ))
+        }
+    }
+}
