@@ -25,16 +25,19 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
     let h2 = splat(k.h() * k.h() * (1.0 - 1e-10));
     let m = splat(p.mass);
     let self_term = p.mass * k.w(0.0);
+    // (The work buffer is not checkpointed: sized here once after a restore.)
+    p.count_work.resize(p.n, 0.0);
     p.rho.par_iter_mut().for_each(|r| *r = 0.0);
-    p.n_neigh.par_iter_mut().for_each(|c| *c = 0);
+    p.count_work.par_iter_mut().for_each(|c| *c = 0.0);
     let x = &p.x;
     let rho = DisjointMut::new(&mut p.rho);
-    let cnt = DisjointMut::new(&mut p.n_neigh);
+    let cnt = DisjointMut::new(&mut p.count_work);
     let minr2 = DisjointMut::new(&mut p.min_r2);
+    let (zero, one) = (F64x8::zero(), splat(1.0));
     for_each_owner(nl, |i, ranges| {
         let xi = [splat(x[0][i]), splat(x[1][i]), splat(x[2][i])];
         let mut acc = F64x8::zero();
-        let mut c = 0u32;
+        let mut c = F64x8::zero();
         let mut rmin2 = splat(f64::INFINITY);
         for &(a, b) in ranges {
             for_blocks(a, b, |s, mb| {
@@ -44,27 +47,28 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
                 let dz = min_image(xi[2] - F64x8::load(&x[2], s, mb), l, half);
                 let r2 = dx * dx + dy * dy + dz * dz;
                 // W(r ≥ h) = 0 exactly: no branch needed.
-                let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), F64x8::zero());
-                let inside = valid & r2.lt(h2);
+                let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), zero);
+                let inside = F64x8::select(valid & r2.lt(h2), one, zero);
                 acc = acc + mw;
-                c += inside.count();
+                c = c + inside;
                 rmin2 = F64x8::select(valid & r2.lt(rmin2), r2, rmin2);
                 // SAFETY: the partners in `ranges` are this task's (pairs.rs).
                 unsafe {
                     mw.add_into(&rho, s, valid);
-                    let mut bits = inside.bits();
-                    while bits != 0 {
-                        cnt.add(s + bits.trailing_zeros() as usize, 1);
-                        bits &= bits - 1;
-                    }
+                    inside.add_into(&cnt, s, valid);
                 }
             });
         }
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             rho.add(i, self_term + acc.sum());
-            cnt.add(i, c);
+            cnt.add(i, c.sum());
             minr2.set(i, rmin2.min_lane());
         }
     });
+    // Counts are sums of ones, exact in f64.
+    p.n_neigh
+        .par_iter_mut()
+        .zip(p.count_work.par_iter())
+        .for_each(|(n, &c)| *n = c as u32);
 }

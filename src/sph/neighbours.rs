@@ -165,7 +165,9 @@ impl NeighbourList {
         c.min(cells - 1)
     }
 
-    /// Sorts the particles by cell and rebuilds every chunk's list.
+    /// Sorts the particles by cell and rebuilds every chunk's list. Only positions,
+    /// velocities and ids move with the sort ([`Particles::permute`]): the fields
+    /// derived from them must be recomputed before they are read again.
     pub fn rebuild(&mut self, p: &mut Particles) {
         let n = p.n;
         let (nc, ncx) = (self.nc, self.ncx);

@@ -101,10 +101,6 @@ mod imp {
         pub fn count(self) -> u32 {
             self.0.count_ones()
         }
-        #[inline(always)]
-        pub fn bits(self) -> u8 {
-            self.0
-        }
     }
 
     impl BitAnd for M8 {
@@ -252,13 +248,6 @@ mod imp {
         #[inline(always)]
         pub fn count(self) -> u32 {
             self.0.iter().map(|&b| b as u32).sum()
-        }
-        #[inline(always)]
-        pub fn bits(self) -> u8 {
-            self.0
-                .iter()
-                .enumerate()
-                .fold(0u8, |a, (t, &b)| a | ((b as u8) << t))
         }
     }
 

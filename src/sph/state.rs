@@ -37,8 +37,13 @@ pub struct Particles {
     pub inv_rho: Vec<f64>,
     /// Neighbours with non-zero weight (r < h), from the density pass.
     pub n_neigh: Vec<u32>,
-    /// Squared distance to the nearest neighbour, from the density pass.
+    /// Squared distance to the nearest partner the particle owns in the half list,
+    /// from the density pass (the minimum over all particles is the nearest pair).
     pub min_r2: Vec<f64>,
+    /// The density pass's neighbour counts as f64 while it sums them (a masked
+    /// vector add, like ρ); work buffer, not state.
+    #[serde(skip)]
+    pub count_work: Vec<f64>,
     /// Permanent particle id.
     pub id: Vec<u32>,
     /// Positions at the last neighbour-list rebuild (for the skin criterion).
@@ -67,6 +72,7 @@ impl Particles {
             inv_rho: vec![0.0; n],
             n_neigh: vec![0; n],
             min_r2: vec![0.0; n],
+            count_work: vec![0.0; n],
             id: (0..n as u32).collect(),
             x_ref: zeros3(n),
         }
@@ -81,12 +87,14 @@ impl Particles {
     }
 
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
-    /// to every per-particle array, using `scratch` (length n) to avoid allocation.
+    /// to the arrays that carry state across a neighbour rebuild: positions,
+    /// velocities and ids. Everything else is derived from them and recomputed by
+    /// the engine right after a rebuild (density, p/ρ², 1/ρ, counts, pair and
+    /// forcing accelerations; the skin's reference positions are reset to x), so it
+    /// is left stale rather than moved (measured: 7 arrays moved instead of 27).
+    /// `scratch` (length n) avoids allocation.
     pub fn permute(&mut self, order: &[u32], scratch: &mut Vec<f64>, scratch_u: &mut Vec<u32>) {
         fn apply(a: &mut Vec<f64>, order: &[u32], scratch: &mut Vec<f64>) {
-            if a.is_empty() {
-                return;
-            }
             scratch.clear();
             scratch.extend(order.iter().map(|&o| a[o as usize]));
             std::mem::swap(a, scratch);
@@ -94,18 +102,7 @@ impl Particles {
         for c in 0..3 {
             apply(&mut self.x[c], order, scratch);
             apply(&mut self.v[c], order, scratch);
-            apply(&mut self.acc_p[c], order, scratch);
-            apply(&mut self.acc_v[c], order, scratch);
-            apply(&mut self.force[c], order, scratch);
-            apply(&mut self.x_ref[c], order, scratch);
         }
-        apply(&mut self.rho, order, scratch);
-        apply(&mut self.p_over_rho2, order, scratch);
-        apply(&mut self.inv_rho, order, scratch);
-        apply(&mut self.min_r2, order, scratch);
-        scratch_u.clear();
-        scratch_u.extend(order.iter().map(|&o| self.n_neigh[o as usize]));
-        std::mem::swap(&mut self.n_neigh, scratch_u);
         scratch_u.clear();
         scratch_u.extend(order.iter().map(|&o| self.id[o as usize]));
         std::mem::swap(&mut self.id, scratch_u);
