@@ -124,6 +124,9 @@ impl Simulation {
             scratch_kick: Vec::new(),
         };
         sim.nl.rebuild(&mut sim.p);
+        if let Some(f) = sim.forcing.as_mut() {
+            f.locate(&sim.p.x);
+        }
         sim.compute_sph_forces();
         let (dt0, _) = sim.next_dt_bound();
         sim.dt0 = dt0;
@@ -170,6 +173,10 @@ impl Simulation {
             ));
         }
         nl.after_restore();
+        let mut forcing = forcing;
+        if let Some(f) = forcing.as_mut() {
+            f.locate(&p.x);
+        }
         let t = &cfg.scene.time;
         Ok(Simulation {
             cfg: cfg.clone(),
@@ -267,7 +274,8 @@ impl Simulation {
         if let Some(f) = self.forcing.as_mut() {
             let t = Instant::now();
             f.draw(dt);
-            f.evaluate(&self.p.x, &mut self.p.force);
+            // At the positions of the last step's end, located there.
+            f.evaluate_located(&mut self.p.force);
             self.timers.forcing += t.elapsed();
         }
         let t = Instant::now();
@@ -343,6 +351,14 @@ impl Simulation {
                 || (0, f64::INFINITY, false),
                 |a, b| (a.0 + b.0, a.1.min(b.1), a.2 || b.2),
             )
+    }
+
+    /// Bytes held by the particle arrays, the neighbour list and the forcing's
+    /// buffers (capacities).
+    pub fn memory_bytes(&self) -> usize {
+        self.p.memory_bytes()
+            + self.nl.memory_bytes()
+            + self.forcing.as_ref().map_or(0, |f| f.memory_bytes())
     }
 
     /// Total kinetic energy Σ ½ m |v|².

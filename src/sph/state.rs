@@ -108,6 +108,24 @@ impl Particles {
         std::mem::swap(&mut self.id, scratch_u);
     }
 
+    /// Bytes held by the per-particle arrays (capacities).
+    pub fn memory_bytes(&self) -> usize {
+        let f = |v: &Vec<f64>| 8 * v.capacity();
+        let f3 = |v: &Vec3s| v.iter().map(f).sum::<usize>();
+        f3(&self.x)
+            + f3(&self.v)
+            + f3(&self.acc_p)
+            + f3(&self.acc_v)
+            + f3(&self.force)
+            + f3(&self.x_ref)
+            + f(&self.rho)
+            + f(&self.p_over_rho2)
+            + f(&self.inv_rho)
+            + f(&self.min_r2)
+            + f(&self.count_work)
+            + 4 * (self.n_neigh.capacity() + self.id.capacity())
+    }
+
     /// Copies a per-particle array into `out` in permanent-id order.
     pub fn gather_by_id(&self, field: &[f64], out: &mut [f64]) {
         for (i, &id) in self.id.iter().enumerate() {

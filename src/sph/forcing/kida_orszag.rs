@@ -29,6 +29,12 @@ pub type Mat3 = [[f64; 3]; 3];
 pub fn force_at(a: &Mat3, b: &Mat3, x: [f64; 3]) -> [f64; 3] {
     let s = [x[0].sin(), x[1].sin(), x[2].sin()];
     let c = [x[0].cos(), x[1].cos(), x[2].cos()];
+    force_from_trig(a, b, s, c)
+}
+
+/// Eq 10 from the sines `s` and cosines `c` of the position's components.
+#[inline(always)]
+pub fn force_from_trig(a: &Mat3, b: &Mat3, s: [f64; 3], c: [f64; 3]) -> [f64; 3] {
     let mut f = [0.0; 3];
     for al in 0..3 {
         for be in 0..3 {
@@ -67,6 +73,10 @@ pub struct KidaOrszag {
     rng: ChaCha12Rng,
     /// Partial sums of the mean-force reduction (reused every step).
     partials: Vec<[f64; 3]>,
+    /// sin x, sin y, sin z, cos x, cos y, cos z at the positions of the last
+    /// [`KidaOrszag::locate`] (array order), so that the evaluation at the start of a
+    /// step reuses the previous step's end (work buffer, not checkpointed).
+    trig: [Vec<f64>; 6],
 }
 
 /// What a checkpoint keeps of the forcing: the amplitudes, the current matrices and
@@ -110,6 +120,7 @@ impl From<ForcingState> for KidaOrszag {
             b: s.b,
             rng,
             partials: Vec::new(),
+            trig: Default::default(),
         }
     }
 }
@@ -123,7 +134,13 @@ impl KidaOrszag {
             b: [[0.0; 3]; 3],
             rng: ChaCha12Rng::seed_from_u64(seed),
             partials: Vec::new(),
+            trig: Default::default(),
         }
+    }
+
+    /// Bytes held by the position buffers.
+    pub fn memory_bytes(&self) -> usize {
+        self.trig.iter().map(|t| 8 * t.capacity()).sum()
     }
 
     /// Energy injection rate per unit mass, F_C + F_R (eq 12 with ⟨ρ⟩ = ρ0 = 1).
@@ -160,8 +177,41 @@ impl KidaOrszag {
     /// Evaluates eq 10 at every particle into `force`, then removes the mean (all
     /// masses are equal, so the mass-weighted mean is the plain mean).
     pub fn evaluate(&mut self, x: &Vec3s, force: &mut Vec3s) {
+        self.locate(x);
+        self.evaluate_located(force);
+    }
+
+    /// Computes the sines and cosines of the positions `x` for
+    /// [`KidaOrszag::evaluate_located`].
+    pub fn locate(&mut self, x: &Vec3s) {
         let n = x[0].len();
-        let (a, b) = (&self.a, &self.b);
+        for t in self.trig.iter_mut() {
+            t.resize(n, 0.0);
+        }
+        let [sx, sy, sz, cx, cy, cz] = &mut self.trig;
+        let out = [sx, sy, sz, cx, cy, cz].map(|t| DisjointMut::new(t));
+        (0..n.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
+            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                for d in 0..3 {
+                    let (s, co) = x[d][i].sin_cos();
+                    // SAFETY: index i belongs to chunk c only.
+                    unsafe {
+                        out[d].set(i, s);
+                        out[3 + d].set(i, co);
+                    }
+                }
+            }
+        });
+    }
+
+    /// [`KidaOrszag::evaluate`] at the positions of the last
+    /// [`KidaOrszag::locate`]. The caller guarantees that the particles have neither
+    /// moved nor been reordered since (the engine: the first evaluation of a step
+    /// reuses the last one's positions, which the step has not changed since).
+    pub fn evaluate_located(&mut self, force: &mut Vec3s) {
+        let n = force[0].len();
+        assert_eq!(self.trig[0].len(), n, "locate() the particles first");
+        let (a, b, tr) = (&self.a, &self.b, &self.trig);
         {
             let [fx, fy, fz] = force;
             let out = [
@@ -171,7 +221,9 @@ impl KidaOrszag {
             ];
             (0..n.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
                 for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                    let f = force_at(a, b, [x[0][i], x[1][i], x[2][i]]);
+                    let sn = [tr[0][i], tr[1][i], tr[2][i]];
+                    let cs = [tr[3][i], tr[4][i], tr[5][i]];
+                    let f = force_from_trig(a, b, sn, cs);
                     // SAFETY: index i belongs to chunk c only.
                     unsafe {
                         out[0].set(i, f[0]);
