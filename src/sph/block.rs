@@ -8,7 +8,26 @@
 //! branch, and the lanes past the end are masked out. Sums are kept per lane and
 //! added in a fixed order at the end, independent of the number of threads.
 
+use super::neighbours::min_image;
+use super::simd::F64x8;
 pub use super::simd::LANES;
+use super::state::Vec3s;
+
+/// Minimum-image displacements r_i − r_j from `xi` (splatted) to the particles of the
+/// block [s, s + m) of `x`, and their squared lengths (lanes past m: displacement to
+/// the origin, masked out by the caller).
+#[inline(always)]
+pub fn displacements(
+    xi: &[F64x8; 3],
+    x: &Vec3s,
+    s: usize,
+    m: usize,
+    l: F64x8,
+    half: F64x8,
+) -> ([F64x8; 3], F64x8) {
+    let d = [0, 1, 2].map(|c| min_image(xi[c] - F64x8::load(&x[c], s, m), l, half));
+    (d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+}
 
 /// Calls `f(s, m)` for consecutive blocks [s, s + m) covering [a, b), m ≤ LANES.
 #[inline(always)]

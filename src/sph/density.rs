@@ -7,9 +7,9 @@
 //! come in contiguous ranges walked in fixed-width blocks (`block.rs`), and the self
 //! term m W(0) is added once per particle.
 
-use super::block::for_blocks;
+use super::block::{displacements, for_blocks};
 use super::kernel::Kernel;
-use super::neighbours::{min_image, NeighbourList};
+use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
 use super::simd::{F64x8, Real, M8};
@@ -42,10 +42,7 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
         for &(a, b) in ranges {
             for_blocks(a, b, |s, mb| {
                 let valid = M8::first(mb);
-                let dx = min_image(xi[0] - F64x8::load(&x[0], s, mb), l, half);
-                let dy = min_image(xi[1] - F64x8::load(&x[1], s, mb), l, half);
-                let dz = min_image(xi[2] - F64x8::load(&x[2], s, mb), l, half);
-                let r2 = dx * dx + dy * dy + dz * dz;
+                let (_, r2) = displacements(&xi, x, s, mb, l, half);
                 // W(r ≥ h) = 0 exactly: no branch needed.
                 let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), zero);
                 let inside = F64x8::select(valid & r2.lt(h2), one, zero);

@@ -7,10 +7,10 @@
 //! multiplication by zero). The pair terms themselves live in `pressure.rs` and
 //! `viscosity/espanol_revenga.rs`.
 
-use super::block::for_blocks;
+use super::block::{displacements, for_blocks};
 use super::eos::Tait;
 use super::kernel::Kernel;
-use super::neighbours::{min_image, NeighbourList, CHUNK};
+use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
 use super::simd::{F64x8, Real, M8};
@@ -81,14 +81,10 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         for &(ra, rb) in ranges {
             for_blocks(ra, rb, |s, mb| {
                 let valid = M8::first(mb);
-                let dx = min_image(xi[0] - F64x8::load(&x[0], s, mb), l, half);
-                let dy = min_image(xi[1] - F64x8::load(&x[1], s, mb), l, half);
-                let dz = min_image(xi[2] - F64x8::load(&x[2], s, mb), l, half);
-                let r2 = dx * dx + dy * dy + dz * dz;
+                let (rij, r2) = displacements(&xi, x, s, mb, l, half);
                 // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
                 // past the end of the range are zero.
                 let f = F64x8::select(valid, k.dw_dr_over_r_at(r2.sqrt()), F64x8::zero());
-                let rij = [dx, dy, dz];
                 let ap = pressure::pair(m, pri, F64x8::load(pr, s, mb), f, rij);
                 for c in 0..3 {
                     a[c] = a[c] + ap[c];
