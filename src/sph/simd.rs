@@ -30,7 +30,6 @@ pub trait Real:
     fn splat(x: f64) -> Self;
     fn sqrt(self) -> Self;
     fn min(self, o: Self) -> Self;
-    fn max(self, o: Self) -> Self;
     /// Lanes where self < o.
     fn lt(self, o: Self) -> Self::Mask;
     /// Lanes where self > o.
@@ -52,10 +51,6 @@ impl Real for f64 {
     #[inline(always)]
     fn min(self, o: f64) -> f64 {
         f64::min(self, o)
-    }
-    #[inline(always)]
-    fn max(self, o: f64) -> f64 {
-        f64::max(self, o)
     }
     #[inline(always)]
     fn lt(self, o: f64) -> bool {
@@ -204,11 +199,6 @@ mod imp {
             F64x8(unsafe { _mm512_min_pd(self.0, o.0) })
         }
         #[inline(always)]
-        fn max(self, o: F64x8) -> F64x8 {
-            // SAFETY: avx512f is enabled for this build.
-            F64x8(unsafe { _mm512_max_pd(self.0, o.0) })
-        }
-        #[inline(always)]
         fn lt(self, o: F64x8) -> M8 {
             // SAFETY: avx512f is enabled for this build.
             M8(unsafe { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(self.0, o.0) })
@@ -343,10 +333,6 @@ mod imp {
         #[inline(always)]
         fn min(self, o: F64x8) -> F64x8 {
             F64x8(std::array::from_fn(|t| self.0[t].min(o.0[t])))
-        }
-        #[inline(always)]
-        fn max(self, o: F64x8) -> F64x8 {
-            F64x8(std::array::from_fn(|t| self.0[t].max(o.0[t])))
         }
         #[inline(always)]
         fn lt(self, o: F64x8) -> M8 {
