@@ -31,17 +31,19 @@ pub fn lattice_neighbours(kappa: f64) -> (usize, usize) {
 /// (tested against the engine's own count, `Simulation::memory_bytes`).
 pub fn memory_estimate(cfg: &Resolved) -> f64 {
     let n = cfg.n_particles as f64;
-    // x, v, pressure acceleration, skin reference (3 each); ρ, p/ρ², 1/ρ, nearest
-    // pair, count buffer; viscous acceleration; forcing and its sines and cosines.
-    let per_particle_f64 = 12.0
+    // x, v, pressure acceleration, skin reference, list positions (3 each); ρ, p/ρ²,
+    // 1/ρ, nearest pair, count buffer; viscous acceleration; forcing and its sines
+    // and cosines.
+    let per_particle_f64 = 15.0
         + 5.0
         + if cfg.nu.is_some() { 3.0 } else { 0.0 }
         + if cfg.forcing.is_some() { 9.0 } else { 0.0 };
     // Counts, ids; the list's cell index and sort order (u32 each).
     let arrays = n * (8.0 * per_particle_f64 + 4.0 * 4.0);
-    // The half list: an offset and about 15 ranges of 8 bytes per particle (rows of
-    // the own slab and the two ahead that meet the sphere), plus the sort's buffers.
-    let list = n * (4.0 + 15.0 * 8.0);
+    // The half list: an offset and about 15 ranges of 12 bytes per particle (rows of
+    // the own slab and the two ahead that meet the sphere; bounds and image), plus
+    // the sort's buffers.
+    let list = n * (4.0 + 15.0 * 12.0);
     let scratch = n * (8.0 + 4.0);
     arrays + list + scratch
 }

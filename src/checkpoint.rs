@@ -29,7 +29,7 @@ use thiserror::Error;
 
 pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// Bumped whenever the payload's layout or meaning changes (2: half neighbour list).
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

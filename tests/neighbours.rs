@@ -105,7 +105,7 @@ fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
                     let partners = nl.chunks[i / CHUNK]
                         .of(i % CHUNK)
                         .iter()
-                        .flat_map(|&(a, b)| a as usize..b as usize);
+                        .flat_map(|blk| blk.indices());
                     for j in std::iter::once(i).chain(partners) {
                         assert!(
                             toucher[j] == usize::MAX || toucher[j] == b,

@@ -7,6 +7,7 @@ mod common;
 use sphturb::sph::density::summation_density;
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::{pair_forces, update_pressure};
+use sphturb::sph::integrator::drift;
 use sphturb::sph::kernel::{Kernel, Lucy, WendlandC2, WendlandC4};
 use sphturb::sph::neighbours::min_image;
 use sphturb::sph::{pressure, viscosity::espanol_revenga};
@@ -79,15 +80,25 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0f64, |e, (x, y)| e.max((x - y).abs() / scale))
 }
 
-fn check(n: usize, kernel: &str) {
+/// A disordered state: forced from rest for 30 steps (rebuilds included).
+fn developed(n: usize, kernel: &str) -> Simulation {
     let cfg = common::resolved(&common::forced(n), &[&format!("particles.kernel={kernel}")]);
     let mut sim = Simulation::new(&cfg);
-    // Forced from rest: 30 steps disorder the lattice (rebuilds included).
     for _ in 0..30 {
         sim.step().unwrap();
     }
-    // The step evaluated the forces at the half-kicked velocities: evaluate them
-    // again at the current state, through the engine's passes, then by brute force.
+    sim
+}
+
+fn check(n: usize, kernel: &str) {
+    compare(&mut developed(n, kernel), kernel);
+}
+
+/// The step evaluated the forces at the half-kicked velocities: evaluate them again
+/// at the current state, through the engine's passes, then by brute force.
+fn compare(sim: &mut Simulation, kernel: &str) {
+    let cfg = sim.cfg.clone();
+    let n = cfg.n;
     let eta = cfg.rho0 * cfg.nu.unwrap();
     fn passes<K: Kernel>(k: K, eta: f64, sim: &mut Simulation) -> Reference {
         summation_density(k, &sim.nl, &mut sim.p);
@@ -96,16 +107,22 @@ fn check(n: usize, kernel: &str) {
         brute_force(k, sim)
     }
     let r = match kernel {
-        "lucy" => passes(Lucy::new(cfg.h), eta, &mut sim),
-        "wendland-c2" => passes(WendlandC2::new(cfg.h), eta, &mut sim),
-        _ => passes(WendlandC4::new(cfg.h), eta, &mut sim),
+        "lucy" => passes(Lucy::new(cfg.h), eta, sim),
+        "wendland-c2" => passes(WendlandC2::new(cfg.h), eta, sim),
+        _ => passes(WendlandC4::new(cfg.h), eta, sim),
     };
     let p = &sim.p;
     let what = format!("{n}³ {kernel}, {} blocks", sim.nl.schedule.block_count());
     assert!(max_rel(&p.rho, &r.rho) < 1e-13, "{what}: density");
     assert_eq!(p.n_neigh, r.n_neigh, "{what}: neighbour counts");
     let engine_min = p.min_r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
-    assert_eq!(engine_min, r.min_r2, "{what}: nearest pair");
+    // (The passes shift the owner once per range; brute force takes the minimum
+    // image per pair: the two roundings may differ in the last bits.)
+    assert!(
+        (engine_min - r.min_r2).abs() <= 1e-13 * r.min_r2,
+        "{what}: nearest pair {engine_min} vs {}",
+        r.min_r2
+    );
     for c in 0..3 {
         let ep = max_rel(&p.acc_p[c], &r.acc_p[c]);
         let ev = max_rel(&p.acc_v[c], &r.acc_v[c]);
@@ -125,4 +142,32 @@ fn half_list_passes_equal_all_pairs() {
     ] {
         check(n, kernel);
     }
+}
+
+/// Regression: the candidate ranges record the periodic image of their partners at
+/// the rebuild; a particle that crosses a face of the box between rebuilds is
+/// wrapped in `x` but not in the list positions the passes read, so its pairs keep
+/// their image (a pass reading the wrapped positions lost them: "no neighbour
+/// within h" at the next step).
+#[test]
+fn passes_stay_exact_when_particles_cross_the_box_between_rebuilds() {
+    let mut sim = developed(12, "lucy");
+    sim.nl.rebuild(&mut sim.p);
+    // A uniform drift by 0.45 of the half skin along a diagonal: the pairs are
+    // unchanged, every particle that close to a face crosses it, no rebuild is due.
+    let d = 0.45 * 0.5 * sim.nl.skin / 3f64.sqrt();
+    let v = sim.p.v.clone();
+    for c in 0..3 {
+        sim.p.v[c]
+            .iter_mut()
+            .for_each(|x| *x = if c == 1 { -d } else { d });
+    }
+    drift(&mut sim.p, 1.0, sim.cfg.l);
+    sim.p.v = v;
+    assert!(!sim.nl.needs_rebuild(&sim.p));
+    let crossed = (0..sim.p.n)
+        .filter(|&i| (0..3).any(|c| sim.p.x[c][i] != sim.p.x_list[c][i]))
+        .count();
+    assert!(crossed >= 10, "only {crossed} particles crossed a face");
+    compare(&mut sim, "lucy");
 }

@@ -1,41 +1,85 @@
 //! Fixed-width blocks for the pair loops.
 //!
-//! A particle's candidates are contiguous index ranges (see `neighbours.rs`). Each
-//! range is walked in blocks of [`LANES`] consecutive particles: a block is read
-//! straight from the struct-of-arrays fields as one vector (`simd.rs`: a masked
-//! load, so a block that runs past the end of its range or of the arrays reads
-//! zeros there), the arithmetic runs over all lanes with a fixed trip count and no
-//! branch, and the lanes past the end are masked out. Sums are kept per lane and
-//! added in a fixed order at the end, independent of the number of threads.
+//! A particle's candidates are contiguous index ranges, cut at the rebuild into
+//! blocks of at most [`LANES`] consecutive particles (`neighbours::Block`). A block
+//! is read straight from the struct-of-arrays fields as one vector (`simd.rs`: a
+//! masked load, so lanes past the block's end read zeros), the arithmetic runs over
+//! all lanes with no branch, and the lanes past the end are masked out. The passes
+//! walk one flat sequence of blocks per particle (one loop, whose exit is the only
+//! branch the predictor has to learn). Sums are kept per lane and added in a fixed
+//! order at the end, independent of the number of threads.
+//!
+//! A block's partners lie in one periodic image of the box (`neighbours::Image`), so
+//! the displacement is a plain difference from the owner's position shifted by that
+//! image; only lists whose blocks may mix images (`NeighbourList::mixed_images`:
+//! small boxes) take the minimum image pair by pair.
 
-use super::neighbours::min_image;
-use super::simd::F64x8;
+use super::neighbours::{min_image, Block, Image};
 pub use super::simd::LANES;
-use super::state::Vec3s;
+use super::simd::{F64x8, Real, M8};
 
-/// Minimum-image displacements r_i − r_j from `xi` (splatted) to the particles of the
-/// block [s, s + m) of `x`, and their squared lengths (lanes past m: displacement to
-/// the origin, masked out by the caller).
-#[inline(always)]
-pub fn displacements(
-    xi: &[F64x8; 3],
-    x: &Vec3s,
-    s: usize,
-    m: usize,
-    l: F64x8,
-    half: F64x8,
-) -> ([F64x8; 3], F64x8) {
-    let d = [0, 1, 2].map(|c| min_image(xi[c] - F64x8::load(&x[c], s, m), l, half));
-    (d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+/// The periodic box as the passes see it: its side, and the shift w L of each image
+/// code (`Image::ANY`: none), built once per pass.
+pub struct Periodic {
+    l: f64,
+    /// Indexed by the code masked to 5 bits (no bounds check; codes past
+    /// `Image::CODES` do not occur and would read a zero shift).
+    shifts: [[f64; 3]; 32],
 }
 
-/// Calls `f(s, m)` for consecutive blocks [s, s + m) covering [a, b), m ≤ LANES.
+impl Periodic {
+    pub fn new(l: f64) -> Periodic {
+        let shifts = std::array::from_fn(|code| {
+            let w = (code < Image::CODES)
+                .then(|| Image::from_code(code).wraps())
+                .flatten()
+                .unwrap_or([0; 3]);
+            w.map(|k| k as f64 * l)
+        });
+        Periodic { l, shifts }
+    }
+}
+
+/// Calls `f(r_ij, r², s, valid)` for each block of `blocks` (the candidates
+/// [s, s + m), `valid` the mask of their lanes), with the displacements r_i − r_j
+/// from the owner at `xi`. `MIXED` selects the per-pair minimum image, which lists
+/// whose blocks may mix images need (`NeighbourList::mixed_images`); otherwise each
+/// block's recorded image gives the displacement as a plain difference from the
+/// shifted owner, (r_i − w L) − r_j. Either way it is the minimum-image
+/// displacement of every pair closer than the list radius.
+///
+/// The loads are not bounds-checked per block: the list's blocks lie inside
+/// 0..n (they are cut from the cell ranges at the rebuild), and `x` has length n,
+/// asserted here. A pass reading other per-particle arrays with
+/// [`F64x8::load_masked`] asserts their lengths the same way.
 #[inline(always)]
-pub fn for_blocks(a: u32, b: u32, mut f: impl FnMut(usize, usize)) {
-    let (mut s, b) = (a as usize, b as usize);
-    while s < b {
-        let m = (b - s).min(LANES);
-        f(s, m);
-        s += m;
+pub fn for_each_block<const MIXED: bool>(
+    xi: [f64; 3],
+    blocks: &[Block],
+    x: [&[f64]; 3],
+    n: usize,
+    geo: &Periodic,
+    mut f: impl FnMut([F64x8; 3], F64x8, usize, M8),
+) {
+    assert!(x.iter().all(|c| c.len() == n));
+    let load = |c: usize, s: usize, valid: M8| {
+        // SAFETY: s + t < n = x[c].len() for the lanes of a block (see above).
+        unsafe { F64x8::load_masked(x[c], s, valid) }
+    };
+    if MIXED {
+        let xs = xi.map(F64x8::splat);
+        let (lv, half) = (F64x8::splat(geo.l), F64x8::splat(0.5 * geo.l));
+        for b in blocks {
+            let (s, valid) = (b.s as usize, M8::from_bits(b.lanes));
+            let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
+            f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
+        }
+    } else {
+        for b in blocks {
+            let (s, valid) = (b.s as usize, M8::from_bits(b.lanes));
+            let w = &geo.shifts[b.image.code() & 31];
+            let d = [0, 1, 2].map(|c| F64x8::splat(xi[c] - w[c]) - load(c, s, valid));
+            f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
+        }
     }
 }

@@ -7,19 +7,26 @@
 //! come in contiguous ranges walked in fixed-width blocks (`block.rs`), and the self
 //! term m W(0) is added once per particle.
 
-use super::block::{displacements, for_blocks};
+use super::block::{for_each_block, Periodic};
 use super::kernel::Kernel;
 use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
-use super::simd::{F64x8, Real, M8};
+use super::simd::{F64x8, Real};
 use super::state::Particles;
 use rayon::prelude::*;
 
 /// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
+    if nl.mixed_images() {
+        density_pass::<K, true>(k, nl, p)
+    } else {
+        density_pass::<K, false>(k, nl, p)
+    }
+}
+
+fn density_pass<K: Kernel, const MIXED: bool>(k: K, nl: &NeighbourList, p: &mut Particles) {
     let splat = F64x8::splat;
-    let (l, half) = (splat(nl.l), splat(0.5 * nl.l));
     // Neighbours strictly inside h; the 1e-10 margin keeps lattice pairs sitting
     // exactly at r = h (zero weight) out of the count despite rounding.
     let h2 = splat(k.h() * k.h() * (1.0 - 1e-10));
@@ -29,33 +36,32 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
     p.count_work.resize(p.n, 0.0);
     p.rho.par_iter_mut().for_each(|r| *r = 0.0);
     p.count_work.par_iter_mut().for_each(|c| *c = 0.0);
-    let x = &p.x;
+    let n = p.n;
+    let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
+    assert!(p.rho.len() == n && p.count_work.len() == n && p.min_r2.len() == n);
     let rho = DisjointMut::new(&mut p.rho);
     let cnt = DisjointMut::new(&mut p.count_work);
     let minr2 = DisjointMut::new(&mut p.min_r2);
     let (zero, one) = (F64x8::zero(), splat(1.0));
-    for_each_owner(nl, |i, ranges| {
-        let xi = [splat(x[0][i]), splat(x[1][i]), splat(x[2][i])];
+    let geo = Periodic::new(nl.l);
+    for_each_owner(nl, |i, blocks| {
+        let xi = [x[0][i], x[1][i], x[2][i]];
         let mut acc = F64x8::zero();
         let mut c = F64x8::zero();
         let mut rmin2 = splat(f64::INFINITY);
-        for &(a, b) in ranges {
-            for_blocks(a, b, |s, mb| {
-                let valid = M8::first(mb);
-                let (_, r2) = displacements(&xi, x, s, mb, l, half);
-                // W(r ≥ h) = 0 exactly: no branch needed.
-                let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), zero);
-                let inside = F64x8::select(valid & r2.lt(h2), one, zero);
-                acc = acc + mw;
-                c = c + inside;
-                rmin2 = F64x8::select(valid & r2.lt(rmin2), r2, rmin2);
-                // SAFETY: the partners in `ranges` are this task's (pairs.rs).
-                unsafe {
-                    mw.add_into(&rho, s, valid);
-                    inside.add_into(&cnt, s, valid);
-                }
-            });
-        }
+        for_each_block::<MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
+            // W(r ≥ h) = 0 exactly: no branch needed.
+            let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), zero);
+            let inside = F64x8::select(valid & r2.lt(h2), one, zero);
+            acc = acc + mw;
+            c = c + inside;
+            rmin2 = F64x8::select(valid & r2.lt(rmin2), r2, rmin2);
+            // SAFETY: the partners in `blocks` are this task's (pairs.rs).
+            unsafe {
+                mw.add_into(&rho, s, valid);
+                inside.add_into(&cnt, s, valid);
+            }
+        });
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             rho.add(i, self_term + acc.sum());

@@ -161,7 +161,12 @@ impl Simulation {
         let n = cfg.n_particles;
         let lens_ok = p.n == n
             && p.id.len() == n
-            && (0..3).all(|c| p.x[c].len() == n && p.v[c].len() == n && p.x_ref[c].len() == n)
+            && (0..3).all(|c| {
+                p.x[c].len() == n
+                    && p.v[c].len() == n
+                    && p.x_ref[c].len() == n
+                    && p.x_list[c].len() == n
+            })
             && p.viscous() == cfg.nu.is_some()
             && p.forced() == cfg.forcing.is_some()
             && forcing.is_some() == cfg.forcing.is_some()

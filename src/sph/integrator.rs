@@ -159,15 +159,16 @@ pub fn kick(p: &mut Particles, h: f64, parts: &mut Vec<KickWork>) -> KickWork {
     })
 }
 
-/// x += v Δt, wrapped into [0, L).
+/// x += v Δt, wrapped into [0, L); the list positions x_list += v Δt, unwrapped.
 pub fn drift(p: &mut Particles, dt: f64, l: f64) {
-    let [x, y, z] = &mut p.x;
     let v = &p.v;
-    for (xs, vs) in [(x, &v[0]), (y, &v[1]), (z, &v[2])] {
+    for (c, (xs, us)) in p.x.iter_mut().zip(p.x_list.iter_mut()).enumerate() {
         xs.par_chunks_mut(CHUNK)
-            .zip(vs.par_chunks(CHUNK))
-            .for_each(|(xs, vs)| {
-                for (xi, &vi) in xs.iter_mut().zip(vs) {
+            .zip(us.par_chunks_mut(CHUNK))
+            .zip(v[c].par_chunks(CHUNK))
+            .for_each(|((xs, us), vs)| {
+                for ((xi, ui), &vi) in xs.iter_mut().zip(us.iter_mut()).zip(vs) {
+                    *ui += vi * dt;
                     let mut q = *xi + vi * dt;
                     if !(0.0..l).contains(&q) {
                         q -= l * (q / l).floor();

@@ -1,4 +1,4 @@
-//! Periodic cell lists sorted by cell, with per-particle candidate ranges over a
+//! Periodic cell lists sorted by cell, with per-particle candidate blocks over a
 //! half neighbour list, and a skin.
 //!
 //! The box [0, L)³ is cut into cells of side ≥ r_list/2 across (y, z) and
@@ -7,12 +7,17 @@
 //! close in memory) and, for each particle, the rows of cells within two cells of
 //! its own in y and z that can hold a point closer than r_list are found, and in
 //! each row the thin x-cells that meet the sphere's chord. Because the particles are
-//! sorted by cell, those cells are one contiguous index range: each particle stores
-//! its ranges instead of a list of neighbour indices. The pair passes then read
-//! contiguous slices (vectorised loads, no gather), and the kernels, which vanish
-//! for r ≥ h, discard the candidates outside the support without a branch. The
-//! ranges stay valid until some particle has moved more than skin/2 since the
-//! rebuild, which guarantees that every pair closer than h is covered.
+//! sorted by cell, those cells are one contiguous index range, reached in one
+//! periodic image of the box ([`Image`]). Each particle stores its ranges, cut into
+//! [`Block`]s of at most LANES candidates, instead of a list of neighbour indices.
+//! The pair passes then read contiguous slices (vectorised loads, no gather), the
+//! displacement of a block is a plain difference from the owner shifted into the
+//! block's image, and the kernels, which vanish for r ≥ h, discard the candidates
+//! outside the support without a branch. The blocks stay valid until some particle
+//! has moved more than skin/2 since the rebuild, which guarantees that every pair
+//! closer than h is covered; the passes read the list positions
+//! (`Particles::x_list`, not wrapped between rebuilds), so a particle crossing a
+//! face keeps the image its blocks recorded.
 //!
 //! **Half list.** Every pair is listed once, by its *owner*: the particle whose
 //! z-slab of cells is behind the other's (cyclically: slab offsets +1 and +2, the
@@ -30,13 +35,14 @@
 //! image, no ghost copies); each pair closer than r_list at the rebuild is listed
 //! exactly once (ranges of one particle are disjoint, with fewer than 2·REACH + 1
 //! cells across all particles form one range, clipped to the higher indices), and a
-//! particle never lists itself. Ranges are stored per fixed-size chunk of particles
+//! particle never lists itself; blocks lie in 0..n. Blocks are stored per fixed-size
+//! chunk of particles
 //! ([`CHUNK`]) and the schedule depends only on the cells, so every pass splits the work
 //! the same way whatever the thread count (determinism), and rebuilds reuse the
 //! buffers.
 
 use super::pairs::Schedule;
-use super::simd::Real;
+use super::simd::{Real, LANES};
 use super::state::Particles;
 use rayon::prelude::*;
 
@@ -50,6 +56,11 @@ pub const REACH_X: usize = 8;
 pub(crate) const SPAN: usize = 2 * REACH + 1;
 /// Rows a half list scans: the owner's slab and the REACH slabs ahead.
 const MAX_RANGES: usize = 2 * (REACH + 1) * SPAN;
+const EMPTY: Span = Span {
+    a: 0,
+    b: 0,
+    image: Image::ANY,
+};
 
 /// Particles per work chunk for every parallel pass.
 pub const CHUNK: usize = 512;
@@ -62,19 +73,115 @@ pub fn min_image<R: Real>(d: R, l: R, half: R) -> R {
     R::select(d.lt(-half), d + l, d)
 }
 
-/// Candidate ranges of the particles of one chunk (CSR layout).
+/// The periodic image in which the partners of one candidate range are seen from
+/// their owner: the range's row and x-cells were reached by wrapping around the box
+/// w = (w_x, w_y, w_z) ∈ {−1, 0, 1}³ times, so r_i − r_j = (r_i − w L) − r_j for
+/// every candidate, without a per-pair minimum image. [`Image::ANY`] marks the
+/// ranges that can hold more than one image (a row the chord spans entirely, or
+/// boxes of fewer than 2·REACH + 1 cells across): their pairs take the minimum
+/// image one by one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Image(u8);
+
+impl Image {
+    /// Per-pair minimum image.
+    pub const ANY: Image = Image(27);
+    /// Number of codes (the 27 wraps and `ANY`).
+    pub const CODES: usize = 28;
+
+    /// The code, in 0..CODES.
+    #[inline(always)]
+    pub fn code(self) -> usize {
+        self.0 as usize
+    }
+
+    /// The image of a code in 0..CODES.
+    pub fn from_code(code: usize) -> Image {
+        assert!(code < Self::CODES);
+        Image(code as u8)
+    }
+
+    /// The image of wrap counts `w` (each −1, 0 or 1).
+    pub fn wrapped(w: [i8; 3]) -> Image {
+        debug_assert!(w.iter().all(|c| (-1..=1).contains(c)));
+        Image(((w[0] + 1) + 3 * (w[1] + 1) + 9 * (w[2] + 1)) as u8)
+    }
+
+    /// The wrap counts, or None for [`Image::ANY`].
+    #[inline(always)]
+    pub fn wraps(self) -> Option<[i8; 3]> {
+        (self.0 < 27).then(|| {
+            let c = self.0 as i8;
+            [c % 3 - 1, (c / 3) % 3 - 1, c / 9 - 1]
+        })
+    }
+
+    /// The owner's position as the range's partners see it, r_i − w L, or None when
+    /// the pairs need the per-pair minimum image.
+    #[inline(always)]
+    pub fn shifted(self, xi: [f64; 3], l: f64) -> Option<[f64; 3]> {
+        self.wraps().map(|w| {
+            std::array::from_fn(|c| match w[c] {
+                0 => xi[c],
+                k => xi[c] - k as f64 * l,
+            })
+        })
+    }
+}
+
+/// A half-open range [a, b) of candidate partners, contiguous in the cell-sorted
+/// order, and the periodic image they lie in (the rebuild's working form).
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    a: u32,
+    b: u32,
+    image: Image,
+}
+
+/// Up to [`LANES`] consecutive candidate partners [s, s + m), m ≥ 1, in one periodic
+/// image: the unit of work of the pair passes (`block.rs`). A particle's ranges are
+/// cut into blocks at the rebuild, so the passes walk one flat sequence of blocks
+/// per particle, without a loop per range whose varying trip count the branch
+/// predictor misses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Block {
+    /// First candidate.
+    pub s: u32,
+    /// Number of candidates, 1 ..= LANES.
+    pub m: u8,
+    /// The lane mask of the candidates, (1 << m) − 1.
+    pub lanes: u8,
+    pub image: Image,
+}
+
+impl Block {
+    pub fn new(s: u32, m: usize, image: Image) -> Block {
+        assert!((1..=LANES).contains(&m));
+        Block {
+            s,
+            m: m as u8,
+            lanes: ((1u32 << m) - 1) as u8,
+            image,
+        }
+    }
+    pub fn indices(&self) -> std::ops::Range<usize> {
+        self.s as usize..self.s as usize + self.m as usize
+    }
+}
+
+/// Candidate blocks of the particles of one chunk (CSR layout).
 #[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct ChunkList {
-    /// `offsets[k]..offsets[k+1]` indexes `ranges` for the k-th particle of the chunk.
+    /// `offsets[k]..offsets[k+1]` indexes `blocks` for the k-th particle of the chunk.
     pub offsets: Vec<u32>,
-    /// Half-open index ranges [a, b) of the candidate partners the particle owns.
-    pub ranges: Vec<(u32, u32)>,
+    /// The candidate blocks of the partners the particle owns.
+    pub blocks: Vec<Block>,
 }
 
 impl ChunkList {
     #[inline(always)]
-    pub fn of(&self, local: usize) -> &[(u32, u32)] {
-        &self.ranges[self.offsets[local] as usize..self.offsets[local + 1] as usize]
+    pub fn of(&self, local: usize) -> &[Block] {
+        &self.blocks[self.offsets[local] as usize..self.offsets[local + 1] as usize]
     }
 }
 
@@ -145,14 +252,14 @@ impl NeighbourList {
 
     /// Largest displacement since the last rebuild exceeds skin/2?
     pub fn needs_rebuild(&self, p: &Particles) -> bool {
-        let half = 0.5 * self.l;
         let lim2 = (0.5 * self.skin) * (0.5 * self.skin);
-        let x = &p.x;
+        let x = &p.x_list;
         let r = &p.x_ref;
         (0..p.n).into_par_iter().with_min_len(CHUNK).any(|i| {
-            let dx = min_image(x[0][i] - r[0][i], self.l, half);
-            let dy = min_image(x[1][i] - r[1][i], self.l, half);
-            let dz = min_image(x[2][i] - r[2][i], self.l, half);
+            // The list positions are not wrapped: no minimum image needed.
+            let dx = x[0][i] - r[0][i];
+            let dy = x[1][i] - r[1][i];
+            let dz = x[2][i] - r[2][i];
             // A NaN position forces a rebuild too (and is caught by the health check).
             let d2 = dx * dx + dy * dy + dz * dz;
             d2.is_nan() || d2 > lim2
@@ -207,6 +314,7 @@ impl NeighbourList {
         }
         for c in 0..3 {
             p.x_ref[c].copy_from_slice(&p.x[c]);
+            p.x_list[c].copy_from_slice(&p.x[c]);
         }
         // 3. Candidate ranges, chunk by chunk in parallel.
         let r2max = self.radius * self.radius;
@@ -221,9 +329,9 @@ impl NeighbourList {
                 let lo = ci * CHUNK;
                 let hi = (lo + CHUNK).min(n);
                 chunk.offsets.clear();
-                chunk.ranges.clear();
+                chunk.blocks.clear();
                 chunk.offsets.push(0);
-                let mut ranges = [(0u32, 0u32); MAX_RANGES];
+                let mut ranges = [EMPTY; MAX_RANGES];
                 for i in lo..hi {
                     let xi = [x[0][i], x[1][i], x[2][i]];
                     let k = owned_ranges(
@@ -235,22 +343,36 @@ impl NeighbourList {
                         cell_start,
                         &mut ranges,
                     );
-                    chunk
-                        .ranges
-                        .extend(ranges[..k].iter().filter(|r| r.1 > r.0).copied());
-                    chunk.offsets.push(chunk.ranges.len() as u32);
+                    for r in &ranges[..k] {
+                        let mut s = r.a;
+                        while s < r.b {
+                            let m = (r.b - s).min(LANES as u32);
+                            chunk.blocks.push(Block::new(s, m as usize, r.image));
+                            s += m;
+                        }
+                    }
+                    chunk.offsets.push(chunk.blocks.len() as u32);
                 }
             });
         self.schedule.fill(nc, ncx, &self.cell_start);
         self.rebuilds += 1;
     }
 
+    /// Can a block hold partners in more than one periodic image ([`Image::ANY`]:
+    /// boxes of fewer than 2·REACH + 1 cells across, or chords that may span a
+    /// whole row)? Then the passes take the minimum image pair by pair. Decided by
+    /// the geometry alone (conservatively), not by the particles.
+    pub fn mixed_images(&self) -> bool {
+        let chord_cells = 2.0 * self.radius * 1.001 * self.ncx as f64 / self.l;
+        self.nc < SPAN || chord_cells + 2.0 >= self.ncx as f64
+    }
+
     /// Total number of candidate pairs the passes evaluate (each pair once).
     pub fn candidates(&self) -> usize {
         self.chunks
             .iter()
-            .flat_map(|c| c.ranges.iter())
-            .map(|r| (r.1 - r.0) as usize)
+            .flat_map(|c| c.blocks.iter())
+            .map(|b| b.m as usize)
             .sum()
     }
 
@@ -260,8 +382,8 @@ impl NeighbourList {
         let chunk = &self.chunks[i / CHUNK];
         let half = 0.5 * self.l;
         let mut out = Vec::new();
-        for &(a, b) in chunk.of(i % CHUNK) {
-            for j in a as usize..b as usize {
+        for blk in chunk.of(i % CHUNK) {
+            for j in blk.indices() {
                 let dx = min_image(p.x[0][i] - p.x[0][j], self.l, half);
                 let dy = min_image(p.x[1][i] - p.x[1][j], self.l, half);
                 let dz = min_image(p.x[2][i] - p.x[2][j], self.l, half);
@@ -278,7 +400,7 @@ impl NeighbourList {
         let lists: usize = self
             .chunks
             .iter()
-            .map(|c| 4 * c.offsets.capacity() + 8 * c.ranges.capacity())
+            .map(|c| 4 * c.offsets.capacity() + std::mem::size_of::<Block>() * c.blocks.capacity())
             .sum();
         lists
             + 4 * (self.cell_start.capacity() + self.cell_of.capacity() + self.order.capacity())
@@ -302,9 +424,11 @@ struct Grid {
 /// x-cells that meet the sphere's chord. Particles are sorted by cell, so these
 /// cells form one contiguous range (two when the row wraps around the box, one full
 /// row when the chord spans the box); ranges in the particle's own slab are clipped
-/// to indices above `i`. With fewer than 2·REACH + 1 cells across, the rows would
-/// wrap onto each other, so the particle owns all higher indices instead. Returns the
-/// number of ranges (some may be empty).
+/// to indices above `i`. Each range records the periodic image its cells were
+/// reached in (the wraps of the row in y and z, and of the chord in x). With fewer
+/// than 2·REACH + 1 cells across, the rows would wrap onto each other, so the
+/// particle owns all higher indices instead, in any image. Returns the number of
+/// ranges (some may be empty).
 fn owned_ranges(
     i: usize,
     cell: usize,
@@ -312,16 +436,22 @@ fn owned_ranges(
     xi: [f64; 3],
     r2max: f64,
     cell_start: &[u32],
-    out: &mut [(u32, u32); MAX_RANGES],
+    out: &mut [Span; MAX_RANGES],
 ) -> usize {
     let (nc, ncx) = (g.nc, g.ncx);
     let above = i as u32 + 1;
     if nc < SPAN {
-        out[0] = (above, cell_start[nc * nc * ncx]);
+        out[0] = Span {
+            a: above,
+            b: cell_start[nc * nc * ncx],
+            image: Image::ANY,
+        };
         return 1;
     }
     let c = [cell % ncx, (cell / ncx) % nc, cell / (ncx * nc)];
     let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
+    // Times the cell offset d from a wraps around the box: −1, 0 or 1.
+    let wraps = |a: usize, d: i64| -> i8 { (a as i64 + d).div_euclid(nc as i64) as i8 };
     let side = g.l / nc as f64;
     // Squared distance from xi to the slab of cell offset d along y (1) or z (2).
     let gap = |axis: usize, d: i64| -> f64 {
@@ -344,8 +474,7 @@ fn owned_ranges(
         if gz >= r2max {
             continue;
         }
-        // In the own slab only the higher indices are owned.
-        let clip = |r: (u32, u32)| if dz == 0 { (r.0.max(above), r.1) } else { r };
+        let wz = wraps(c[2], dz);
         for dy in -reach..=reach {
             let gyz = gz + gap(1, dy);
             if gyz >= r2max {
@@ -357,24 +486,30 @@ fn owned_ranges(
             let x0 = ((xi[0] - chord) * scale).floor() as i64;
             let x1 = ((xi[0] + chord) * scale).floor() as i64;
             let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * ncx;
+            let wy = wraps(c[1], dy);
+            // Cells [xa, xb) of the row, reached after wx wraps in x; in the own
+            // slab only the higher indices are owned.
+            let mut push = |xa: usize, xb: usize, image: Image| {
+                let a = cell_start[row + xa];
+                out[k] = Span {
+                    a: if dz == 0 { a.max(above) } else { a },
+                    b: cell_start[row + xb],
+                    image,
+                };
+                k += 1;
+            };
             let n = ncx as i64;
+            let img = |wx: i8| Image::wrapped([wx, wy, wz]);
             if x1 - x0 + 1 >= n {
-                out[k] = clip((cell_start[row], cell_start[row + ncx]));
-                k += 1;
+                push(0, ncx, Image::ANY);
             } else if x0 >= 0 && x1 < n {
-                out[k] = clip((
-                    cell_start[row + x0 as usize],
-                    cell_start[row + x1 as usize + 1],
-                ));
-                k += 1;
+                push(x0 as usize, x1 as usize + 1, img(0));
             } else if x0 < 0 {
-                out[k] = clip((cell_start[row + (x0 + n) as usize], cell_start[row + ncx]));
-                out[k + 1] = clip((cell_start[row], cell_start[row + x1 as usize + 1]));
-                k += 2;
+                push((x0 + n) as usize, ncx, img(-1));
+                push(0, x1 as usize + 1, img(0));
             } else {
-                out[k] = clip((cell_start[row + x0 as usize], cell_start[row + ncx]));
-                out[k + 1] = clip((cell_start[row], cell_start[row + (x1 - n) as usize + 1]));
-                k += 2;
+                push(x0 as usize, ncx, img(0));
+                push(0, (x1 - n) as usize + 1, img(1));
             }
         }
     }

@@ -16,10 +16,10 @@
 //!
 //! Invariants: outputs are zeroed before the traversal; a particle is never its own
 //! partner (self terms are added by the pass); the owners' j-side writes only touch
-//! the lanes inside their ranges; the blocks cover every particle exactly once
+//! the lanes inside their blocks; the schedule blocks cover every particle exactly once
 //! (tested in `tests/neighbours.rs`, with the disjointness of each phase).
 
-use super::neighbours::{NeighbourList, CHUNK, REACH, SPAN};
+use super::neighbours::{Block, NeighbourList, CHUNK, REACH, SPAN};
 use rayon::prelude::*;
 
 /// The blocks of the half-list passes, phase by phase. Each block is a list of
@@ -124,15 +124,15 @@ impl Schedule {
     }
 }
 
-/// Calls `f(i, ranges)` for every particle i with the index ranges of the partners
-/// it owns, phase by phase, each phase's blocks in parallel (see the module header).
+/// Calls `f(i, blocks)` for every particle i with the candidate blocks of the
+/// partners it owns, phase by phase, each phase's blocks in parallel (see the module header).
 ///
 /// A caller may write, during `f(i, …)`, to index i and to the indices inside
-/// `ranges` of any per-particle output: that is exactly the access the phases make
+/// `blocks` of any per-particle output: that is exactly the access the phases make
 /// disjoint between tasks.
 pub fn for_each_owner<F>(nl: &NeighbourList, f: F)
 where
-    F: Fn(usize, &[(u32, u32)]) + Sync,
+    F: Fn(usize, &[Block]) + Sync,
 {
     let s = &nl.schedule;
     for phase in 0..s.phases() {

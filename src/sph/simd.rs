@@ -28,6 +28,9 @@ pub trait Real:
 {
     type Mask: Copy;
     fn splat(x: f64) -> Self;
+    /// The smallest positive normal number of the lane type (guards divisions by
+    /// squared distances that may be zero).
+    fn tiny() -> Self;
     fn sqrt(self) -> Self;
     fn min(self, o: Self) -> Self;
     /// Lanes where self < o.
@@ -43,6 +46,10 @@ impl Real for f64 {
     #[inline(always)]
     fn splat(x: f64) -> f64 {
         x
+    }
+    #[inline(always)]
+    fn tiny() -> f64 {
+        f64::MIN_POSITIVE
     }
     #[inline(always)]
     fn sqrt(self) -> f64 {
@@ -70,6 +77,79 @@ impl Real for f64 {
     }
 }
 
+/// A block type of the pair passes: [`F64x8`] (default) or `simd32::F32x16`
+/// (`particles.precision = "mixed"`). Per-particle arrays hold `Elem`; masks come
+/// from a block's lane bits; lane sums are returned in f64.
+pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> {
+    type Elem: Copy + Default + Send + Sync + std::ops::AddAssign + 'static;
+    /// Lanes per block.
+    const N: usize;
+    fn zero() -> Self;
+    /// The mask of the set bits (bit t: lane t; bits ≥ N ignored).
+    fn mask(bits: u16) -> Self::Mask;
+    fn elem(x: f64) -> Self::Elem;
+    fn to_f64(x: Self::Elem) -> f64;
+    /// Lanes `src[s + t]` for the lanes t of `m`, the others zero, unchecked.
+    ///
+    /// # Safety
+    /// `s + t < src.len()` for every lane t of `m`.
+    unsafe fn load_masked(src: &[Self::Elem], s: usize, m: Self::Mask) -> Self;
+    /// Adds lane t to `dst[s + t]` for the lanes t of `m`.
+    ///
+    /// # Safety
+    /// The caller owns those indices of `dst` (`DisjointMut`), and they are in bounds.
+    unsafe fn add_into(
+        self,
+        dst: &super::par::DisjointMut<'_, Self::Elem>,
+        s: usize,
+        m: Self::Mask,
+    );
+    /// Lane sum in f64, in a fixed order.
+    fn sum(self) -> f64;
+    fn min_lane(self) -> f64;
+}
+
+macro_rules! lanes_f64x8 {
+    () => {
+        impl super::Lanes for F64x8 {
+            type Elem = f64;
+            const N: usize = LANES;
+            #[inline(always)]
+            fn zero() -> F64x8 {
+                F64x8::zero()
+            }
+            #[inline(always)]
+            fn mask(bits: u16) -> M8 {
+                M8::from_bits(bits as u8)
+            }
+            #[inline(always)]
+            fn elem(x: f64) -> f64 {
+                x
+            }
+            #[inline(always)]
+            fn to_f64(x: f64) -> f64 {
+                x
+            }
+            #[inline(always)]
+            unsafe fn load_masked(src: &[f64], s: usize, m: M8) -> F64x8 {
+                unsafe { F64x8::load_masked(src, s, m) }
+            }
+            #[inline(always)]
+            unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+                unsafe { F64x8::add_into(self, dst, s, m) }
+            }
+            #[inline(always)]
+            fn sum(self) -> f64 {
+                F64x8::sum(self)
+            }
+            #[inline(always)]
+            fn min_lane(self) -> f64 {
+                F64x8::min_lane(self)
+            }
+        }
+    };
+}
+
 pub use imp::{F64x8, M8};
 
 #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
@@ -91,6 +171,11 @@ mod imp {
         #[inline(always)]
         pub fn first(m: usize) -> M8 {
             M8(((1u32 << m) - 1) as u8)
+        }
+        /// The lanes of the set bits (bit t: lane t).
+        #[inline(always)]
+        pub fn from_bits(bits: u8) -> M8 {
+            M8(bits)
         }
         #[inline(always)]
         pub fn count(self) -> u32 {
@@ -119,6 +204,17 @@ mod imp {
             // SAFETY: the masked load reads only lanes t < m, i.e. src[s .. s + m],
             // in bounds by the assert; masked-off lanes never fault.
             F64x8(unsafe { _mm512_maskz_loadu_pd(M8::first(m).0, src.as_ptr().add(s)) })
+        }
+        /// Lanes `src[s + t]` for the lanes t of `m`, the others zero, without a
+        /// bounds check.
+        ///
+        /// # Safety
+        /// `s + t < src.len()` for every lane t of `m`.
+        #[inline(always)]
+        pub unsafe fn load_masked(src: &[f64], s: usize, m: M8) -> F64x8 {
+            // SAFETY: the masked load reads only the lanes of m, in bounds by the
+            // caller's guarantee; masked-off lanes never fault.
+            F64x8(unsafe { _mm512_maskz_loadu_pd(m.0, src.as_ptr().add(s)) })
         }
         /// Lane sum, in the hardware reduction's fixed order.
         #[inline(always)]
@@ -181,8 +277,14 @@ mod imp {
         }
     }
 
+    lanes_f64x8!();
+
     impl Real for F64x8 {
         type Mask = M8;
+        #[inline(always)]
+        fn tiny() -> F64x8 {
+            F64x8::splat(f64::MIN_POSITIVE)
+        }
         #[inline(always)]
         fn splat(x: f64) -> F64x8 {
             // SAFETY: avx512f is enabled for this build.
@@ -235,6 +337,11 @@ mod imp {
         pub fn first(m: usize) -> M8 {
             M8(std::array::from_fn(|t| t < m))
         }
+        /// The lanes of the set bits (bit t: lane t).
+        #[inline(always)]
+        pub fn from_bits(bits: u8) -> M8 {
+            M8(std::array::from_fn(|t| bits >> t & 1 == 1))
+        }
         #[inline(always)]
         pub fn count(self) -> u32 {
             self.0.iter().map(|&b| b as u32).sum()
@@ -264,6 +371,22 @@ mod imp {
                 out[..m].copy_from_slice(&src[s..s + m]);
                 F64x8(out)
             }
+        }
+        /// Lanes `src[s + t]` for the lanes t of `m`, the others zero, without a
+        /// bounds check.
+        ///
+        /// # Safety
+        /// `s + t < src.len()` for every lane t of `m`.
+        #[inline(always)]
+        pub unsafe fn load_masked(src: &[f64], s: usize, m: M8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| {
+                if m.0[t] {
+                    // SAFETY: in bounds by the caller's guarantee.
+                    unsafe { *src.get_unchecked(s + t) }
+                } else {
+                    0.0
+                }
+            }))
         }
         /// Lane sum, lanes in order.
         #[inline(always)]
@@ -320,8 +443,14 @@ mod imp {
         }
     }
 
+    lanes_f64x8!();
+
     impl Real for F64x8 {
         type Mask = M8;
+        #[inline(always)]
+        fn tiny() -> F64x8 {
+            F64x8::splat(f64::MIN_POSITIVE)
+        }
         #[inline(always)]
         fn splat(x: f64) -> F64x8 {
             F64x8([x; LANES])

@@ -7,7 +7,8 @@
 //!
 //! Invariants: all arrays have length `n` except the optional effect arrays
 //! (`acc_v`, `force`), which are empty when the scene switches the effect off;
-//! positions lie in [0, L).
+//! positions `x` lie in [0, L); the list positions `x_list` equal `x` at every
+//! neighbour rebuild and differ from it by a multiple of L per component otherwise.
 
 /// Three components, one array each.
 pub type Vec3s = [Vec<f64>; 3];
@@ -48,6 +49,11 @@ pub struct Particles {
     pub id: Vec<u32>,
     /// Positions at the last neighbour-list rebuild (for the skin criterion).
     pub x_ref: Vec3s,
+    /// Positions followed without wrapping since the last rebuild (x there, then
+    /// x_ref + the drifts): what the pair passes read, so that a candidate range
+    /// stays in the periodic image it was listed in (`neighbours::Image`) when a
+    /// particle crosses the boundary between rebuilds.
+    pub x_list: Vec3s,
 }
 
 impl Particles {
@@ -75,6 +81,7 @@ impl Particles {
             count_work: vec![0.0; n],
             id: (0..n as u32).collect(),
             x_ref: zeros3(n),
+            x_list: zeros3(n),
         }
     }
 
@@ -118,6 +125,7 @@ impl Particles {
             + f3(&self.acc_v)
             + f3(&self.force)
             + f3(&self.x_ref)
+            + f3(&self.x_list)
             + f(&self.rho)
             + f(&self.p_over_rho2)
             + f(&self.inv_rho)

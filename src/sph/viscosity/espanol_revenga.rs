@@ -18,8 +18,7 @@ use crate::sph::simd::Real;
 #[inline(always)]
 pub fn pair<R: Real>(coef: R, dw_over_r: R, rij: [R; 3], r2: R, vij: [R; 3]) -> [R; 3] {
     // MIN_POSITIVE keeps a coincident pair (r = 0, then rij = 0) finite.
-    let proj =
-        (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + R::splat(f64::MIN_POSITIVE));
+    let proj = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + R::tiny());
     let s = coef * dw_over_r;
     [
         s * (vij[0] + rij[0] * proj),
