@@ -1,5 +1,6 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
-//! term), the neighbour rebuild, and whole steps at 32³ and 64³.
+//! term), the neighbour rebuild, and whole steps at 32³ and 64³, in f64 and in mixed
+//! precision (`particles.precision = "mixed"`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -54,6 +55,14 @@ fn passes(c: &mut Criterion) {
     g.bench_function("neighbour_rebuild", |b| {
         b.iter(|| sim.nl.rebuild(&mut sim.p))
     });
+    // The same passes in mixed precision (f32 pair arithmetic, 16 lanes).
+    let mut sim = developed(32, 60, &["particles.precision=mixed"]);
+    g.bench_function("density_mixed", |b| {
+        b.iter(|| summation_density(Lucy::new(h), &sim.nl, &mut sim.p))
+    });
+    g.bench_function("forces_pressure_viscous_mixed", |b| {
+        b.iter(|| pair_forces::<_, true>(Lucy::new(h), 1e-3, &sim.nl, &mut sim.p))
+    });
     g.finish();
 }
 
@@ -63,6 +72,20 @@ fn steps(c: &mut Criterion) {
     for (n, label, extra) in [
         (32usize, "ma1_visc_forced", vec![]),
         (32, "ma0.1_visc_forced", vec!["eos.target_mach=0.1"]),
+        (
+            32,
+            "ma0.1_visc_forced_mixed",
+            vec!["eos.target_mach=0.1", "particles.precision=mixed"],
+        ),
+        (
+            32,
+            "ma10_visc_forced_mixed",
+            vec![
+                "eos.target_mach=10",
+                "viscosity.nu=1e-4",
+                "particles.precision=mixed",
+            ],
+        ),
         (
             32,
             "ma10_visc_forced",

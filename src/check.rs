@@ -40,12 +40,21 @@ pub fn memory_estimate(cfg: &Resolved) -> f64 {
         + if cfg.forcing.is_some() { 9.0 } else { 0.0 };
     // Counts, ids; the list's cell index and sort order (u32 each).
     let arrays = n * (8.0 * per_particle_f64 + 4.0 * 4.0);
-    // The half list: an offset and about 15 ranges of 12 bytes per particle (rows of
-    // the own slab and the two ahead that meet the sphere; bounds and image), plus
-    // the sort's buffers.
-    let list = n * (4.0 + 15.0 * 12.0);
+    // The half list: an offset and the blocks of 8 bytes (start, lanes, image) per
+    // particle: about 25 of 8 candidates (measured at κ = 3: 24.7), or 16 of 16 in
+    // mixed precision (15.5), plus the sort's buffers.
+    let mixed = cfg.scene.particles.precision == crate::scene::Precision::Mixed;
+    let blocks = if mixed { 16.0 } else { 25.0 } * (cfg.scene.particles.kappa / 3.0).powi(3);
+    let list = n * (4.0 + blocks * 8.0);
     let scratch = n * (8.0 + 4.0);
-    arrays + list + scratch
+    // Mixed precision: f32 copies of x, p/ρ², ρ, the counts and the pressure
+    // acceleration, and with viscosity of v, 1/ρ and the viscous acceleration.
+    let mirror = if mixed {
+        n * 4.0 * (9.0 + if cfg.nu.is_some() { 7.0 } else { 0.0 })
+    } else {
+        0.0
+    };
+    arrays + list + scratch + mirror
 }
 
 /// The initial Δt bound and what sets it (lattice density ρ0 everywhere).

@@ -65,6 +65,32 @@ pub struct ParticlesCfg {
     /// Reference density ρ0.
     #[serde(default = "one")]
     pub rho0: f64,
+    /// Arithmetic of the pair passes: "f64" (default), or "mixed" (density and
+    /// force pairs in f32, sixteen lanes a block; state, EOS and integration in f64).
+    #[serde(default)]
+    pub precision: Precision,
+}
+
+/// The arithmetic of the pair passes (`particles.precision`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// f64 pair arithmetic, eight lanes a block.
+    #[default]
+    F64,
+    /// f32 pair arithmetic (positions, velocities, p/ρ² and 1/ρ rounded to f32 for
+    /// the pass, sums widened back to f64), sixteen lanes a block.
+    Mixed,
+}
+
+impl Precision {
+    /// Candidates per block of the neighbour list.
+    pub fn block_width(self) -> usize {
+        match self {
+            Precision::F64 => 8,
+            Precision::Mixed => 16,
+        }
+    }
 }
 
 fn default_kappa() -> f64 {
@@ -247,6 +273,8 @@ pub fn v_rms_estimate(eps0: f64) -> f64 {
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Effects {
     pub kernel: &'static str,
+    /// "f32" when the pair passes run in mixed precision (listed only then).
+    pub pair_arithmetic: Option<&'static str>,
     pub eos: &'static str,
     pub viscosity: Option<&'static str>,
     pub forcing: Option<&'static str>,
@@ -261,6 +289,9 @@ impl Effects {
             format!("eos:{}", self.eos),
             "pressure".into(),
         ];
+        if let Some(s) = self.pair_arithmetic {
+            v.push(format!("pair-arithmetic:{s}"));
+        }
         if let Some(s) = self.viscosity {
             v.push(format!("viscosity:{s}"));
         }
@@ -556,6 +587,7 @@ impl Scene {
         }
         let effects = Effects {
             kernel: p.kernel.name(),
+            pair_arithmetic: (p.precision == Precision::Mixed).then_some("f32"),
             eos: "tait",
             viscosity: nu.map(|_| "espanol-revenga"),
             forcing: forcing.map(|(fc, fr)| {

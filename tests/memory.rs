@@ -9,6 +9,7 @@ fn memory_estimate_of_check_matches_the_engine() {
     // viscous (every optional array present) and bare (none), after some steps.
     for (scene, sets) in [
         (common::forced(16), vec![]),
+        (common::forced(16), vec!["particles.precision=mixed"]),
         (common::base(16, 1.0, "lattice"), vec![]),
     ] {
         let cfg = common::resolved(&scene, &sets);
@@ -20,7 +21,7 @@ fn memory_estimate_of_check_matches_the_engine() {
         let got = sim.memory_bytes() as f64;
         assert!(
             (est / got - 1.0).abs() < 0.25,
-            "estimate {est:.0} B vs engine {got:.0} B"
+            "{sets:?}: estimate {est:.0} B vs engine {got:.0} B"
         );
     }
 }

@@ -81,8 +81,12 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// A disordered state: forced from rest for 30 steps (rebuilds included).
-fn developed(n: usize, kernel: &str) -> Simulation {
-    let cfg = common::resolved(&common::forced(n), &[&format!("particles.kernel={kernel}")]);
+fn developed(n: usize, kernel: &str, precision: &str) -> Simulation {
+    let sets = [
+        format!("particles.kernel={kernel}"),
+        format!("particles.precision={precision}"),
+    ];
+    let cfg = common::resolved(&common::forced(n), &[&sets[0], &sets[1]]);
     let mut sim = Simulation::new(&cfg);
     for _ in 0..30 {
         sim.step().unwrap();
@@ -90,13 +94,32 @@ fn developed(n: usize, kernel: &str) -> Simulation {
     sim
 }
 
+/// How far the engine's passes may lie from the f64 brute force: relative to the
+/// largest value of each field.
+struct Tolerance {
+    rho: f64,
+    acc: f64,
+    min_r2: f64,
+    /// Neighbour counts (r < h) that may differ in total (pairs within round-off
+    /// of r = h).
+    counts: usize,
+}
+
+/// f64 passes: round-off of sums in another order.
+const F64: Tolerance = Tolerance {
+    rho: 1e-13,
+    acc: 1e-11,
+    min_r2: 1e-13,
+    counts: 0,
+};
+
 fn check(n: usize, kernel: &str) {
-    compare(&mut developed(n, kernel), kernel);
+    compare(&mut developed(n, kernel, "f64"), kernel, &F64);
 }
 
 /// The step evaluated the forces at the half-kicked velocities: evaluate them again
 /// at the current state, through the engine's passes, then by brute force.
-fn compare(sim: &mut Simulation, kernel: &str) {
+fn compare(sim: &mut Simulation, kernel: &str, tol: &Tolerance) {
     let cfg = sim.cfg.clone();
     let n = cfg.n;
     let eta = cfg.rho0 * cfg.nu.unwrap();
@@ -113,21 +136,48 @@ fn compare(sim: &mut Simulation, kernel: &str) {
     };
     let p = &sim.p;
     let what = format!("{n}³ {kernel}, {} blocks", sim.nl.schedule.block_count());
-    assert!(max_rel(&p.rho, &r.rho) < 1e-13, "{what}: density");
-    assert_eq!(p.n_neigh, r.n_neigh, "{what}: neighbour counts");
+    let er = max_rel(&p.rho, &r.rho);
+    assert!(er < tol.rho, "{what}: density {er:e}");
+    let dc: usize = p
+        .n_neigh
+        .iter()
+        .zip(&r.n_neigh)
+        .map(|(&a, &b)| a.abs_diff(b) as usize)
+        .sum();
+    assert!(dc <= tol.counts, "{what}: neighbour counts differ by {dc}");
     let engine_min = p.min_r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
-    // (The passes shift the owner once per range; brute force takes the minimum
+    // (The passes shift the owner once per block; brute force takes the minimum
     // image per pair: the two roundings may differ in the last bits.)
     assert!(
-        (engine_min - r.min_r2).abs() <= 1e-13 * r.min_r2,
+        (engine_min - r.min_r2).abs() <= tol.min_r2 * r.min_r2,
         "{what}: nearest pair {engine_min} vs {}",
         r.min_r2
     );
     for c in 0..3 {
         let ep = max_rel(&p.acc_p[c], &r.acc_p[c]);
         let ev = max_rel(&p.acc_v[c], &r.acc_v[c]);
-        assert!(ep < 1e-11, "{what}: pressure acceleration {c}: {ep:e}");
-        assert!(ev < 1e-11, "{what}: viscous acceleration {c}: {ev:e}");
+        if std::env::var_os("SPHTURB_PRINT_ERRORS").is_some() {
+            println!("{what}: density {er:e}, accelerations {c}: {ep:e} {ev:e}");
+        }
+        assert!(ep < tol.acc, "{what}: pressure acceleration {c}: {ep:e}");
+        assert!(ev < tol.acc, "{what}: viscous acceleration {c}: {ev:e}");
+    }
+}
+
+/// The mixed-precision passes (f32 pair arithmetic, 16 lanes) against the same f64
+/// brute force: errors at the level of f32 round-off of positions and terms.
+#[test]
+fn mixed_precision_passes_match_all_pairs_to_f32_roundoff() {
+    let tol = Tolerance {
+        rho: 2e-6,
+        acc: 1e-5,
+        min_r2: 1e-5,
+        counts: 2,
+    };
+    for (n, kernel) in [(8, "lucy"), (12, "lucy"), (12, "wendland-c4")] {
+        let mut sim = developed(n, kernel, "mixed");
+        assert_eq!(sim.nl.width(), 16);
+        compare(&mut sim, kernel, &tol);
     }
 }
 
@@ -151,7 +201,7 @@ fn half_list_passes_equal_all_pairs() {
 /// within h" at the next step).
 #[test]
 fn passes_stay_exact_when_particles_cross_the_box_between_rebuilds() {
-    let mut sim = developed(12, "lucy");
+    let mut sim = developed(12, "lucy", "f64");
     sim.nl.rebuild(&mut sim.p);
     // A uniform drift by 0.45 of the half skin along a diagonal: the pairs are
     // unchanged, every particle that close to a face crosses it, no rebuild is due.
@@ -169,5 +219,5 @@ fn passes_stay_exact_when_particles_cross_the_box_between_rebuilds() {
         .filter(|&i| (0..3).any(|c| sim.p.x[c][i] != sim.p.x_list[c][i]))
         .count();
     assert!(crossed >= 10, "only {crossed} particles crossed a face");
-    compare(&mut sim, "lucy");
+    compare(&mut sim, "lucy", &F64);
 }

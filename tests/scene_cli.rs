@@ -66,6 +66,11 @@ fn unknown_keys_and_malformed_files_are_rejected() {
     assert!(e.contains("nn"), "{e}");
     let e = err_of(GOOD, &["viscosity.model=magic"]);
     assert!(e.contains("magic"), "{e}");
+    let e = err_of(GOOD, &["particles.precision=f16"]);
+    assert!(
+        e.contains("particles.precision") && e.contains("f16") && e.contains("mixed"),
+        "{e}"
+    );
     let e = err_of("[particles\nn = 3", &[]);
     assert!(e.contains("malformed"), "{e}");
     let e = err_of(GOOD, &["nokey"]);

@@ -1,7 +1,7 @@
 //! Fixed-width blocks for the pair loops.
 //!
 //! A particle's candidates are contiguous index ranges, cut at the rebuild into
-//! blocks of at most [`LANES`] consecutive particles (`neighbours::Block`). A block
+//! blocks of at most one register's lanes (8 f64 or 16 f32, `neighbours::Block`). A block
 //! is read straight from the struct-of-arrays fields as one vector (`simd.rs`: a
 //! masked load, so lanes past the block's end read zeros), the arithmetic runs over
 //! all lanes with no branch, and the lanes past the end are masked out. The passes
@@ -15,8 +15,8 @@
 //! small boxes) take the minimum image pair by pair.
 
 use super::neighbours::{min_image, Block, Image};
+use super::simd::Lanes;
 pub use super::simd::LANES;
-use super::simd::{F64x8, Real, M8};
 
 /// The periodic box as the passes see it: its side, and the shift w L of each image
 /// code (`Image::ANY`: none), built once per pass.
@@ -51,34 +51,34 @@ impl Periodic {
 /// The loads are not bounds-checked per block: the list's blocks lie inside
 /// 0..n (they are cut from the cell ranges at the rebuild), and `x` has length n,
 /// asserted here. A pass reading other per-particle arrays with
-/// [`F64x8::load_masked`] asserts their lengths the same way.
+/// `Lanes::load_masked` asserts their lengths the same way.
 #[inline(always)]
-pub fn for_each_block<const MIXED: bool>(
+pub fn for_each_block<V: Lanes, const MIXED: bool>(
     xi: [f64; 3],
     blocks: &[Block],
-    x: [&[f64]; 3],
+    x: [&[V::Elem]; 3],
     n: usize,
     geo: &Periodic,
-    mut f: impl FnMut([F64x8; 3], F64x8, usize, M8),
+    mut f: impl FnMut([V; 3], V, usize, V::Mask),
 ) {
     assert!(x.iter().all(|c| c.len() == n));
-    let load = |c: usize, s: usize, valid: M8| {
+    let load = |c: usize, s: usize, valid: V::Mask| {
         // SAFETY: s + t < n = x[c].len() for the lanes of a block (see above).
-        unsafe { F64x8::load_masked(x[c], s, valid) }
+        unsafe { V::load_masked(x[c], s, valid) }
     };
     if MIXED {
-        let xs = xi.map(F64x8::splat);
-        let (lv, half) = (F64x8::splat(geo.l), F64x8::splat(0.5 * geo.l));
+        let xs = xi.map(V::splat);
+        let (lv, half) = (V::splat(geo.l), V::splat(0.5 * geo.l));
         for b in blocks {
-            let (s, valid) = (b.s as usize, M8::from_bits(b.lanes));
+            let (s, valid) = (b.s as usize, V::mask(b.lanes));
             let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
             f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
         }
     } else {
         for b in blocks {
-            let (s, valid) = (b.s as usize, M8::from_bits(b.lanes));
+            let (s, valid) = (b.s as usize, V::mask(b.lanes));
             let w = &geo.shifts[b.image.code() & 31];
-            let d = [0, 1, 2].map(|c| F64x8::splat(xi[c] - w[c]) - load(c, s, valid));
+            let d = [0, 1, 2].map(|c| V::splat(xi[c] - w[c]) - load(c, s, valid));
             f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
         }
     }

@@ -4,58 +4,120 @@
 //! particle, the nearest of the partners it owns (the minimum over all particles is
 //! the nearest pair), both used by the health diagnostics. Each pair is evaluated
 //! once by its owner (`pairs.rs`), which adds m W to both particles; the candidates
-//! come in contiguous ranges walked in fixed-width blocks (`block.rs`), and the self
-//! term m W(0) is added once per particle.
+//! come in fixed-width blocks (`block.rs`), and the self term m W(0) is added once
+//! per particle.
+//!
+//! The pass is generic over the block type: eight f64 lanes straight on the
+//! particle arrays (default), or sixteen f32 lanes on f32 copies of the list
+//! positions (`particles.precision = "mixed"`, `simd32.rs`), whose ρ is widened
+//! back to f64 for the EOS.
 
 use super::block::{for_each_block, Periodic};
 use super::kernel::Kernel;
 use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
-use super::simd::{F64x8, Real};
+use super::simd::{F64x8, Lanes};
+use super::simd32::F32x16;
 use super::state::Particles;
 use rayon::prelude::*;
 
-/// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list.
+/// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list, in the
+/// precision the list's block width selects.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
-    if nl.mixed_images() {
-        density_pass::<K, true>(k, nl, p)
+    p.count_work.resize(p.n, 0.0);
+    if nl.width() == F64x8::N {
+        let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
+        let out = Out {
+            rho: &mut p.rho,
+            cnt: &mut p.count_work,
+            min_r2: &mut p.min_r2,
+        };
+        dispatch::<K, F64x8>(k, nl, p.mass, x, out);
     } else {
-        density_pass::<K, false>(k, nl, p)
+        let w = &mut p.mirror;
+        w.fill_x(&p.x_list);
+        w.rho.resize(p.n, 0.0);
+        w.cnt.resize(p.n, 0.0);
+        let x = [&w.x[0][..], &w.x[1][..], &w.x[2][..]];
+        let out = Out {
+            rho: &mut w.rho,
+            cnt: &mut w.cnt,
+            min_r2: &mut p.min_r2,
+        };
+        dispatch::<K, F32x16>(k, nl, p.mass, x, out);
+        p.rho
+            .par_iter_mut()
+            .zip(w.rho.par_iter())
+            .zip(p.count_work.par_iter_mut().zip(w.cnt.par_iter()))
+            .for_each(|((r, &r32), (c, &c32))| {
+                *r = r32 as f64;
+                *c = c32 as f64;
+            });
+    }
+    // Counts are sums of ones, exact in f64 and in f32 (below 2^24).
+    p.n_neigh
+        .par_iter_mut()
+        .zip(p.count_work.par_iter())
+        .for_each(|(n, &c)| *n = c as u32);
+}
+
+/// The pass's outputs, in the block type's element.
+struct Out<'a, E> {
+    rho: &'a mut [E],
+    cnt: &'a mut [E],
+    min_r2: &'a mut [f64],
+}
+
+fn dispatch<K: Kernel, V: Lanes>(
+    k: K,
+    nl: &NeighbourList,
+    mass: f64,
+    x: [&[V::Elem]; 3],
+    out: Out<'_, V::Elem>,
+) {
+    if nl.mixed_images() {
+        density_pass::<K, V, true>(k, nl, mass, x, out)
+    } else {
+        density_pass::<K, V, false>(k, nl, mass, x, out)
     }
 }
 
-fn density_pass<K: Kernel, const MIXED: bool>(k: K, nl: &NeighbourList, p: &mut Particles) {
-    let splat = F64x8::splat;
+fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
+    k: K,
+    nl: &NeighbourList,
+    mass: f64,
+    x: [&[V::Elem]; 3],
+    out: Out<'_, V::Elem>,
+) {
+    let splat = V::splat;
     // Neighbours strictly inside h; the 1e-10 margin keeps lattice pairs sitting
     // exactly at r = h (zero weight) out of the count despite rounding.
     let h2 = splat(k.h() * k.h() * (1.0 - 1e-10));
-    let m = splat(p.mass);
-    let self_term = p.mass * k.w(0.0);
-    // (The work buffer is not checkpointed: sized here once after a restore.)
-    p.count_work.resize(p.n, 0.0);
-    p.rho.par_iter_mut().for_each(|r| *r = 0.0);
-    p.count_work.par_iter_mut().for_each(|c| *c = 0.0);
-    let n = p.n;
-    let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
-    assert!(p.rho.len() == n && p.count_work.len() == n && p.min_r2.len() == n);
-    let rho = DisjointMut::new(&mut p.rho);
-    let cnt = DisjointMut::new(&mut p.count_work);
-    let minr2 = DisjointMut::new(&mut p.min_r2);
-    let (zero, one) = (F64x8::zero(), splat(1.0));
+    let m = splat(mass);
+    let self_term = mass * k.w(0.0);
+    let n = x[0].len();
+    assert!(out.rho.len() == n && out.cnt.len() == n && out.min_r2.len() == n);
+    out.rho.par_iter_mut().for_each(|r| *r = V::elem(0.0));
+    out.cnt.par_iter_mut().for_each(|c| *c = V::elem(0.0));
+    let rho = DisjointMut::new(out.rho);
+    let cnt = DisjointMut::new(out.cnt);
+    let minr2 = DisjointMut::new(out.min_r2);
+    let (zero, one) = (V::zero(), splat(1.0));
     let geo = Periodic::new(nl.l);
+    let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
-        let xi = [x[0][i], x[1][i], x[2][i]];
-        let mut acc = F64x8::zero();
-        let mut c = F64x8::zero();
+        let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
+        let mut acc = V::zero();
+        let mut c = V::zero();
         let mut rmin2 = splat(f64::INFINITY);
-        for_each_block::<MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
+        for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
             // W(r ≥ h) = 0 exactly: no branch needed.
-            let mw = F64x8::select(valid, m * k.w_at(r2.sqrt()), zero);
-            let inside = F64x8::select(valid & r2.lt(h2), one, zero);
+            let mw = V::select(valid, m * k.w_at(r2.sqrt()), zero);
+            let inside = V::select(valid & r2.lt(h2), one, zero);
             acc = acc + mw;
             c = c + inside;
-            rmin2 = F64x8::select(valid & r2.lt(rmin2), r2, rmin2);
+            rmin2 = V::select(valid & r2.lt(rmin2), r2, rmin2);
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
                 mw.add_into(&rho, s, valid);
@@ -64,14 +126,9 @@ fn density_pass<K: Kernel, const MIXED: bool>(k: K, nl: &NeighbourList, p: &mut 
         });
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
-            rho.add(i, self_term + acc.sum());
-            cnt.add(i, c.sum());
+            rho.add(i, V::elem(self_term + acc.sum()));
+            cnt.add(i, V::elem(c.sum()));
             minr2.set(i, rmin2.min_lane());
         }
     });
-    // Counts are sums of ones, exact in f64.
-    p.n_neigh
-        .par_iter_mut()
-        .zip(p.count_work.par_iter())
-        .for_each(|(n, &c)| *n = c as u32);
 }

@@ -90,7 +90,8 @@ impl Simulation {
         let mut p = Particles::new(n, cfg.mass, cfg.nu.is_some(), cfg.forcing.is_some());
         initialise(cfg, &mut p);
         let skin = cfg.scene.time.skin * cfg.dx;
-        let nl = NeighbourList::new(n, cfg.l, cfg.h, skin);
+        let width = cfg.scene.particles.precision.block_width();
+        let nl = NeighbourList::with_width(n, cfg.l, cfg.h, skin, width);
         let eos = Tait {
             cs: cfg.cs,
             gamma: cfg.gamma,
@@ -170,7 +171,8 @@ impl Simulation {
             && p.viscous() == cfg.nu.is_some()
             && p.forced() == cfg.forcing.is_some()
             && forcing.is_some() == cfg.forcing.is_some()
-            && nl.chunks.len() == n.div_ceil(CHUNK);
+            && nl.chunks.len() == n.div_ceil(CHUNK)
+            && nl.width() == cfg.scene.particles.precision.block_width();
         if !lens_ok {
             return Err(format!(
                 "the engine state does not fit the scene ({} particles saved, {n} in the scene, or other effects)",

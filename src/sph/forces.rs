@@ -5,7 +5,9 @@
 //! the kernel and over `VISCOUS`, so a scene without
 //! viscosity compiles to a loop that never evaluates the viscous term (no
 //! multiplication by zero). The pair terms themselves live in `pressure.rs` and
-//! `viscosity/espanol_revenga.rs`.
+//! `viscosity/espanol_revenga.rs`. It is generic over the block type too: eight
+//! f64 lanes on the particle arrays, or sixteen f32 lanes on f32 copies
+//! (`particles.precision = "mixed"`), whose accelerations are widened back to f64.
 
 use super::block::{for_each_block, Periodic};
 use super::eos::Tait;
@@ -13,7 +15,9 @@ use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
 use super::par::DisjointMut;
-use super::simd::{F64x8, Real};
+use super::simd::{F64x8, Lanes};
+use super::simd32::F32x16;
+use super::state::narrow;
 use super::state::Particles;
 use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
@@ -32,46 +36,133 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
         });
 }
 
-/// Fills `p.acc_p` (and `p.acc_v` when `VISCOUS`), with η the dynamic viscosity.
-/// Each pair is evaluated once, by its owner (`pairs.rs`), and its antisymmetric
-/// terms are added to i and subtracted from j: momentum is conserved pair by pair.
+/// Fills `p.acc_p` (and `p.acc_v` when `VISCOUS`), with η the dynamic viscosity,
+/// in the precision the list's block width selects. Each pair is evaluated once,
+/// by its owner (`pairs.rs`), and its antisymmetric terms are added to i and
+/// subtracted from j: momentum is conserved pair by pair.
 pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
     k: K,
     eta: f64,
     nl: &NeighbourList,
     p: &mut Particles,
 ) {
-    if nl.mixed_images() {
-        force_pass::<K, VISCOUS, true>(k, eta, nl, p)
+    let n = p.n;
+    assert!((0..3).all(|c| p.acc_p[c].len() == n && (!VISCOUS || p.acc_v[c].len() == n)));
+    let c = Consts {
+        mass: p.mass,
+        visc_c: 5.0 / 3.0 * eta * p.mass,
+    };
+    if nl.width() == F64x8::N {
+        let io = Io {
+            x: [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]],
+            v: [&p.v[0][..], &p.v[1][..], &p.v[2][..]],
+            pr: &p.p_over_rho2,
+            inv_rho: &p.inv_rho,
+            acc_p: p.acc_p.each_mut().map(|a| &mut a[..]),
+            acc_v: p.acc_v.each_mut().map(|a| &mut a[..]),
+        };
+        dispatch::<K, F64x8, VISCOUS>(k, c, nl, io);
     } else {
-        force_pass::<K, VISCOUS, false>(k, eta, nl, p)
+        let w = &mut p.mirror;
+        w.fill_x(&p.x_list);
+        narrow(&p.p_over_rho2, &mut w.p_over_rho2);
+        for c in 0..3 {
+            w.acc_p[c].resize(n, 0.0);
+            if VISCOUS {
+                narrow(&p.v[c], &mut w.v[c]);
+                w.acc_v[c].resize(n, 0.0);
+            }
+        }
+        if VISCOUS {
+            narrow(&p.inv_rho, &mut w.inv_rho);
+        }
+        let io = Io {
+            x: [&w.x[0][..], &w.x[1][..], &w.x[2][..]],
+            v: [&w.v[0][..], &w.v[1][..], &w.v[2][..]],
+            pr: &w.p_over_rho2,
+            inv_rho: &w.inv_rho,
+            acc_p: w.acc_p.each_mut().map(|a| &mut a[..]),
+            acc_v: w.acc_v.each_mut().map(|a| &mut a[..]),
+        };
+        dispatch::<K, F32x16, VISCOUS>(k, c, nl, io);
+        let widen = |out: &mut Vec<f64>, src: &Vec<f32>| {
+            out.par_iter_mut()
+                .zip(src.par_iter())
+                .for_each(|(o, &s)| *o = s as f64)
+        };
+        for c in 0..3 {
+            widen(&mut p.acc_p[c], &w.acc_p[c]);
+            if VISCOUS {
+                widen(&mut p.acc_v[c], &w.acc_v[c]);
+            }
+        }
     }
 }
 
-fn force_pass<K: Kernel, const VISCOUS: bool, const MIXED: bool>(
+#[derive(Clone, Copy)]
+struct Consts {
+    mass: f64,
+    /// (5/3) η m, the viscous prefactor of eq 9.
+    visc_c: f64,
+}
+
+/// The pass's inputs and outputs, in the block type's element.
+struct Io<'a, E> {
+    x: [&'a [E]; 3],
+    v: [&'a [E]; 3],
+    pr: &'a [E],
+    inv_rho: &'a [E],
+    acc_p: [&'a mut [E]; 3],
+    acc_v: [&'a mut [E]; 3],
+}
+
+fn dispatch<K: Kernel, V: Lanes, const VISCOUS: bool>(
     k: K,
-    eta: f64,
+    c: Consts,
     nl: &NeighbourList,
-    p: &mut Particles,
+    io: Io<'_, V::Elem>,
 ) {
-    let splat = F64x8::splat;
-    let m = splat(p.mass);
-    let visc_c = 5.0 / 3.0 * eta * p.mass;
-    for c in 0..3 {
-        p.acc_p[c].par_iter_mut().for_each(|a| *a = 0.0);
-        if VISCOUS {
-            p.acc_v[c].par_iter_mut().for_each(|a| *a = 0.0);
+    if nl.mixed_images() {
+        force_pass::<K, V, VISCOUS, true>(k, c, nl, io)
+    } else {
+        force_pass::<K, V, VISCOUS, false>(k, c, nl, io)
+    }
+}
+
+fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
+    k: K,
+    consts: Consts,
+    nl: &NeighbourList,
+    io: Io<'_, V::Elem>,
+) {
+    let splat = V::splat;
+    let m = splat(consts.mass);
+    let Io {
+        x,
+        v,
+        pr,
+        inv_rho,
+        acc_p,
+        acc_v,
+    } = io;
+    let n = x[0].len();
+    // The unchecked block loads below rely on these lengths (block.rs).
+    assert!(pr.len() == n && acc_p.iter().all(|a| a.len() == n));
+    if VISCOUS {
+        assert!(v.iter().all(|c| c.len() == n) && inv_rho.len() == n);
+        assert!(acc_v.iter().all(|a| a.len() == n));
+    }
+    let zero = V::elem(0.0);
+    let [apx, apy, apz] = acc_p;
+    let [avx, avy, avz] = acc_v;
+    for a in [&mut *apx, &mut *apy, &mut *apz] {
+        a.par_iter_mut().for_each(|a| *a = zero);
+    }
+    if VISCOUS {
+        for a in [&mut *avx, &mut *avy, &mut *avz] {
+            a.par_iter_mut().for_each(|a| *a = zero);
         }
     }
-    let n = p.n;
-    let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
-    let v = [&p.v[0][..], &p.v[1][..], &p.v[2][..]];
-    let (inv_rho, pr) = (&p.inv_rho[..], &p.p_over_rho2[..]);
-    // The unchecked block loads below rely on these lengths (block.rs).
-    assert!(v.iter().all(|c| c.len() == n) && inv_rho.len() == n && pr.len() == n);
-    assert!((0..3).all(|c| p.acc_p[c].len() == n && (!VISCOUS || p.acc_v[c].len() == n)));
-    let [apx, apy, apz] = &mut p.acc_p;
-    let [avx, avy, avz] = &mut p.acc_v;
     let ap_out = [
         DisjointMut::new(apx),
         DisjointMut::new(apy),
@@ -83,27 +174,28 @@ fn force_pass<K: Kernel, const VISCOUS: bool, const MIXED: bool>(
         DisjointMut::new(avz),
     ];
     let geo = Periodic::new(nl.l);
+    let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
-        let xi = [x[0][i], x[1][i], x[2][i]];
-        let pri = splat(pr[i]);
+        let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
+        let pri = splat(to64(pr[i]));
         let (vi, ci_v) = if VISCOUS {
             (
-                [splat(v[0][i]), splat(v[1][i]), splat(v[2][i])],
-                splat(visc_c * inv_rho[i]),
+                [0, 1, 2].map(|c| splat(to64(v[c][i]))),
+                splat(consts.visc_c * to64(inv_rho[i])),
             )
         } else {
-            ([F64x8::zero(); 3], F64x8::zero())
+            ([V::zero(); 3], V::zero())
         };
         // Per-lane partial sums of i: a = pressure, b = viscous.
-        let mut a = [F64x8::zero(); 3];
-        let mut b = [F64x8::zero(); 3];
-        for_each_block::<MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
+        let mut a = [V::zero(); 3];
+        let mut b = [V::zero(); 3];
+        for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
             // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
             // past the end of the block are zero.
-            let f = F64x8::select(valid, k.dw_dr_over_r_at(r2.sqrt()), F64x8::zero());
+            let f = V::select(valid, k.dw_dr_over_r_at(r2.sqrt()), V::zero());
             // SAFETY (loads): the block's lanes are in 0..n (block.rs), lengths
             // asserted above.
-            let prj = unsafe { F64x8::load_masked(pr, s, valid) };
+            let prj = unsafe { V::load_masked(pr, s, valid) };
             let ap = pressure::pair(m, pri, prj, f, rij);
             for c in 0..3 {
                 a[c] = a[c] + ap[c];
@@ -117,8 +209,8 @@ fn force_pass<K: Kernel, const VISCOUS: bool, const MIXED: bool>(
             }
             if VISCOUS {
                 // SAFETY: as for p/ρ² above.
-                let vij = [0, 1, 2].map(|c| vi[c] - unsafe { F64x8::load_masked(v[c], s, valid) });
-                let coef = ci_v * unsafe { F64x8::load_masked(inv_rho, s, valid) };
+                let vij = [0, 1, 2].map(|c| vi[c] - unsafe { V::load_masked(v[c], s, valid) });
+                let coef = ci_v * unsafe { V::load_masked(inv_rho, s, valid) };
                 let av = espanol_revenga::pair(coef, f, rij, r2, vij);
                 for c in 0..3 {
                     b[c] = b[c] + av[c];
@@ -134,9 +226,9 @@ fn force_pass<K: Kernel, const VISCOUS: bool, const MIXED: bool>(
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             for c in 0..3 {
-                ap_out[c].add(i, a[c].sum());
+                ap_out[c].add(i, V::elem(a[c].sum()));
                 if VISCOUS {
-                    av_out[c].add(i, b[c].sum());
+                    av_out[c].add(i, V::elem(b[c].sum()));
                 }
             }
         }

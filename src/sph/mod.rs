@@ -14,5 +14,6 @@ pub mod pairs;
 pub mod par;
 pub mod pressure;
 pub mod simd;
+pub mod simd32;
 pub mod state;
 pub mod viscosity;

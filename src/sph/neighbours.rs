@@ -42,7 +42,7 @@
 //! buffers.
 
 use super::pairs::Schedule;
-use super::simd::{Real, LANES};
+use super::simd::Real;
 use super::state::Particles;
 use rayon::prelude::*;
 
@@ -147,20 +147,20 @@ struct Span {
 pub struct Block {
     /// First candidate.
     pub s: u32,
-    /// Number of candidates, 1 ..= LANES.
+    /// The lane mask of the candidates, (1 << m) − 1, m = 1 ..= 16.
+    pub lanes: u16,
+    /// Number of candidates m.
     pub m: u8,
-    /// The lane mask of the candidates, (1 << m) − 1.
-    pub lanes: u8,
     pub image: Image,
 }
 
 impl Block {
     pub fn new(s: u32, m: usize, image: Image) -> Block {
-        assert!((1..=LANES).contains(&m));
+        assert!((1..=16).contains(&m));
         Block {
             s,
+            lanes: ((1u32 << m) - 1) as u16,
             m: m as u8,
-            lanes: ((1u32 << m) - 1) as u8,
             image,
         }
     }
@@ -207,10 +207,27 @@ pub struct NeighbourList {
     scratch_u: Vec<u32>,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
+    /// Candidates per block.
+    width: u8,
 }
 
 impl NeighbourList {
-    /// A list for `n` particles in a box of side `l`, with search radius h + skin.
+    /// A list for `n` particles in a box of side `l`, with search radius h + skin,
+    /// cut into blocks of `width` candidates (the lanes of the passes' block type:
+    /// 8 for f64, 16 for f32).
+    pub fn with_width(n: usize, l: f64, h: f64, skin: f64, width: usize) -> Self {
+        assert!(width == 8 || width == 16, "block width 8 or 16");
+        let mut nl = Self::new(n, l, h, skin);
+        nl.width = width as u8;
+        nl
+    }
+
+    /// Candidates per block (8: f64 passes; 16: f32 passes).
+    pub fn width(&self) -> usize {
+        self.width as usize
+    }
+
+    /// A list in blocks of 8 (the f64 passes).
     pub fn new(n: usize, l: f64, h: f64, skin: f64) -> Self {
         let radius = h + skin;
         assert!(
@@ -233,6 +250,7 @@ impl NeighbourList {
             scratch: Vec::with_capacity(n),
             scratch_u: Vec::with_capacity(n),
             rebuilds: 0,
+            width: 8,
         }
     }
 
@@ -321,6 +339,7 @@ impl NeighbourList {
         let grid = Grid { nc, ncx, l: self.l };
         let cell_start = &self.cell_start;
         let cell_of = &self.cell_of;
+        let width = self.width();
         let x = &p.x;
         self.chunks
             .par_iter_mut()
@@ -346,7 +365,7 @@ impl NeighbourList {
                     for r in &ranges[..k] {
                         let mut s = r.a;
                         while s < r.b {
-                            let m = (r.b - s).min(LANES as u32);
+                            let m = (r.b - s).min(width as u32);
                             chunk.blocks.push(Block::new(s, m as usize, r.image));
                             s += m;
                         }

@@ -80,7 +80,7 @@ impl Real for f64 {
 /// A block type of the pair passes: [`F64x8`] (default) or `simd32::F32x16`
 /// (`particles.precision = "mixed"`). Per-particle arrays hold `Elem`; masks come
 /// from a block's lane bits; lane sums are returned in f64.
-pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> {
+pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync {
     type Elem: Copy + Default + Send + Sync + std::ops::AddAssign + 'static;
     /// Lanes per block.
     const N: usize;

@@ -45,6 +45,10 @@ pub struct Particles {
     /// vector add, like ρ); work buffer, not state.
     #[serde(skip)]
     pub count_work: Vec<f64>,
+    /// f32 copies for the mixed-precision passes: work buffers, empty unless the
+    /// scene asks for `precision = "mixed"`; not state (not checkpointed).
+    #[serde(skip)]
+    pub mirror: Mirror32,
     /// Permanent particle id.
     pub id: Vec<u32>,
     /// Positions at the last neighbour-list rebuild (for the skin criterion).
@@ -79,6 +83,7 @@ impl Particles {
             n_neigh: vec![0; n],
             min_r2: vec![0.0; n],
             count_work: vec![0.0; n],
+            mirror: Mirror32::default(),
             id: (0..n as u32).collect(),
             x_ref: zeros3(n),
             x_list: zeros3(n),
@@ -132,6 +137,7 @@ impl Particles {
             + f(&self.min_r2)
             + f(&self.count_work)
             + 4 * (self.n_neigh.capacity() + self.id.capacity())
+            + self.mirror.memory_bytes()
     }
 
     /// Copies a per-particle array into `out` in permanent-id order.
@@ -139,5 +145,51 @@ impl Particles {
         for (i, &id) in self.id.iter().enumerate() {
             out[id as usize] = field[i];
         }
+    }
+}
+
+/// The f32 inputs and outputs of the mixed-precision pair passes (`simd32.rs`):
+/// filled from the f64 state before a pass, widened back after it. Sized on first
+/// use, so a scene in f64 holds none of it.
+#[derive(Clone, Debug, Default)]
+pub struct Mirror32 {
+    pub x: [Vec<f32>; 3],
+    pub v: [Vec<f32>; 3],
+    pub p_over_rho2: Vec<f32>,
+    pub inv_rho: Vec<f32>,
+    pub rho: Vec<f32>,
+    pub cnt: Vec<f32>,
+    pub acc_p: [Vec<f32>; 3],
+    pub acc_v: [Vec<f32>; 3],
+}
+
+/// `out` = `src` rounded to f32 (resized to match), in parallel chunks.
+pub fn narrow(src: &[f64], out: &mut Vec<f32>) {
+    use rayon::prelude::*;
+    out.resize(src.len(), 0.0);
+    out.par_chunks_mut(super::neighbours::CHUNK)
+        .zip(src.par_chunks(super::neighbours::CHUNK))
+        .for_each(|(o, s)| o.iter_mut().zip(s).for_each(|(o, &s)| *o = s as f32));
+}
+
+impl Mirror32 {
+    /// Positions (the list positions of the passes) rounded to f32.
+    pub fn fill_x(&mut self, x: &Vec3s) {
+        for c in 0..3 {
+            narrow(&x[c], &mut self.x[c]);
+        }
+    }
+
+    pub fn memory_bytes(&self) -> usize {
+        let f = |v: &Vec<f32>| 4 * v.capacity();
+        let f3 = |v: &[Vec<f32>; 3]| v.iter().map(f).sum::<usize>();
+        f3(&self.x)
+            + f3(&self.v)
+            + f3(&self.acc_p)
+            + f3(&self.acc_v)
+            + f(&self.p_over_rho2)
+            + f(&self.inv_rho)
+            + f(&self.rho)
+            + f(&self.cnt)
     }
 }

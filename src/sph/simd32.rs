@@ -1,0 +1,316 @@
+//! Sixteen f32 lanes for the mixed-precision pair passes (`particles.precision =
+//! "mixed"`): the same block arithmetic as [`super::simd::F64x8`] at twice the lanes
+//! per register, for scenes that trade the pair arithmetic's round-off (about 1e-7
+//! relative instead of 1e-16) for fewer blocks per particle (measured in README).
+//!
+//! On a CPU with AVX-512 [`F32x16`] is one 512-bit register and [`M16`] one mask
+//! register; elsewhere plain arrays. Lane arithmetic is IEEE single precision (no
+//! approximate square roots); lane sums are formed in f64, in one fixed order per
+//! build, so results do not depend on the thread count.
+
+use super::par::DisjointMut;
+use super::simd::{Lanes, Real};
+use std::ops::{Add, BitAnd, Div, Mul, Neg, Sub};
+
+/// Lanes per f32 block.
+pub const LANES32: usize = 16;
+
+pub use imp::{F32x16, M16};
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+mod imp {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Sixteen f32 lanes in one AVX-512 register.
+    #[derive(Clone, Copy)]
+    pub struct F32x16(__m512);
+
+    /// A lane mask (bit t for lane t).
+    #[derive(Clone, Copy)]
+    pub struct M16(__mmask16);
+
+    impl M16 {
+        #[inline(always)]
+        pub fn from_bits(bits: u16) -> M16 {
+            M16(bits)
+        }
+    }
+
+    impl BitAnd for M16 {
+        type Output = M16;
+        #[inline(always)]
+        fn bitand(self, o: M16) -> M16 {
+            M16(self.0 & o.0)
+        }
+    }
+
+    impl F32x16 {
+        /// The lanes as an array.
+        #[inline(always)]
+        pub fn to_array(self) -> [f32; LANES32] {
+            let mut out = [0.0; LANES32];
+            // SAFETY: `out` holds LANES32 values.
+            unsafe { _mm512_storeu_ps(out.as_mut_ptr(), self.0) };
+            out
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for F32x16 {
+                type Output = F32x16;
+                #[inline(always)]
+                fn $f(self, o: F32x16) -> F32x16 {
+                    // SAFETY: avx512f is enabled for this build.
+                    F32x16(unsafe { $intr(self.0, o.0) })
+                }
+            }
+        };
+    }
+    binop!(Add, add, _mm512_add_ps);
+    binop!(Sub, sub, _mm512_sub_ps);
+    binop!(Mul, mul, _mm512_mul_ps);
+    binop!(Div, div, _mm512_div_ps);
+
+    impl Neg for F32x16 {
+        type Output = F32x16;
+        #[inline(always)]
+        fn neg(self) -> F32x16 {
+            F32x16::zero() - self
+        }
+    }
+
+    impl Real for F32x16 {
+        type Mask = M16;
+        #[inline(always)]
+        fn splat(x: f64) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_set1_ps(x as f32) })
+        }
+        #[inline(always)]
+        fn tiny() -> F32x16 {
+            F32x16::splat(f32::MIN_POSITIVE as f64)
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_sqrt_ps(self.0) })
+        }
+        #[inline(always)]
+        fn min(self, o: F32x16) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_min_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lt(self, o: F32x16) -> M16 {
+            // SAFETY: avx512f is enabled for this build.
+            M16(unsafe { _mm512_cmp_ps_mask::<_CMP_LT_OQ>(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn gt(self, o: F32x16) -> M16 {
+            // SAFETY: avx512f is enabled for this build.
+            M16(unsafe { _mm512_cmp_ps_mask::<_CMP_GT_OQ>(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn select(m: M16, a: F32x16, b: F32x16) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_mask_blend_ps(m.0, b.0, a.0) })
+        }
+    }
+
+    impl Lanes for F32x16 {
+        type Elem = f32;
+        const N: usize = LANES32;
+        #[inline(always)]
+        fn zero() -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_setzero_ps() })
+        }
+        #[inline(always)]
+        fn mask(bits: u16) -> M16 {
+            M16(bits)
+        }
+        #[inline(always)]
+        fn elem(x: f64) -> f32 {
+            x as f32
+        }
+        #[inline(always)]
+        fn to_f64(x: f32) -> f64 {
+            x as f64
+        }
+        #[inline(always)]
+        unsafe fn load_masked(src: &[f32], s: usize, m: M16) -> F32x16 {
+            // SAFETY: the masked load reads only the lanes of m, in bounds by the
+            // caller's guarantee; masked-off lanes never fault.
+            F32x16(unsafe { _mm512_maskz_loadu_ps(m.0, src.as_ptr().add(s)) })
+        }
+        #[inline(always)]
+        unsafe fn add_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_ps(m.0, p);
+                _mm512_mask_storeu_ps(p, m.0, _mm512_add_ps(old, self.0));
+            }
+        }
+        #[inline(always)]
+        fn sum(self) -> f64 {
+            // Two halves widened to f64 and added there, in a fixed order.
+            // SAFETY: avx512f is enabled for this build.
+            unsafe {
+                let lo = _mm512_cvtps_pd(_mm512_castps512_ps256(self.0));
+                let hi = _mm512_cvtps_pd(_mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(
+                    _mm512_castps_pd(self.0),
+                )));
+                _mm512_reduce_add_pd(_mm512_add_pd(lo, hi))
+            }
+        }
+        #[inline(always)]
+        fn min_lane(self) -> f64 {
+            // SAFETY: avx512f is enabled for this build.
+            unsafe { _mm512_reduce_min_ps(self.0) as f64 }
+        }
+    }
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+mod imp {
+    use super::*;
+
+    /// Sixteen f32 lanes as an array (the auto-vectoriser maps the lane loops).
+    #[derive(Clone, Copy)]
+    pub struct F32x16([f32; LANES32]);
+
+    /// A lane mask.
+    #[derive(Clone, Copy)]
+    pub struct M16([bool; LANES32]);
+
+    impl M16 {
+        #[inline(always)]
+        pub fn from_bits(bits: u16) -> M16 {
+            M16(std::array::from_fn(|t| bits >> t & 1 == 1))
+        }
+    }
+
+    impl BitAnd for M16 {
+        type Output = M16;
+        #[inline(always)]
+        fn bitand(self, o: M16) -> M16 {
+            M16(std::array::from_fn(|t| self.0[t] & o.0[t]))
+        }
+    }
+
+    impl F32x16 {
+        /// The lanes as an array.
+        #[inline(always)]
+        pub fn to_array(self) -> [f32; LANES32] {
+            self.0
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $op:tt) => {
+            impl $tr for F32x16 {
+                type Output = F32x16;
+                #[inline(always)]
+                fn $f(self, o: F32x16) -> F32x16 {
+                    F32x16(std::array::from_fn(|t| self.0[t] $op o.0[t]))
+                }
+            }
+        };
+    }
+    binop!(Add, add, +);
+    binop!(Sub, sub, -);
+    binop!(Mul, mul, *);
+    binop!(Div, div, /);
+
+    impl Neg for F32x16 {
+        type Output = F32x16;
+        #[inline(always)]
+        fn neg(self) -> F32x16 {
+            F32x16(self.0.map(|x| -x))
+        }
+    }
+
+    impl Real for F32x16 {
+        type Mask = M16;
+        #[inline(always)]
+        fn splat(x: f64) -> F32x16 {
+            F32x16([x as f32; LANES32])
+        }
+        #[inline(always)]
+        fn tiny() -> F32x16 {
+            F32x16([f32::MIN_POSITIVE; LANES32])
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F32x16 {
+            F32x16(self.0.map(f32::sqrt))
+        }
+        #[inline(always)]
+        fn min(self, o: F32x16) -> F32x16 {
+            F32x16(std::array::from_fn(|t| self.0[t].min(o.0[t])))
+        }
+        #[inline(always)]
+        fn lt(self, o: F32x16) -> M16 {
+            M16(std::array::from_fn(|t| self.0[t] < o.0[t]))
+        }
+        #[inline(always)]
+        fn gt(self, o: F32x16) -> M16 {
+            M16(std::array::from_fn(|t| self.0[t] > o.0[t]))
+        }
+        #[inline(always)]
+        fn select(m: M16, a: F32x16, b: F32x16) -> F32x16 {
+            F32x16(std::array::from_fn(
+                |t| if m.0[t] { a.0[t] } else { b.0[t] },
+            ))
+        }
+    }
+
+    impl Lanes for F32x16 {
+        type Elem = f32;
+        const N: usize = LANES32;
+        #[inline(always)]
+        fn zero() -> F32x16 {
+            F32x16([0.0; LANES32])
+        }
+        #[inline(always)]
+        fn mask(bits: u16) -> M16 {
+            M16::from_bits(bits)
+        }
+        #[inline(always)]
+        fn elem(x: f64) -> f32 {
+            x as f32
+        }
+        #[inline(always)]
+        fn to_f64(x: f32) -> f64 {
+            x as f64
+        }
+        #[inline(always)]
+        unsafe fn load_masked(src: &[f32], s: usize, m: M16) -> F32x16 {
+            F32x16(std::array::from_fn(|t| {
+                if m.0[t] {
+                    // SAFETY: in bounds by the caller's guarantee.
+                    unsafe { *src.get_unchecked(s + t) }
+                } else {
+                    0.0
+                }
+            }))
+        }
+        #[inline(always)]
+        unsafe fn add_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            for t in 0..LANES32 {
+                if m.0[t] {
+                    unsafe { dst.add(s + t, self.0[t]) };
+                }
+            }
+        }
+        #[inline(always)]
+        fn sum(self) -> f64 {
+            self.0.iter().map(|&x| x as f64).sum()
+        }
+        #[inline(always)]
+        fn min_lane(self) -> f64 {
+            self.0.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as f64
+        }
+    }
+}
