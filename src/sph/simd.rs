@@ -80,15 +80,50 @@ impl Real for f64 {
 /// A block type of the pair passes: [`F64x8`] (default) or `simd32::F32x16`
 /// (`particles.precision = "mixed"`). Per-particle arrays hold `Elem`; masks come
 /// from a block's lane bits; lane sums are returned in f64.
+/// The element type of the per-particle arrays a block type reads (f64 or f32).
+pub trait Scalar: Copy + Default + Send + Sync + std::ops::AddAssign + 'static {
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+}
+
+impl Scalar for f64 {
+    #[inline(always)]
+    fn from_f64(x: f64) -> f64 {
+        x
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+impl Scalar for f32 {
+    /// Rounded to nearest.
+    #[inline(always)]
+    fn from_f64(x: f64) -> f32 {
+        x as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+}
+
 pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync {
-    type Elem: Copy + Default + Send + Sync + std::ops::AddAssign + 'static;
+    type Elem: Scalar;
     /// Lanes per block.
     const N: usize;
     fn zero() -> Self;
     /// The mask of the set bits (bit t: lane t; bits ≥ N ignored).
     fn mask(bits: u16) -> Self::Mask;
-    fn elem(x: f64) -> Self::Elem;
-    fn to_f64(x: Self::Elem) -> f64;
+    #[inline(always)]
+    fn elem(x: f64) -> Self::Elem {
+        Self::Elem::from_f64(x)
+    }
+    #[inline(always)]
+    fn to_f64(x: Self::Elem) -> f64 {
+        x.to_f64()
+    }
     /// Lanes `src[s + t]` for the lanes t of `m`, the others zero, unchecked.
     ///
     /// # Safety
@@ -121,14 +156,6 @@ macro_rules! lanes_f64x8 {
             #[inline(always)]
             fn mask(bits: u16) -> M8 {
                 M8::from_bits(bits as u8)
-            }
-            #[inline(always)]
-            fn elem(x: f64) -> f64 {
-                x
-            }
-            #[inline(always)]
-            fn to_f64(x: f64) -> f64 {
-                x
             }
             #[inline(always)]
             unsafe fn load_masked(src: &[f64], s: usize, m: M8) -> F64x8 {

@@ -132,14 +132,6 @@ mod imp {
             M16(bits)
         }
         #[inline(always)]
-        fn elem(x: f64) -> f32 {
-            x as f32
-        }
-        #[inline(always)]
-        fn to_f64(x: f32) -> f64 {
-            x as f64
-        }
-        #[inline(always)]
         unsafe fn load_masked(src: &[f32], s: usize, m: M16) -> F32x16 {
             // SAFETY: the masked load reads only the lanes of m, in bounds by the
             // caller's guarantee; masked-off lanes never fault.
@@ -276,14 +268,6 @@ mod imp {
         #[inline(always)]
         fn mask(bits: u16) -> M16 {
             M16::from_bits(bits)
-        }
-        #[inline(always)]
-        fn elem(x: f64) -> f32 {
-            x as f32
-        }
-        #[inline(always)]
-        fn to_f64(x: f32) -> f64 {
-            x as f64
         }
         #[inline(always)]
         unsafe fn load_masked(src: &[f32], s: usize, m: M16) -> F32x16 {
