@@ -16,4 +16,5 @@ pub mod pressure;
 pub mod simd;
 pub mod simd32;
 pub mod state;
+pub mod trig;
 pub mod viscosity;

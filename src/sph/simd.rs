@@ -32,6 +32,8 @@ pub trait Real:
     /// squared distances that may be zero).
     fn tiny() -> Self;
     fn sqrt(self) -> Self;
+    /// Rounded to the nearest integer, ties to even.
+    fn round_even(self) -> Self;
     fn min(self, o: Self) -> Self;
     /// Lanes where self < o.
     fn lt(self, o: Self) -> Self::Mask;
@@ -54,6 +56,10 @@ impl Real for f64 {
     #[inline(always)]
     fn sqrt(self) -> f64 {
         f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn round_even(self) -> f64 {
+        self.round_ties_even()
     }
     #[inline(always)]
     fn min(self, o: f64) -> f64 {
@@ -323,6 +329,13 @@ mod imp {
             F64x8(unsafe { _mm512_sqrt_pd(self.0) })
         }
         #[inline(always)]
+        fn round_even(self) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe {
+                _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(self.0)
+            })
+        }
+        #[inline(always)]
         fn min(self, o: F64x8) -> F64x8 {
             // SAFETY: avx512f is enabled for this build.
             F64x8(unsafe { _mm512_min_pd(self.0, o.0) })
@@ -485,6 +498,10 @@ mod imp {
         #[inline(always)]
         fn sqrt(self) -> F64x8 {
             F64x8(self.0.map(f64::sqrt))
+        }
+        #[inline(always)]
+        fn round_even(self) -> F64x8 {
+            F64x8(self.0.map(f64::round_ties_even))
         }
         #[inline(always)]
         fn min(self, o: F64x8) -> F64x8 {

@@ -98,6 +98,13 @@ mod imp {
             F32x16(unsafe { _mm512_sqrt_ps(self.0) })
         }
         #[inline(always)]
+        fn round_even(self) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe {
+                _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(self.0)
+            })
+        }
+        #[inline(always)]
         fn min(self, o: F32x16) -> F32x16 {
             // SAFETY: avx512f is enabled for this build.
             F32x16(unsafe { _mm512_min_ps(self.0, o.0) })
@@ -237,6 +244,10 @@ mod imp {
         #[inline(always)]
         fn sqrt(self) -> F32x16 {
             F32x16(self.0.map(f32::sqrt))
+        }
+        #[inline(always)]
+        fn round_even(self) -> F32x16 {
+            F32x16(self.0.map(f32::round_ties_even))
         }
         #[inline(always)]
         fn min(self, o: F32x16) -> F32x16 {

@@ -12,11 +12,15 @@
 //! the mass-weighted mean force is removed so the box does not drift; the generator
 //! is ChaCha12 with its state (seed, stream, word position) recoverable, and the
 //! Gaussian sampler is a fixed Box–Muller transform written here, so the stream of
-//! forcing matrices depends on no crate's choice of algorithm.
+//! forcing matrices depends on no crate's choice of algorithm. The sines and cosines
+//! of the positions are evaluated eight at a time (`sph/trig.rs`, within an ulp of
+//! the standard library's).
 
 use crate::sph::neighbours::CHUNK;
 use crate::sph::par::{det_sum_with, DisjointMut};
+use crate::sph::simd::{F64x8, LANES};
 use crate::sph::state::Vec3s;
+use crate::sph::trig::sin_cos;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
 use rayon::prelude::*;
@@ -191,13 +195,19 @@ impl KidaOrszag {
         let [sx, sy, sz, cx, cy, cz] = &mut self.trig;
         let out = [sx, sy, sz, cx, cy, cz].map(|t| DisjointMut::new(t));
         (0..n.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            let end = ((c + 1) * CHUNK).min(n);
+            // Blocks of eight: one vector evaluation of sin and cos (`trig.rs`).
+            for s in (c * CHUNK..end).step_by(LANES) {
+                let m = (end - s).min(LANES);
                 for d in 0..3 {
-                    let (s, co) = x[d][i].sin_cos();
-                    // SAFETY: index i belongs to chunk c only.
-                    unsafe {
-                        out[d].set(i, s);
-                        out[3 + d].set(i, co);
+                    let (sn, co) = sin_cos(F64x8::load(&x[d], s, m));
+                    let (sn, co) = (sn.to_array(), co.to_array());
+                    for t in 0..m {
+                        // SAFETY: index s + t belongs to chunk c only.
+                        unsafe {
+                            out[d].set(s + t, sn[t]);
+                            out[3 + d].set(s + t, co[t]);
+                        }
                     }
                 }
             }
