@@ -29,8 +29,11 @@ pub trait Real:
     type Mask: Copy;
     fn splat(x: f64) -> Self;
     /// The smallest positive normal number of the lane type (guards divisions by
-    /// squared distances that may be zero).
-    fn tiny() -> Self;
+    /// squared distances that may be zero); f64's unless the lane type is narrower.
+    #[inline(always)]
+    fn tiny() -> Self {
+        Self::splat(f64::MIN_POSITIVE)
+    }
     fn sqrt(self) -> Self;
     /// Rounded to the nearest integer, ties to even.
     fn round_even(self) -> Self;
@@ -48,10 +51,6 @@ impl Real for f64 {
     #[inline(always)]
     fn splat(x: f64) -> f64 {
         x
-    }
-    #[inline(always)]
-    fn tiny() -> f64 {
-        f64::MIN_POSITIVE
     }
     #[inline(always)]
     fn sqrt(self) -> f64 {
@@ -315,10 +314,6 @@ mod imp {
     impl Real for F64x8 {
         type Mask = M8;
         #[inline(always)]
-        fn tiny() -> F64x8 {
-            F64x8::splat(f64::MIN_POSITIVE)
-        }
-        #[inline(always)]
         fn splat(x: f64) -> F64x8 {
             // SAFETY: avx512f is enabled for this build.
             F64x8(unsafe { _mm512_set1_pd(x) })
@@ -487,10 +482,6 @@ mod imp {
 
     impl Real for F64x8 {
         type Mask = M8;
-        #[inline(always)]
-        fn tiny() -> F64x8 {
-            F64x8::splat(f64::MIN_POSITIVE)
-        }
         #[inline(always)]
         fn splat(x: f64) -> F64x8 {
             F64x8([x; LANES])
