@@ -1,6 +1,7 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
 //! term), the neighbour rebuild, and whole steps at 32³ and 64³, in f64 and in mixed
-//! precision (`particles.precision = "mixed"`).
+//! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
+//! to two (`-- threads`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -137,5 +138,36 @@ fn skins(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, passes, steps, skins);
+/// Thread scaling of the half-list passes: the same mixed-precision state with
+/// pools of one and two threads (the ratio shows what the schedule of `pairs.rs`
+/// leaves idle).
+fn threads(c: &mut Criterion) {
+    let mut g = c.benchmark_group("threads");
+    g.sample_size(20).measurement_time(Duration::from_secs(4));
+    let mut sim = developed(
+        32,
+        40,
+        &["eos.target_mach=0.1", "particles.precision=mixed"],
+    );
+    g.throughput(Throughput::Elements(sim.p.n as u64));
+    let h = sim.cfg.h;
+    for t in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .unwrap();
+        // One hop into the pool per call (microseconds, against passes of ms).
+        g.bench_function(BenchmarkId::new("density_mixed", t), |b| {
+            b.iter(|| pool.install(|| summation_density(Lucy::new(h), &sim.nl, &mut sim.p)))
+        });
+        g.bench_function(BenchmarkId::new("forces_pressure_viscous_mixed", t), |b| {
+            b.iter(|| {
+                pool.install(|| pair_forces::<_, true>(Lucy::new(h), 1e-3, &sim.nl, &mut sim.p))
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, passes, steps, skins, threads);
 criterion_main!(benches);

@@ -80,8 +80,10 @@ proptest! {
 }
 
 /// The safety invariant of the parallel half-list passes (`pairs.rs`): within one
-/// phase, no two blocks touch the same particle (as owner or as partner), and the
-/// blocks of all phases cover every particle exactly once.
+/// phase, no two blocks touch the same particle (as owner or as partner), the
+/// blocks of all phases cover every particle exactly once, and any two blocks that
+/// touch a common particle are joined by a dependency (the later waits for the
+/// earlier), so they never run concurrently and always run in one order.
 fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
     use rand::{Rng, SeedableRng};
     use sphturb::sph::neighbours::CHUNK;
@@ -96,6 +98,7 @@ fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
     nl.rebuild(&mut p);
     let s = &nl.schedule;
     let mut owned = vec![0u32; n];
+    let mut touched_by: Vec<Vec<usize>> = vec![Vec::new(); n];
     for phase in 0..s.phases() {
         let mut toucher = vec![usize::MAX; n];
         for b in s.blocks(phase) {
@@ -113,6 +116,9 @@ fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
                             toucher[j]
                         );
                         toucher[j] = b;
+                        if touched_by[j].last() != Some(&b) {
+                            touched_by[j].push(b);
+                        }
                     }
                 }
             }
@@ -122,6 +128,17 @@ fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
         owned.iter().all(|&c| c == 1),
         "a particle is not in exactly one block"
     );
+    for (j, blocks) in touched_by.iter().enumerate() {
+        for (k, &a) in blocks.iter().enumerate() {
+            for &b in &blocks[k + 1..] {
+                // Blocks are visited in number order, so a < b.
+                assert!(
+                    s.successors(a).contains(&(b as u32)),
+                    "particle {j} touched by blocks {a} and {b}, which do not wait for each other"
+                );
+            }
+        }
+    }
     s.block_count()
 }
 

@@ -8,24 +8,37 @@
 //! y − 2 … y + 2 (cyclically). So the cells are cut into blocks: an even number of
 //! z-groups of at least two slabs, times a multiple of three of y-bands of at least
 //! two rows (or one band). Two blocks whose z-groups have the same parity and whose
-//! y-bands have the same index mod 3 never write to the same particle: the passes
-//! run the 2 × 3 such *phases* one after the other, each phase's blocks in parallel.
-//! Within a block the owners run in index order, and the phases and blocks come in a
-//! fixed order, so every output receives its terms in one order whatever the thread
-//! count — the results are bit-identical with 1 or 64 threads.
+//! y-bands have the same index mod 3 never write to the same particle: they form one
+//! of 2 × 3 *phases*, and the blocks are numbered phase by phase.
+//!
+//! Two blocks can write to the same particle only if their z-groups are adjacent (or
+//! equal) and their y-bands within two of each other, cyclically: such blocks
+//! *conflict*, and the later-numbered one waits for the earlier. The passes run this
+//! dependency graph without barriers: each worker claims the next block in number
+//! order, waits until the conflicting earlier blocks are done (in practice rarely:
+//! the next phase's first blocks lie far from the current phase's last), runs it, and
+//! releases its successors. So a particle receives the terms of the blocks that write
+//! to it in block order, and within a block the owners run in index order: every
+//! output receives its terms in one order whatever the thread count — the results
+//! are bit-identical with 1 or 64 threads, and identical to running the phases one
+//! after the other (measured, README *Performance*: the barriers between phases left
+//! a core idle 10–18% of the passes).
 //!
 //! Invariants: outputs are zeroed before the traversal; a particle is never its own
 //! partner (self terms are added by the pass); the owners' j-side writes only touch
-//! the lanes inside their blocks; the schedule blocks cover every particle exactly once
-//! (tested in `tests/neighbours.rs`, with the disjointness of each phase).
+//! the lanes inside their blocks; the schedule blocks cover every particle exactly once;
+//! blocks that touch a common particle are joined by a dependency (tested in
+//! `tests/neighbours.rs`, with the disjointness of each phase).
 
 use super::neighbours::{Block, NeighbourList, CHUNK, REACH, SPAN};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 
 /// The blocks of the half-list passes, phase by phase. Each block is a list of
 /// index runs (one per z-slab of its z-group: the cells of its y-band in that
-/// slab, contiguous in the cell-sorted order).
-#[derive(Clone, Debug, Default)]
+/// slab, contiguous in the cell-sorted order), and the dependencies between
+/// conflicting blocks (see the module header).
+#[derive(Debug, Default)]
 pub struct Schedule {
     /// z-groups (even, or 1) and y-bands (a multiple of 3, or 1).
     zgroups: usize,
@@ -35,6 +48,55 @@ pub struct Schedule {
     block_off: Vec<usize>,
     /// `phase_off[p] .. phase_off[p + 1]` are phase p's blocks.
     phase_off: Vec<usize>,
+    /// `succ[succ_off[b] .. succ_off[b + 1]]`: the later blocks that conflict with b.
+    succ: Vec<u32>,
+    succ_off: Vec<usize>,
+    /// Per block, the number of earlier blocks it conflicts with.
+    preds: Vec<u32>,
+    /// Traversal state: earlier conflicting blocks not yet done, and the next block
+    /// to claim (reset by each traversal).
+    pending: Vec<AtomicU32>,
+    cursor: AtomicUsize,
+}
+
+impl Clone for Schedule {
+    fn clone(&self) -> Schedule {
+        Schedule {
+            zgroups: self.zgroups,
+            ybands: self.ybands,
+            runs: self.runs.clone(),
+            block_off: self.block_off.clone(),
+            phase_off: self.phase_off.clone(),
+            succ: self.succ.clone(),
+            succ_off: self.succ_off.clone(),
+            preds: self.preds.clone(),
+            pending: self.preds.iter().map(|_| AtomicU32::new(0)).collect(),
+            cursor: AtomicUsize::new(0),
+        }
+    }
+}
+
+/// The blocks' (z-group, y-band) coordinates in block-number order: phase by
+/// phase (z-group parity, then y-band index mod 3), then z-group, then y-band.
+fn block_coords(zg: usize, yb: usize) -> Vec<(usize, usize)> {
+    let ycolours = yb.min(3);
+    let mut out = Vec::with_capacity(zg * yb);
+    for zc in 0..2.min(zg) {
+        for yc in 0..ycolours {
+            for gz in (zc..zg).step_by(2) {
+                for by in (yc..yb).step_by(ycolours) {
+                    out.push((gz, by));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Cyclic distance between indices a and b of a ring of `n`.
+fn ring_distance(a: usize, b: usize, n: usize) -> usize {
+    let d = a.abs_diff(b);
+    d.min(n - d)
 }
 
 impl Schedule {
@@ -53,12 +115,38 @@ impl Schedule {
             (z, y)
         };
         let blocks = zgroups * ybands;
+        // Blocks conflict when their z-groups are within one and their y-bands
+        // within two of each other (cyclically): group g's owners write to its slabs
+        // and the next two, and group g + 2 starts at least two slabs past g's end;
+        // band b's owners write two rows either side, and bands b ± 3 lie at least
+        // two rows further (bands and groups of at least two rows or slabs).
+        let coords = block_coords(zgroups, ybands);
+        let conflict = |a: (usize, usize), b: (usize, usize)| {
+            ring_distance(a.0, b.0, zgroups) <= 1 && ring_distance(a.1, b.1, ybands) <= 2
+        };
+        let mut succ = Vec::new();
+        let mut succ_off = vec![0];
+        let mut preds = vec![0u32; blocks];
+        for (a, &ca) in coords.iter().enumerate() {
+            for (b, &cb) in coords.iter().enumerate().skip(a + 1) {
+                if conflict(ca, cb) {
+                    succ.push(b as u32);
+                    preds[b] += 1;
+                }
+            }
+            succ_off.push(succ.len());
+        }
         Schedule {
             zgroups,
             ybands,
             runs: Vec::with_capacity(blocks * nc.div_ceil(zgroups.max(1))),
             block_off: Vec::with_capacity(blocks + 1),
             phase_off: Vec::with_capacity(7),
+            succ,
+            succ_off,
+            pending: preds.iter().map(|_| AtomicU32::new(0)).collect(),
+            preds,
+            cursor: AtomicUsize::new(0),
         }
     }
 
@@ -81,6 +169,7 @@ impl Schedule {
         self.phase_off.push(0);
         for zc in 0..2 {
             for yc in 0..ycolours {
+                // The same order as `block_coords`, which the dependencies follow.
                 for gz in (zc..zg).step_by(2) {
                     for by in (yc..yb).step_by(ycolours) {
                         let (y0, y1) = (bound(by, yb), bound(by + 1, yb));
@@ -97,6 +186,12 @@ impl Schedule {
                 self.phase_off.push(self.block_off.len() - 1);
             }
         }
+        debug_assert_eq!(self.block_count(), self.preds.len());
+    }
+
+    /// The later blocks that conflict with block `b` (they wait for it).
+    pub fn successors(&self, b: usize) -> &[u32] {
+        &self.succ[self.succ_off[b]..self.succ_off[b + 1]]
     }
 
     /// Number of phases (run one after the other).
@@ -120,28 +215,67 @@ impl Schedule {
     }
 
     pub fn memory_bytes(&self) -> usize {
-        8 * self.runs.capacity() + 8 * (self.block_off.capacity() + self.phase_off.capacity())
+        8 * self.runs.capacity()
+            + 8 * (self.block_off.capacity() + self.phase_off.capacity())
+            + 4 * (self.succ.capacity() + self.preds.capacity() + self.pending.capacity())
+            + 8 * self.succ_off.capacity()
     }
 }
 
 /// Calls `f(i, blocks)` for every particle i with the candidate blocks of the
-/// partners it owns, phase by phase, each phase's blocks in parallel (see the module header).
+/// partners it owns, block by block, conflicting blocks in block order and the
+/// others in parallel (see the module header).
 ///
 /// A caller may write, during `f(i, …)`, to index i and to the indices inside
-/// `blocks` of any per-particle output: that is exactly the access the phases make
-/// disjoint between tasks.
+/// `blocks` of any per-particle output: that is exactly the access the dependencies
+/// keep from running concurrently, and keep in one order.
 pub fn for_each_owner<F>(nl: &NeighbourList, f: F)
 where
     F: Fn(usize, &[Block]) + Sync,
 {
     let s = &nl.schedule;
-    for phase in 0..s.phases() {
-        s.blocks(phase).into_par_iter().for_each(|b| {
-            for &(a, e) in s.runs(b) {
-                for i in a as usize..e as usize {
-                    f(i, nl.chunks[i / CHUNK].of(i % CHUNK));
-                }
+    let nb = s.block_count();
+    let run = |b: usize| {
+        for &(a, e) in s.runs(b) {
+            for i in a as usize..e as usize {
+                f(i, nl.chunks[i / CHUNK].of(i % CHUNK));
             }
-        });
+        }
+    };
+    let workers = rayon::current_num_threads().min(nb);
+    if workers <= 1 {
+        // Block order satisfies every dependency.
+        (0..nb).for_each(run);
+        return;
     }
+    for (p, &c) in s.pending.iter().zip(&s.preds) {
+        p.store(c, Ordering::Relaxed);
+    }
+    s.cursor.store(0, Ordering::Relaxed);
+    // Each worker claims blocks in number order. A claimed block waits only for
+    // earlier blocks, all already claimed by running workers, so the earliest
+    // unfinished block can always run: no deadlock, even if rayon runs several
+    // workers one after the other on one thread.
+    (0..workers).into_par_iter().for_each(|_| loop {
+        let b = s.cursor.fetch_add(1, Ordering::Relaxed);
+        if b >= nb {
+            break;
+        }
+        let mut spins = 0u32;
+        // Acquire: the writes of the blocks b waited for are visible.
+        while s.pending[b].load(Ordering::Acquire) != 0 {
+            spins += 1;
+            if spins < 1 << 12 {
+                std::hint::spin_loop();
+            } else {
+                // The holder may be descheduled (other threads on the cores).
+                std::thread::yield_now();
+            }
+        }
+        run(b);
+        for &t in s.successors(b) {
+            // Release: b's writes happen before its successors start.
+            s.pending[t as usize].fetch_sub(1, Ordering::AcqRel);
+        }
+    });
 }
