@@ -75,10 +75,21 @@ pub fn for_each_block<V: Lanes, const MIXED: bool>(
             f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
         }
     } else {
+        // The owner shifted into the current block's image, recomputed only when the
+        // image changes from one block to the next (rarely: most particles see all
+        // their partners in one image). Saves a scalar subtraction, a conversion and
+        // a broadcast per coordinate and block; the values are the same.
+        let mut code = usize::MAX;
+        let mut own = [V::zero(); 3];
         for b in blocks {
             let (s, valid) = (b.s as usize, V::mask(b.lanes));
-            let w = &geo.shifts[b.image.code() & 31];
-            let d = [0, 1, 2].map(|c| V::splat(xi[c] - w[c]) - load(c, s, valid));
+            let c = b.image.code() & 31;
+            if c != code {
+                code = c;
+                let w = &geo.shifts[c];
+                own = [0, 1, 2].map(|k| V::splat(xi[k] - w[k]));
+            }
+            let d = [0, 1, 2].map(|k| own[k] - load(k, s, valid));
             f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
         }
     }

@@ -107,13 +107,17 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
+        // A local copy: the kernel's parameters then stay in registers through the
+        // block loop (the compiler cannot tell that the j-side stores leave the
+        // captured kernel alone, and would reload and re-broadcast them per block).
+        let kern = k;
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let mut acc = V::zero();
         let mut c = V::zero();
         let mut rmin2 = splat(f64::INFINITY);
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
             // W(r ≥ h) = 0 exactly: no branch needed.
-            let mw = V::select(valid, m * k.w_at(r2.sqrt()), zero);
+            let mw = V::select(valid, m * kern.w_at(r2.sqrt()), zero);
             let inside = V::select(valid & r2.lt(h2), one, zero);
             acc = acc + mw;
             c = c + inside;

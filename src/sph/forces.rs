@@ -176,6 +176,8 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
+        // A local copy, kept in registers through the block loop (see density.rs).
+        let kern = k;
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let pri = splat(to64(pr[i]));
         let (vi, ci_v) = if VISCOUS {
@@ -192,7 +194,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
             // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
             // past the end of the block are zero.
-            let f = V::select(valid, k.dw_dr_over_r_at(r2.sqrt()), V::zero());
+            let f = V::select(valid, kern.dw_dr_over_r_at(r2.sqrt()), V::zero());
             // SAFETY (loads): the block's lanes are in 0..n (block.rs), lengths
             // asserted above.
             let prj = unsafe { V::load_masked(pr, s, valid) };
