@@ -305,7 +305,16 @@ mod imp {
         type Output = F64x8;
         #[inline(always)]
         fn neg(self) -> F64x8 {
-            F64x8::zero() - self
+            // The sign bit flipped (a true negation, as in the portable build; not
+            // 0 − x, which differs at x = +0): the compiler then folds a + (−b)
+            // into one subtraction.
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe {
+                _mm512_castsi512_pd(_mm512_xor_si512(
+                    _mm512_castpd_si512(self.0),
+                    _mm512_set1_epi64(i64::MIN),
+                ))
+            })
         }
     }
 

@@ -77,7 +77,14 @@ mod imp {
         type Output = F32x16;
         #[inline(always)]
         fn neg(self) -> F32x16 {
-            F32x16::zero() - self
+            // The sign bit flipped (see `simd.rs`: a + (−b) folds into a − b).
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe {
+                _mm512_castsi512_ps(_mm512_xor_si512(
+                    _mm512_castps_si512(self.0),
+                    _mm512_set1_epi32(i32::MIN),
+                ))
+            })
         }
     }
 
