@@ -16,17 +16,31 @@ use super::block::{for_each_block, Periodic};
 use super::kernel::Kernel;
 use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
-use super::par::DisjointMut;
+use super::par::{for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::Particles;
-use rayon::prelude::*;
 
 /// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list, in the
 /// precision the list's block width selects.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
-    p.count_work.resize(p.n, 0.0);
+    let n = p.n;
     if nl.width() == F64x8::N {
+        p.count_work.resize(n, 0.0);
+        {
+            // Outputs zeroed (the pass adds into them).
+            let (rho, cnt) = (
+                DisjointMut::new(&mut p.rho),
+                DisjointMut::new(&mut p.count_work),
+            );
+            // SAFETY: each chunk writes its own indices.
+            for_each_chunk(n, |r| unsafe {
+                for i in r {
+                    rho.set(i, 0.0);
+                    cnt.set(i, 0.0);
+                }
+            });
+        }
         let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
         let out = Out {
             rho: &mut p.rho,
@@ -34,11 +48,38 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
             min_r2: &mut p.min_r2,
         };
         dispatch::<K, F64x8>(k, nl, p.mass, x, out);
+        // Counts are sums of ones, exact in f64 (and in f32 below 2^24).
+        let cnt = DisjointMut::new(&mut p.n_neigh);
+        let c64 = &p.count_work;
+        // SAFETY: each chunk writes its own indices.
+        for_each_chunk(n, |r| unsafe {
+            for i in r {
+                cnt.set(i, c64[i] as u32);
+            }
+        });
     } else {
         let w = &mut p.mirror;
-        w.fill_x(&p.x_list);
-        w.rho.resize(p.n, 0.0);
-        w.cnt.resize(p.n, 0.0);
+        let [x0, x1, x2] = &mut w.x;
+        for a in [x0, x1, x2, &mut w.rho, &mut w.cnt] {
+            a.resize(n, 0.0);
+        }
+        {
+            // One loop: the list positions rounded to f32, the outputs zeroed.
+            let [x0, x1, x2] = &mut w.x;
+            let xo = [x0, x1, x2].map(|a| DisjointMut::new(a));
+            let (rho, cnt) = (DisjointMut::new(&mut w.rho), DisjointMut::new(&mut w.cnt));
+            let xl = &p.x_list;
+            // SAFETY: each chunk writes its own indices.
+            for_each_chunk(n, |r| unsafe {
+                for i in r {
+                    for c in 0..3 {
+                        xo[c].set(i, xl[c][i] as f32);
+                    }
+                    rho.set(i, 0.0);
+                    cnt.set(i, 0.0);
+                }
+            });
+        }
         let x = [&w.x[0][..], &w.x[1][..], &w.x[2][..]];
         let out = Out {
             rho: &mut w.rho,
@@ -46,20 +87,20 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
             min_r2: &mut p.min_r2,
         };
         dispatch::<K, F32x16>(k, nl, p.mass, x, out);
-        p.rho
-            .par_iter_mut()
-            .zip(w.rho.par_iter())
-            .zip(p.count_work.par_iter_mut().zip(w.cnt.par_iter()))
-            .for_each(|((r, &r32), (c, &c32))| {
-                *r = r32 as f64;
-                *c = c32 as f64;
-            });
+        // One loop: ρ widened to f64, the counts (exact in f32 below 2^24) to u32.
+        let (rho, cnt) = (
+            DisjointMut::new(&mut p.rho),
+            DisjointMut::new(&mut p.n_neigh),
+        );
+        let (r32, c32) = (&w.rho, &w.cnt);
+        // SAFETY: each chunk writes its own indices.
+        for_each_chunk(n, |r| unsafe {
+            for i in r {
+                rho.set(i, r32[i] as f64);
+                cnt.set(i, c32[i] as u32);
+            }
+        });
     }
-    // Counts are sums of ones, exact in f64 and in f32 (below 2^24).
-    p.n_neigh
-        .par_iter_mut()
-        .zip(p.count_work.par_iter())
-        .for_each(|(n, &c)| *n = c as u32);
 }
 
 /// The pass's outputs, in the block type's element.
@@ -97,9 +138,9 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     let m = splat(mass);
     let self_term = mass * k.w(0.0);
     let n = x[0].len();
+    // The outputs come zeroed (`summation_density`, fused with its other
+    // per-particle preparation).
     assert!(out.rho.len() == n && out.cnt.len() == n && out.min_r2.len() == n);
-    out.rho.par_iter_mut().for_each(|r| *r = V::elem(0.0));
-    out.cnt.par_iter_mut().for_each(|c| *c = V::elem(0.0));
     let rho = DisjointMut::new(out.rho);
     let cnt = DisjointMut::new(out.cnt);
     let minr2 = DisjointMut::new(out.min_r2);

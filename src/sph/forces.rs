@@ -14,10 +14,9 @@ use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
-use super::par::DisjointMut;
+use super::par::{for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
-use super::state::narrow;
 use super::state::Particles;
 use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
@@ -53,6 +52,24 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         visc_c: 5.0 / 3.0 * eta * p.mass,
     };
     if nl.width() == F64x8::N {
+        {
+            // Outputs zeroed (the pass adds into them), in one loop.
+            let [a0, a1, a2] = &mut p.acc_p;
+            let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
+            let [b0, b1, b2] = &mut p.acc_v;
+            let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+            // SAFETY: each chunk writes its own indices.
+            for_each_chunk(n, |r| unsafe {
+                for i in r {
+                    for c in 0..3 {
+                        ap[c].set(i, 0.0);
+                        if VISCOUS {
+                            av[c].set(i, 0.0);
+                        }
+                    }
+                }
+            });
+        }
         let io = Io {
             x: [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]],
             v: [&p.v[0][..], &p.v[1][..], &p.v[2][..]],
@@ -64,17 +81,37 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         dispatch::<K, F64x8, VISCOUS>(k, c, nl, io);
     } else {
         let w = &mut p.mirror;
-        w.fill_x(&p.x_list);
-        narrow(&p.p_over_rho2, &mut w.p_over_rho2);
-        for c in 0..3 {
-            w.acc_p[c].resize(n, 0.0);
-            if VISCOUS {
-                narrow(&p.v[c], &mut w.v[c]);
-                w.acc_v[c].resize(n, 0.0);
-            }
-        }
-        if VISCOUS {
-            narrow(&p.inv_rho, &mut w.inv_rho);
+        w.size_for(n, VISCOUS);
+        {
+            // One loop: the inputs rounded to f32, the outputs zeroed.
+            let [x0, x1, x2] = &mut w.x;
+            let xo = [x0, x1, x2].map(|a| DisjointMut::new(a));
+            let [v0, v1, v2] = &mut w.v;
+            let vo = [v0, v1, v2].map(|a| DisjointMut::new(a));
+            let [a0, a1, a2] = &mut w.acc_p;
+            let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
+            let [b0, b1, b2] = &mut w.acc_v;
+            let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+            let pr = DisjointMut::new(&mut w.p_over_rho2);
+            let ir = DisjointMut::new(&mut w.inv_rho);
+            let (xl, v, pr64, ir64) = (&p.x_list, &p.v, &p.p_over_rho2, &p.inv_rho);
+            // SAFETY: each chunk writes its own indices (all sized n above).
+            for_each_chunk(n, |r| unsafe {
+                for i in r {
+                    for c in 0..3 {
+                        xo[c].set(i, xl[c][i] as f32);
+                        ap[c].set(i, 0.0);
+                        if VISCOUS {
+                            vo[c].set(i, v[c][i] as f32);
+                            av[c].set(i, 0.0);
+                        }
+                    }
+                    pr.set(i, pr64[i] as f32);
+                    if VISCOUS {
+                        ir.set(i, ir64[i] as f32);
+                    }
+                }
+            });
         }
         let io = Io {
             x: [&w.x[0][..], &w.x[1][..], &w.x[2][..]],
@@ -85,17 +122,23 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
             acc_v: w.acc_v.each_mut().map(|a| &mut a[..]),
         };
         dispatch::<K, F32x16, VISCOUS>(k, c, nl, io);
-        let widen = |out: &mut Vec<f64>, src: &Vec<f32>| {
-            out.par_iter_mut()
-                .zip(src.par_iter())
-                .for_each(|(o, &s)| *o = s as f64)
-        };
-        for c in 0..3 {
-            widen(&mut p.acc_p[c], &w.acc_p[c]);
-            if VISCOUS {
-                widen(&mut p.acc_v[c], &w.acc_v[c]);
+        // One loop: the accelerations widened back to f64.
+        let [a0, a1, a2] = &mut p.acc_p;
+        let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
+        let [b0, b1, b2] = &mut p.acc_v;
+        let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+        let (ap32, av32) = (&w.acc_p, &w.acc_v);
+        // SAFETY: each chunk writes its own indices.
+        for_each_chunk(n, |r| unsafe {
+            for i in r {
+                for c in 0..3 {
+                    ap[c].set(i, ap32[c][i] as f64);
+                    if VISCOUS {
+                        av[c].set(i, av32[c][i] as f64);
+                    }
+                }
             }
-        }
+        });
     }
 }
 
@@ -152,17 +195,10 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         assert!(v.iter().all(|c| c.len() == n) && inv_rho.len() == n);
         assert!(acc_v.iter().all(|a| a.len() == n));
     }
-    let zero = V::elem(0.0);
+    // The outputs come zeroed (`pair_forces`, fused with its other per-particle
+    // preparation).
     let [apx, apy, apz] = acc_p;
     let [avx, avy, avz] = acc_v;
-    for a in [&mut *apx, &mut *apy, &mut *apz] {
-        a.par_iter_mut().for_each(|a| *a = zero);
-    }
-    if VISCOUS {
-        for a in [&mut *avx, &mut *avy, &mut *avz] {
-            a.par_iter_mut().for_each(|a| *a = zero);
-        }
-    }
     let ap_out = [
         DisjointMut::new(apx),
         DisjointMut::new(apy),

@@ -44,6 +44,18 @@ where
     s
 }
 
+/// Calls `f(range)` for each fixed chunk of [`CHUNK`] indices of 0..n, in parallel:
+/// one loop for all the per-particle arrays a pass prepares or finishes (each task
+/// writes only its own range, through [`DisjointMut`]).
+pub fn for_each_chunk<F>(n: usize, f: F)
+where
+    F: Fn(std::ops::Range<usize>) + Sync,
+{
+    (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .for_each(|c| f(c * CHUNK..((c + 1) * CHUNK).min(n)));
+}
+
 /// A mutable slice that parallel tasks write into at disjoint indices: each index
 /// is written by one task only during a parallel region (chunks own their indices;
 /// the half-list passes own theirs by phase, see `pairs.rs`).

@@ -163,20 +163,22 @@ pub struct Mirror32 {
     pub acc_v: [Vec<f32>; 3],
 }
 
-/// `out` = `src` rounded to f32 (resized to match), in parallel chunks.
-pub fn narrow(src: &[f64], out: &mut Vec<f32>) {
-    use rayon::prelude::*;
-    out.resize(src.len(), 0.0);
-    out.par_chunks_mut(super::neighbours::CHUNK)
-        .zip(src.par_chunks(super::neighbours::CHUNK))
-        .for_each(|(o, s)| o.iter_mut().zip(s).for_each(|(o, &s)| *o = s as f32));
-}
-
 impl Mirror32 {
-    /// Positions (the list positions of the passes) rounded to f32.
-    pub fn fill_x(&mut self, x: &Vec3s) {
+    /// Sizes the force pass's buffers for `n` particles (those of the viscous term
+    /// only when `viscous`); a no-op once sized.
+    pub fn size_for(&mut self, n: usize, viscous: bool) {
+        let (x, v, ap, av) = (&mut self.x, &mut self.v, &mut self.acc_p, &mut self.acc_v);
         for c in 0..3 {
-            narrow(&x[c], &mut self.x[c]);
+            x[c].resize(n, 0.0);
+            ap[c].resize(n, 0.0);
+            if viscous {
+                v[c].resize(n, 0.0);
+                av[c].resize(n, 0.0);
+            }
+        }
+        self.p_over_rho2.resize(n, 0.0);
+        if viscous {
+            self.inv_rho.resize(n, 0.0);
         }
     }
 
