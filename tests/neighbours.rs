@@ -165,3 +165,77 @@ proptest! {
         phases_disjoint(n, std::f64::consts::TAU, r_frac * std::f64::consts::TAU, seed);
     }
 }
+
+/// A list over random particles with many schedule blocks (for the traversal tests).
+fn random_list(n: usize, radius: f64, seed: u64) -> NeighbourList {
+    use rand::{Rng, SeedableRng};
+    let l = std::f64::consts::TAU;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut p = Particles::new(n, 1.0, false, false);
+    for c in 0..3 {
+        for i in 0..n {
+            p.x[c][i] = (rng.next_u64() as f64 / u64::MAX as f64) * l * 0.999_999;
+        }
+    }
+    let mut nl = NeighbourList::new(n, l, radius, 0.0);
+    nl.rebuild(&mut p);
+    nl
+}
+
+/// Regression guard for the barrier-free traversal (`pairs.rs`): a panic in one
+/// block's task must reach the caller, not leave the other worker waiting forever
+/// for the block's successors.
+#[test]
+fn a_panic_in_a_pass_propagates_instead_of_hanging() {
+    let nl = random_list(4000, 0.5, 7);
+    assert!(nl.schedule.block_count() > 1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let r = pool.install(|| {
+        std::panic::catch_unwind(|| {
+            sphturb::sph::pairs::for_each_owner(&nl, |i, _| {
+                if i == 10 {
+                    panic!("deliberate");
+                }
+            })
+        })
+    });
+    assert!(r.is_err(), "the panic was lost");
+}
+
+/// Two traversals of one list at the same time (the second takes the sequential
+/// path): each visits every owner exactly once.
+#[test]
+fn concurrent_traversals_of_one_list_each_visit_every_owner() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let n = 4000;
+    let nl = random_list(n, 0.5, 8);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let counts = [AtomicUsize::new(0), AtomicUsize::new(0)];
+    pool.install(|| {
+        rayon::join(
+            || {
+                for _ in 0..20 {
+                    sphturb::sph::pairs::for_each_owner(&nl, |_, _| {
+                        counts[0].fetch_add(1, Ordering::Relaxed);
+                    })
+                }
+            },
+            || {
+                for _ in 0..20 {
+                    sphturb::sph::pairs::for_each_owner(&nl, |_, _| {
+                        counts[1].fetch_add(1, Ordering::Relaxed);
+                    })
+                }
+            },
+        )
+    });
+    for c in &counts {
+        assert_eq!(c.load(Ordering::Relaxed), 20 * n);
+    }
+}

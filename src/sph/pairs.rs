@@ -28,11 +28,14 @@
 //! partner (self terms are added by the pass); the owners' j-side writes only touch
 //! the lanes inside their blocks; the schedule blocks cover every particle exactly once;
 //! blocks that touch a common particle are joined by a dependency (tested in
-//! `tests/neighbours.rs`, with the disjointness of each phase).
+//! `tests/neighbours.rs`, with the disjointness of each phase). The traversal state
+//! (counters, cursor) belongs to the list: a second traversal of the same list at the
+//! same time runs sequentially, and a panic in one block's task releases the workers
+//! waiting on it (also tested).
 
 use super::neighbours::{Block, NeighbourList, CHUNK, REACH, SPAN};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 
 /// The blocks of the half-list passes, phase by phase. Each block is a list of
 /// index runs (one per z-slab of its z-group: the cells of its y-band in that
@@ -57,6 +60,23 @@ pub struct Schedule {
     /// to claim (reset by each traversal).
     pending: Vec<AtomicU32>,
     cursor: AtomicUsize,
+    /// Held by the traversal that owns `pending` and `cursor`; a concurrent
+    /// traversal of the same list runs its blocks one after the other instead.
+    busy: AtomicBool,
+    /// Set when a block's task panicked: the workers waiting on it stop waiting,
+    /// so that the panic reaches the caller instead of a hang.
+    poisoned: AtomicBool,
+}
+
+/// Sets the flag if dropped while unwinding (a block's task panicked).
+struct PoisonOnPanic<'a>(&'a AtomicBool);
+
+impl Drop for PoisonOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.store(true, Ordering::Relaxed);
+        }
+    }
 }
 
 impl Clone for Schedule {
@@ -72,6 +92,8 @@ impl Clone for Schedule {
             preds: self.preds.clone(),
             pending: self.preds.iter().map(|_| AtomicU32::new(0)).collect(),
             cursor: AtomicUsize::new(0),
+            busy: AtomicBool::new(false),
+            poisoned: AtomicBool::new(false),
         }
     }
 }
@@ -147,6 +169,8 @@ impl Schedule {
             pending: preds.iter().map(|_| AtomicU32::new(0)).collect(),
             preds,
             cursor: AtomicUsize::new(0),
+            busy: AtomicBool::new(false),
+            poisoned: AtomicBool::new(false),
         }
     }
 
@@ -243,7 +267,13 @@ where
         }
     };
     let workers = rayon::current_num_threads().min(nb);
-    if workers <= 1 {
+    // The traversal state is the list's: another traversal of the same list
+    // running at the same time (never in the engine) takes the sequential path.
+    if workers <= 1
+        || s.busy
+            .compare_exchange(false, true, Ordering::Acquire, Ordering::Relaxed)
+            .is_err()
+    {
         // Block order satisfies every dependency.
         (0..nb).for_each(run);
         return;
@@ -252,6 +282,7 @@ where
         p.store(c, Ordering::Relaxed);
     }
     s.cursor.store(0, Ordering::Relaxed);
+    s.poisoned.store(false, Ordering::Relaxed);
     // Each worker claims blocks in number order. A claimed block waits only for
     // earlier blocks, all already claimed by running workers, so the earliest
     // unfinished block can always run: no deadlock, even if rayon runs several
@@ -264,6 +295,9 @@ where
         let mut spins = 0u32;
         // Acquire: the writes of the blocks b waited for are visible.
         while s.pending[b].load(Ordering::Acquire) != 0 {
+            if s.poisoned.load(Ordering::Relaxed) {
+                return;
+            }
             spins += 1;
             if spins < 1 << 12 {
                 std::hint::spin_loop();
@@ -272,10 +306,13 @@ where
                 std::thread::yield_now();
             }
         }
+        let guard = PoisonOnPanic(&s.poisoned);
         run(b);
+        drop(guard);
         for &t in s.successors(b) {
             // Release: b's writes happen before its successors start.
             s.pending[t as usize].fetch_sub(1, Ordering::AcqRel);
         }
     });
+    s.busy.store(false, Ordering::Release);
 }
