@@ -84,18 +84,9 @@ proptest! {
 /// blocks of all phases cover every particle exactly once, and any two blocks that
 /// touch a common particle are joined by a dependency (the later waits for the
 /// earlier), so they never run concurrently and always run in one order.
-fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
-    use rand::{Rng, SeedableRng};
+fn phases_disjoint(n: usize, radius: f64, seed: u64) -> usize {
     use sphturb::sph::neighbours::CHUNK;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut p = Particles::new(n, 1.0, false, false);
-    for c in 0..3 {
-        for i in 0..n {
-            p.x[c][i] = (rng.next_u64() as f64 / u64::MAX as f64) * l * 0.999_999;
-        }
-    }
-    let mut nl = NeighbourList::new(n, l, radius, 0.0);
-    nl.rebuild(&mut p);
+    let nl = random_list(n, radius, seed);
     let s = &nl.schedule;
     let mut owned = vec![0u32; n];
     let mut touched_by: Vec<Vec<usize>> = vec![Vec::new(); n];
@@ -144,8 +135,7 @@ fn phases_disjoint(n: usize, l: f64, radius: f64, seed: u64) -> usize {
 
 #[test]
 fn blocks_of_one_phase_touch_disjoint_particles() {
-    let l = std::f64::consts::TAU;
-    // Cells across nc = ⌊2L/r⌋: 25, 12, 8, 5 give 12 × 12, 6 × 6, 4 × 3 and 2 × 1
+    // Cells across nc = ⌊2L/r⌋ (L = 2π): 25, 12, 8, 5 give 12 × 12, 6 × 6, 4 × 3 and 2 × 1
     // blocks; nc = 4 the single block of a box whose rows wrap onto themselves.
     for (n, r, blocks, seed) in [
         (4000, 0.5, 144, 1),
@@ -154,7 +144,7 @@ fn blocks_of_one_phase_touch_disjoint_particles() {
         (2000, 2.5, 2, 4),
         (1000, 3.0, 1, 5),
     ] {
-        assert_eq!(phases_disjoint(n, l, r, seed), blocks, "r = {r}");
+        assert_eq!(phases_disjoint(n, r, seed), blocks, "r = {r}");
     }
 }
 
@@ -162,11 +152,12 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     #[test]
     fn phases_are_disjoint(n in 2usize..1500, r_frac in 0.02f64..0.49, seed in 0u64..1000) {
-        phases_disjoint(n, std::f64::consts::TAU, r_frac * std::f64::consts::TAU, seed);
+        phases_disjoint(n, r_frac * std::f64::consts::TAU, seed);
     }
 }
 
-/// A list over random particles with many schedule blocks (for the traversal tests).
+/// A list over `n` random particles in the box [0, 2π)³ (for the schedule and
+/// traversal tests).
 fn random_list(n: usize, radius: f64, seed: u64) -> NeighbourList {
     use rand::{Rng, SeedableRng};
     let l = std::f64::consts::TAU;
