@@ -59,10 +59,7 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
         });
     } else {
         let w = &mut p.mirror;
-        let [x0, x1, x2] = &mut w.x;
-        for a in [x0, x1, x2, &mut w.rho, &mut w.cnt] {
-            a.resize(n, 0.0);
-        }
+        w.size_for_density(n);
         {
             // One loop: the list positions rounded to f32, the outputs zeroed.
             let [x0, x1, x2] = &mut w.x;

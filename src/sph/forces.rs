@@ -81,7 +81,7 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         dispatch::<K, F64x8, VISCOUS>(k, c, nl, io);
     } else {
         let w = &mut p.mirror;
-        w.size_for(n, VISCOUS);
+        w.size_for_forces(n, VISCOUS);
         {
             // One loop: the inputs rounded to f32, the outputs zeroed.
             let [x0, x1, x2] = &mut w.x;

@@ -164,9 +164,16 @@ pub struct Mirror32 {
 }
 
 impl Mirror32 {
+    /// Sizes the density pass's buffers for `n` particles; a no-op once sized.
+    pub fn size_for_density(&mut self, n: usize) {
+        for a in self.x.iter_mut().chain([&mut self.rho, &mut self.cnt]) {
+            a.resize(n, 0.0);
+        }
+    }
+
     /// Sizes the force pass's buffers for `n` particles (those of the viscous term
     /// only when `viscous`); a no-op once sized.
-    pub fn size_for(&mut self, n: usize, viscous: bool) {
+    pub fn size_for_forces(&mut self, n: usize, viscous: bool) {
         let (x, v, ap, av) = (&mut self.x, &mut self.v, &mut self.acc_p, &mut self.acc_v);
         for c in 0..3 {
             x[c].resize(n, 0.0);
