@@ -40,6 +40,12 @@ impl Periodic {
     }
 }
 
+/// |d|², with fused multiply–adds where the CPU has them.
+#[inline(always)]
+pub fn norm2<V: Lanes>(d: [V; 3]) -> V {
+    d[2].mul_add(d[2], d[1].mul_add(d[1], d[0] * d[0]))
+}
+
 /// Calls `f(r_ij, r², s, valid)` for each block of `blocks` (the candidates
 /// [s, s + m), `valid` the mask of their lanes), with the displacements r_i − r_j
 /// from the owner at `xi`. `MIXED` selects the per-pair minimum image, which lists
@@ -72,7 +78,7 @@ pub fn for_each_block<V: Lanes, const MIXED: bool>(
         for b in blocks {
             let (s, valid) = (b.s as usize, V::mask(b.lanes));
             let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
-            f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
+            f(d, norm2(d), s, valid)
         }
     } else {
         // The owner shifted into the current block's image, recomputed only when the
@@ -90,7 +96,7 @@ pub fn for_each_block<V: Lanes, const MIXED: bool>(
                 own = [0, 1, 2].map(|k| V::splat(xi[k] - w[k]));
             }
             let d = [0, 1, 2].map(|k| own[k] - load(k, s, valid));
-            f(d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s, valid)
+            f(d, norm2(d), s, valid)
         }
     }
 }

@@ -19,7 +19,7 @@ use super::pairs::for_each_owner;
 use super::par::{for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
-use super::state::Particles;
+use super::state::{narrow, widen, Particles};
 
 /// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list, in the
 /// precision the list's block width selects.
@@ -35,10 +35,8 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
             );
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
-                for i in r {
-                    rho.set(i, 0.0);
-                    cnt.set(i, 0.0);
-                }
+                rho.slice_mut(r.clone()).fill(0.0);
+                cnt.slice_mut(r).fill(0.0);
             });
         }
         let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
@@ -53,8 +51,8 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
         let c64 = &p.count_work;
         // SAFETY: each chunk writes its own indices.
         for_each_chunk(n, |r| unsafe {
-            for i in r {
-                cnt.set(i, c64[i] as u32);
+            for (o, &c) in cnt.slice_mut(r.clone()).iter_mut().zip(&c64[r]) {
+                *o = c as u32;
             }
         });
     } else {
@@ -68,13 +66,11 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
             let xl = &p.x_list;
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
-                for i in r {
-                    for c in 0..3 {
-                        xo[c].set(i, xl[c][i] as f32);
-                    }
-                    rho.set(i, 0.0);
-                    cnt.set(i, 0.0);
+                for c in 0..3 {
+                    narrow(xo[c].slice_mut(r.clone()), &xl[c][r.clone()]);
                 }
+                rho.slice_mut(r.clone()).fill(0.0);
+                cnt.slice_mut(r).fill(0.0);
             });
         }
         let x = [&w.x[0][..], &w.x[1][..], &w.x[2][..]];
@@ -92,9 +88,9 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
         let (r32, c32) = (&w.rho, &w.cnt);
         // SAFETY: each chunk writes its own indices.
         for_each_chunk(n, |r| unsafe {
-            for i in r {
-                rho.set(i, r32[i] as f64);
-                cnt.set(i, c32[i] as u32);
+            widen(rho.slice_mut(r.clone()), &r32[r.clone()]);
+            for (o, &c) in cnt.slice_mut(r.clone()).iter_mut().zip(&c32[r]) {
+                *o = c as u32;
             }
         });
     }

@@ -17,7 +17,7 @@ use super::pairs::for_each_owner;
 use super::par::{for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
-use super::state::Particles;
+use super::state::{narrow, widen, Particles};
 use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
 
@@ -60,12 +60,10 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
             let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
-                for i in r {
-                    for c in 0..3 {
-                        ap[c].set(i, 0.0);
-                        if VISCOUS {
-                            av[c].set(i, 0.0);
-                        }
+                for c in 0..3 {
+                    ap[c].slice_mut(r.clone()).fill(0.0);
+                    if VISCOUS {
+                        av[c].slice_mut(r.clone()).fill(0.0);
                     }
                 }
             });
@@ -97,19 +95,17 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
             let (xl, v, pr64, ir64) = (&p.x_list, &p.v, &p.p_over_rho2, &p.inv_rho);
             // SAFETY: each chunk writes its own indices (all sized n above).
             for_each_chunk(n, |r| unsafe {
-                for i in r {
-                    for c in 0..3 {
-                        xo[c].set(i, xl[c][i] as f32);
-                        ap[c].set(i, 0.0);
-                        if VISCOUS {
-                            vo[c].set(i, v[c][i] as f32);
-                            av[c].set(i, 0.0);
-                        }
-                    }
-                    pr.set(i, pr64[i] as f32);
+                for c in 0..3 {
+                    narrow(xo[c].slice_mut(r.clone()), &xl[c][r.clone()]);
+                    ap[c].slice_mut(r.clone()).fill(0.0);
                     if VISCOUS {
-                        ir.set(i, ir64[i] as f32);
+                        narrow(vo[c].slice_mut(r.clone()), &v[c][r.clone()]);
+                        av[c].slice_mut(r.clone()).fill(0.0);
                     }
+                }
+                narrow(pr.slice_mut(r.clone()), &pr64[r.clone()]);
+                if VISCOUS {
+                    narrow(ir.slice_mut(r.clone()), &ir64[r]);
                 }
             });
         }
@@ -130,12 +126,10 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         let (ap32, av32) = (&w.acc_p, &w.acc_v);
         // SAFETY: each chunk writes its own indices.
         for_each_chunk(n, |r| unsafe {
-            for i in r {
-                for c in 0..3 {
-                    ap[c].set(i, ap32[c][i] as f64);
-                    if VISCOUS {
-                        av[c].set(i, av32[c][i] as f64);
-                    }
+            for c in 0..3 {
+                widen(ap[c].slice_mut(r.clone()), &ap32[c][r.clone()]);
+                if VISCOUS {
+                    widen(av[c].slice_mut(r.clone()), &av32[c][r.clone()]);
                 }
             }
         });
@@ -234,15 +228,16 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
             // SAFETY (loads): the block's lanes are in 0..n (block.rs), lengths
             // asserted above.
             let prj = unsafe { V::load_masked(pr, s, valid) };
-            let ap = pressure::pair(m, pri, prj, f, rij);
+            // The pair term is sp r_ij (`pressure::pair`): added to i and subtracted
+            // from j (antisymmetric) by fused multiply–adds.
+            let sp = pressure::coefficient(m, pri, prj, f);
             for c in 0..3 {
-                a[c] = a[c] + ap[c];
+                a[c] = sp.mul_add(rij[c], a[c]);
             }
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
                 for c in 0..3 {
-                    // j-side: minus the i-side term (antisymmetric).
-                    (-ap[c]).add_into(&ap_out[c], s, valid);
+                    sp.sub_product_into(rij[c], &ap_out[c], s, valid);
                 }
             }
             if VISCOUS {

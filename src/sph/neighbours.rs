@@ -468,9 +468,19 @@ fn owned_ranges(
         return 1;
     }
     let c = [cell % ncx, (cell / ncx) % nc, cell / (ncx * nc)];
-    let wrap = |a: usize, d: i64| -> usize { ((a as i64 + d).rem_euclid(nc as i64)) as usize };
-    // Times the cell offset d from a wraps around the box: −1, 0 or 1.
-    let wraps = |a: usize, d: i64| -> i8 { (a as i64 + d).div_euclid(nc as i64) as i8 };
+    // The cell offset d (|d| ≤ REACH < nc) from a, wrapped into 0..nc, and the times
+    // it wrapped around the box (−1, 0 or 1): compares, not integer divisions
+    // (which were most of the rebuild's time).
+    let wrap = |a: usize, d: i64| -> (usize, i8) {
+        let t = a as i64 + d;
+        if t < 0 {
+            ((t + nc as i64) as usize, -1)
+        } else if t >= nc as i64 {
+            ((t - nc as i64) as usize, 1)
+        } else {
+            (t as usize, 0)
+        }
+    };
     let side = g.l / nc as f64;
     // Squared distance from xi to the slab of cell offset d along y (1) or z (2).
     let gap = |axis: usize, d: i64| -> f64 {
@@ -485,6 +495,12 @@ fn owned_ranges(
         let gp = gp.max(0.0);
         gp * gp
     };
+    // The rows' y offsets, the same in every slab.
+    let rows_y: [(f64, usize, i8); SPAN] = std::array::from_fn(|k| {
+        let dy = k as i64 - REACH as i64;
+        let (y, wy) = wrap(c[1], dy);
+        (gap(1, dy), y, wy)
+    });
     let reach = REACH as i64;
     let scale = ncx as f64 / g.l;
     let mut k = 0;
@@ -493,9 +509,9 @@ fn owned_ranges(
         if gz >= r2max {
             continue;
         }
-        let wz = wraps(c[2], dz);
-        for dy in -reach..=reach {
-            let gyz = gz + gap(1, dy);
+        let (z, wz) = wrap(c[2], dz);
+        for &(gy, y, wy) in &rows_y {
+            let gyz = gz + gy;
             if gyz >= r2max {
                 continue;
             }
@@ -504,8 +520,7 @@ fn owned_ranges(
             let chord = (r2max - gyz).sqrt() * (1.0 + 1e-12) + 1e-12 * g.l;
             let x0 = ((xi[0] - chord) * scale).floor() as i64;
             let x1 = ((xi[0] + chord) * scale).floor() as i64;
-            let row = (wrap(c[2], dz) * nc + wrap(c[1], dy)) * ncx;
-            let wy = wraps(c[1], dy);
+            let row = (z * nc + y) * ncx;
             // Cells [xa, xb) of the row, reached after wx wraps in x; in the own
             // slab only the higher indices are owned.
             let mut push = |xa: usize, xb: usize, image: Image| {

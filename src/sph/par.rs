@@ -100,6 +100,19 @@ impl<'a, T: Copy + std::ops::AddAssign> DisjointMut<'a, T> {
         unsafe { self.ptr.add(i) }
     }
 
+    /// The indices `r` as a slice: the per-chunk loops that prepare or finish a
+    /// pass then run over plain slices, which the compiler vectorises (writes
+    /// through the raw pointer one index at a time it cannot).
+    ///
+    /// # Safety
+    /// As [`DisjointMut::set`], for every index of `r`, for the slice's lifetime.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)] // the caller owns the range (see Safety)
+    pub unsafe fn slice_mut(&self, r: std::ops::Range<usize>) -> &mut [T] {
+        assert!(r.start <= r.end && r.end <= self.len);
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r.start), r.len()) }
+    }
+
     /// Adds `v` to the value at `i`.
     ///
     /// # Safety

@@ -38,6 +38,11 @@ pub trait Real:
     /// Rounded to the nearest integer, ties to even.
     fn round_even(self) -> Self;
     fn min(self, o: Self) -> Self;
+    fn max(self, o: Self) -> Self;
+    /// self · a + b, rounded once (a fused multiply–add) where the build's CPU has
+    /// FMA, else rounded after the product and after the sum. One instruction
+    /// instead of two, and half the latency, in the pair loops' chains.
+    fn mul_add(self, a: Self, b: Self) -> Self;
     /// Lanes where self < o.
     fn lt(self, o: Self) -> Self::Mask;
     /// Lanes where self > o.
@@ -65,6 +70,14 @@ impl Real for f64 {
         f64::min(self, o)
     }
     #[inline(always)]
+    fn max(self, o: f64) -> f64 {
+        f64::max(self, o)
+    }
+    #[inline(always)]
+    fn mul_add(self, a: f64, b: f64) -> f64 {
+        fma64(self, a, b)
+    }
+    #[inline(always)]
     fn lt(self, o: f64) -> bool {
         self < o
     }
@@ -79,6 +92,27 @@ impl Real for f64 {
         } else {
             b
         }
+    }
+}
+
+/// self · a + b: fused where the CPU has FMA (one rounding), else two roundings
+/// (a software fused multiply–add would cost more than the pass it sits in).
+#[inline(always)]
+pub fn fma64(x: f64, a: f64, b: f64) -> f64 {
+    if cfg!(target_feature = "fma") {
+        f64::mul_add(x, a, b)
+    } else {
+        x * a + b
+    }
+}
+
+/// As [`fma64`], in f32.
+#[inline(always)]
+pub fn fma32(x: f32, a: f32, b: f32) -> f32 {
+    if cfg!(target_feature = "fma") {
+        f32::mul_add(x, a, b)
+    } else {
+        x * a + b
     }
 }
 
@@ -144,6 +178,19 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
         s: usize,
         m: Self::Mask,
     );
+    /// `dst[s + t] −= self_t · a_t` for the lanes t of `m`, with one rounding
+    /// where the CPU has FMA ([`Real::mul_add`]): the j-side update of a pair term
+    /// c r_ij without forming c r_ij.
+    ///
+    /// # Safety
+    /// As for [`Lanes::add_into`].
+    unsafe fn sub_product_into(
+        self,
+        a: Self,
+        dst: &super::par::DisjointMut<'_, Self::Elem>,
+        s: usize,
+        m: Self::Mask,
+    );
     /// Lane sum in f64, in a fixed order.
     fn sum(self) -> f64;
     fn min_lane(self) -> f64;
@@ -169,6 +216,16 @@ macro_rules! lanes_f64x8 {
             #[inline(always)]
             unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
                 unsafe { F64x8::add_into(self, dst, s, m) }
+            }
+            #[inline(always)]
+            unsafe fn sub_product_into(
+                self,
+                a: F64x8,
+                dst: &DisjointMut<'_, f64>,
+                s: usize,
+                m: M8,
+            ) {
+                unsafe { F64x8::sub_product_into(self, a, dst, s, m) }
             }
             #[inline(always)]
             fn sum(self) -> f64 {
@@ -282,6 +339,24 @@ mod imp {
                 _mm512_mask_storeu_pd(p, m.0, _mm512_add_pd(old, self.0));
             }
         }
+        /// `dst[s + t] −= self_t · a_t` for the lanes of `m` (one rounding).
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn sub_product_into(
+            self,
+            a: F64x8,
+            dst: &DisjointMut<'_, f64>,
+            s: usize,
+            m: M8,
+        ) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_pd(m.0, p);
+                _mm512_mask_storeu_pd(p, m.0, _mm512_fnmadd_pd(self.0, a.0, old));
+            }
+        }
     }
 
     macro_rules! binop {
@@ -343,6 +418,16 @@ mod imp {
         fn min(self, o: F64x8) -> F64x8 {
             // SAFETY: avx512f is enabled for this build.
             F64x8(unsafe { _mm512_min_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: F64x8) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul_add(self, a: F64x8, b: F64x8) -> F64x8 {
+            // SAFETY: avx512f is enabled for this build (it implies FMA).
+            F64x8(unsafe { _mm512_fmadd_pd(self.0, a.0, b.0) })
         }
         #[inline(always)]
         fn lt(self, o: F64x8) -> M8 {
@@ -461,6 +546,28 @@ mod imp {
                 }
             }
         }
+        /// `dst[s + t] −= self_t · a_t` for the lanes of `m`.
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn sub_product_into(
+            self,
+            a: F64x8,
+            dst: &DisjointMut<'_, f64>,
+            s: usize,
+            m: M8,
+        ) {
+            for t in 0..LANES {
+                if m.0[t] {
+                    // SAFETY: the caller owns index s + t, in bounds.
+                    unsafe {
+                        let p = dst.ptr_at(s + t);
+                        *p = super::fma64(-self.0[t], a.0[t], *p);
+                    }
+                }
+            }
+        }
     }
 
     macro_rules! binop {
@@ -506,6 +613,16 @@ mod imp {
         #[inline(always)]
         fn min(self, o: F64x8) -> F64x8 {
             F64x8(std::array::from_fn(|t| self.0[t].min(o.0[t])))
+        }
+        #[inline(always)]
+        fn max(self, o: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| self.0[t].max(o.0[t])))
+        }
+        #[inline(always)]
+        fn mul_add(self, a: F64x8, b: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| {
+                super::fma64(self.0[t], a.0[t], b.0[t])
+            }))
         }
         #[inline(always)]
         fn lt(self, o: F64x8) -> M8 {

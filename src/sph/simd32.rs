@@ -9,6 +9,8 @@
 //! build, so results do not depend on the thread count.
 
 use super::par::DisjointMut;
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+use super::simd::fma32;
 use super::simd::{Lanes, Real};
 use std::ops::{Add, BitAnd, Div, Mul, Neg, Sub};
 
@@ -117,6 +119,16 @@ mod imp {
             F32x16(unsafe { _mm512_min_ps(self.0, o.0) })
         }
         #[inline(always)]
+        fn max(self, o: F32x16) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_max_ps(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul_add(self, a: F32x16, b: F32x16) -> F32x16 {
+            // SAFETY: avx512f is enabled for this build (it implies FMA).
+            F32x16(unsafe { _mm512_fmadd_ps(self.0, a.0, b.0) })
+        }
+        #[inline(always)]
         fn lt(self, o: F32x16) -> M16 {
             // SAFETY: avx512f is enabled for this build.
             M16(unsafe { _mm512_cmp_ps_mask::<_CMP_LT_OQ>(self.0, o.0) })
@@ -157,6 +169,14 @@ mod imp {
                 let p = dst.ptr_at(s);
                 let old = _mm512_maskz_loadu_ps(m.0, p);
                 _mm512_mask_storeu_ps(p, m.0, _mm512_add_ps(old, self.0));
+            }
+        }
+        #[inline(always)]
+        unsafe fn sub_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_ps(m.0, p);
+                _mm512_mask_storeu_ps(p, m.0, _mm512_fnmadd_ps(self.0, a.0, old));
             }
         }
         #[inline(always)]
@@ -261,6 +281,14 @@ mod imp {
             F32x16(std::array::from_fn(|t| self.0[t].min(o.0[t])))
         }
         #[inline(always)]
+        fn max(self, o: F32x16) -> F32x16 {
+            F32x16(std::array::from_fn(|t| self.0[t].max(o.0[t])))
+        }
+        #[inline(always)]
+        fn mul_add(self, a: F32x16, b: F32x16) -> F32x16 {
+            F32x16(std::array::from_fn(|t| fma32(self.0[t], a.0[t], b.0[t])))
+        }
+        #[inline(always)]
         fn lt(self, o: F32x16) -> M16 {
             M16(std::array::from_fn(|t| self.0[t] < o.0[t]))
         }
@@ -303,6 +331,18 @@ mod imp {
             for t in 0..LANES32 {
                 if m.0[t] {
                     unsafe { dst.add(s + t, self.0[t]) };
+                }
+            }
+        }
+        #[inline(always)]
+        unsafe fn sub_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            for t in 0..LANES32 {
+                if m.0[t] {
+                    // SAFETY: the caller owns index s + t, in bounds.
+                    unsafe {
+                        let p = dst.ptr_at(s + t);
+                        *p = fma32(-self.0[t], a.0[t], *p);
+                    }
                 }
             }
         }

@@ -148,6 +148,22 @@ impl Particles {
     }
 }
 
+/// `dst[k] = src[k]` rounded to f32 (a vectorised loop).
+#[inline]
+pub fn narrow(dst: &mut [f32], src: &[f64]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = s as f32;
+    }
+}
+
+/// `dst[k] = src[k]` widened to f64 (exact).
+#[inline]
+pub fn widen(dst: &mut [f64], src: &[f32]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = s as f64;
+    }
+}
+
 /// The f32 inputs and outputs of the mixed-precision pair passes (`simd32.rs`):
 /// filled from the f64 state before a pass, widened back after it. Sized on first
 /// use, so a scene in f64 holds none of it.

@@ -18,11 +18,11 @@ use crate::sph::simd::Real;
 #[inline(always)]
 pub fn pair<R: Real>(coef: R, dw_over_r: R, rij: [R; 3], r2: R, vij: [R; 3]) -> [R; 3] {
     // MIN_POSITIVE keeps a coincident pair (r = 0, then rij = 0) finite.
-    let proj = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / (r2 + R::tiny());
+    // Fused multiply–adds where the CPU has them (`Real::mul_add`).
+    let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
+    let proj = dot / (r2 + R::tiny());
     let s = coef * dw_over_r;
-    [
-        s * (vij[0] + rij[0] * proj),
-        s * (vij[1] + rij[1] * proj),
-        s * (vij[2] + rij[2] * proj),
-    ]
+    let t = s * proj;
+    // s (v_ij + r_ij proj) = s v_ij + (s proj) r_ij.
+    [0, 1, 2].map(|c| t.mul_add(rij[c], s * vij[c]))
 }
