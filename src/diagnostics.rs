@@ -64,6 +64,7 @@ impl Diagnostics {
         let total_mass = p.mass * n as f64;
         let v = &p.v;
         let visc = p.viscous();
+        let counts = sim.neighbour_counts();
         let s = det_sum(n, |i| {
             let (vx, vy, vz) = (v[0][i], v[1][i], v[2][i]);
             let pv = if visc {
@@ -77,7 +78,7 @@ impl Diagnostics {
                 vz,
                 vx * vx + vy * vy + vz * vz,
                 p.rho[i],
-                p.n_neigh[i] as f64,
+                counts[i] as f64,
                 pv,
             ]
         });
@@ -95,8 +96,8 @@ impl Diagnostics {
         for i in 0..n {
             rmin = rmin.min(p.rho[i]);
             rmax = rmax.max(p.rho[i]);
-            nmin = nmin.min(p.n_neigh[i]);
-            nmax = nmax.max(p.n_neigh[i]);
+            nmin = nmin.min(counts[i]);
+            nmax = nmax.max(counts[i]);
         }
         let (_, min_r2, _) = sim.health();
         let nu = sim.cfg.nu;

@@ -57,7 +57,7 @@ fn summation_density_on_the_lattice_is_uniform() {
         assert!((lo - 1.0).abs() < 1e-2, "{kernel}: lattice density {lo}");
         // And on the lattice every particle has the same 92 neighbours inside h (κ = 3).
         assert!(
-            sim.p.n_neigh.iter().all(|&c| c == 92),
+            sim.neighbour_counts().iter().all(|&c| c == 92),
             "{kernel}: neighbour count"
         );
     }

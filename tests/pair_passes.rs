@@ -100,9 +100,6 @@ struct Tolerance {
     rho: f64,
     acc: f64,
     min_r2: f64,
-    /// Neighbour counts (r < h) that may differ in total (pairs within round-off
-    /// of r = h).
-    counts: usize,
 }
 
 /// f64 passes: round-off of sums in another order.
@@ -110,7 +107,6 @@ const F64: Tolerance = Tolerance {
     rho: 1e-13,
     acc: 1e-11,
     min_r2: 1e-13,
-    counts: 0,
 };
 
 fn check(n: usize, kernel: &str) {
@@ -138,13 +134,15 @@ fn compare(sim: &mut Simulation, kernel: &str, tol: &Tolerance) {
     let what = format!("{n}³ {kernel}, {} blocks", sim.nl.schedule.block_count());
     let er = max_rel(&p.rho, &r.rho);
     assert!(er < tol.rho, "{what}: density {er:e}");
-    let dc: usize = p
-        .n_neigh
+    // Counted on demand, from the same list (`neighbour_counts.rs`).
+    let counts = sim.neighbour_counts();
+    let dc: usize = counts
         .iter()
         .zip(&r.n_neigh)
         .map(|(&a, &b)| a.abs_diff(b) as usize)
         .sum();
-    assert!(dc <= tol.counts, "{what}: neighbour counts differ by {dc}");
+    // In f64 on the list positions in either precision: exactly the brute force's.
+    assert!(dc == 0, "{what}: neighbour counts differ by {dc}");
     let engine_min = p.min_r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
     // (The passes shift the owner once per block; brute force takes the minimum
     // image per pair: the two roundings may differ in the last bits.)
@@ -172,7 +170,6 @@ fn mixed_precision_passes_match_all_pairs_to_f32_roundoff() {
         rho: 2e-6,
         acc: 1e-5,
         min_r2: 1e-5,
-        counts: 2,
     };
     for (n, kernel) in [(8, "lucy"), (12, "lucy"), (12, "wendland-c4")] {
         let mut sim = developed(n, kernel, "mixed");

@@ -78,3 +78,41 @@ fn mach_10_low_viscosity_stays_stable() {
 fn mach_0_1_stiff_eos_stays_stable() {
     hard_case(0.1, 1e-4);
 }
+
+/// Regression for the health check's isolation test, which reads the density since
+/// the step stopped counting neighbours: one particle is moved where no other lies
+/// within h (the others packed into the lower octant of the box), and the next step
+/// stops with "density collapse", naming one particle; the on-demand count agrees
+/// that it has no neighbour.
+#[test]
+fn an_isolated_particle_stops_the_run_with_density_collapse() {
+    let cfg = common::resolved(&common::base(12, 1.0, "lattice"), &[]);
+    let mut sim = Simulation::new(&cfg);
+    let l = cfg.l;
+    // The moved particle is at least L/4 from the octant in every coordinate.
+    assert!(cfg.h < 0.25 * l * 3f64.sqrt(), "the gap must exceed h");
+    let moved = sim.p.id[0];
+    for i in 0..sim.p.n {
+        for c in 0..3 {
+            let x = if i == 0 {
+                0.75 * l
+            } else {
+                0.5 * sim.p.x[c][i]
+            };
+            sim.p.x[c][i] = x;
+            sim.p.x_list[c][i] = x;
+        }
+    }
+    let e = sim
+        .step()
+        .expect_err("an isolated particle must stop the run");
+    assert!(
+        e.what.contains("density collapse: 1 particle(s)"),
+        "unexpected error: {}",
+        e.what
+    );
+    let id0 = sim.p.id.iter().position(|&id| id == moved).unwrap();
+    let counts = sim.neighbour_counts();
+    assert_eq!(counts[id0], 0);
+    assert!(counts.iter().enumerate().all(|(i, &c)| i == id0 || c > 0));
+}

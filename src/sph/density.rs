@@ -1,11 +1,12 @@
 //! Summation density, paper eq 6: ρ_i = Σ_j m_j W(r_ij), self term included.
 //!
-//! The same pass counts the neighbours with non-zero weight (r < h) and records, per
-//! particle, the nearest of the partners it owns (the minimum over all particles is
-//! the nearest pair), both used by the health diagnostics. Each pair is evaluated
-//! once by its owner (`pairs.rs`), which adds m W to both particles; the candidates
-//! come in fixed-width blocks (`block.rs`), and the self term m W(0) is added once
-//! per particle.
+//! The same pass records, per particle, the nearest of the partners it owns (the
+//! minimum over all particles is the nearest pair), which the health check reads
+//! after every step. Each pair is evaluated once by its owner (`pairs.rs`), which
+//! adds m W to both particles; the candidates come in fixed-width blocks
+//! (`block.rs`), and the self term m W(0) is added once per particle. The
+//! neighbour counts the diagnostics print are counted on demand
+//! (`neighbour_counts.rs`), not here.
 //!
 //! The pass is generic over the block type: eight f64 lanes straight on the
 //! particle arrays (default), or sixteen f32 lanes on f32 copies of the list
@@ -21,85 +22,57 @@ use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
 
-/// Fills `p.rho`, `p.n_neigh` and `p.min_r2` from the half neighbour list, in the
-/// precision the list's block width selects.
+/// Fills `p.rho` and `p.min_r2` from the half neighbour list, in the precision the
+/// list's block width selects.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
     let n = p.n;
     if nl.width() == F64x8::N {
-        p.count_work.resize(n, 0.0);
         {
-            // Outputs zeroed (the pass adds into them).
-            let (rho, cnt) = (
-                DisjointMut::new(&mut p.rho),
-                DisjointMut::new(&mut p.count_work),
-            );
+            // Output zeroed (the pass adds into it).
+            let rho = DisjointMut::new(&mut p.rho);
             // SAFETY: each chunk writes its own indices.
-            for_each_chunk(n, |r| unsafe {
-                rho.slice_mut(r.clone()).fill(0.0);
-                cnt.slice_mut(r).fill(0.0);
-            });
+            for_each_chunk(n, |r| unsafe { rho.slice_mut(r).fill(0.0) });
         }
         let x = [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]];
         let out = Out {
             rho: &mut p.rho,
-            cnt: &mut p.count_work,
             min_r2: &mut p.min_r2,
         };
         dispatch::<K, F64x8>(k, nl, p.mass, x, out);
-        // Counts are sums of ones, exact in f64 (and in f32 below 2^24).
-        let cnt = DisjointMut::new(&mut p.n_neigh);
-        let c64 = &p.count_work;
-        // SAFETY: each chunk writes its own indices.
-        for_each_chunk(n, |r| unsafe {
-            for (o, &c) in cnt.slice_mut(r.clone()).iter_mut().zip(&c64[r]) {
-                *o = c as u32;
-            }
-        });
     } else {
         let w = &mut p.mirror;
         w.size_for_density(n);
         {
-            // One loop: the list positions rounded to f32, the outputs zeroed.
+            // One loop: the list positions rounded to f32, the output zeroed.
             let [x0, x1, x2] = &mut w.x;
             let xo = [x0, x1, x2].map(|a| DisjointMut::new(a));
-            let (rho, cnt) = (DisjointMut::new(&mut w.rho), DisjointMut::new(&mut w.cnt));
+            let rho = DisjointMut::new(&mut w.rho);
             let xl = &p.x_list;
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
                 for c in 0..3 {
                     narrow(xo[c].slice_mut(r.clone()), &xl[c][r.clone()]);
                 }
-                rho.slice_mut(r.clone()).fill(0.0);
-                cnt.slice_mut(r).fill(0.0);
+                rho.slice_mut(r).fill(0.0);
             });
         }
         let x = [&w.x[0][..], &w.x[1][..], &w.x[2][..]];
         let out = Out {
             rho: &mut w.rho,
-            cnt: &mut w.cnt,
             min_r2: &mut p.min_r2,
         };
         dispatch::<K, F32x16>(k, nl, p.mass, x, out);
-        // One loop: ρ widened to f64, the counts (exact in f32 below 2^24) to u32.
-        let (rho, cnt) = (
-            DisjointMut::new(&mut p.rho),
-            DisjointMut::new(&mut p.n_neigh),
-        );
-        let (r32, c32) = (&w.rho, &w.cnt);
+        // ρ widened to f64.
+        let rho = DisjointMut::new(&mut p.rho);
+        let r32 = &w.rho;
         // SAFETY: each chunk writes its own indices.
-        for_each_chunk(n, |r| unsafe {
-            widen(rho.slice_mut(r.clone()), &r32[r.clone()]);
-            for (o, &c) in cnt.slice_mut(r.clone()).iter_mut().zip(&c32[r]) {
-                *o = c as u32;
-            }
-        });
+        for_each_chunk(n, |r| unsafe { widen(rho.slice_mut(r.clone()), &r32[r]) });
     }
 }
 
 /// The pass's outputs, in the block type's element.
 struct Out<'a, E> {
     rho: &'a mut [E],
-    cnt: &'a mut [E],
     min_r2: &'a mut [f64],
 }
 
@@ -125,19 +98,15 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     out: Out<'_, V::Elem>,
 ) {
     let splat = V::splat;
-    // Neighbours strictly inside h; the 1e-10 margin keeps lattice pairs sitting
-    // exactly at r = h (zero weight) out of the count despite rounding.
-    let h2 = splat(k.h() * k.h() * (1.0 - 1e-10));
     let m = splat(mass);
     let self_term = mass * k.w(0.0);
     let n = x[0].len();
     // The outputs come zeroed (`summation_density`, fused with its other
     // per-particle preparation).
-    assert!(out.rho.len() == n && out.cnt.len() == n && out.min_r2.len() == n);
+    assert!(out.rho.len() == n && out.min_r2.len() == n);
     let rho = DisjointMut::new(out.rho);
-    let cnt = DisjointMut::new(out.cnt);
     let minr2 = DisjointMut::new(out.min_r2);
-    let (zero, one) = (V::zero(), splat(1.0));
+    let zero = V::zero();
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
@@ -147,25 +116,20 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
         let kern = k;
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let mut acc = V::zero();
-        let mut c = V::zero();
         let mut rmin2 = splat(f64::INFINITY);
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
             // W(r ≥ h) = 0 exactly: no branch needed.
             let mw = V::select(valid, m * kern.w_at(r2.sqrt()), zero);
-            let inside = V::select(valid & r2.lt(h2), one, zero);
             acc = acc + mw;
-            c = c + inside;
             rmin2 = V::select(valid & r2.lt(rmin2), r2, rmin2);
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
                 mw.add_into(&rho, s, valid);
-                inside.add_into(&cnt, s, valid);
             }
         });
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             rho.add(i, V::elem(self_term + acc.sum()));
-            cnt.add(i, V::elem(c.sum()));
             minr2.set(i, rmin2.min_lane());
         }
     });

@@ -12,6 +12,8 @@ use super::forces::{pair_forces, update_pressure};
 use super::forcing::kida_orszag::KidaOrszag;
 use super::init::initialise;
 use super::integrator::{adaptive_dt, drift, extremes, kick, DtBounds, Limiter};
+use super::kernel::Kernel;
+use super::neighbour_counts::neighbour_counts;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::par::det_sum;
 use super::state::Particles;
@@ -336,9 +338,17 @@ impl Simulation {
     }
 
     /// (particles without neighbours, smallest squared pair distance, any bad ρ).
+    ///
+    /// A particle has no neighbour within h when its density is its self term
+    /// m W(0): every kernel here is positive inside h, so any partner closer than h
+    /// adds to ρ. The test allows a relative 1e-6 above m W(0), the f32 rounding of
+    /// the mixed passes (a partner at r < h whose weight is below that counts as
+    /// absent: the particle is isolated in effect).
     pub fn health(&self) -> (usize, f64, bool) {
         let p = &self.p;
         let n = p.n;
+        let w0 = with_kernel!(self.cfg.scene.particles.kernel, self.cfg.h, |k| k.w(0.0));
+        let alone = p.mass * w0 * (1.0 + 1e-6);
         (0..n.div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
@@ -346,7 +356,7 @@ impl Simulation {
                 let mut m = f64::INFINITY;
                 let mut bad = false;
                 for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                    if p.n_neigh[i] == 0 {
+                    if p.rho[i] < alone {
                         iso += 1;
                     }
                     m = m.min(p.min_r2[i]);
@@ -358,6 +368,12 @@ impl Simulation {
                 || (0, f64::INFINITY, false),
                 |a, b| (a.0 + b.0, a.1.min(b.1), a.2 || b.2),
             )
+    }
+
+    /// Neighbours strictly inside h per particle (array order), counted now
+    /// (`neighbour_counts.rs`; not part of the step).
+    pub fn neighbour_counts(&self) -> Vec<u32> {
+        neighbour_counts(&self.nl, &self.p, self.cfg.h, &mut Vec::new())
     }
 
     /// Bytes held by the particle arrays, the neighbour list and the forcing's

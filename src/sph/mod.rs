@@ -9,6 +9,7 @@ pub mod forcing;
 pub mod init;
 pub mod integrator;
 pub mod kernel;
+pub mod neighbour_counts;
 pub mod neighbours;
 pub mod pairs;
 pub mod par;

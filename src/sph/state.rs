@@ -36,15 +36,9 @@ pub struct Particles {
     pub p_over_rho2: Vec<f64>,
     /// 1/ρ, so the viscous pair loop multiplies instead of dividing.
     pub inv_rho: Vec<f64>,
-    /// Neighbours with non-zero weight (r < h), from the density pass.
-    pub n_neigh: Vec<u32>,
     /// Squared distance to the nearest partner the particle owns in the half list,
     /// from the density pass (the minimum over all particles is the nearest pair).
     pub min_r2: Vec<f64>,
-    /// The density pass's neighbour counts as f64 while it sums them (a masked
-    /// vector add, like ρ); work buffer, not state.
-    #[serde(skip)]
-    pub count_work: Vec<f64>,
     /// f32 copies for the mixed-precision passes: work buffers, empty unless the
     /// scene asks for `precision = "mixed"`; not state (not checkpointed).
     #[serde(skip)]
@@ -80,9 +74,7 @@ impl Particles {
             rho: vec![0.0; n],
             p_over_rho2: vec![0.0; n],
             inv_rho: vec![0.0; n],
-            n_neigh: vec![0; n],
             min_r2: vec![0.0; n],
-            count_work: vec![0.0; n],
             mirror: Mirror32::default(),
             id: (0..n as u32).collect(),
             x_ref: zeros3(n),
@@ -135,8 +127,7 @@ impl Particles {
             + f(&self.p_over_rho2)
             + f(&self.inv_rho)
             + f(&self.min_r2)
-            + f(&self.count_work)
-            + 4 * (self.n_neigh.capacity() + self.id.capacity())
+            + 4 * self.id.capacity()
             + self.mirror.memory_bytes()
     }
 
@@ -174,7 +165,6 @@ pub struct Mirror32 {
     pub p_over_rho2: Vec<f32>,
     pub inv_rho: Vec<f32>,
     pub rho: Vec<f32>,
-    pub cnt: Vec<f32>,
     pub acc_p: [Vec<f32>; 3],
     pub acc_v: [Vec<f32>; 3],
 }
@@ -182,7 +172,7 @@ pub struct Mirror32 {
 impl Mirror32 {
     /// Sizes the density pass's buffers for `n` particles; a no-op once sized.
     pub fn size_for_density(&mut self, n: usize) {
-        for a in self.x.iter_mut().chain([&mut self.rho, &mut self.cnt]) {
+        for a in self.x.iter_mut().chain([&mut self.rho]) {
             a.resize(n, 0.0);
         }
     }
@@ -215,6 +205,5 @@ impl Mirror32 {
             + f(&self.p_over_rho2)
             + f(&self.inv_rho)
             + f(&self.rho)
-            + f(&self.cnt)
     }
 }
