@@ -206,8 +206,8 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
-        // A local copy, kept in registers through the block loop (see density.rs).
-        let kern = k;
+        // Local copies, kept in registers through the block loop (see density.rs).
+        let (kern, m) = (k, m);
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let pri = splat(to64(pr[i]));
         let (vi, ci_v) = if VISCOUS {
@@ -251,7 +251,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
                 // SAFETY: as above.
                 unsafe {
                     for c in 0..3 {
-                        (-av[c]).add_into(&av_out[c], s, valid);
+                        av[c].sub_into(&av_out[c], s, valid);
                     }
                 }
             }

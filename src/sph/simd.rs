@@ -178,6 +178,17 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
         s: usize,
         m: Self::Mask,
     );
+    /// Subtracts lane t from `dst[s + t]` for the lanes t of `m` (the j-side of an
+    /// antisymmetric pair term: one subtraction, not a negation and an addition).
+    ///
+    /// # Safety
+    /// As for [`Lanes::add_into`].
+    unsafe fn sub_into(
+        self,
+        dst: &super::par::DisjointMut<'_, Self::Elem>,
+        s: usize,
+        m: Self::Mask,
+    );
     /// `dst[s + t] −= self_t · a_t` for the lanes t of `m`, with one rounding
     /// where the CPU has FMA ([`Real::mul_add`]): the j-side update of a pair term
     /// c r_ij without forming c r_ij.
@@ -216,6 +227,10 @@ macro_rules! lanes_f64x8 {
             #[inline(always)]
             unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
                 unsafe { F64x8::add_into(self, dst, s, m) }
+            }
+            #[inline(always)]
+            unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+                unsafe { F64x8::sub_into(self, dst, s, m) }
             }
             #[inline(always)]
             unsafe fn sub_product_into(
@@ -337,6 +352,18 @@ mod imp {
                 let p = dst.ptr_at(s);
                 let old = _mm512_maskz_loadu_pd(m.0, p);
                 _mm512_mask_storeu_pd(p, m.0, _mm512_add_pd(old, self.0));
+            }
+        }
+        /// Subtracts lane t from `dst[s + t]` for the lanes of `m`.
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_pd(m.0, p);
+                _mm512_mask_storeu_pd(p, m.0, _mm512_sub_pd(old, self.0));
             }
         }
         /// `dst[s + t] −= self_t · a_t` for the lanes of `m` (one rounding).
@@ -543,6 +570,19 @@ mod imp {
             for t in 0..LANES {
                 if m.0[t] {
                     unsafe { dst.add(s + t, self.0[t]) };
+                }
+            }
+        }
+        /// Subtracts lane t from `dst[s + t]` for the lanes of `m`.
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            for t in 0..LANES {
+                if m.0[t] {
+                    // SAFETY: the caller owns index s + t, in bounds.
+                    unsafe { *dst.ptr_at(s + t) -= self.0[t] };
                 }
             }
         }

@@ -172,6 +172,14 @@ mod imp {
             }
         }
         #[inline(always)]
+        unsafe fn sub_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            unsafe {
+                let p = dst.ptr_at(s);
+                let old = _mm512_maskz_loadu_ps(m.0, p);
+                _mm512_mask_storeu_ps(p, m.0, _mm512_sub_ps(old, self.0));
+            }
+        }
+        #[inline(always)]
         unsafe fn sub_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
             unsafe {
                 let p = dst.ptr_at(s);
@@ -331,6 +339,15 @@ mod imp {
             for t in 0..LANES32 {
                 if m.0[t] {
                     unsafe { dst.add(s + t, self.0[t]) };
+                }
+            }
+        }
+        #[inline(always)]
+        unsafe fn sub_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+            for t in 0..LANES32 {
+                if m.0[t] {
+                    // SAFETY: the caller owns index s + t, in bounds.
+                    unsafe { *dst.ptr_at(s + t) -= self.0[t] };
                 }
             }
         }
