@@ -1,5 +1,5 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
-//! term), the neighbour rebuild, and whole steps at 32³ and 64³, in f64 and in mixed
+//! term), the neighbour rebuild, the on-demand neighbour counts, and whole steps at 32³ and 64³, in f64 and in mixed
 //! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
 //! to two (`-- threads`).
 //!
@@ -56,6 +56,8 @@ fn passes(c: &mut Criterion) {
     g.bench_function("neighbour_rebuild", |b| {
         b.iter(|| sim.nl.rebuild(&mut sim.p))
     });
+    // The diagnostics' neighbour counts, counted on demand at output times only.
+    g.bench_function("neighbour_counts", |b| b.iter(|| sim.neighbour_counts()));
     // The same passes in mixed precision (f32 pair arithmetic, 16 lanes).
     let mut sim = developed(32, 60, &["particles.precision=mixed"]);
     g.bench_function("density_mixed", |b| {
