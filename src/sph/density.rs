@@ -110,10 +110,10 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
-        // A local copy: the kernel's parameters then stay in registers through the
-        // block loop (the compiler cannot tell that the j-side stores leave the
-        // captured kernel alone, and would reload and re-broadcast them per block).
-        let kern = k;
+        // Local copies: the kernel's parameters, the mass and zero then stay in
+        // registers through the block loop (the compiler cannot tell that the j-side
+        // stores leave the captured values alone, and would reload them per block).
+        let (kern, m, zero) = (k, m, zero);
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let mut acc = V::zero();
         let mut rmin2 = splat(f64::INFINITY);
@@ -121,7 +121,7 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
             // W(r ≥ h) = 0 exactly: no branch needed.
             let mw = V::select(valid, m * kern.w_at(r2.sqrt()), zero);
             acc = acc + mw;
-            rmin2 = V::select(valid & r2.lt(rmin2), r2, rmin2);
+            rmin2 = rmin2.min_where(valid, r2);
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
                 mw.add_into(&rho, s, valid);

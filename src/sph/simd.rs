@@ -202,6 +202,9 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
         s: usize,
         m: Self::Mask,
     );
+    /// min(self, o) in the lanes of `m` (self where o is NaN), self elsewhere: one
+    /// masked minimum.
+    fn min_where(self, m: Self::Mask, o: Self) -> Self;
     /// Lane sum in f64, in a fixed order.
     fn sum(self) -> f64;
     fn min_lane(self) -> f64;
@@ -241,6 +244,10 @@ macro_rules! lanes_f64x8 {
                 m: M8,
             ) {
                 unsafe { F64x8::sub_product_into(self, a, dst, s, m) }
+            }
+            #[inline(always)]
+            fn min_where(self, m: M8, o: F64x8) -> F64x8 {
+                F64x8::min_where(self, m, o)
             }
             #[inline(always)]
             fn sum(self) -> f64 {
@@ -353,6 +360,13 @@ mod imp {
                 let old = _mm512_maskz_loadu_pd(m.0, p);
                 _mm512_mask_storeu_pd(p, m.0, _mm512_add_pd(old, self.0));
             }
+        }
+        /// min(o, self) in the lanes of `m` (self where o is NaN), self elsewhere.
+        #[inline(always)]
+        pub fn min_where(self, m: M8, o: F64x8) -> F64x8 {
+            // vminpd returns its second operand when either is NaN.
+            // SAFETY: avx512f is enabled for this build.
+            F64x8(unsafe { _mm512_mask_min_pd(self.0, m.0, o.0, self.0) })
         }
         /// Subtracts lane t from `dst[s + t]` for the lanes of `m`.
         ///
@@ -572,6 +586,17 @@ mod imp {
                     unsafe { dst.add(s + t, self.0[t]) };
                 }
             }
+        }
+        /// min(o, self) in the lanes of `m` (self where o is NaN), self elsewhere.
+        #[inline(always)]
+        pub fn min_where(self, m: M8, o: F64x8) -> F64x8 {
+            F64x8(std::array::from_fn(|t| {
+                if m.0[t] && o.0[t] < self.0[t] {
+                    o.0[t]
+                } else {
+                    self.0[t]
+                }
+            }))
         }
         /// Subtracts lane t from `dst[s + t]` for the lanes of `m`.
         ///

@@ -172,6 +172,12 @@ mod imp {
             }
         }
         #[inline(always)]
+        fn min_where(self, m: M16, o: F32x16) -> F32x16 {
+            // vminps returns its second operand when either is NaN.
+            // SAFETY: avx512f is enabled for this build.
+            F32x16(unsafe { _mm512_mask_min_ps(self.0, m.0, o.0, self.0) })
+        }
+        #[inline(always)]
         unsafe fn sub_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
             unsafe {
                 let p = dst.ptr_at(s);
@@ -341,6 +347,16 @@ mod imp {
                     unsafe { dst.add(s + t, self.0[t]) };
                 }
             }
+        }
+        #[inline(always)]
+        fn min_where(self, m: M16, o: F32x16) -> F32x16 {
+            F32x16(std::array::from_fn(|t| {
+                if m.0[t] && o.0[t] < self.0[t] {
+                    o.0[t]
+                } else {
+                    self.0[t]
+                }
+            }))
         }
         #[inline(always)]
         unsafe fn sub_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {

@@ -39,7 +39,8 @@ impl Kernel for Lucy {
         let q = (r * R::splat(self.inv_h)).min(R::splat(1.0));
         let a = R::splat(1.0) - q;
         let c = |x: f64| R::splat(x);
-        c(self.w0) * (c(1.0) + c(3.0) * q) * a * a * a
+        // w0 (1 + 3q) a³, with 1 + 3q as one fused multiply–add.
+        c(self.w0) * q.mul_add(c(3.0), c(1.0)) * (a * a * a)
     }
     #[inline(always)]
     fn dw_dr_over_r_at<R: Real>(&self, r: R) -> R {
