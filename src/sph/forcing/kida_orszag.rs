@@ -17,7 +17,7 @@
 //! the standard library's).
 
 use crate::sph::neighbours::CHUNK;
-use crate::sph::par::{det_sum_with, DisjointMut};
+use crate::sph::par::{det_sum_with, for_each_chunk, DisjointMut};
 use crate::sph::simd::{F64x8, LANES};
 use crate::sph::state::Vec3s;
 use crate::sph::trig::sin_cos;
@@ -202,12 +202,10 @@ impl KidaOrszag {
                 for d in 0..3 {
                     let (sn, co) = sin_cos(F64x8::load(&x[d], s, m));
                     let (sn, co) = (sn.to_array(), co.to_array());
-                    for t in 0..m {
-                        // SAFETY: index s + t belongs to chunk c only.
-                        unsafe {
-                            out[d].set(s + t, sn[t]);
-                            out[3 + d].set(s + t, co[t]);
-                        }
+                    // SAFETY: indices s..s + m belong to chunk c only.
+                    unsafe {
+                        out[d].slice_mut(s..s + m).copy_from_slice(&sn[..m]);
+                        out[3 + d].slice_mut(s..s + m).copy_from_slice(&co[..m]);
                     }
                 }
             }
@@ -229,26 +227,43 @@ impl KidaOrszag {
                 DisjointMut::new(fy),
                 DisjointMut::new(fz),
             ];
-            (0..n.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
-                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                    let sn = [tr[0][i], tr[1][i], tr[2][i]];
-                    let cs = [tr[3][i], tr[4][i], tr[5][i]];
-                    let f = force_from_trig(a, b, sn, cs);
-                    // SAFETY: index i belongs to chunk c only.
-                    unsafe {
-                        out[0].set(i, f[0]);
-                        out[1].set(i, f[1]);
-                        out[2].set(i, f[2]);
-                    }
+            // Per chunk, over slices of one length: a loop the compiler vectorises.
+            for_each_chunk(n, |r| {
+                let t: [&[f64]; 6] = std::array::from_fn(|k| &tr[k][r.clone()]);
+                // SAFETY: each chunk writes its own indices.
+                let [ox, oy, oz] = [0, 1, 2].map(|c| unsafe { out[c].slice_mut(r.clone()) });
+                let len = r.len();
+                assert!(t.iter().all(|s| s.len() == len));
+                for k in 0..len {
+                    let f = force_from_trig(
+                        a,
+                        b,
+                        [t[0][k], t[1][k], t[2][k]],
+                        [t[3][k], t[4][k], t[5][k]],
+                    );
+                    ox[k] = f[0];
+                    oy[k] = f[1];
+                    oz[k] = f[2];
                 }
             });
         }
         let s = det_sum_with(n, &mut self.partials, |i| {
             [force[0][i], force[1][i], force[2][i]]
         });
-        for c in 0..3 {
-            let mean = s[c] / n as f64;
-            force[c].par_iter_mut().for_each(|f| *f -= mean);
-        }
+        let mean = s.map(|s| s / n as f64);
+        let [fx, fy, fz] = force;
+        let out = [
+            DisjointMut::new(fx),
+            DisjointMut::new(fy),
+            DisjointMut::new(fz),
+        ];
+        // SAFETY: each chunk writes its own indices.
+        for_each_chunk(n, |r| unsafe {
+            for c in 0..3 {
+                for f in out[c].slice_mut(r.clone()) {
+                    *f -= mean[c];
+                }
+            }
+        });
     }
 }
