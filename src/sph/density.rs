@@ -98,8 +98,9 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     out: Out<'_, V::Elem>,
 ) {
     let splat = V::splat;
-    let m = splat(mass);
     let self_term = mass * k.w(0.0);
+    // m W as one kernel: no multiplication by m per block.
+    let k = k.scaled(mass);
     let n = x[0].len();
     // The outputs come zeroed (`summation_density`, fused with its other
     // per-particle preparation).
@@ -113,13 +114,13 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
         // Local copies: the kernel's parameters, the mass and zero then stay in
         // registers through the block loop (the compiler cannot tell that the j-side
         // stores leave the captured values alone, and would reload them per block).
-        let (kern, m, zero) = (k, m, zero);
+        let (kern, zero) = (k, zero);
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let mut acc = V::zero();
         let mut rmin2 = splat(f64::INFINITY);
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |_, r2, s, valid| {
             // W(r ≥ h) = 0 exactly: no branch needed.
-            let mw = V::select(valid, m * kern.w_at(r2.sqrt()), zero);
+            let mw = V::select(valid, kern.w_at(r2.sqrt()), zero);
             acc = acc + mw;
             rmin2 = rmin2.min_where(valid, r2);
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).

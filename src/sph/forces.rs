@@ -49,7 +49,7 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
     assert!((0..3).all(|c| p.acc_p[c].len() == n && (!VISCOUS || p.acc_v[c].len() == n)));
     let c = Consts {
         mass: p.mass,
-        visc_c: 5.0 / 3.0 * eta * p.mass,
+        visc_c: 5.0 / 3.0 * eta,
     };
     if nl.width() == F64x8::N {
         {
@@ -139,7 +139,7 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
 #[derive(Clone, Copy)]
 struct Consts {
     mass: f64,
-    /// (5/3) η m, the viscous prefactor of eq 9.
+    /// (5/3) η, the viscous prefactor of eq 9 (its m_j is folded into the kernel).
     visc_c: f64,
 }
 
@@ -173,7 +173,9 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
     io: Io<'_, V::Elem>,
 ) {
     let splat = V::splat;
-    let m = splat(consts.mass);
+    // m W′/r as one kernel (all masses equal): the mass of eqs 8 and 9 costs no
+    // multiplication per block.
+    let k = k.scaled(consts.mass);
     let Io {
         x,
         v,
@@ -207,7 +209,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
         // Local copies, kept in registers through the block loop (see density.rs).
-        let (kern, m) = (k, m);
+        let kern = k;
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let pri = splat(to64(pr[i]));
         let (vi, ci_v) = if VISCOUS {
@@ -218,26 +220,28 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         } else {
             ([V::zero(); 3], V::zero())
         };
-        // Per-lane partial sums of i: a = pressure, b = viscous.
+        // Per-lane partial sums of i: a = minus the pressure term, b = viscous.
         let mut a = [V::zero(); 3];
         let mut b = [V::zero(); 3];
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
             // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
             // past the end of the block are zero.
             let f = V::select(valid, kern.dw_dr_over_r_at(r2.sqrt()), V::zero());
+            // f = m W′/r.
             // SAFETY (loads): the block's lanes are in 0..n (block.rs), lengths
             // asserted above.
             let prj = unsafe { V::load_masked(pr, s, valid) };
-            // The pair term is sp r_ij (`pressure::pair`): added to i and subtracted
-            // from j (antisymmetric) by fused multiply–adds.
-            let sp = pressure::coefficient(m, pri, prj, f);
+            // The pair term is −sp r_ij (`pressure::factor`): sp r_ij summed for i
+            // (subtracted once below) and added to j (antisymmetric), by fused
+            // multiply–adds.
+            let sp = pressure::factor(pri, prj, f);
             for c in 0..3 {
                 a[c] = sp.mul_add(rij[c], a[c]);
             }
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
                 for c in 0..3 {
-                    sp.sub_product_into(rij[c], &ap_out[c], s, valid);
+                    sp.add_product_into(rij[c], &ap_out[c], s, valid);
                 }
             }
             if VISCOUS {
@@ -259,7 +263,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             for c in 0..3 {
-                ap_out[c].add(i, V::elem(a[c].sum()));
+                ap_out[c].add(i, V::elem(-a[c].sum()));
                 if VISCOUS {
                     av_out[c].add(i, V::elem(b[c].sum()));
                 }

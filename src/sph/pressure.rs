@@ -11,16 +11,18 @@ use super::simd::Real;
 /// a block of eight. `pr_i`, `pr_j` are p/ρ²; `dw_over_r` is W′(r)/r; `rij` = r_i − r_j.
 #[inline(always)]
 pub fn pair<R: Real>(m: R, pr_i: R, pr_j: R, dw_over_r: R, rij: [R; 3]) -> [R; 3] {
-    let s = coefficient(m, pr_i, pr_j, dw_over_r);
+    let s = -factor(pr_i, pr_j, m * dw_over_r);
     [s * rij[0], s * rij[1], s * rij[2]]
 }
 
-/// The scalar factor of the pair term: `pair` = coefficient · r_ij, with
-/// coefficient = −m (p_i/ρ_i² + p_j/ρ_j²) W′/r (≥ 0 for positive pressures). The
-/// force pass adds it times r_ij to i and subtracts it to j by fused multiply–adds,
-/// without forming the vector. W′/r enters last: the sum of p/ρ² is ready before
-/// the kernel, which waits on a square root.
+/// The pair term's scalar factor with the mass folded into the kernel:
+/// (p_i/ρ_i² + p_j/ρ_j²) · m W′/r, so that `pair` = −factor · r_ij (factor ≤ 0 for
+/// positive pressures). The force pass evaluates m W′/r as one kernel
+/// (`Kernel::scaled`), sums factor · r_ij over the owner's blocks by fused
+/// multiply–adds and subtracts the sum once, and adds factor · r_ij to the partner
+/// (antisymmetric). The sum of p/ρ² is ready before the kernel, which waits on a
+/// square root.
 #[inline(always)]
-pub fn coefficient<R: Real>(m: R, pr_i: R, pr_j: R, dw_over_r: R) -> R {
-    (pr_i + pr_j) * -m * dw_over_r
+pub fn factor<R: Real>(pr_i: R, pr_j: R, m_dw_over_r: R) -> R {
+    (pr_i + pr_j) * m_dw_over_r
 }

@@ -189,13 +189,13 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
         s: usize,
         m: Self::Mask,
     );
-    /// `dst[s + t] −= self_t · a_t` for the lanes t of `m`, with one rounding
+    /// `dst[s + t] += self_t · a_t` for the lanes t of `m`, with one rounding
     /// where the CPU has FMA ([`Real::mul_add`]): the j-side update of a pair term
     /// c r_ij without forming c r_ij.
     ///
     /// # Safety
     /// As for [`Lanes::add_into`].
-    unsafe fn sub_product_into(
+    unsafe fn add_product_into(
         self,
         a: Self,
         dst: &super::par::DisjointMut<'_, Self::Elem>,
@@ -236,14 +236,14 @@ macro_rules! lanes_f64x8 {
                 unsafe { F64x8::sub_into(self, dst, s, m) }
             }
             #[inline(always)]
-            unsafe fn sub_product_into(
+            unsafe fn add_product_into(
                 self,
                 a: F64x8,
                 dst: &DisjointMut<'_, f64>,
                 s: usize,
                 m: M8,
             ) {
-                unsafe { F64x8::sub_product_into(self, a, dst, s, m) }
+                unsafe { F64x8::add_product_into(self, a, dst, s, m) }
             }
             #[inline(always)]
             fn min_where(self, m: M8, o: F64x8) -> F64x8 {
@@ -380,12 +380,12 @@ mod imp {
                 _mm512_mask_storeu_pd(p, m.0, _mm512_sub_pd(old, self.0));
             }
         }
-        /// `dst[s + t] −= self_t · a_t` for the lanes of `m` (one rounding).
+        /// `dst[s + t] += self_t · a_t` for the lanes of `m` (one rounding).
         ///
         /// # Safety
         /// As for [`F64x8::add_into`].
         #[inline(always)]
-        pub unsafe fn sub_product_into(
+        pub unsafe fn add_product_into(
             self,
             a: F64x8,
             dst: &DisjointMut<'_, f64>,
@@ -395,7 +395,7 @@ mod imp {
             unsafe {
                 let p = dst.ptr_at(s);
                 let old = _mm512_maskz_loadu_pd(m.0, p);
-                _mm512_mask_storeu_pd(p, m.0, _mm512_fnmadd_pd(self.0, a.0, old));
+                _mm512_mask_storeu_pd(p, m.0, _mm512_fmadd_pd(self.0, a.0, old));
             }
         }
     }
@@ -611,12 +611,12 @@ mod imp {
                 }
             }
         }
-        /// `dst[s + t] −= self_t · a_t` for the lanes of `m`.
+        /// `dst[s + t] += self_t · a_t` for the lanes of `m`.
         ///
         /// # Safety
         /// As for [`F64x8::add_into`].
         #[inline(always)]
-        pub unsafe fn sub_product_into(
+        pub unsafe fn add_product_into(
             self,
             a: F64x8,
             dst: &DisjointMut<'_, f64>,
@@ -628,7 +628,7 @@ mod imp {
                     // SAFETY: the caller owns index s + t, in bounds.
                     unsafe {
                         let p = dst.ptr_at(s + t);
-                        *p = super::fma64(-self.0[t], a.0[t], *p);
+                        *p = super::fma64(self.0[t], a.0[t], *p);
                     }
                 }
             }

@@ -186,11 +186,11 @@ mod imp {
             }
         }
         #[inline(always)]
-        unsafe fn sub_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+        unsafe fn add_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
             unsafe {
                 let p = dst.ptr_at(s);
                 let old = _mm512_maskz_loadu_ps(m.0, p);
-                _mm512_mask_storeu_ps(p, m.0, _mm512_fnmadd_ps(self.0, a.0, old));
+                _mm512_mask_storeu_ps(p, m.0, _mm512_fmadd_ps(self.0, a.0, old));
             }
         }
         #[inline(always)]
@@ -368,13 +368,13 @@ mod imp {
             }
         }
         #[inline(always)]
-        unsafe fn sub_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
+        unsafe fn add_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
             for t in 0..LANES32 {
                 if m.0[t] {
                     // SAFETY: the caller owns index s + t, in bounds.
                     unsafe {
                         let p = dst.ptr_at(s + t);
-                        *p = fma32(-self.0[t], a.0[t], *p);
+                        *p = fma32(self.0[t], a.0[t], *p);
                     }
                 }
             }

@@ -32,6 +32,13 @@ impl Kernel for Lucy {
     fn h(&self) -> f64 {
         self.h
     }
+    fn scaled(&self, c: f64) -> Self {
+        Lucy {
+            w0: c * self.w0,
+            g: c * self.g,
+            ..*self
+        }
+    }
     #[inline(always)]
     fn w_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h

@@ -44,6 +44,11 @@ pub trait Kernel: Copy + Send + Sync {
     fn dw_dr_over_r(&self, r: f64) -> f64 {
         self.dw_dr_over_r_at(r)
     }
+    /// The kernel times a constant c (value and derivative; the support is h
+    /// still), so that a pass folds a factor such as the particle mass into the
+    /// polynomial's coefficient instead of multiplying every pair by it. Not
+    /// normalised unless c = 1.
+    fn scaled(&self, c: f64) -> Self;
 }
 
 /// Which kernel a scene asks for.

@@ -33,6 +33,13 @@ impl Kernel for WendlandC2 {
     fn h(&self) -> f64 {
         self.h
     }
+    fn scaled(&self, c: f64) -> Self {
+        WendlandC2 {
+            w0: c * self.w0,
+            g: c * self.g,
+            ..*self
+        }
+    }
     #[inline(always)]
     fn w_at<R: Real>(&self, r: R) -> R {
         // q clamped to 1, where every polynomial here vanishes: W = W′ = 0 for r ≥ h
@@ -77,6 +84,13 @@ impl Kernel for WendlandC4 {
     #[inline(always)]
     fn h(&self) -> f64 {
         self.h
+    }
+    fn scaled(&self, c: f64) -> Self {
+        WendlandC4 {
+            w0: c * self.w0,
+            g: c * self.g,
+            ..*self
+        }
     }
     #[inline(always)]
     fn w_at<R: Real>(&self, r: R) -> R {
