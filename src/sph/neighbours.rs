@@ -164,6 +164,17 @@ impl Block {
             image,
         }
     }
+    /// A block of m ≤ 16 candidates, m = 0 allowed (a placeholder the rebuild drops).
+    #[inline(always)]
+    fn maybe_empty(s: u32, m: u32, image: Image) -> Block {
+        debug_assert!(m <= 16);
+        Block {
+            s,
+            lanes: ((1u32 << m) - 1) as u16,
+            m: m as u8,
+            image,
+        }
+    }
     pub fn indices(&self) -> std::ops::Range<usize> {
         self.s as usize..self.s as usize + self.m as usize
     }
@@ -362,12 +373,28 @@ impl NeighbourList {
                         cell_start,
                         &mut ranges,
                     );
+                    let w = width as u32;
                     for r in &ranges[..k] {
-                        let mut s = r.a;
-                        while s < r.b {
-                            let m = (r.b - s).min(width as u32);
-                            chunk.blocks.push(Block::new(s, m as usize, r.image));
-                            s += m;
+                        let len = r.b.saturating_sub(r.a);
+                        if len <= 2 * w {
+                            // The common case, without a branch on the span's length
+                            // (which the predictor misses): both blocks written, the
+                            // empty ones dropped by the length.
+                            let m0 = len.min(w);
+                            let m1 = len - m0;
+                            let base = chunk.blocks.len();
+                            chunk.blocks.push(Block::maybe_empty(r.a, m0, r.image));
+                            chunk.blocks.push(Block::maybe_empty(r.a + m0, m1, r.image));
+                            chunk
+                                .blocks
+                                .truncate(base + (m0 > 0) as usize + (m1 > 0) as usize);
+                        } else {
+                            let mut s = r.a;
+                            while s < r.b {
+                                let m = (r.b - s).min(w);
+                                chunk.blocks.push(Block::new(s, m as usize, r.image));
+                                s += m;
+                            }
                         }
                     }
                     chunk.offsets.push(chunk.blocks.len() as u32);
