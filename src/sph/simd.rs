@@ -355,11 +355,8 @@ mod imp {
         /// they are in bounds.
         #[inline(always)]
         pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_pd(m.0, p);
-                _mm512_mask_storeu_pd(p, m.0, _mm512_add_pd(old, self.0));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_add_pd(old, self.0)) }
         }
         /// min(o, self) in the lanes of `m` (self where o is NaN), self elsewhere.
         #[inline(always)]
@@ -374,11 +371,8 @@ mod imp {
         /// As for [`F64x8::add_into`].
         #[inline(always)]
         pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_pd(m.0, p);
-                _mm512_mask_storeu_pd(p, m.0, _mm512_sub_pd(old, self.0));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_sub_pd(old, self.0)) }
         }
         /// `dst[s + t] += self_t · a_t` for the lanes of `m` (one rounding).
         ///
@@ -392,11 +386,27 @@ mod imp {
             s: usize,
             m: M8,
         ) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_pd(m.0, p);
-                _mm512_mask_storeu_pd(p, m.0, _mm512_fmadd_pd(self.0, a.0, old));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_fmadd_pd(self.0, a.0, old)) }
+        }
+    }
+
+    /// The masked read-modify-write of the j-side updates: the lanes of `m` at
+    /// `dst[s..]` replaced by `f(old)` (the other indices not touched).
+    ///
+    /// # Safety
+    /// As for [`F64x8::add_into`].
+    #[inline(always)]
+    unsafe fn update(
+        dst: &DisjointMut<'_, f64>,
+        s: usize,
+        m: M8,
+        f: impl FnOnce(__m512d) -> __m512d,
+    ) {
+        unsafe {
+            let p = dst.ptr_at(s);
+            let old = _mm512_maskz_loadu_pd(m.0, p);
+            _mm512_mask_storeu_pd(p, m.0, f(old));
         }
     }
 

@@ -165,11 +165,8 @@ mod imp {
         }
         #[inline(always)]
         unsafe fn add_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_ps(m.0, p);
-                _mm512_mask_storeu_ps(p, m.0, _mm512_add_ps(old, self.0));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_add_ps(old, self.0)) }
         }
         #[inline(always)]
         fn min_where(self, m: M16, o: F32x16) -> F32x16 {
@@ -179,19 +176,13 @@ mod imp {
         }
         #[inline(always)]
         unsafe fn sub_into(self, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_ps(m.0, p);
-                _mm512_mask_storeu_ps(p, m.0, _mm512_sub_ps(old, self.0));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_sub_ps(old, self.0)) }
         }
         #[inline(always)]
         unsafe fn add_product_into(self, a: F32x16, dst: &DisjointMut<'_, f32>, s: usize, m: M16) {
-            unsafe {
-                let p = dst.ptr_at(s);
-                let old = _mm512_maskz_loadu_ps(m.0, p);
-                _mm512_mask_storeu_ps(p, m.0, _mm512_fmadd_ps(self.0, a.0, old));
-            }
+            // SAFETY: as the caller guarantees.
+            unsafe { update(dst, s, m, |old| _mm512_fmadd_ps(self.0, a.0, old)) }
         }
         #[inline(always)]
         fn sum(self) -> f64 {
@@ -209,6 +200,25 @@ mod imp {
         fn min_lane(self) -> f64 {
             // SAFETY: avx512f is enabled for this build.
             unsafe { _mm512_reduce_min_ps(self.0) as f64 }
+        }
+    }
+
+    /// The masked read-modify-write of the j-side updates: the lanes of `m` at
+    /// `dst[s..]` replaced by `f(old)` (the other indices not touched).
+    ///
+    /// # Safety
+    /// The caller owns those indices of `dst` (`DisjointMut`), and they are in bounds.
+    #[inline(always)]
+    unsafe fn update(
+        dst: &DisjointMut<'_, f32>,
+        s: usize,
+        m: M16,
+        f: impl FnOnce(__m512) -> __m512,
+    ) {
+        unsafe {
+            let p = dst.ptr_at(s);
+            let old = _mm512_maskz_loadu_ps(m.0, p);
+            _mm512_mask_storeu_ps(p, m.0, f(old));
         }
     }
 }
