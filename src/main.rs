@@ -489,11 +489,26 @@ fn real_main() -> Result<ExitCode> {
     }
 }
 
+/// The error and its causes, each cause once: the library's error messages already
+/// name their source (`cannot read scene file F: <the OS error>`), the CLI's contexts
+/// do not, so a cause is appended only where the text so far does not hold it.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg
+}
+
 fn main() -> ExitCode {
     match real_main() {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("sphturb: error: {e:#}");
+            eprintln!("sphturb: error: {}", error_chain(&e));
             ExitCode::from(2)
         }
     }

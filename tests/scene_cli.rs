@@ -160,7 +160,11 @@ fn cli_errors_exit_non_zero_with_a_message() {
     assert!(err.contains("viscosity.nu") && err.contains("-1"), "{err}");
     let o = sphturb(&["run", "/nonexistent/scene.toml"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/scene.toml"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/scene.toml"), "{err}");
+    // Regression: the OS error was printed twice (the message names its source, and
+    // the error chain appended it again).
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
 }
 
 #[test]
