@@ -93,7 +93,7 @@ impl Particles {
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
     /// to the arrays that carry state across a neighbour rebuild: positions,
     /// velocities and ids. Everything else is derived from them and recomputed by
-    /// the engine right after a rebuild (density, p/ρ², 1/ρ, counts, pair and
+    /// the engine right after a rebuild (density, p/ρ², 1/ρ, nearest partners, pair and
     /// forcing accelerations; the skin's reference positions are reset to x), so it
     /// is left stale rather than moved (measured: 7 arrays moved instead of 27).
     /// `scratch` (length n) avoids allocation.
