@@ -111,7 +111,7 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool>(
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
-        // Local copies: the kernel's parameters, the mass and zero then stay in
+        // Local copies: the kernel's parameters (m folded in) and zero then stay in
         // registers through the block loop (the compiler cannot tell that the j-side
         // stores leave the captured values alone, and would reload them per block).
         let (kern, zero) = (k, zero);

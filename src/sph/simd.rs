@@ -38,7 +38,6 @@ pub trait Real:
     /// Rounded to the nearest integer, ties to even.
     fn round_even(self) -> Self;
     fn min(self, o: Self) -> Self;
-    fn max(self, o: Self) -> Self;
     /// self · a + b, rounded once (a fused multiply–add) where the build's CPU has
     /// FMA, else rounded after the product and after the sum. One instruction
     /// instead of two, and half the latency, in the pair loops' chains.
@@ -68,10 +67,6 @@ impl Real for f64 {
     #[inline(always)]
     fn min(self, o: f64) -> f64 {
         f64::min(self, o)
-    }
-    #[inline(always)]
-    fn max(self, o: f64) -> f64 {
-        f64::max(self, o)
     }
     #[inline(always)]
     fn mul_add(self, a: f64, b: f64) -> f64 {
@@ -471,11 +466,6 @@ mod imp {
             F64x8(unsafe { _mm512_min_pd(self.0, o.0) })
         }
         #[inline(always)]
-        fn max(self, o: F64x8) -> F64x8 {
-            // SAFETY: avx512f is enabled for this build.
-            F64x8(unsafe { _mm512_max_pd(self.0, o.0) })
-        }
-        #[inline(always)]
         fn mul_add(self, a: F64x8, b: F64x8) -> F64x8 {
             // SAFETY: avx512f is enabled for this build (it implies FMA).
             F64x8(unsafe { _mm512_fmadd_pd(self.0, a.0, b.0) })
@@ -688,10 +678,6 @@ mod imp {
         #[inline(always)]
         fn min(self, o: F64x8) -> F64x8 {
             F64x8(std::array::from_fn(|t| self.0[t].min(o.0[t])))
-        }
-        #[inline(always)]
-        fn max(self, o: F64x8) -> F64x8 {
-            F64x8(std::array::from_fn(|t| self.0[t].max(o.0[t])))
         }
         #[inline(always)]
         fn mul_add(self, a: F64x8, b: F64x8) -> F64x8 {

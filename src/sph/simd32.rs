@@ -119,11 +119,6 @@ mod imp {
             F32x16(unsafe { _mm512_min_ps(self.0, o.0) })
         }
         #[inline(always)]
-        fn max(self, o: F32x16) -> F32x16 {
-            // SAFETY: avx512f is enabled for this build.
-            F32x16(unsafe { _mm512_max_ps(self.0, o.0) })
-        }
-        #[inline(always)]
         fn mul_add(self, a: F32x16, b: F32x16) -> F32x16 {
             // SAFETY: avx512f is enabled for this build (it implies FMA).
             F32x16(unsafe { _mm512_fmadd_ps(self.0, a.0, b.0) })
@@ -303,10 +298,6 @@ mod imp {
         #[inline(always)]
         fn min(self, o: F32x16) -> F32x16 {
             F32x16(std::array::from_fn(|t| self.0[t].min(o.0[t])))
-        }
-        #[inline(always)]
-        fn max(self, o: F32x16) -> F32x16 {
-            F32x16(std::array::from_fn(|t| self.0[t].max(o.0[t])))
         }
         #[inline(always)]
         fn mul_add(self, a: F32x16, b: F32x16) -> F32x16 {
