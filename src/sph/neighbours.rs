@@ -55,7 +55,9 @@ pub const REACH: usize = 2;
 pub const REACH_X: usize = 8;
 pub(crate) const SPAN: usize = 2 * REACH + 1;
 /// Rows a half list scans: the owner's slab and the REACH slabs ahead.
-const MAX_RANGES: usize = 2 * (REACH + 1) * SPAN;
+const ROWS: usize = (REACH + 1) * SPAN;
+/// Ranges per particle: at most two per row (a chord that wraps around the box).
+const MAX_RANGES: usize = 2 * ROWS;
 const EMPTY: Span = Span {
     a: 0,
     b: 0,
@@ -525,23 +527,34 @@ fn owned_ranges(
     });
     let reach = REACH as i64;
     let scale = ncx as f64 / g.l;
+    let gz: [f64; REACH + 1] = std::array::from_fn(|dz| gap(2, dz as i64));
+    // The chord's x-cell bounds of every row first, in one loop over arrays that
+    // the compiler vectorises (square roots and floors; rows out of reach get a
+    // bound they never use). Every particle of a row within r_list of xi has
+    // |dx| < chord; a relative margin of 1e-12 covers the rounding of the cell
+    // coordinate.
+    let mut x0s = [0.0f64; ROWS];
+    let mut x1s = [0.0f64; ROWS];
+    for r in 0..ROWS {
+        let gyz = gz[r / SPAN] + rows_y[r % SPAN].0;
+        let chord = (r2max - gyz).max(0.0).sqrt() * (1.0 + 1e-12) + 1e-12 * g.l;
+        x0s[r] = ((xi[0] - chord) * scale).floor();
+        x1s[r] = ((xi[0] + chord) * scale).floor();
+    }
     let mut k = 0;
     for dz in 0..=reach {
-        let gz = gap(2, dz);
+        let gz = gz[dz as usize];
         if gz >= r2max {
             continue;
         }
         let (z, wz) = wrap(c[2], dz);
-        for &(gy, y, wy) in &rows_y {
+        for (ky, &(gy, y, wy)) in rows_y.iter().enumerate() {
             let gyz = gz + gy;
             if gyz >= r2max {
                 continue;
             }
-            // Every particle of this row within r_list of xi has |dx| < chord. A
-            // relative margin of 1e-12 covers the rounding of the cell coordinate.
-            let chord = (r2max - gyz).sqrt() * (1.0 + 1e-12) + 1e-12 * g.l;
-            let x0 = ((xi[0] - chord) * scale).floor() as i64;
-            let x1 = ((xi[0] + chord) * scale).floor() as i64;
+            let r = dz as usize * SPAN + ky;
+            let (x0, x1) = (x0s[r] as i64, x1s[r] as i64);
             let row = (z * nc + y) * ncx;
             // Cells [xa, xb) of the row, reached after wx wraps in x; in the own
             // slab only the higher indices are owned.
