@@ -1,7 +1,7 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
 //! term), the neighbour rebuild, the on-demand neighbour counts, and whole steps at 32³ and 64³, in f64 and in mixed
 //! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
-//! to two (`-- threads`).
+//! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -119,6 +119,52 @@ fn steps(c: &mut Criterion) {
     g.finish();
 }
 
+/// What the artificial viscosity costs: whole steps at 32³, Ma 10, ν = 1e-4,
+/// fixed Δt = 0.02 (the same steps for each variant), without it (the paper's
+/// method), with constant α, and with each switch; and the force pass alone.
+fn artificial_viscosity(c: &mut Criterion) {
+    let mut g = c.benchmark_group("av");
+    g.sample_size(10).measurement_time(Duration::from_secs(6));
+    let base = [
+        "eos.target_mach=10",
+        "viscosity.nu=1e-4",
+        "time.fixed_dt=0.02",
+    ];
+    for (label, extra) in [
+        ("paper_method", vec![]),
+        ("av_constant", vec!["artificial_viscosity.switch=none"]),
+        (
+            "av_morris_monaghan",
+            vec!["artificial_viscosity.switch=morris-monaghan"],
+        ),
+        (
+            "av_cullen_dehnen",
+            vec!["artificial_viscosity.switch=cullen-dehnen"],
+        ),
+    ] {
+        let sets: Vec<&str> = base.iter().copied().chain(extra).collect();
+        let mut sim = developed(32, 40, &sets);
+        g.throughput(Throughput::Elements(sim.p.n as u64));
+        g.bench_function(BenchmarkId::new("step", label), |b| {
+            b.iter(|| sim.step().unwrap())
+        });
+        let h = sim.cfg.h;
+        let av = sim.cfg.av;
+        g.bench_function(BenchmarkId::new("forces", label), |b| {
+            b.iter(|| {
+                sphturb::sph::forces::pair_forces_with::<_, true>(
+                    Lucy::new(h),
+                    1e-4,
+                    av.as_ref(),
+                    &sim.nl,
+                    &mut sim.p,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
 /// The skin trades candidates per particle against rebuilds per step.
 fn skins(c: &mut Criterion) {
     let mut g = c.benchmark_group("skin");
@@ -171,5 +217,5 @@ fn threads(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, passes, steps, skins, threads);
+criterion_group!(benches, passes, steps, skins, threads, artificial_viscosity);
 criterion_main!(benches);

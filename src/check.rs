@@ -67,6 +67,7 @@ pub fn dt_estimate(cfg: &Resolved) -> (f64, &'static str) {
         InitCfg::Lattice => 0.0,
         InitCfg::TaylorGreen { amplitude } => amplitude.abs(),
         InitCfg::Acoustic { amplitude } => amplitude.abs() * cfg.cs,
+        InitCfg::Colliding { mach } => mach * cfg.cs,
     };
     let mut dt = t.cfl * cfg.dx / (cfg.cs + vmax);
     let mut what = "sound";

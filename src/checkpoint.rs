@@ -30,7 +30,7 @@ use thiserror::Error;
 pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// Bumped whenever the payload's layout or meaning changes (2: half neighbour list;
 /// 4: the neighbour counts left the particle state).
-pub const FORMAT: u32 = 4;
+pub const FORMAT: u32 = 5;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

@@ -6,6 +6,10 @@
 //! T_D = L/(2v′); ε_visc = −Σ m v·a^v / M is the explicit viscous dissipation rate;
 //! λ = √(15 ν u′²/ε), Re_λ = u′λ/ν, with ε = ε_visc (measured) or ε0 = F_C + F_R
 //! (nominal); Re = L v′/ν; τ_η = √(ν/ε0), η = (ν³/ε0)^¼.
+//! With the artificial viscosity: `av_dissipated` = ∫ −P_AV dt / M (trapezoidal over
+//! each step), `eps_av` = −P_AV / M now, P_AV = Σ m v·a^AV; `alpha_mean`, `alpha_max`
+//! of the per-particle α. `numerical_dissipated` = E(0) + injected − viscous − AV − E.
+//! `noise_fraction` and `close_pair_ratio`: `sph/particle_noise.rs`.
 
 use crate::sph::engine::Simulation;
 use crate::sph::integrator::Limiter;
@@ -31,6 +35,8 @@ pub struct Diagnostics {
     pub rho_max: f64,
     pub rho_mean: f64,
     pub min_pair_distance: f64,
+    /// Particles with no neighbour within h (ρ = m W(0)).
+    pub isolated: usize,
     pub neighbours_min: u32,
     pub neighbours_max: u32,
     pub neighbours_mean: f64,
@@ -38,7 +44,14 @@ pub struct Diagnostics {
     pub injection_rate_nominal: Option<f64>,
     pub viscous_dissipated: f64,
     pub eps_visc: Option<f64>,
+    pub av_dissipated: Option<f64>,
+    pub eps_av: Option<f64>,
+    pub alpha_mean: Option<f64>,
+    pub alpha_max: Option<f64>,
     pub numerical_dissipated: f64,
+    pub noise_fraction: f64,
+    pub close_pair_ratio: Option<f64>,
+    pub close_pairs: u64,
     pub re: Option<f64>,
     pub re_lambda: Option<f64>,
     pub re_lambda_nominal: Option<f64>,
@@ -99,14 +112,25 @@ impl Diagnostics {
             nmin = nmin.min(counts[i]);
             nmax = nmax.max(counts[i]);
         }
-        let (_, min_r2, _) = sim.health();
+        let (isolated, min_r2, _) = sim.health();
         let nu = sim.cfg.nu;
         let eps0 = sim.cfg.forcing.map(|(fc, fr)| fc + fr);
         let eps_visc = nu.map(|_| -p.mass * s[6] / total_mass);
         let injected = sim.budget.injected / total_mass;
         let viscous_dissipated = -sim.budget.viscous_work / total_mass;
         let e0 = sim.budget.e0 / total_mass;
-        let numerical = e0 + injected - viscous_dissipated - (e_kin + e_int);
+        let av_on = p.av();
+        let av_dissipated = av_on.then(|| sim.budget.av_dissipated / total_mass);
+        let numerical =
+            e0 + injected - viscous_dissipated - av_dissipated.unwrap_or(0.0) - (e_kin + e_int);
+        let (alpha_mean, alpha_max) = if av_on {
+            let [sa] = det_sum(n, |i| [p.alpha[i]]);
+            let amax = p.alpha.iter().fold(0.0f64, |a, &b| a.max(b));
+            (Some(sa / nf), Some(amax))
+        } else {
+            (None, None)
+        };
+        let noise = sim.particle_noise();
         let l = sim.cfg.l;
         Diagnostics {
             record: "diag",
@@ -126,6 +150,7 @@ impl Diagnostics {
             rho_max: rmax,
             rho_mean: s[4] / nf,
             min_pair_distance: min_r2.sqrt() / sim.cfg.dx,
+            isolated,
             neighbours_min: nmin,
             neighbours_max: nmax,
             neighbours_mean: s[5] / nf,
@@ -133,7 +158,14 @@ impl Diagnostics {
             injection_rate_nominal: eps0,
             viscous_dissipated,
             eps_visc,
+            av_dissipated,
+            eps_av: av_on.then(|| -sim.budget.av_power / total_mass),
+            alpha_mean,
+            alpha_max,
             numerical_dissipated: numerical,
+            noise_fraction: noise.noise_fraction,
+            close_pair_ratio: noise.close_pair_ratio,
+            close_pairs: noise.close_pairs,
             re: nu.filter(|&nu| nu > 0.0).map(|nu| l * v_rms / nu),
             re_lambda: match (nu, eps_visc) {
                 (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),

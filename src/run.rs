@@ -56,6 +56,11 @@ pub fn header(cfg: &Resolved, opts: &RunOptions) -> serde_json::Value {
         "forcing": cfg.forcing.map(|(fc, fr)| json!({"fc": fc, "fr": fr})),
         "v_rms_estimate": cfg.v_rms_estimate,
         "pilot": cfg.pilot,
+        "mach_control": cfg.mach_control().map(|m| json!({
+            "target": m.target, "interval": m.interval, "until": m.until, "memory": m.memory,
+            "cs_initial": m.cs,
+            "rule": "at each interval end c_s = sqrt(<v'^2> over the last `memory`)/Ma_target; frozen at `until`",
+        })),
         "t_end": cfg.t_end,
         "seed": cfg.scene.seed,
         "threads": opts.threads,
@@ -131,6 +136,8 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
         "wall_s": secs,
         "particle_steps_per_s": (sim.step as f64 * cfg.n_particles as f64) / secs,
         "final": final_diag,
+        "cs_final": sim.eos.cs,
+        "mach_control": sim.mach,
     });
     if opts.timing {
         let tm = &sim.timers;

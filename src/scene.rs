@@ -35,6 +35,8 @@ pub struct Scene {
     #[serde(default)]
     pub viscosity: ViscosityCfg,
     #[serde(default)]
+    pub artificial_viscosity: Option<AvCfg>,
+    #[serde(default)]
     pub forcing: ForcingCfg,
     #[serde(default)]
     pub init: InitCfg,
@@ -119,12 +121,28 @@ pub struct EosCfg {
     /// Particles per side of the pilot run (default: n/2, at least 2κ + 1).
     #[serde(default)]
     pub pilot_n: Option<usize>,
+    /// With `target_mach`: adjust c_s from the measured v′ until this many
+    /// (estimated) dynamical times, then freeze it (`sph/mach_control.rs`).
+    #[serde(default)]
+    pub mach_control_until: Option<f64>,
+    /// The interval between adjustments, in (estimated) dynamical times (0.25).
+    #[serde(default = "default_mc_interval")]
+    pub mach_control_interval: f64,
+    /// The averaging memory of each adjustment, in (estimated) dynamical times (1.5).
+    #[serde(default = "default_mc_memory")]
+    pub mach_control_memory: f64,
     #[serde(default = "default_gamma")]
     pub gamma: f64,
     #[serde(default = "default_d")]
     pub d: f64,
 }
 
+fn default_mc_interval() -> f64 {
+    0.25
+}
+fn default_mc_memory() -> f64 {
+    1.5
+}
 fn default_gamma() -> f64 {
     7.0
 }
@@ -139,6 +157,38 @@ pub enum ViscosityCfg {
     None,
     /// Español–Revenga, eq 9, with kinematic viscosity ν.
     EspanolRevenga { nu: f64 },
+}
+
+/// `[artificial_viscosity]`: Monaghan's (1997) signal-velocity artificial viscosity
+/// with per-particle α (`sph/artificial_viscosity/`). Omitted = off (never evaluated).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AvCfg {
+    /// How α_i is set: "none" (constant `alpha`), "morris-monaghan", "cullen-dehnen".
+    #[serde(default)]
+    pub switch: crate::sph::artificial_viscosity::Switch,
+    /// α of every particle with switch = "none" (default 1).
+    #[serde(default = "one")]
+    pub alpha: f64,
+    /// Floor of α with a switch (default 0).
+    #[serde(default)]
+    pub alpha_min: f64,
+    /// Ceiling of α with a switch (default 1).
+    #[serde(default = "one")]
+    pub alpha_max: f64,
+    /// β of v_sig = c_i + c_j − β w_ij (default 2).
+    #[serde(default = "default_beta")]
+    pub beta: f64,
+    /// C of the switches' decay time τ = h/(C c_i), h = κΔx (default 0.2).
+    #[serde(default = "default_decay")]
+    pub decay: f64,
+}
+
+fn default_beta() -> f64 {
+    2.0
+}
+fn default_decay() -> f64 {
+    0.2
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -171,6 +221,10 @@ pub enum InitCfg {
         #[serde(default = "default_acoustic")]
         amplitude: f64,
     },
+    /// Two streams along x colliding at x = L/2: v_x = +M c_s for x < L/2, −M c_s
+    /// above (they separate at x = 0); M = `mach`. The shock test of the
+    /// artificial viscosity.
+    Colliding { mach: f64 },
 }
 
 fn default_acoustic() -> f64 {
@@ -239,6 +293,13 @@ pub struct StabilityCfg {
     /// Stop if Δt falls below this fraction of the initial Δt estimate.
     #[serde(default = "default_dt_floor")]
     pub dt_floor: f64,
+    /// Stop if more than this fraction of the particles has no neighbour within h
+    /// (default 0: any isolated particle stops the run). Supersonic runs with a
+    /// particle-scale dissipation open voids wider than the fixed support h, where a
+    /// particle can be alone for a while; such scenes allow a small fraction, and
+    /// every `diag` record counts the isolated particles (`isolated`).
+    #[serde(default)]
+    pub max_isolated_fraction: f64,
 }
 
 fn default_min_pair() -> f64 {
@@ -255,6 +316,7 @@ fn default_dt_floor() -> f64 {
 impl Default for StabilityCfg {
     fn default() -> Self {
         StabilityCfg {
+            max_isolated_fraction: 0.0,
             min_pair_distance: default_min_pair(),
             dt_floor: default_dt_floor(),
         }
@@ -277,6 +339,8 @@ pub struct Effects {
     pub pair_arithmetic: Option<&'static str>,
     pub eos: &'static str,
     pub viscosity: Option<&'static str>,
+    /// "monaghan-1997/<switch>" with the artificial viscosity.
+    pub artificial_viscosity: Option<String>,
     pub forcing: Option<&'static str>,
     pub init: &'static str,
 }
@@ -294,6 +358,9 @@ impl Effects {
         }
         if let Some(s) = self.viscosity {
             v.push(format!("viscosity:{s}"));
+        }
+        if let Some(s) = &self.artificial_viscosity {
+            v.push(format!("artificial-viscosity:{s}"));
         }
         if let Some(s) = self.forcing {
             v.push(format!("forcing:{s}"));
@@ -319,6 +386,8 @@ pub struct Resolved {
     pub d: f64,
     /// Kinematic viscosity ν (0 when off).
     pub nu: Option<f64>,
+    /// The artificial viscosity, when the scene asks for it.
+    pub av: Option<crate::sph::artificial_viscosity::AvParams>,
     /// (F_C, F_R) when forced.
     pub forcing: Option<(f64, f64)>,
     /// Estimated v′ (forced scenes) used for c_s and T_D.
@@ -327,6 +396,24 @@ pub struct Resolved {
     pub effects: Effects,
     /// The pilot run that set c_s, when the scene asked for one (see `pilot.rs`).
     pub pilot: Option<crate::pilot::PilotReport>,
+}
+
+impl Resolved {
+    /// The Mach control of the scene (target, interval and end in simulation time,
+    /// from T_D = L/(2v′) with the v′ that set c_s), or `None`.
+    pub fn mach_control(&self) -> Option<crate::sph::mach_control::MachControl> {
+        let e = &self.scene.eos;
+        let (ma, until) = (e.target_mach?, e.mach_control_until?);
+        let v = self.cs * ma;
+        let td = self.l / (2.0 * v);
+        Some(crate::sph::mach_control::MachControl::new(
+            ma,
+            e.mach_control_interval * td,
+            until * td,
+            e.mach_control_memory * td,
+            self.cs,
+        ))
+    }
 }
 
 fn finite_pos(field: &str, v: f64) -> Result<(), SceneError> {
@@ -415,6 +502,10 @@ impl Scene {
                 Some(nu)
             }
         };
+        let av = match &self.artificial_viscosity {
+            None => None,
+            Some(a) => Some(resolve_av(a, h, p.precision)?),
+        };
         let forcing = match self.forcing {
             ForcingCfg::None => None,
             ForcingCfg::KidaOrszag { fc, fr } => {
@@ -465,6 +556,18 @@ impl Scene {
                 ))
             }
         };
+        if let Some(u) = e.mach_control_until {
+            finite_pos("eos.mach_control_until", u)?;
+            if e.target_mach.is_none() {
+                return Err(SceneError::invalid(
+                    "eos.mach_control_until",
+                    u,
+                    "needs eos.target_mach (the Mach number to control to)",
+                ));
+            }
+            finite_pos("eos.mach_control_interval", e.mach_control_interval)?;
+            finite_pos("eos.mach_control_memory", e.mach_control_memory)?;
+        }
         if let Some(td) = e.pilot_dynamical_times {
             finite_pos("eos.pilot_dynamical_times", td)?;
             if e.target_mach.is_none() {
@@ -504,6 +607,7 @@ impl Scene {
                     ));
                 }
             }
+            InitCfg::Colliding { mach } => finite_pos("init.mach", *mach)?,
         }
         let t = &self.time;
         finite_pos("time.cfl", t.cfl)?;
@@ -585,11 +689,20 @@ impl Scene {
                 "allowed: 0 ≤ value < 1 (a fraction of the initial Δt)",
             ));
         }
+        if !st.max_isolated_fraction.is_finite() || !(0.0..1.0).contains(&st.max_isolated_fraction)
+        {
+            return Err(SceneError::invalid(
+                "stability.max_isolated_fraction",
+                st.max_isolated_fraction,
+                "allowed: 0 ≤ value < 1 (a fraction of the particles)",
+            ));
+        }
         let effects = Effects {
             kernel: p.kernel.name(),
             pair_arithmetic: (p.precision == Precision::Mixed).then_some("f32"),
             eos: "tait",
             viscosity: nu.map(|_| "espanol-revenga"),
+            artificial_viscosity: av.map(|a| format!("monaghan-1997/{}", a.switch.name())),
             forcing: forcing.map(|(fc, fr)| {
                 if fc == 0.0 {
                     "kida-orszag-solenoidal"
@@ -603,6 +716,7 @@ impl Scene {
                 InitCfg::Lattice => "lattice",
                 InitCfg::TaylorGreen { .. } => "taylor-green",
                 InitCfg::Acoustic { .. } => "acoustic",
+                InitCfg::Colliding { .. } => "colliding",
             },
         };
         Ok(Resolved {
@@ -618,6 +732,7 @@ impl Scene {
             gamma: e.gamma,
             d: e.d,
             nu,
+            av,
             forcing,
             v_rms_estimate: v_est,
             t_end,
@@ -625,6 +740,57 @@ impl Scene {
             pilot: None,
         })
     }
+}
+
+/// Validates `[artificial_viscosity]` (h = κΔx is the switches' length).
+fn resolve_av(
+    a: &AvCfg,
+    h: f64,
+    precision: Precision,
+) -> Result<crate::sph::artificial_viscosity::AvParams, SceneError> {
+    use crate::sph::artificial_viscosity::{AvParams, Switch};
+    if precision == Precision::Mixed {
+        return Err(SceneError::invalid(
+            "particles.precision",
+            "mixed",
+            "the artificial viscosity runs in f64 pair arithmetic only: use precision = \"f64\"",
+        ));
+    }
+    let nonneg = |f: &str, v: f64| {
+        if !v.is_finite() || v < 0.0 {
+            Err(SceneError::invalid(f, v, "must be finite and ≥ 0"))
+        } else {
+            Ok(())
+        }
+    };
+    nonneg("artificial_viscosity.alpha", a.alpha)?;
+    nonneg("artificial_viscosity.alpha_min", a.alpha_min)?;
+    nonneg("artificial_viscosity.beta", a.beta)?;
+    finite_pos("artificial_viscosity.alpha_max", a.alpha_max)?;
+    finite_pos("artificial_viscosity.decay", a.decay)?;
+    if a.alpha_min > a.alpha_max {
+        return Err(SceneError::invalid(
+            "artificial_viscosity.alpha_min",
+            a.alpha_min,
+            &format!("must be ≤ alpha_max = {}", a.alpha_max),
+        ));
+    }
+    if a.switch == Switch::None && a.alpha == 0.0 {
+        return Err(SceneError::invalid(
+            "artificial_viscosity.alpha",
+            a.alpha,
+            "must be > 0 with switch = \"none\" (omit the section to switch the term off)",
+        ));
+    }
+    Ok(AvParams {
+        switch: a.switch,
+        alpha: a.alpha,
+        alpha_min: a.alpha_min,
+        alpha_max: a.alpha_max,
+        beta: a.beta,
+        decay: a.decay,
+        h,
+    })
 }
 
 /// Applies one `section.key=value` override to the parsed table. The value is read

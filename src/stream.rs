@@ -795,13 +795,17 @@ fn stream_inner(
             let mut feed_now = true;
             if opts.start_auto && started.is_none() {
                 feed_now = false;
-                if let Some(t) = detector.push(sim.t, Diagnostics::of(&sim).e_kin) {
-                    started = Some(t);
-                    feed_now = true;
-                    emit(
-                        out,
-                        &json!({"record": "notice", "message": format!("flow stationary at t = {t}: statistics start"), "t": t}),
-                    )?;
+                // The window opens only once c_s is frozen (Mach control, `mach_control.rs`).
+                let e_kin = sim.e_kin_per_mass();
+                if !sim.mach_control_active() {
+                    if let Some(t) = detector.push(sim.t, e_kin) {
+                        started = Some(t);
+                        feed_now = true;
+                        emit(
+                            out,
+                            &json!({"record": "notice", "message": format!("flow stationary at t = {t}: statistics start"), "t": t}),
+                        )?;
+                    }
                 }
             }
             if feed_now && sim.t >= opts.start {

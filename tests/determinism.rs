@@ -5,14 +5,18 @@ mod common;
 use sphturb::sph::engine::Simulation;
 
 fn final_state(threads: usize, seed: u64, precision: &str) -> (Vec<u64>, f64) {
-    let cfg = common::resolved(
-        &common::forced(12),
-        &[
-            &format!("seed={seed}"),
-            "forcing.fc=0.002",
-            &format!("particles.precision={precision}"),
-        ],
-    );
+    final_state_with(
+        threads,
+        seed,
+        &[&format!("particles.precision={precision}")],
+    )
+}
+
+fn final_state_with(threads: usize, seed: u64, extra: &[&str]) -> (Vec<u64>, f64) {
+    let seed_set = format!("seed={seed}");
+    let mut sets = vec![seed_set.as_str(), "forcing.fc=0.002"];
+    sets.extend_from_slice(extra);
+    let cfg = common::resolved(&common::forced(12), &sets);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -28,7 +32,9 @@ fn final_state(threads: usize, seed: u64, precision: &str) -> (Vec<u64>, f64) {
             .chain(v.iter())
             .flat_map(|c| c.iter().map(|f| f.to_bits()))
             .collect();
-        (bits, sim.budget.injected)
+        let mut bits: Vec<u64> = bits;
+        bits.extend(sim.p.alpha.iter().map(|a| a.to_bits()));
+        (bits, sim.budget.injected + sim.budget.av_dissipated)
     })
 }
 
@@ -55,4 +61,20 @@ fn mixed_precision_is_bit_identical_with_one_and_two_threads() {
     // The f32 pair arithmetic does change the trajectory (the option does something).
     let (c, _) = final_state(1, 11, "f64");
     assert!(a != c, "mixed and f64 runs should differ in round-off");
+}
+
+/// The artificial viscosity with the Cullen–Dehnen switch (its gradient sums are
+/// added to both particles of a pair, like ρ) and the Mach control keep the rule.
+#[test]
+fn artificial_viscosity_and_mach_control_are_bit_identical_with_one_and_two_threads() {
+    let sets = [
+        "artificial_viscosity.switch=cullen-dehnen",
+        "eos.mach_control_until=0.5",
+    ];
+    let (a, ea) = final_state_with(1, 11, &sets);
+    let (b, eb) = final_state_with(2, 11, &sets);
+    assert!(a == b, "AV states differ between 1 and 2 threads");
+    assert_eq!(ea.to_bits(), eb.to_bits());
+    let (c, _) = final_state(1, 11, "f64");
+    assert!(a[..c.len()] != c[..], "the AV changes the trajectory");
 }

@@ -8,11 +8,12 @@
 
 use super::density::summation_density;
 use super::eos::Tait;
-use super::forces::{pair_forces, update_pressure};
+use super::forces::{pair_forces_with, update_pressure};
 use super::forcing::kida_orszag::KidaOrszag;
 use super::init::initialise;
 use super::integrator::{adaptive_dt, drift, extremes, kick, DtBounds, Limiter};
 use super::kernel::Kernel;
+use super::mach_control::MachControl;
 use super::neighbour_counts::neighbour_counts;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::par::det_sum;
@@ -42,6 +43,7 @@ struct SavedState<'a> {
     last_limiter: Limiter,
     dt0: f64,
     budget: Budget,
+    mach: Cow<'a, Option<MachControl>>,
 }
 
 /// Wall time spent in each phase of the step.
@@ -63,6 +65,12 @@ pub struct Budget {
     pub injected: f64,
     /// Work done by the viscous force (≤ 0).
     pub viscous_work: f64,
+    /// Kinetic energy removed by the artificial viscosity (≥ 0): the trapezoidal
+    /// integral over each step of −P_AV, the pair power at the step's two force
+    /// evaluations (`artificial_viscosity/mod.rs`).
+    pub av_dissipated: f64,
+    /// P_AV = Σ m v·a^AV at the last force evaluation (≤ 0).
+    pub av_power: f64,
 }
 
 #[derive(Clone, Debug)]
@@ -80,6 +88,8 @@ pub struct Simulation {
     /// The Δt bound of the initial state (the floor is a fraction of it).
     pub dt0: f64,
     pub budget: Budget,
+    /// The Mach control when the scene asks for it (c_s adjusted, then frozen).
+    pub mach: Option<MachControl>,
     pub timers: Timers,
     /// Per-chunk partial results of the step's reductions (no allocation per step).
     scratch_ext: Vec<super::integrator::Extremes>,
@@ -90,6 +100,9 @@ impl Simulation {
     pub fn new(cfg: &Resolved) -> Simulation {
         let n = cfg.n_particles;
         let mut p = Particles::new(n, cfg.mass, cfg.nu.is_some(), cfg.forcing.is_some());
+        if let Some(av) = &cfg.av {
+            p.enable_av(av.initial_alpha(), av.switch.needs_gradients());
+        }
         initialise(cfg, &mut p);
         let skin = cfg.scene.time.skin * cfg.dx;
         let width = cfg.scene.particles.precision.block_width();
@@ -122,6 +135,7 @@ impl Simulation {
             last_limiter: Limiter::Sound,
             dt0: 0.0,
             budget: Budget::default(),
+            mach: cfg.mach_control(),
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
@@ -130,7 +144,11 @@ impl Simulation {
         if let Some(f) = sim.forcing.as_mut() {
             f.locate(&sim.p.x);
         }
-        sim.compute_sph_forces();
+        sim.budget.av_power = sim.compute_sph_forces();
+        if sim.p.av_gradients() {
+            // d(∇·v)/dt starts from the initial state's ∇·v.
+            sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
+        }
         let (dt0, _) = sim.next_dt_bound();
         sim.dt0 = dt0;
         sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
@@ -149,6 +167,7 @@ impl Simulation {
             last_limiter: self.last_limiter,
             dt0: self.dt0,
             budget: self.budget,
+            mach: Cow::Borrowed(&self.mach),
         };
         postcard::to_stdvec(&s).expect("the engine state serialises")
     }
@@ -172,6 +191,8 @@ impl Simulation {
             })
             && p.viscous() == cfg.nu.is_some()
             && p.forced() == cfg.forcing.is_some()
+            && p.av() == cfg.av.is_some()
+            && p.av_gradients() == cfg.av.is_some_and(|a| a.switch.needs_gradients())
             && forcing.is_some() == cfg.forcing.is_some()
             && nl.chunks.len() == n.div_ceil(CHUNK)
             && nl.width() == cfg.scene.particles.precision.block_width();
@@ -187,8 +208,12 @@ impl Simulation {
             f.locate(&p.x);
         }
         let t = &cfg.scene.time;
+        let mach = s.mach.into_owned();
+        let mut cfg = cfg.clone();
+        if let Some(m) = &mach {
+            cfg.cs = m.cs;
+        }
         Ok(Simulation {
-            cfg: cfg.clone(),
             p,
             nl,
             eos: Tait {
@@ -209,14 +234,17 @@ impl Simulation {
             last_limiter: s.last_limiter,
             dt0: s.dt0,
             budget: s.budget,
+            mach,
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
+            cfg,
         })
     }
 
-    /// Density, pressure and pair forces at the current positions.
-    fn compute_sph_forces(&mut self) {
+    /// Density, pressure and pair forces at the current positions; returns the
+    /// artificial viscosity's pair power P_AV (0 without it).
+    fn compute_sph_forces(&mut self) -> f64 {
         let t0 = Instant::now();
         let kind = self.cfg.scene.particles.kernel;
         let h = self.cfg.h;
@@ -224,24 +252,28 @@ impl Simulation {
         update_pressure(&self.eos, &mut self.p);
         let t1 = Instant::now();
         self.timers.density += t1 - t0;
-        match self.cfg.nu {
+        let av = self.cfg.av.as_ref();
+        let power = match self.cfg.nu {
             Some(nu) => {
                 let eta = self.cfg.rho0 * nu;
-                with_kernel!(kind, h, |k| pair_forces::<_, true>(
+                with_kernel!(kind, h, |k| pair_forces_with::<_, true>(
                     k,
                     eta,
+                    av,
                     &self.nl,
                     &mut self.p
                 ))
             }
-            None => with_kernel!(kind, h, |k| pair_forces::<_, false>(
+            None => with_kernel!(kind, h, |k| pair_forces_with::<_, false>(
                 k,
                 0.0,
+                av,
                 &self.nl,
                 &mut self.p
             )),
-        }
+        };
         self.timers.forces += t1.elapsed();
+        power
     }
 
     /// The adaptive bound for the next step (ignores `fixed_dt`).
@@ -296,7 +328,23 @@ impl Simulation {
             self.nl.rebuild(&mut self.p);
         }
         self.timers.neighbours += t.elapsed();
-        self.compute_sph_forces();
+        let av_power = self.compute_sph_forces();
+        if let Some(av) = &self.cfg.av {
+            let t = Instant::now();
+            let b = &mut self.budget;
+            b.av_dissipated -= 0.5 * (b.av_power + av_power) * dt;
+            b.av_power = av_power;
+            let p = &mut self.p;
+            av.update(
+                dt,
+                &p.sound,
+                &p.div_v,
+                &p.curl2,
+                &mut p.div_v_prev,
+                &mut p.alpha,
+            );
+            self.timers.forces += t.elapsed();
+        }
         if let Some(f) = self.forcing.as_mut() {
             let t = Instant::now();
             f.evaluate(&self.p.x, &mut self.p.force);
@@ -311,8 +359,45 @@ impl Simulation {
         self.last_dt = dt;
         self.last_limiter = lim;
         let r = self.check_health();
+        self.control_mach(dt);
         self.timers.integrate += t.elapsed();
         r
+    }
+
+    /// Feeds the Mach control (when active) and applies a new c_s.
+    fn control_mach(&mut self, dt: f64) {
+        let Some(mc) = self.mach.as_mut().filter(|m| m.active) else {
+            return;
+        };
+        let v = &self.p.v;
+        let s = det_sum(self.p.n, |i| {
+            [
+                v[0][i],
+                v[1][i],
+                v[2][i],
+                v[0][i] * v[0][i] + v[1][i] * v[1][i] + v[2][i] * v[2][i],
+            ]
+        });
+        let nf = self.p.n as f64;
+        let v2 = s[3] / nf - (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]) / (nf * nf);
+        if let Some(cs) = mc.after_step(self.t, dt, v2.max(0.0)) {
+            self.eos.cs = cs;
+            self.cfg.cs = cs;
+        }
+    }
+
+    /// Whether the Mach control may still change c_s.
+    pub fn mach_control_active(&self) -> bool {
+        self.mach.as_ref().is_some_and(|m| m.active)
+    }
+
+    /// Kinetic energy per unit mass, ½⟨|v|²⟩ (as `Diagnostics::e_kin`, bit for bit).
+    pub fn e_kin_per_mass(&self) -> f64 {
+        let v = &self.p.v;
+        let [s] = det_sum(self.p.n, |i| {
+            [v[0][i] * v[0][i] + v[1][i] * v[1][i] + v[2][i] * v[2][i]]
+        });
+        0.5 * (s / self.p.n as f64)
     }
 
     /// Stops on isolated particles (density collapse) or pairing.
@@ -321,9 +406,11 @@ impl Simulation {
         if bad_rho {
             return Err(self.unstable("non-finite density".into()));
         }
-        if isolated > 0 {
+        let allowed = self.cfg.scene.stability.max_isolated_fraction * self.p.n as f64;
+        if isolated as f64 > allowed {
             return Err(self.unstable(format!(
-                "density collapse: {isolated} particle(s) have no neighbour within h"
+                "density collapse: {isolated} particle(s) have no neighbour within h (allowed: {}, stability.max_isolated_fraction)",
+                allowed.floor()
             )));
         }
         let lim = self.cfg.scene.stability.min_pair_distance * self.cfg.dx;
@@ -374,6 +461,14 @@ impl Simulation {
     /// (`neighbour_counts.rs`; not part of the step).
     pub fn neighbour_counts(&self) -> Vec<u32> {
         neighbour_counts(&self.nl, &self.p, self.cfg.h, &mut Vec::new())
+    }
+
+    /// The particle-noise measures of the current state, computed now
+    /// (`particle_noise.rs`; not part of the step).
+    pub fn particle_noise(&self) -> super::particle_noise::NoiseMeasures {
+        with_kernel!(self.cfg.scene.particles.kernel, self.cfg.h, |k| {
+            super::particle_noise::particle_noise(k, &self.nl, &self.p, self.cfg.dx)
+        })
     }
 
     /// Bytes held by the particle arrays, the neighbour list and the forcing's

@@ -8,20 +8,29 @@
 //! `viscosity/espanol_revenga.rs`. It is generic over the block type too: eight
 //! f64 lanes on the particle arrays, or sixteen f32 lanes on f32 copies
 //! (`particles.precision = "mixed"`), whose accelerations are widened back to f64.
+//!
+//! The artificial viscosity (`artificial_viscosity/monaghan1997.rs`), when the scene
+//! has it, is a pair term along r_ij like the pressure term: its factor is folded
+//! into the pressure factor, so it adds no read-modify-write of the accelerations
+//! (`acc_p` then holds a^p + a^AV). With an α switch the same pass sums ∇·v and ∇×v
+//! (symmetric pair sums, added to both particles). f64 lanes only (the scene refuses
+//! mixed precision with it).
 
+use super::artificial_viscosity::{monaghan1997, AvParams};
 use super::block::{for_each_block, Periodic};
 use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
-use super::par::{for_each_chunk, DisjointMut};
+use super::par::{det_sum, for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
 use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
 
-/// p/ρ² from the EOS, and 1/ρ, for every particle.
+/// p/ρ² from the EOS, and 1/ρ, for every particle; with the artificial viscosity
+/// also the local sound speed c(ρ_i) its signal velocity reads.
 pub fn update_pressure(eos: &Tait, p: &mut Particles) {
     p.p_over_rho2
         .par_chunks_mut(CHUNK)
@@ -31,6 +40,116 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
             for ((o, inv), &r) in pr.iter_mut().zip(ir.iter_mut()).zip(rho) {
                 *inv = 1.0 / r;
                 *o = eos.pressure(r) * *inv * *inv;
+            }
+        });
+    if p.av() {
+        p.sound
+            .par_chunks_mut(CHUNK)
+            .zip(p.rho.par_chunks(CHUNK))
+            .for_each(|(c, rho)| {
+                for (c, &r) in c.iter_mut().zip(rho) {
+                    *c = eos.sound_speed(r);
+                }
+            });
+    }
+}
+
+/// `pair_forces` with the artificial viscosity `av` when it is `Some` (f64 lists
+/// only). Afterwards, with a switch, `p.div_v` holds ∇·v_i and `p.curl2` |∇×v_i|²;
+/// the return value is the pair power of the artificial viscosity Σ m_i v_i·a_i^AV
+/// (≤ 0; 0 without it).
+pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
+    k: K,
+    eta: f64,
+    av: Option<&AvParams>,
+    nl: &NeighbourList,
+    p: &mut Particles,
+) -> f64 {
+    let Some(av) = av else {
+        pair_forces::<K, VISCOUS>(k, eta, nl, p);
+        return 0.0;
+    };
+    assert!(
+        nl.width() == F64x8::N && p.av(),
+        "the artificial viscosity runs on f64 lists with its arrays allocated"
+    );
+    let n = p.n;
+    let grads = av.switch.needs_gradients();
+    assert!(!grads || p.av_gradients());
+    {
+        let [a0, a1, a2] = &mut p.acc_p;
+        let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
+        let [b0, b1, b2] = &mut p.acc_v;
+        let avv = [b0, b1, b2].map(|a| DisjointMut::new(a));
+        let [c0, c1, c2] = &mut p.curl;
+        let cu = [c0, c1, c2].map(|a| DisjointMut::new(a));
+        let dv = DisjointMut::new(&mut p.div_v);
+        let pw = DisjointMut::new(&mut p.av_power);
+        // SAFETY: each chunk writes its own indices.
+        for_each_chunk(n, |r| unsafe {
+            pw.slice_mut(r.clone()).fill(0.0);
+            for c in 0..3 {
+                ap[c].slice_mut(r.clone()).fill(0.0);
+                if VISCOUS {
+                    avv[c].slice_mut(r.clone()).fill(0.0);
+                }
+                if grads {
+                    cu[c].slice_mut(r.clone()).fill(0.0);
+                }
+            }
+            if grads {
+                dv.slice_mut(r.clone()).fill(0.0);
+            }
+        });
+    }
+    let c = Consts {
+        mass: p.mass,
+        visc_c: 5.0 / 3.0 * eta,
+    };
+    let io = Io {
+        x: [&p.x_list[0][..], &p.x_list[1][..], &p.x_list[2][..]],
+        v: [&p.v[0][..], &p.v[1][..], &p.v[2][..]],
+        pr: &p.p_over_rho2,
+        inv_rho: &p.inv_rho,
+        acc_p: p.acc_p.each_mut().map(|a| &mut a[..]),
+        acc_v: p.acc_v.each_mut().map(|a| &mut a[..]),
+    };
+    let aio = AvIo {
+        beta: av.beta,
+        sound: &p.sound,
+        alpha: &p.alpha,
+        rho: &p.rho,
+        div: &mut p.div_v,
+        curl: p.curl.each_mut().map(|a| &mut a[..]),
+        power: &mut p.av_power,
+    };
+    match (grads, nl.mixed_images()) {
+        (false, false) => force_pass::<K, F64x8, VISCOUS, false, 1>(k, c, nl, io, aio),
+        (false, true) => force_pass::<K, F64x8, VISCOUS, true, 1>(k, c, nl, io, aio),
+        (true, false) => force_pass::<K, F64x8, VISCOUS, false, 2>(k, c, nl, io, aio),
+        (true, true) => force_pass::<K, F64x8, VISCOUS, true, 2>(k, c, nl, io, aio),
+    }
+    if grads {
+        finish_gradients(p);
+    }
+    p.mass * det_sum(n, |i| [p.av_power[i]])[0]
+}
+
+/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums (the
+/// SPH estimates ∇·v_i = −(1/ρ_i) Σ_j m_j v_ij·∇_i W_ij and likewise for ∇×v).
+fn finish_gradients(p: &mut Particles) {
+    let inv = &p.inv_rho;
+    let curl = &p.curl;
+    p.div_v
+        .par_chunks_mut(CHUNK)
+        .zip(p.curl2.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(ch, (d, w2))| {
+            for k in 0..d.len() {
+                let i = ch * CHUNK + k;
+                d[k] *= -inv[i];
+                let w = [curl[0][i], curl[1][i], curl[2][i]];
+                w2[k] = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv[i] * inv[i];
             }
         });
 }
@@ -153,6 +272,34 @@ struct Io<'a, E> {
     acc_v: [&'a mut [E]; 3],
 }
 
+/// The artificial viscosity's inputs and outputs (f64 only; empty when off).
+struct AvIo<'a, E> {
+    beta: f64,
+    sound: &'a [E],
+    alpha: &'a [E],
+    rho: &'a [E],
+    /// Σ m (W′/r) v_ij·r_ij (with a switch).
+    div: &'a mut [E],
+    /// Σ m (W′/r) v_ij × r_ij (with a switch).
+    curl: [&'a mut [E]; 3],
+    /// Per owner: Σ s_ij v_ij·r_ij.
+    power: &'a mut [E],
+}
+
+impl<E> AvIo<'static, E> {
+    fn none() -> AvIo<'static, E> {
+        AvIo {
+            beta: 0.0,
+            sound: &[],
+            alpha: &[],
+            rho: &[],
+            div: &mut [],
+            curl: [&mut [], &mut [], &mut []],
+            power: &mut [],
+        }
+    }
+}
+
 fn dispatch<K: Kernel, V: Lanes, const VISCOUS: bool>(
     k: K,
     c: Consts,
@@ -160,17 +307,20 @@ fn dispatch<K: Kernel, V: Lanes, const VISCOUS: bool>(
     io: Io<'_, V::Elem>,
 ) {
     if nl.mixed_images() {
-        force_pass::<K, V, VISCOUS, true>(k, c, nl, io)
+        force_pass::<K, V, VISCOUS, true, 0>(k, c, nl, io, AvIo::none())
     } else {
-        force_pass::<K, V, VISCOUS, false>(k, c, nl, io)
+        force_pass::<K, V, VISCOUS, false, 0>(k, c, nl, io, AvIo::none())
     }
 }
 
-fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
+/// `AV`: 0 off, 1 the artificial viscosity with constant α, 2 with the velocity
+/// gradients its switches read. With `AV > 0` the element type is f64.
+fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const AV: u8>(
     k: K,
     consts: Consts,
     nl: &NeighbourList,
     io: Io<'_, V::Elem>,
+    aio: AvIo<'_, V::Elem>,
 ) {
     let splat = V::splat;
     // m W′/r as one kernel (all masses equal): the mass of eqs 8 and 9 costs no
@@ -205,6 +355,32 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         DisjointMut::new(avy),
         DisjointMut::new(avz),
     ];
+    let AvIo {
+        beta,
+        sound,
+        alpha,
+        rho,
+        div,
+        curl,
+        power,
+    } = aio;
+    if AV > 0 {
+        // The unchecked loads and writes below rely on these lengths.
+        assert!(v.iter().all(|c| c.len() == n));
+        assert!(sound.len() == n && alpha.len() == n && rho.len() == n && power.len() == n);
+        if AV > 1 {
+            assert!(div.len() == n && curl.iter().all(|c| c.len() == n));
+        }
+    }
+    let av_beta = V::splat(beta);
+    let div_out = DisjointMut::new(div);
+    let [cx, cy, cz] = curl;
+    let curl_out = [
+        DisjointMut::new(cx),
+        DisjointMut::new(cy),
+        DisjointMut::new(cz),
+    ];
+    let power_out = DisjointMut::new(power);
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
     for_each_owner(nl, |i, blocks| {
@@ -212,21 +388,37 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
         let kern = k;
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let pri = splat(to64(pr[i]));
-        let (vi, ci_v) = if VISCOUS {
+        let vi = if VISCOUS || AV > 0 {
+            [0, 1, 2].map(|c| splat(to64(v[c][i])))
+        } else {
+            [V::zero(); 3]
+        };
+        let ci_v = if VISCOUS {
+            splat(consts.visc_c * to64(inv_rho[i]))
+        } else {
+            V::zero()
+        };
+        let (c_i, alpha_i, rho_i) = if AV > 0 {
             (
-                [0, 1, 2].map(|c| splat(to64(v[c][i]))),
-                splat(consts.visc_c * to64(inv_rho[i])),
+                splat(to64(sound[i])),
+                splat(to64(alpha[i])),
+                splat(to64(rho[i])),
             )
         } else {
-            ([V::zero(); 3], V::zero())
+            (V::zero(), V::zero(), V::zero())
         };
-        // Per-lane partial sums of i: a = minus the pressure term, b = viscous.
+        // Per-lane partial sums of i: a = minus the pressure (and artificial
+        // viscous) term, b = viscous; pw the AV pair power, dv and cu the gradients.
         let mut a = [V::zero(); 3];
         let mut b = [V::zero(); 3];
+        let mut pw = V::zero();
+        let mut dv = V::zero();
+        let mut cu = [V::zero(); 3];
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
             // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
             // past the end of the block are zero.
-            let f = V::select(valid, kern.dw_dr_over_r_at(r2.sqrt()), V::zero());
+            let r = r2.sqrt();
+            let f = V::select(valid, kern.dw_dr_over_r_at(r), V::zero());
             // f = m W′/r.
             // SAFETY (loads): the block's lanes are in 0..n (block.rs), lengths
             // asserted above.
@@ -234,7 +426,47 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
             // The pair term is −sp r_ij (`pressure::factor`): sp r_ij summed for i
             // (subtracted once below) and added to j (antisymmetric), by fused
             // multiply–adds.
-            let sp = pressure::factor(pri, prj, f);
+            #[allow(unused_mut)]
+            let mut sp = pressure::factor(pri, prj, f);
+            // SAFETY: as for p/ρ² above.
+            let vij = if VISCOUS || AV > 0 {
+                [0, 1, 2].map(|c| vi[c] - unsafe { V::load_masked(v[c], s, valid) })
+            } else {
+                [V::zero(); 3]
+            };
+            if AV > 0 {
+                let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
+                // SAFETY: as for p/ρ² above.
+                let (cj, aj, rj) = unsafe {
+                    (
+                        V::load_masked(sound, s, valid),
+                        V::load_masked(alpha, s, valid),
+                        V::load_masked(rho, s, valid),
+                    )
+                };
+                let sa = monaghan1997::factor(f, dot, r, av_beta, c_i, cj, alpha_i, aj, rho_i, rj);
+                // a_i = −sp r_ij + sa r_ij: one factor for both terms.
+                sp = sp - sa;
+                pw = sa.mul_add(dot, pw);
+                if AV > 1 {
+                    // Symmetric sums: the same value for i and j.
+                    let g = f * dot;
+                    dv = dv + g;
+                    let cr = [
+                        f * rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
+                        f * rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
+                        f * rij[1].mul_add(vij[0], -(rij[0] * vij[1])),
+                    ];
+                    // SAFETY: the partners in `blocks` are this task's (pairs.rs).
+                    unsafe {
+                        g.add_into(&div_out, s, valid);
+                        for c in 0..3 {
+                            cu[c] = cu[c] + cr[c];
+                            cr[c].add_into(&curl_out[c], s, valid);
+                        }
+                    }
+                }
+            }
             for c in 0..3 {
                 a[c] = sp.mul_add(rij[c], a[c]);
             }
@@ -245,8 +477,6 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
                 }
             }
             if VISCOUS {
-                // SAFETY: as for p/ρ² above.
-                let vij = [0, 1, 2].map(|c| vi[c] - unsafe { V::load_masked(v[c], s, valid) });
                 let coef = ci_v * unsafe { V::load_masked(inv_rho, s, valid) };
                 let av = espanol_revenga::pair(coef, f, rij, r2, vij);
                 for c in 0..3 {
@@ -266,6 +496,16 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool>(
                 ap_out[c].add(i, V::elem(-a[c].sum()));
                 if VISCOUS {
                     av_out[c].add(i, V::elem(b[c].sum()));
+                }
+            }
+            if AV > 0 {
+                // Owned by i alone: a plain write.
+                power_out.set(i, V::elem(pw.sum()));
+            }
+            if AV > 1 {
+                div_out.add(i, V::elem(dv.sum()));
+                for c in 0..3 {
+                    curl_out[c].add(i, V::elem(cu[c].sum()));
                 }
             }
         }

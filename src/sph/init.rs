@@ -1,6 +1,7 @@
 //! Initial conditions (paper Sec. IV): particles on a cubic lattice with spacing
 //! Δx = L/n at positions (i + ½)Δx, and a velocity field chosen by the scene:
-//! at rest, a 2D Taylor–Green vortex extruded in z, or a standing acoustic wave.
+//! at rest, a 2D Taylor–Green vortex extruded in z, a standing acoustic wave, or two
+//! streams colliding along x (the shock test).
 //! The permanent id of a particle is its lattice index i + n(j + n k).
 
 use super::state::Particles;
@@ -55,5 +56,17 @@ pub fn velocity(init: &InitCfg, cs: f64, x: [f64; 3]) -> [f64; 3] {
             0.0,
         ],
         InitCfg::Acoustic { amplitude } => [amplitude * cs * x[0].sin(), 0.0, 0.0],
+        InitCfg::Colliding { mach } => {
+            let v0 = mach * cs;
+            [
+                if x[0] < crate::scene::BOX / 2.0 {
+                    v0
+                } else {
+                    -v0
+                },
+                0.0,
+                0.0,
+            ]
+        }
     }
 }

@@ -43,6 +43,21 @@ pub struct Particles {
     /// scene asks for `precision = "mixed"`; not state (not checkpointed).
     #[serde(skip)]
     pub mirror: Mirror32,
+    /// Artificial viscosity (`artificial_viscosity/`), all empty without it:
+    /// α_i, carried across steps (and permuted with the particles);
+    pub alpha: Vec<f64>,
+    /// the local sound speed c(ρ_i) of the last force evaluation;
+    pub sound: Vec<f64>,
+    /// Σ_j m (W′/r) r_ij·v_ij of the pass, then ∇·v_i = −that/ρ_i (switches only);
+    pub div_v: Vec<f64>,
+    /// ∇·v_i of the force evaluation before (Cullen–Dehnen's d(∇·v)/dt; permuted);
+    pub div_v_prev: Vec<f64>,
+    /// Σ_j m (W′/r) v_ij × r_ij of the pass (switches only);
+    pub curl: Vec3s,
+    /// |∇×v_i|² from it (switches only);
+    pub curl2: Vec<f64>,
+    /// Σ over the pairs i owns of s_ij v_ij·r_ij: the pair power of the term over m.
+    pub av_power: Vec<f64>,
     /// Permanent particle id.
     pub id: Vec<u32>,
     /// Positions at the last neighbour-list rebuild (for the skin criterion).
@@ -76,6 +91,13 @@ impl Particles {
             inv_rho: vec![0.0; n],
             min_r2: vec![0.0; n],
             mirror: Mirror32::default(),
+            alpha: vec![],
+            sound: vec![],
+            div_v: vec![],
+            div_v_prev: vec![],
+            curl: [vec![], vec![], vec![]],
+            curl2: vec![],
+            av_power: vec![],
             id: (0..n as u32).collect(),
             x_ref: zeros3(n),
             x_list: zeros3(n),
@@ -88,6 +110,31 @@ impl Particles {
 
     pub fn forced(&self) -> bool {
         !self.force[0].is_empty()
+    }
+
+    /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; the
+    /// velocity-gradient sums only when `gradients` (a switch reads them).
+    pub fn enable_av(&mut self, alpha0: f64, gradients: bool) {
+        let n = self.n;
+        self.alpha = vec![alpha0; n];
+        self.sound = vec![0.0; n];
+        self.av_power = vec![0.0; n];
+        if gradients {
+            self.div_v = vec![0.0; n];
+            self.div_v_prev = vec![0.0; n];
+            self.curl = zeros3(n);
+            self.curl2 = vec![0.0; n];
+        }
+    }
+
+    /// Whether the artificial viscosity is on.
+    pub fn av(&self) -> bool {
+        !self.alpha.is_empty()
+    }
+
+    /// Whether the force pass sums ∇·v and ∇×v (an α switch is on).
+    pub fn av_gradients(&self) -> bool {
+        !self.div_v.is_empty()
     }
 
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
@@ -106,6 +153,13 @@ impl Particles {
         for c in 0..3 {
             apply(&mut self.x[c], order, scratch);
             apply(&mut self.v[c], order, scratch);
+        }
+        // State of the artificial viscosity's switch (absent arrays stay empty).
+        if self.av() {
+            apply(&mut self.alpha, order, scratch);
+        }
+        if self.av_gradients() {
+            apply(&mut self.div_v_prev, order, scratch);
         }
         scratch_u.clear();
         scratch_u.extend(order.iter().map(|&o| self.id[o as usize]));
@@ -127,6 +181,13 @@ impl Particles {
             + f(&self.p_over_rho2)
             + f(&self.inv_rho)
             + f(&self.min_r2)
+            + f(&self.alpha)
+            + f(&self.sound)
+            + f(&self.div_v)
+            + f(&self.div_v_prev)
+            + f3(&self.curl)
+            + f(&self.curl2)
+            + f(&self.av_power)
             + 4 * self.id.capacity()
             + self.mirror.memory_bytes()
     }

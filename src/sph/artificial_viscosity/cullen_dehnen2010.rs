@@ -1,0 +1,51 @@
+//! The α switch of L. Cullen & W. Dehnen, MNRAS 408, 669 (2010), sec. 2 — the one
+//! Phantom uses:
+//!
+//! A_i = ξ_i max(−d(∇·v_i)/dt, 0),
+//! α_loc,i = max(α_min, α_max h² A_i / (c_i² + h² A_i)),
+//! α_i ← α_loc,i if α_i < α_loc,i, else α_loc,i + (α_i − α_loc,i) e^{−Δt/τ_i},
+//! τ_i = h/(C c_i).
+//!
+//! h is the kernel support κΔx, C the scene's `decay` (default 0.2; Phantom's
+//! σ_decay = 0.1 with its smoothing length, half the support). d(∇·v)/dt is the
+//! difference of ∇·v between consecutive force evaluations over Δt. The shear
+//! limiter ξ_i = (∇·v_i)² / ((∇·v_i)² + |∇×v_i|²) is Balsara's (1995) form, which
+//! reads the vorticity the force pass already sums; Cullen & Dehnen's own limiter
+//! weights ∇·v by 2(1 − R_i)⁴ and compares with the traceless shear tensor, which
+//! would need a full velocity-gradient tensor and a second kernel sum per pair.
+//! The signal speed of α_loc and τ is the particle's sound speed c_i.
+
+use super::AvParams;
+
+/// The shear limiter ξ ∈ [0, 1] from ∇·v and |∇×v|² (0 where both vanish).
+#[inline]
+pub fn limiter(div_v: f64, curl2: f64) -> f64 {
+    let d2 = div_v * div_v;
+    if d2 + curl2 > 0.0 {
+        d2 / (d2 + curl2)
+    } else {
+        0.0
+    }
+}
+
+/// α after a step of `dt`.
+#[inline]
+pub fn step(
+    p: &AvParams,
+    alpha: f64,
+    div_v: f64,
+    ddiv_dt: f64,
+    curl2: f64,
+    c: f64,
+    dt: f64,
+) -> f64 {
+    let a = limiter(div_v, curl2) * (-ddiv_dt).max(0.0);
+    let h2a = p.h * p.h * a;
+    let loc = (p.alpha_max * h2a / (c * c + h2a)).max(p.alpha_min);
+    if alpha < loc {
+        loc
+    } else {
+        let tau = p.h / (p.decay * c);
+        loc + (alpha - loc) * (-dt / tau).exp()
+    }
+}

@@ -1,0 +1,124 @@
+//! Artificial viscosity: a particle-scale dissipation for flows the physical
+//! viscosity does not resolve (shocks, and the kernel-scale motion of driven SPH
+//! turbulence, Bauer & Springel 2012). One file per published method:
+//!
+//! * `monaghan1997.rs` — the signal-velocity pair term (Monaghan 1997), evaluated
+//!   inside the fused force pass (`forces.rs`), with per-particle α;
+//! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997);
+//! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
+//!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses.
+//!
+//! The effect is absent unless the scene has an `[artificial_viscosity]` section:
+//! the force pass is then compiled without it and no array of this module is
+//! allocated. With the switch `none` α is the constant `alpha` and the pass skips the
+//! velocity-gradient sums that the switches read.
+//!
+//! Energy: with the barotropic Tait EOS the kinetic energy that the term removes
+//! leaves the flow (it is not heated into u). The force pass returns the exact pair
+//! power P_AV = Σ_pairs m s_ij (v_ij·r_ij) ≤ 0 at each force evaluation; the engine
+//! integrates −P_AV over each step by the trapezoidal rule into `av_dissipated`.
+
+pub mod cullen_dehnen2010;
+pub mod monaghan1997;
+pub mod morris_monaghan1997;
+
+use serde::{Deserialize, Serialize};
+
+/// How α_i is set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Switch {
+    /// α_i = `alpha` for every particle, always.
+    #[default]
+    None,
+    /// Morris & Monaghan (1997): dα/dt = −(α − α_min)/τ + max(−∇·v, 0)(α_max − α).
+    MorrisMonaghan,
+    /// Cullen & Dehnen (2010): α jumps to α_loc(d(∇·v)/dt), decays on τ otherwise.
+    CullenDehnen,
+}
+
+impl Switch {
+    pub fn name(self) -> &'static str {
+        match self {
+            Switch::None => "constant",
+            Switch::MorrisMonaghan => "morris-monaghan",
+            Switch::CullenDehnen => "cullen-dehnen",
+        }
+    }
+
+    /// Whether the force pass must accumulate ∇·v and ∇×v for this switch.
+    pub fn needs_gradients(self) -> bool {
+        self != Switch::None
+    }
+}
+
+/// The resolved parameters of the artificial viscosity.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct AvParams {
+    pub switch: Switch,
+    /// α of every particle with the switch `none`.
+    pub alpha: f64,
+    pub alpha_min: f64,
+    pub alpha_max: f64,
+    /// β of the signal velocity v_sig = c_i + c_j − β w_ij.
+    pub beta: f64,
+    /// The decay constant C of τ = h/(C c_i), h the kernel support κΔx.
+    pub decay: f64,
+    /// Kernel support h = κΔx (the length of both switches).
+    pub h: f64,
+}
+
+impl AvParams {
+    /// α of a particle before any step: `alpha` without a switch, α_min with one
+    /// (the lattice start is smooth).
+    pub fn initial_alpha(&self) -> f64 {
+        match self.switch {
+            Switch::None => self.alpha,
+            _ => self.alpha_min,
+        }
+    }
+
+    /// Advances every α_i over a step of length `dt` from the gradients of the force
+    /// evaluation that ended it (`div_v`, `curl2`, `div_v_prev` of the one before).
+    pub fn update(
+        &self,
+        dt: f64,
+        sound: &[f64],
+        div_v: &[f64],
+        curl2: &[f64],
+        div_v_prev: &mut [f64],
+        alpha: &mut [f64],
+    ) {
+        use rayon::prelude::*;
+        const CHUNK: usize = crate::sph::neighbours::CHUNK;
+        match self.switch {
+            Switch::None => {}
+            Switch::MorrisMonaghan => {
+                alpha
+                    .par_chunks_mut(CHUNK)
+                    .zip(div_v.par_chunks(CHUNK))
+                    .zip(sound.par_chunks(CHUNK))
+                    .for_each(|((a, d), c)| {
+                        for ((a, &d), &c) in a.iter_mut().zip(d).zip(c) {
+                            *a = morris_monaghan1997::step(self, *a, d, c, dt);
+                        }
+                    });
+            }
+            Switch::CullenDehnen => {
+                alpha
+                    .par_chunks_mut(CHUNK)
+                    .zip(div_v_prev.par_chunks_mut(CHUNK))
+                    .zip(div_v.par_chunks(CHUNK))
+                    .zip(curl2.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
+                    .for_each(|(((a, prev), d), (w2, c))| {
+                        for i in 0..a.len() {
+                            let ddiv_dt = (d[i] - prev[i]) / dt;
+                            a[i] =
+                                cullen_dehnen2010::step(self, a[i], d[i], ddiv_dt, w2[i], c[i], dt);
+                            prev[i] = d[i];
+                        }
+                    });
+            }
+        }
+    }
+}

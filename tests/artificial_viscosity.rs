@@ -1,0 +1,388 @@
+//! The artificial viscosity (`sph/artificial_viscosity/`): its pair term from the
+//! definition (zero for receding pairs and uniform motion, antisymmetric,
+//! dissipative for every configuration), the fused force pass against all pairs by
+//! brute force (a^AV, ∇·v, ∇×v, the pair power), the energy budget, and the two
+//! switches (α rising at a shock, decaying in smooth flow on τ = h/(C c)).
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+use proptest::prelude::*;
+use sphturb::sph::artificial_viscosity::{cullen_dehnen2010, monaghan1997, morris_monaghan1997};
+use sphturb::sph::artificial_viscosity::{AvParams, Switch};
+use sphturb::sph::density::summation_density;
+use sphturb::sph::engine::Simulation;
+use sphturb::sph::forces::{pair_forces, pair_forces_with, update_pressure};
+use sphturb::sph::kernel::{Kernel, Lucy};
+use sphturb::sph::neighbours::min_image;
+use sphturb::sph::pressure;
+
+fn av_pair(rij: [f64; 3], vij: [f64; 3], c: [f64; 2], a: [f64; 2], rho: [f64; 2]) -> [f64; 3] {
+    let k = Lucy::new(1.0);
+    let r = (rij[0] * rij[0] + rij[1] * rij[1] + rij[2] * rij[2]).sqrt();
+    monaghan1997::pair(0.01, k.dw_dr_over_r(r), rij, vij, 2.0, c, a, rho)
+}
+
+#[test]
+fn av_pair_is_zero_for_receding_pairs_and_uniform_motion() {
+    let rij = [0.3, -0.2, 0.1];
+    // Receding: v_ij parallel to r_ij.
+    let recede = av_pair(rij, [0.6, -0.4, 0.2], [1.0, 1.2], [1.0, 0.5], [1.0, 1.1]);
+    assert_eq!(recede, [0.0; 3]);
+    // Sliding past each other (v_ij ⟂ r_ij): w = 0.
+    let slide = av_pair(rij, [0.2, 0.3, 0.0], [1.0, 1.2], [1.0, 0.5], [1.0, 1.1]);
+    assert!(slide.iter().all(|x| x.abs() < 1e-18), "{slide:?}");
+    // Uniform motion: v_ij = 0.
+    assert_eq!(
+        av_pair(rij, [0.0; 3], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0]),
+        [0.0; 3]
+    );
+    // Approaching: repulsive (along +r_ij for i), with the value of the definition
+    // Π = −½ ᾱ v_sig w / ρ̄, a_i = −m Π W′/r r_ij.
+    let vij = [-0.6, 0.4, -0.2];
+    let a = av_pair(rij, vij, [1.0, 1.2], [1.0, 0.5], [1.0, 1.1]);
+    let r = (0.14f64).sqrt();
+    let w = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / r;
+    let vsig = 1.0 + 1.2 - 2.0 * w;
+    let pi = -0.5 * 0.75 * vsig * w / 1.05;
+    let f = Lucy::new(1.0).dw_dr_over_r(r);
+    for c in 0..3 {
+        let expect = -0.01 * pi * f * rij[c];
+        assert!(
+            (a[c] - expect).abs() < 1e-15 * expect.abs().max(1e-300),
+            "{a:?}"
+        );
+        assert!(a[c] * rij[c] > 0.0, "repulsive");
+    }
+}
+
+proptest! {
+    /// Antisymmetric (momentum to round-off) and dissipative: the pair power
+    /// m v_i·a_i + m v_j·a_j = m (v_i − v_j)·a_i ≤ 0, for every configuration.
+    #[test]
+    fn av_pair_is_antisymmetric_and_dissipates(
+        r in prop::array::uniform3(-0.57f64..0.57),
+        vi in prop::array::uniform3(-5.0f64..5.0),
+        vj in prop::array::uniform3(-5.0f64..5.0),
+        c in prop::array::uniform2(0.01f64..10.0),
+        a in prop::array::uniform2(0.0f64..2.0),
+        rho in prop::array::uniform2(0.1f64..10.0),
+    ) {
+        let vij = [0, 1, 2].map(|k| vi[k] - vj[k]);
+        let ai = av_pair(r, vij, c, a, rho);
+        let rji = r.map(|x| -x);
+        let vji = vij.map(|x| -x);
+        let aj = av_pair(rji, vji, [c[1], c[0]], [a[1], a[0]], [rho[1], rho[0]]);
+        for k in 0..3 {
+            prop_assert!((ai[k] + aj[k]).abs() <= 1e-12 * ai[k].abs().max(1e-300));
+        }
+        let power = (0..3).map(|k| vi[k] * ai[k] + vj[k] * aj[k]).sum::<f64>();
+        prop_assert!(power <= 1e-12 * ai.iter().map(|x| x.abs()).sum::<f64>().max(1e-300));
+    }
+
+    /// Morris–Monaghan's implicit update keeps α in [α_min, α_max].
+    #[test]
+    fn morris_monaghan_alpha_stays_in_its_bounds(
+        a0 in 0.1f64..1.5, div in -100.0f64..100.0, c in 0.01f64..10.0, dt in 1e-4f64..10.0,
+    ) {
+        let p = params(Switch::MorrisMonaghan, 0.1, 1.5);
+        let a = morris_monaghan1997::step(&p, a0, div, c, dt);
+        prop_assert!((0.1 - 1e-12..=1.5 + 1e-12).contains(&a), "{}", a);
+    }
+}
+
+fn params(switch: Switch, alpha_min: f64, alpha_max: f64) -> AvParams {
+    AvParams {
+        switch,
+        alpha: 1.0,
+        alpha_min,
+        alpha_max,
+        beta: 2.0,
+        decay: 0.2,
+        h: 0.5,
+    }
+}
+
+#[test]
+fn cullen_dehnen_jumps_to_alpha_loc_in_compression_and_decays_on_tau() {
+    let p = params(Switch::CullenDehnen, 0.0, 1.0);
+    // Pure compression with d(∇·v)/dt ≪ 0: ξ = 1, α_loc → α_max h²A/(c² + h²A).
+    let a = cullen_dehnen2010::step(&p, 0.0, -1.0, -400.0, 0.0, 1.0, 1e-3);
+    let h2a = 0.25 * 400.0;
+    assert!((a - h2a / (1.0 + h2a)).abs() < 1e-14, "{a}");
+    // Pure shear (∇·v = 0): the limiter closes the detector.
+    assert_eq!(cullen_dehnen2010::limiter(0.0, 4.0), 0.0);
+    assert_eq!(
+        cullen_dehnen2010::step(&p, 0.0, 0.0, -400.0, 4.0, 1.0, 1e-3),
+        0.0
+    );
+    // Decay without a source: α e^{−Δt/τ}, τ = h/(C c) = 2.5.
+    let a = cullen_dehnen2010::step(&p, 0.8, 0.0, 0.0, 0.0, 1.0, 2.5);
+    assert!((a - 0.8 / std::f64::consts::E).abs() < 1e-14, "{a}");
+}
+
+/// A scene with the artificial viscosity on a forced, viscous 12³ box.
+fn av_scene(n: usize, switch: &str) -> sphturb::scene::Resolved {
+    let s = format!("artificial_viscosity.switch={switch}");
+    common::resolved(&common::forced(n), &[&s])
+}
+
+struct AvReference {
+    acc: [Vec<f64>; 3],
+    div: Vec<f64>,
+    curl2: Vec<f64>,
+    power: f64,
+}
+
+fn brute_force(sim: &Simulation, av: &AvParams) -> AvReference {
+    let p = &sim.p;
+    let k = Lucy::new(sim.cfg.h);
+    let (n, l, m) = (p.n, sim.cfg.l, p.mass);
+    let d = |i: usize, j: usize| [0, 1, 2].map(|c| min_image(p.x[c][i] - p.x[c][j], l, 0.5 * l));
+    let pr: Vec<f64> = (0..n)
+        .map(|i| sim.eos.pressure(p.rho[i]) / (p.rho[i] * p.rho[i]))
+        .collect();
+    let mut acc = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let mut div = vec![0.0; n];
+    let mut curl = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let mut power = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            if i == j {
+                continue;
+            }
+            let rij = d(i, j);
+            let r = (rij[0] * rij[0] + rij[1] * rij[1] + rij[2] * rij[2]).sqrt();
+            let f = k.dw_dr_over_r(r);
+            let vij = [0, 1, 2].map(|c| p.v[c][i] - p.v[c][j]);
+            let c = [sim.eos.sound_speed(p.rho[i]), sim.eos.sound_speed(p.rho[j])];
+            let a = [p.alpha[i], p.alpha[j]];
+            let av_ij = monaghan1997::pair(m, f, rij, vij, av.beta, c, a, [p.rho[i], p.rho[j]]);
+            let ap = pressure::pair(m, pr[i], pr[j], f, rij);
+            for c in 0..3 {
+                acc[c][i] += ap[c] + av_ij[c];
+                power += m * p.v[c][i] * av_ij[c];
+            }
+            // ∇·v_i = −(1/ρ_i) Σ m v_ij·∇_iW, ∇×v_i = −(1/ρ_i) Σ m v_ij × ∇_iW.
+            let g = [0, 1, 2].map(|c| m * f * rij[c] / p.rho[i]);
+            div[i] -= vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2];
+            curl[0][i] -= vij[1] * g[2] - vij[2] * g[1];
+            curl[1][i] -= vij[2] * g[0] - vij[0] * g[2];
+            curl[2][i] -= vij[0] * g[1] - vij[1] * g[0];
+        }
+    }
+    let curl2 = (0..n)
+        .map(|i| curl[0][i].powi(2) + curl[1][i].powi(2) + curl[2][i].powi(2))
+        .collect();
+    AvReference {
+        acc,
+        div,
+        curl2,
+        power,
+    }
+}
+
+fn max_rel(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(0.0f64, |s, x| s.max(x.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |e, (x, y)| e.max((x - y).abs() / scale))
+}
+
+/// The fused pass (pressure + AV, gradients) against all pairs, on a disordered
+/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3).
+#[test]
+fn force_pass_with_av_matches_brute_force() {
+    for n in [12, 16] {
+        let cfg = av_scene(n, "cullen-dehnen");
+        let av = cfg.av.unwrap();
+        let mut sim = Simulation::new(&cfg);
+        for _ in 0..30 {
+            sim.step().unwrap();
+        }
+        // α spread over [0, 1] so that ᾱ_ij matters.
+        for i in 0..sim.p.n {
+            sim.p.alpha[i] = ((sim.p.id[i] * 7919) % 101) as f64 / 100.0;
+        }
+        let k = Lucy::new(cfg.h);
+        summation_density(k, &sim.nl, &mut sim.p);
+        update_pressure(&sim.eos, &mut sim.p);
+        let power = pair_forces_with::<_, true>(k, 0.0, Some(&av), &sim.nl, &mut sim.p);
+        let r = brute_force(&sim, &av);
+        for c in 0..3 {
+            let e = max_rel(&sim.p.acc_p[c], &r.acc[c]);
+            assert!(e < 1e-11, "{n}³ a^p + a^AV [{c}]: {e:e}");
+        }
+        let e = max_rel(&sim.p.div_v, &r.div);
+        assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
+        let e = max_rel(&sim.p.curl2, &r.curl2);
+        assert!(e < 1e-11, "{n}³ |∇×v|²: {e:e}");
+        assert!(power < 0.0, "the AV dissipates: {power}");
+        assert!(
+            (power - r.power).abs() < 1e-10 * r.power.abs(),
+            "{power} vs {}",
+            r.power
+        );
+        // The AV adds to the pressure pass exactly its own term: pass without it.
+        let mut plain = sim.p.clone();
+        pair_forces::<_, true>(k, 0.0, &sim.nl, &mut plain);
+        assert!(plain.acc_p[0] != sim.p.acc_p[0]);
+    }
+}
+
+/// Momentum is conserved to round-off with the AV on, and the energy budget closes:
+/// E(0) + injected − viscous − AV − E(t) is second order in Δt, small beside the
+/// AV's own dissipation.
+#[test]
+fn momentum_and_energy_budget_with_av() {
+    let cfg = av_scene(12, "none");
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..60 {
+        sim.step().unwrap();
+    }
+    let mom = sim.momentum();
+    let m = sim.p.mass * sim.p.n as f64;
+    assert!(mom.iter().all(|x| (x / m).abs() < 1e-12), "{mom:?}");
+    let b = sim.budget;
+    let e = sim.kinetic_energy() + sim.internal_energy();
+    let residual = b.e0 + b.injected + b.viscous_work - b.av_dissipated - e;
+    assert!(b.av_dissipated > 0.0);
+    assert!(
+        residual.abs() < 0.05 * b.av_dissipated,
+        "residual {residual:e} against AV {:e}",
+        b.av_dissipated
+    );
+}
+
+/// Off means absent: no AV arrays, and the same trajectory bit for bit as before the
+/// effect existed (the pass without it is the same code path).
+#[test]
+fn no_av_section_allocates_nothing() {
+    let cfg = common::resolved(&common::forced(10), &[]);
+    let sim = Simulation::new(&cfg);
+    assert!(!sim.p.av() && sim.p.alpha.is_empty() && sim.p.div_v.is_empty());
+    let cfg = av_scene(10, "none");
+    let sim = Simulation::new(&cfg);
+    assert!(
+        sim.p.av() && !sim.p.av_gradients(),
+        "constant α needs no gradients"
+    );
+}
+
+/// Morris–Monaghan in a smooth shear flow (Taylor–Green, ∇·v ≈ 0): α starts at
+/// α_max and decays to α_min on τ = h/(C c_s): after 2τ, (α − α_min) within 25% of
+/// e^{−2}(α_max − α_min) (the residual source of the flow's small ∇·v included).
+#[test]
+fn morris_monaghan_alpha_decays_in_taylor_green_on_tau() {
+    let toml = common::base(16, 10.0, "taylor-green");
+    let cfg = common::resolved(
+        &toml,
+        &[
+            "artificial_viscosity.switch=morris-monaghan",
+            "artificial_viscosity.alpha_min=0.1",
+        ],
+    );
+    let mut sim = Simulation::new(&cfg);
+    sim.p.alpha.iter_mut().for_each(|a| *a = 1.0);
+    let tau = cfg.h / (0.2 * cfg.cs);
+    common::run_until(&mut sim, 2.0 * tau);
+    let mean = sim.p.alpha.iter().sum::<f64>() / sim.p.n as f64;
+    let expect = 0.1 + 0.9 * (-sim.t / tau).exp();
+    assert!(
+        (mean - expect).abs() < 0.25 * (expect - 0.1),
+        "α {mean} vs {expect}"
+    );
+    // Cullen–Dehnen on the same flow: α_loc stays at α_min, α decays likewise.
+    let cfg = common::resolved(
+        &toml,
+        &[
+            "artificial_viscosity.switch=cullen-dehnen",
+            "artificial_viscosity.alpha_min=0.1",
+        ],
+    );
+    let mut sim = Simulation::new(&cfg);
+    sim.p.alpha.iter_mut().for_each(|a| *a = 1.0);
+    common::run_until(&mut sim, 2.0 * tau);
+    let mean = sim.p.alpha.iter().sum::<f64>() / sim.p.n as f64;
+    assert!(
+        (mean - expect).abs() < 0.25 * (expect - 0.1),
+        "CD α {mean} vs {expect}"
+    );
+}
+
+#[test]
+fn av_scene_errors_name_the_field() {
+    let bad = [
+        (
+            "artificial_viscosity.alpha=-1",
+            "artificial_viscosity.alpha",
+        ),
+        (
+            "artificial_viscosity.alpha_max=0",
+            "artificial_viscosity.alpha_max",
+        ),
+        ("artificial_viscosity.beta=nan", "artificial_viscosity.beta"),
+        ("artificial_viscosity.switch=balsara", "switch"),
+        ("particles.precision=mixed", "particles.precision"),
+    ];
+    for (set, field) in bad {
+        let sets = vec![
+            "artificial_viscosity.switch=none".to_string(),
+            set.to_string(),
+        ];
+        let r = sphturb::scene::Scene::from_toml(&common::forced(10), "<t>", &sets)
+            .and_then(|s| s.resolve());
+        let e = r.expect_err(set).to_string();
+        assert!(e.contains(field), "{set}: {e}");
+    }
+    let sets = vec![
+        "artificial_viscosity.switch=cullen-dehnen".to_string(),
+        "artificial_viscosity.alpha_min=2".to_string(),
+    ];
+    let e = sphturb::scene::Scene::from_toml(&common::forced(10), "<t>", &sets)
+        .and_then(|s| s.resolve())
+        .expect_err("alpha_min > alpha_max")
+        .to_string();
+    assert!(e.contains("alpha_min"), "{e}");
+}
+
+/// Mach control (`sph/mach_control.rs`) on a quick forced scene with the AV: c_s is
+/// adjusted during the spin-up and frozen at `mach_control_until`; the mean Ma over
+/// the window after it is within 5% of the target (the run the README quotes,
+/// `paper-32-ma10-av`, likewise). Here 12³, target Ma 2, frozen at 3 T_D, window
+/// 3–8 T_D.
+#[test]
+fn mach_control_reaches_the_target_within_5_percent() {
+    let toml = common::forced(12);
+    let cfg = common::resolved(
+        &toml,
+        &[
+            "eos.target_mach=2",
+            "eos.mach_control_until=3",
+            "artificial_viscosity.switch=cullen-dehnen",
+            "time.end=",
+            "time.dynamical_times=8",
+            "stability.max_isolated_fraction=0.01",
+        ],
+    );
+    let mut sim = Simulation::new(&cfg);
+    let mc = sim.mach.clone().expect("control on");
+    let (mut sum, mut dur) = (0.0, 0.0);
+    while sim.t < cfg.t_end {
+        sim.step().unwrap();
+        if !sim.mach_control_active() {
+            let d = sphturb::diagnostics::Diagnostics::of(&sim);
+            sum += d.mach * sim.last_dt;
+            dur += sim.last_dt;
+        }
+    }
+    let m = sim.mach.as_ref().unwrap();
+    assert!(!m.active && !m.schedule.is_empty());
+    assert!(
+        sim.t - mc.until > 0.5 * (cfg.t_end - mc.until),
+        "a window after the freeze"
+    );
+    let mean = sum / dur;
+    assert!((mean / 2.0 - 1.0).abs() < 0.05, "window-mean Ma {mean}");
+    // Frozen: the final c_s is the last adjustment's.
+    assert_eq!(sim.eos.cs, m.schedule.last().unwrap().cs);
+}
