@@ -4,8 +4,8 @@
 //! * `noise_fraction` = 1 − Σ_i |ṽ_i − v̄|² / Σ_i |v_i − v̄|², with the SPH-smoothed
 //!   velocity ṽ_i = Σ_j (m/ρ_j) v_j W_ij (self term included) and v̄ the mean
 //!   velocity. A field that varies slowly on the scale h keeps its energy under the
-//!   smoothing (≈ 0; the kernel's own attenuation of a mode k is 1 − Ŵ(k)², under
-//!   1% for k = 1 at 32³); velocities that are uncorrelated from particle to
+//!   smoothing up to the kernel's own attenuation of its modes, 1 − Ŵ(k)² (for the
+//!   Taylor–Green field, |k| = √2: 0.098 at 24³, ≈ 0.056 at 32³, ∝ (kh)²); velocities that are uncorrelated from particle to
 //!   particle lose all but Σ_j (m/ρ_j)² W_ij² of it (≈ 0.97 for Lucy, κ = 3); a
 //!   mixture with a share f of uncorrelated energy gives ≈ 0.97 f.
 //! * `close_pair_ratio` = ⟨|v_i − v_j|²⟩ over the pairs closer than 0.25Δx, divided
