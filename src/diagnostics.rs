@@ -49,7 +49,8 @@ pub struct Diagnostics {
     pub alpha_mean: Option<f64>,
     pub alpha_max: Option<f64>,
     pub numerical_dissipated: f64,
-    pub noise_fraction: f64,
+    /// `None` where not computed (frames between samples, `pipeline.rs`).
+    pub noise_fraction: Option<f64>,
     pub close_pair_ratio: Option<f64>,
     pub close_pairs: u64,
     pub re: Option<f64>,
@@ -71,13 +72,25 @@ pub fn re_lambda(u_rms: f64, nu: f64, eps: f64) -> Option<f64> {
 }
 
 impl Diagnostics {
+    /// Every diagnostic (the `diag` records).
     pub fn of(sim: &Simulation) -> Diagnostics {
+        Diagnostics::with(sim, true, true)
+    }
+
+    /// The diagnostics, with the two on-demand pair passes optional: the neighbour
+    /// counts (`neighbours_*` are 0 without them) and the particle-noise measures
+    /// (`noise_fraction`, `close_pair_ratio` null without them).
+    pub fn with(sim: &Simulation, counts: bool, noise: bool) -> Diagnostics {
         let p = &sim.p;
         let n = p.n;
         let total_mass = p.mass * n as f64;
         let v = &p.v;
         let visc = p.viscous();
-        let counts = sim.neighbour_counts();
+        let counts = if counts {
+            sim.neighbour_counts()
+        } else {
+            vec![0; n]
+        };
         let s = det_sum(n, |i| {
             let (vx, vy, vz) = (v[0][i], v[1][i], v[2][i]);
             let pv = if visc {
@@ -130,7 +143,7 @@ impl Diagnostics {
         } else {
             (None, None)
         };
-        let noise = sim.particle_noise();
+        let noise = noise.then(|| sim.particle_noise());
         let l = sim.cfg.l;
         Diagnostics {
             record: "diag",
@@ -163,9 +176,9 @@ impl Diagnostics {
             alpha_mean,
             alpha_max,
             numerical_dissipated: numerical,
-            noise_fraction: noise.noise_fraction,
-            close_pair_ratio: noise.close_pair_ratio,
-            close_pairs: noise.close_pairs,
+            noise_fraction: noise.map(|m| m.noise_fraction),
+            close_pair_ratio: noise.and_then(|m| m.close_pair_ratio),
+            close_pairs: noise.map_or(0, |m| m.close_pairs),
             re: nu.filter(|&nu| nu > 0.0).map(|nu| l * v_rms / nu),
             re_lambda: match (nu, eps_visc) {
                 (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),

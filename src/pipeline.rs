@@ -46,6 +46,9 @@ impl Needs {
 }
 
 /// One sampled step, in permanent-id order. Absent fields are empty.
+/// Frames of steps that are multiples of this carry the particle-noise measures.
+pub const NOISE_EVERY: u64 = 16;
+
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
     pub step: u64,
@@ -116,7 +119,10 @@ impl Frame {
             fr.x = gather3(&sim.p.x);
         }
         if needs.globals {
-            fr.globals = Some(crate::diagnostics::Diagnostics::of(sim));
+            // Without the neighbour counts (no stage reads them); the particle-noise
+            // pass at every NOISE_EVERY-th step only (a second pair pass).
+            let noise = sim.step.is_multiple_of(NOISE_EVERY);
+            fr.globals = Some(crate::diagnostics::Diagnostics::with(sim, false, noise));
         }
         fr
     }

@@ -121,6 +121,34 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ("global", "mach.mean", "mach.se", "Ma", "v′/c_s, time mean"),
         (
             "global",
+            "noise_fraction.mean",
+            "noise_fraction.se",
+            "noise",
+            "share of E_k at scales ≲ h, 1 − E_k(SPH-smoothed v)/E_k (sampled frames); near 0.97: the flow is particle noise",
+        ),
+        (
+            "global",
+            "e_kin_drift",
+            "",
+            "E_k drift",
+            "least-squares slope of E_k(t) × window duration / ⟨E_k⟩ (0 when stationary)",
+        ),
+        (
+            "global",
+            "energy_balance.dissipated_over_injected",
+            "",
+            "dissipated/injected",
+            "(viscous + AV dissipation) / injected work over the window (1 when balanced)",
+        ),
+        (
+            "global",
+            "eps_av.mean",
+            "eps_av.se",
+            "ε_AV",
+            "artificial-viscosity dissipation rate per unit mass",
+        ),
+        (
+            "global",
             "eps_visc.mean",
             "eps_visc.se",
             "ε_visc",
@@ -454,6 +482,11 @@ fn timeseries_panels(diags: &[Value]) -> Vec<Panel> {
     [
         ("E_k", "e_kin", "E_k  [(L/T)² per unit mass]"),
         ("Ma", "mach", "Ma = v′/c_s"),
+        (
+            "noise",
+            "noise_fraction",
+            "noise_fraction (share of E_k at scales ≲ h)",
+        ),
         ("Δt", "dt", "Δt  [T]"),
     ]
     .into_iter()

@@ -554,9 +554,12 @@ fn write_report(
     let _ = writeln!(md, "The paper: the flatness rises steeply for 45 ≤ Re_λ ≤ 300 and levels off towards Re_λ ≈ 1000 (no table; read off its Fig. 5a).\n");
     let _ = writeln!(
         md,
-        "| run | ν | Re_λ measured | Re_λ nominal | Ma reached | flatness | La Porta flatness |"
+        "| run | ν | Re_λ measured | Re_λ nominal | Ma reached | noise | E_k drift | flatness | La Porta flatness |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let mut re_pts = Vec::new();
     let mut re_fit = Vec::new();
     for (id, nu) in [
@@ -571,10 +574,12 @@ fn write_report(
         let ff = g(id, "acceleration", "flatness_fit");
         let _ = writeln!(
             md,
-            "| `{id}` | {nu:e} | {} | {} | {} | {} | {} |",
+            "| `{id}` | {nu:e} | {} | {} | {} | {} | {} | {} | {} |",
             show(re, None),
             show(g(id, "global", "re_lambda_nominal"), None),
             show(g(id, "global", "mach.mean"), None),
+            show(g(id, "global", "noise_fraction.mean"), None),
+            show(g(id, "global", "e_kin_drift"), None),
             show(f, g(id, "acceleration", "flatness_se")),
             fit_shown(&runs, id)
         );
@@ -590,8 +595,11 @@ fn write_report(
         "\n## Fig. 5b and Fig. 7: flatness against Ma ({lo}³, ν = 1e-4)\n"
     );
     let _ = writeln!(md, "The paper: near-Gaussian at Ma = 0.1, more intermittent with Ma, levelling off at large Ma.\n");
-    let _ = writeln!(md, "| run | Ma target | Ma reached | Re_λ measured | flatness | La Porta flatness | min ζ_4 at τ/τ_η |");
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(md, "| run | Ma target | Ma reached | noise | E_k drift | Re_λ measured | flatness | La Porta flatness | min ζ_4 at τ/τ_η |");
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let mut ma_pts = Vec::new();
     let mut pdfs = Vec::new();
     let mut zeta4 = Vec::new();
@@ -641,8 +649,10 @@ fn write_report(
         }
         let _ = writeln!(
             md,
-            "| `{id}` | {ma} | {} | {} | {} | {} | {dip} |",
+            "| `{id}` | {ma} | {} | {} | {} | {} | {} | {} | {dip} |",
             show(reached, g(id, "global", "mach.se")),
+            show(g(id, "global", "noise_fraction.mean"), None),
+            show(g(id, "global", "e_kin_drift"), None),
             show(g(id, "global", "re_lambda"), None),
             show(f, g(id, "acceleration", "flatness_se")),
             fit_shown(&runs, id)

@@ -37,13 +37,13 @@ fn av_pair_is_zero_for_receding_pairs_and_uniform_motion() {
         [0.0; 3]
     );
     // Approaching: repulsive (along +r_ij for i), with the value of the definition
-    // Π = −½ ᾱ v_sig w / ρ̄, a_i = −m Π W′/r r_ij.
+    // Π = −¼ v_sig w (α_i/ρ_i + α_j/ρ_j), a_i = −m Π W′/r r_ij.
     let vij = [-0.6, 0.4, -0.2];
     let a = av_pair(rij, vij, [1.0, 1.2], [1.0, 0.5], [1.0, 1.1]);
     let r = (0.14f64).sqrt();
     let w = (rij[0] * vij[0] + rij[1] * vij[1] + rij[2] * vij[2]) / r;
     let vsig = 1.0 + 1.2 - 2.0 * w;
-    let pi = -0.5 * 0.75 * vsig * w / 1.05;
+    let pi = -0.25 * vsig * w * (1.0 / 1.0 + 0.5 / 1.1);
     let f = Lucy::new(1.0).dw_dr_over_r(r);
     for c in 0..3 {
         let expect = -0.01 * pi * f * rij[c];
@@ -189,11 +189,16 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// The fused pass (pressure + AV, gradients) against all pairs, on a disordered
-/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3).
+/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇×v
+/// (Cullen–Dehnen) and without (Morris–Monaghan).
 #[test]
 fn force_pass_with_av_matches_brute_force() {
-    for n in [12, 16] {
-        let cfg = av_scene(n, "cullen-dehnen");
+    for (n, switch) in [
+        (12, "cullen-dehnen"),
+        (16, "cullen-dehnen"),
+        (12, "morris-monaghan"),
+    ] {
+        let cfg = av_scene(n, switch);
         let av = cfg.av.unwrap();
         let mut sim = Simulation::new(&cfg);
         for _ in 0..30 {
@@ -214,8 +219,12 @@ fn force_pass_with_av_matches_brute_force() {
         }
         let e = max_rel(&sim.p.div_v, &r.div);
         assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
-        let e = max_rel(&sim.p.curl2, &r.curl2);
-        assert!(e < 1e-11, "{n}³ |∇×v|²: {e:e}");
+        if switch == "cullen-dehnen" {
+            let e = max_rel(&sim.p.curl2, &r.curl2);
+            assert!(e < 1e-11, "{n}³ |∇×v|²: {e:e}");
+        } else {
+            assert!(sim.p.curl2.is_empty(), "Morris–Monaghan sums no ∇×v");
+        }
         assert!(power < 0.0, "the AV dissipates: {power}");
         assert!(
             (power - r.power).abs() < 1e-10 * r.power.abs(),

@@ -368,6 +368,37 @@ fn global_stage_averages_equal_offline_means_and_measure_the_injection() {
     let inj = r["eps_injected"]["mean"].as_f64().unwrap();
     assert!(inj > 0.002 && inj < 0.05, "measured injection rate {inj}");
     assert!(r["re_lambda"].as_f64().is_some() && r["t_dyn"].as_f64().is_some());
+    // The energy balance between the first and the last frame, from the cumulative
+    // budget the frames carry, and the E_k drift from an offline least-squares fit.
+    let d0 = frames[0].globals.as_ref().unwrap();
+    let d1 = frames.last().unwrap().globals.as_ref().unwrap();
+    let b = &r["energy_balance"];
+    let inj = d1.injected - d0.injected;
+    assert_eq!(b["injected"].as_f64().unwrap(), inj);
+    let de = d1.e_total - d0.e_total;
+    let visc = d1.viscous_dissipated - d0.viscous_dissipated;
+    assert_eq!(b["numerical"].as_f64().unwrap(), inj - visc - 0.0 - de);
+    assert_eq!(b["dissipated_over_injected"].as_f64().unwrap(), visc / inj);
+    let (t, e): (Vec<f64>, Vec<f64>) = frames
+        .iter()
+        .map(|f| (f.t, f.globals.as_ref().unwrap().e_kin))
+        .unzip();
+    let nf = t.len() as f64;
+    let (mt, me) = (t.iter().sum::<f64>() / nf, e.iter().sum::<f64>() / nf);
+    let slope = t
+        .iter()
+        .zip(&e)
+        .map(|(a, b)| (a - mt) * (b - me))
+        .sum::<f64>()
+        / t.iter().map(|a| (a - mt).powi(2)).sum::<f64>();
+    let drift = slope * (t[t.len() - 1] - t[0]) / me;
+    let on = r["e_kin_drift"].as_f64().unwrap();
+    assert!(
+        (on - drift).abs() < 1e-9 * drift.abs(),
+        "drift {on} vs {drift}"
+    );
+    // From rest the flow spins up: E_k grows over the window.
+    assert!(drift > 0.1, "{drift}");
 }
 
 #[test]

@@ -101,7 +101,11 @@ impl Simulation {
         let n = cfg.n_particles;
         let mut p = Particles::new(n, cfg.mass, cfg.nu.is_some(), cfg.forcing.is_some());
         if let Some(av) = &cfg.av {
-            p.enable_av(av.initial_alpha(), av.switch.needs_gradients());
+            p.enable_av(
+                av.initial_alpha(),
+                av.switch.needs_gradients(),
+                av.switch.needs_curl(),
+            );
         }
         initialise(cfg, &mut p);
         let skin = cfg.scene.time.skin * cfg.dx;
@@ -145,7 +149,7 @@ impl Simulation {
             f.locate(&sim.p.x);
         }
         sim.budget.av_power = sim.compute_sph_forces();
-        if sim.p.av_gradients() {
+        if sim.p.av_curl() {
             // d(∇·v)/dt starts from the initial state's ∇·v.
             sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
         }
@@ -193,6 +197,7 @@ impl Simulation {
             && p.forced() == cfg.forcing.is_some()
             && p.av() == cfg.av.is_some()
             && p.av_gradients() == cfg.av.is_some_and(|a| a.switch.needs_gradients())
+            && p.av_curl() == cfg.av.is_some_and(|a| a.switch.needs_curl())
             && forcing.is_some() == cfg.forcing.is_some()
             && nl.chunks.len() == n.div_ceil(CHUNK)
             && nl.width() == cfg.scene.particles.precision.block_width();

@@ -45,10 +45,12 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
     if p.av() {
         p.sound
             .par_chunks_mut(CHUNK)
-            .zip(p.rho.par_chunks(CHUNK))
-            .for_each(|(c, rho)| {
-                for (c, &r) in c.iter_mut().zip(rho) {
+            .zip(p.av_a.par_chunks_mut(CHUNK))
+            .zip(p.rho.par_chunks(CHUNK).zip(p.alpha.par_chunks(CHUNK)))
+            .for_each(|((c, a), (rho, alpha))| {
+                for (((c, a), &r), &al) in c.iter_mut().zip(a.iter_mut()).zip(rho).zip(alpha) {
                     *c = eos.sound_speed(r);
+                    *a = al / r;
                 }
             });
     }
@@ -75,7 +77,9 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     );
     let n = p.n;
     let grads = av.switch.needs_gradients();
+    let curl = av.switch.needs_curl();
     assert!(!grads || p.av_gradients());
+    assert!(!curl || p.av_curl());
     {
         let [a0, a1, a2] = &mut p.acc_p;
         let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
@@ -93,7 +97,7 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
                 if VISCOUS {
                     avv[c].slice_mut(r.clone()).fill(0.0);
                 }
-                if grads {
+                if curl {
                     cu[c].slice_mut(r.clone()).fill(0.0);
                 }
             }
@@ -117,17 +121,19 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     let aio = AvIo {
         beta: av.beta,
         sound: &p.sound,
-        alpha: &p.alpha,
-        rho: &p.rho,
+        av_a: &p.av_a,
         div: &mut p.div_v,
         curl: p.curl.each_mut().map(|a| &mut a[..]),
         power: &mut p.av_power,
     };
-    match (grads, nl.mixed_images()) {
-        (false, false) => force_pass::<K, F64x8, VISCOUS, false, 1>(k, c, nl, io, aio),
-        (false, true) => force_pass::<K, F64x8, VISCOUS, true, 1>(k, c, nl, io, aio),
-        (true, false) => force_pass::<K, F64x8, VISCOUS, false, 2>(k, c, nl, io, aio),
-        (true, true) => force_pass::<K, F64x8, VISCOUS, true, 2>(k, c, nl, io, aio),
+    let level = grads as u8 + curl as u8;
+    match (level, nl.mixed_images()) {
+        (0, false) => force_pass::<K, F64x8, VISCOUS, false, 1>(k, c, nl, io, aio),
+        (0, true) => force_pass::<K, F64x8, VISCOUS, true, 1>(k, c, nl, io, aio),
+        (1, false) => force_pass::<K, F64x8, VISCOUS, false, 2>(k, c, nl, io, aio),
+        (1, true) => force_pass::<K, F64x8, VISCOUS, true, 2>(k, c, nl, io, aio),
+        (_, false) => force_pass::<K, F64x8, VISCOUS, false, 3>(k, c, nl, io, aio),
+        (_, true) => force_pass::<K, F64x8, VISCOUS, true, 3>(k, c, nl, io, aio),
     }
     if grads {
         finish_gradients(p);
@@ -139,19 +145,27 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
 /// SPH estimates ∇·v_i = −(1/ρ_i) Σ_j m_j v_ij·∇_i W_ij and likewise for ∇×v).
 fn finish_gradients(p: &mut Particles) {
     let inv = &p.inv_rho;
-    let curl = &p.curl;
     p.div_v
         .par_chunks_mut(CHUNK)
-        .zip(p.curl2.par_chunks_mut(CHUNK))
-        .enumerate()
-        .for_each(|(ch, (d, w2))| {
-            for k in 0..d.len() {
-                let i = ch * CHUNK + k;
-                d[k] *= -inv[i];
-                let w = [curl[0][i], curl[1][i], curl[2][i]];
-                w2[k] = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv[i] * inv[i];
+        .zip(inv.par_chunks(CHUNK))
+        .for_each(|(d, inv)| {
+            for (d, &ir) in d.iter_mut().zip(inv) {
+                *d *= -ir;
             }
         });
+    if p.av_curl() {
+        let curl = &p.curl;
+        p.curl2
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(ch, w2)| {
+                for (k, w2) in w2.iter_mut().enumerate() {
+                    let i = ch * CHUNK + k;
+                    let w = [curl[0][i], curl[1][i], curl[2][i]];
+                    *w2 = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv[i] * inv[i];
+                }
+            });
+    }
 }
 
 /// Fills `p.acc_p` (and `p.acc_v` when `VISCOUS`), with η the dynamic viscosity,
@@ -276,8 +290,8 @@ struct Io<'a, E> {
 struct AvIo<'a, E> {
     beta: f64,
     sound: &'a [E],
-    alpha: &'a [E],
-    rho: &'a [E],
+    /// α/ρ per particle.
+    av_a: &'a [E],
     /// Σ m (W′/r) v_ij·r_ij (with a switch).
     div: &'a mut [E],
     /// Σ m (W′/r) v_ij × r_ij (with a switch).
@@ -291,8 +305,7 @@ impl<E> AvIo<'static, E> {
         AvIo {
             beta: 0.0,
             sound: &[],
-            alpha: &[],
-            rho: &[],
+            av_a: &[],
             div: &mut [],
             curl: [&mut [], &mut [], &mut []],
             power: &mut [],
@@ -313,8 +326,8 @@ fn dispatch<K: Kernel, V: Lanes, const VISCOUS: bool>(
     }
 }
 
-/// `AV`: 0 off, 1 the artificial viscosity with constant α, 2 with the velocity
-/// gradients its switches read. With `AV > 0` the element type is f64.
+/// `AV`: 0 off, 1 the artificial viscosity with constant α, 2 with ∇·v (Morris–
+/// Monaghan), 3 with ∇·v and ∇×v (Cullen–Dehnen). With `AV > 0` the element type is f64.
 fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const AV: u8>(
     k: K,
     consts: Consts,
@@ -358,8 +371,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
     let AvIo {
         beta,
         sound,
-        alpha,
-        rho,
+        av_a,
         div,
         curl,
         power,
@@ -367,9 +379,12 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
     if AV > 0 {
         // The unchecked loads and writes below rely on these lengths.
         assert!(v.iter().all(|c| c.len() == n));
-        assert!(sound.len() == n && alpha.len() == n && rho.len() == n && power.len() == n);
+        assert!(sound.len() == n && av_a.len() == n && power.len() == n);
         if AV > 1 {
-            assert!(div.len() == n && curl.iter().all(|c| c.len() == n));
+            assert!(div.len() == n);
+        }
+        if AV > 2 {
+            assert!(curl.iter().all(|c| c.len() == n));
         }
     }
     let av_beta = V::splat(beta);
@@ -398,14 +413,10 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
         } else {
             V::zero()
         };
-        let (c_i, alpha_i, rho_i) = if AV > 0 {
-            (
-                splat(to64(sound[i])),
-                splat(to64(alpha[i])),
-                splat(to64(rho[i])),
-            )
+        let (c_i, a_i) = if AV > 0 {
+            (splat(to64(sound[i])), splat(to64(av_a[i])))
         } else {
-            (V::zero(), V::zero(), V::zero())
+            (V::zero(), V::zero())
         };
         // Per-lane partial sums of i: a = minus the pressure (and artificial
         // viscous) term, b = viscous; pw the AV pair power, dv and cu the gradients.
@@ -437,14 +448,13 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             if AV > 0 {
                 let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
                 // SAFETY: as for p/ρ² above.
-                let (cj, aj, rj) = unsafe {
+                let (cj, aj) = unsafe {
                     (
                         V::load_masked(sound, s, valid),
-                        V::load_masked(alpha, s, valid),
-                        V::load_masked(rho, s, valid),
+                        V::load_masked(av_a, s, valid),
                     )
                 };
-                let sa = monaghan1997::factor(f, dot, r, av_beta, c_i, cj, alpha_i, aj, rho_i, rj);
+                let sa = monaghan1997::factor(f, dot, r, av_beta, c_i, cj, a_i, aj);
                 // a_i = −sp r_ij + sa r_ij: one factor for both terms.
                 sp = sp - sa;
                 pw = sa.mul_add(dot, pw);
@@ -452,14 +462,17 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
                     // Symmetric sums: the same value for i and j.
                     let g = f * dot;
                     dv = dv + g;
+                    // SAFETY: the partners in `blocks` are this task's (pairs.rs).
+                    unsafe { g.add_into(&div_out, s, valid) };
+                }
+                if AV > 2 {
                     let cr = [
                         f * rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
                         f * rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
                         f * rij[1].mul_add(vij[0], -(rij[0] * vij[1])),
                     ];
-                    // SAFETY: the partners in `blocks` are this task's (pairs.rs).
+                    // SAFETY: as above.
                     unsafe {
-                        g.add_into(&div_out, s, valid);
                         for c in 0..3 {
                             cu[c] = cu[c] + cr[c];
                             cr[c].add_into(&curl_out[c], s, valid);
@@ -504,6 +517,8 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             }
             if AV > 1 {
                 div_out.add(i, V::elem(dv.sum()));
+            }
+            if AV > 2 {
                 for c in 0..3 {
                     curl_out[c].add(i, V::elem(cu[c].sum()));
                 }

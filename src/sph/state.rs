@@ -48,13 +48,15 @@ pub struct Particles {
     pub alpha: Vec<f64>,
     /// the local sound speed c(ρ_i) of the last force evaluation;
     pub sound: Vec<f64>,
+    /// α_i/ρ_i, the particle-wise factor of the pair term (`monaghan1997.rs`);
+    pub av_a: Vec<f64>,
     /// Σ_j m (W′/r) r_ij·v_ij of the pass, then ∇·v_i = −that/ρ_i (switches only);
     pub div_v: Vec<f64>,
     /// ∇·v_i of the force evaluation before (Cullen–Dehnen's d(∇·v)/dt; permuted);
     pub div_v_prev: Vec<f64>,
-    /// Σ_j m (W′/r) v_ij × r_ij of the pass (switches only);
+    /// Σ_j m (W′/r) v_ij × r_ij of the pass (Cullen–Dehnen only);
     pub curl: Vec3s,
-    /// |∇×v_i|² from it (switches only);
+    /// |∇×v_i|² from it (Cullen–Dehnen only);
     pub curl2: Vec<f64>,
     /// Σ over the pairs i owns of s_ij v_ij·r_ij: the pair power of the term over m.
     pub av_power: Vec<f64>,
@@ -93,6 +95,7 @@ impl Particles {
             mirror: Mirror32::default(),
             alpha: vec![],
             sound: vec![],
+            av_a: vec![],
             div_v: vec![],
             div_v_prev: vec![],
             curl: [vec![], vec![], vec![]],
@@ -112,15 +115,19 @@ impl Particles {
         !self.force[0].is_empty()
     }
 
-    /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; the
-    /// velocity-gradient sums only when `gradients` (a switch reads them).
-    pub fn enable_av(&mut self, alpha0: f64, gradients: bool) {
+    /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; ∇·v only
+    /// when `div` (a switch reads it), ∇×v and the previous ∇·v only when `curl`
+    /// (Cullen–Dehnen).
+    pub fn enable_av(&mut self, alpha0: f64, div: bool, curl: bool) {
         let n = self.n;
         self.alpha = vec![alpha0; n];
         self.sound = vec![0.0; n];
+        self.av_a = vec![0.0; n];
         self.av_power = vec![0.0; n];
-        if gradients {
+        if div || curl {
             self.div_v = vec![0.0; n];
+        }
+        if curl {
             self.div_v_prev = vec![0.0; n];
             self.curl = zeros3(n);
             self.curl2 = vec![0.0; n];
@@ -132,9 +139,14 @@ impl Particles {
         !self.alpha.is_empty()
     }
 
-    /// Whether the force pass sums ∇·v and ∇×v (an α switch is on).
+    /// Whether the force pass sums ∇·v (an α switch is on).
     pub fn av_gradients(&self) -> bool {
         !self.div_v.is_empty()
+    }
+
+    /// Whether it sums ∇×v too (Cullen–Dehnen).
+    pub fn av_curl(&self) -> bool {
+        !self.curl2.is_empty()
     }
 
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
@@ -158,7 +170,7 @@ impl Particles {
         if self.av() {
             apply(&mut self.alpha, order, scratch);
         }
-        if self.av_gradients() {
+        if self.av_curl() {
             apply(&mut self.div_v_prev, order, scratch);
         }
         scratch_u.clear();
@@ -183,6 +195,7 @@ impl Particles {
             + f(&self.min_r2)
             + f(&self.alpha)
             + f(&self.sound)
+            + f(&self.av_a)
             + f(&self.div_v)
             + f(&self.div_v_prev)
             + f3(&self.curl)

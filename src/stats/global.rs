@@ -9,6 +9,13 @@
 //! flow is reported stationary from the end of the first window whose mean differs
 //! from the previous window's by less than 5% (`stationary_since`). Averages start at
 //! the stream's `--start` time; the detector tells the user where to put it.
+//!
+//! Over the whole statistics window the report also gives the particle-noise share
+//! `noise_fraction` (where frames carry it, `sph/particle_noise.rs`), the artificial
+//! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the
+//! window's duration, over ⟨E_k⟩) and the energy balance between the first and the
+//! last frame: injected work against viscous + AV dissipation + the change of
+//! E_k + E_int, per unit mass, and `dissipated_over_injected`.
 
 use super::batch::BatchMeans;
 use crate::pipeline::{Frame, Needs, Stage};
@@ -62,7 +69,15 @@ pub struct GlobalStats {
     mach: Series,
     eps_visc: Series,
     eps_inj: Series,
+    noise: Series,
+    eps_av: Series,
     last: Option<(f64, f64)>,
+    last_av: Option<(f64, f64)>,
+    /// (t, injected, viscous, AV, E_k + E_int) of the first frame and of the latest.
+    first_budget: Option<[f64; 5]>,
+    last_budget: Option<[f64; 5]>,
+    /// Σ t, Σ t², Σ E_k, Σ t E_k over the frames (the drift's least squares).
+    fit: [f64; 4],
     window: usize,
     win_sum: f64,
     win_n: usize,
@@ -87,7 +102,13 @@ impl GlobalStats {
             mach: Series::new(per_batch),
             eps_visc: Series::new(per_batch),
             eps_inj: Series::new(per_batch),
+            noise: Series::new(per_batch),
+            eps_av: Series::new(per_batch),
             last: None,
+            last_av: None,
+            first_budget: None,
+            last_budget: None,
+            fit: [0.0; 4],
             window: window.max(1),
             win_sum: 0.0,
             win_n: 0,
@@ -130,6 +151,31 @@ impl Stage for GlobalStats {
             }
         }
         self.last = Some((f.t, d.injected));
+        if let Some(x) = d.noise_fraction {
+            self.noise.push(x);
+        }
+        if let Some(av) = d.av_dissipated {
+            if let Some((t0, a0)) = self.last_av {
+                if f.t > t0 {
+                    self.eps_av.push((av - a0) / (f.t - t0));
+                }
+            }
+            self.last_av = Some((f.t, av));
+        }
+        let b = [
+            f.t,
+            d.injected,
+            d.viscous_dissipated,
+            d.av_dissipated.unwrap_or(0.0),
+            d.e_total,
+        ];
+        self.first_budget.get_or_insert(b);
+        self.last_budget = Some(b);
+        let fit = &mut self.fit;
+        fit[0] += f.t;
+        fit[1] += f.t * f.t;
+        fit[2] += d.e_kin;
+        fit[3] += f.t * d.e_kin;
         self.win_sum += d.e_kin;
         self.win_n += 1;
         if self.win_n == self.window {
@@ -162,8 +208,36 @@ impl Stage for GlobalStats {
             }
             _ => (None, None),
         };
+        let balance = match (self.first_budget, self.last_budget) {
+            (Some(a), Some(b)) if b[0] > a[0] => {
+                let inj = b[1] - a[1];
+                let visc = b[2] - a[2];
+                let av = b[3] - a[3];
+                let de = b[4] - a[4];
+                json!({
+                    "t_from": a[0], "t_to": b[0],
+                    "injected": inj, "viscous_dissipated": visc, "av_dissipated": av,
+                    "energy_change": de, "numerical": inj - visc - av - de,
+                    "dissipated_over_injected": (inj != 0.0).then(|| (visc + av) / inj),
+                })
+            }
+            _ => Value::Null,
+        };
+        let nf = self.e_kin.n as f64;
+        let drift = match (self.first_budget, self.last_budget, self.e_kin.mean()) {
+            (Some(a), Some(b), Some(mean)) if self.e_kin.n > 2 && b[0] > a[0] && mean != 0.0 => {
+                let [st, stt, se, ste] = self.fit;
+                let den = nf * stt - st * st;
+                (den > 0.0).then(|| (nf * ste - st * se) / den * (b[0] - a[0]) / mean)
+            }
+            _ => None,
+        };
         json!({
             "frames": self.e_kin.n,
+            "noise_fraction": self.noise.json(),
+            "eps_av": self.eps_av.json(),
+            "e_kin_drift": drift,
+            "energy_balance": balance,
             "e_kin": self.e_kin.json(),
             "v_rms": self.v_rms.json(),
             "mach": self.mach.json(),

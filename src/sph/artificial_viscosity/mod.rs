@@ -46,9 +46,14 @@ impl Switch {
         }
     }
 
-    /// Whether the force pass must accumulate ∇·v and ∇×v for this switch.
+    /// Whether the force pass must accumulate ∇·v for this switch.
     pub fn needs_gradients(self) -> bool {
         self != Switch::None
+    }
+
+    /// Whether it must accumulate ∇×v too (the Cullen–Dehnen limiter).
+    pub fn needs_curl(self) -> bool {
+        self == Switch::CullenDehnen
     }
 }
 
@@ -79,7 +84,8 @@ impl AvParams {
     }
 
     /// Advances every α_i over a step of length `dt` from the gradients of the force
-    /// evaluation that ended it (`div_v`, `curl2`, `div_v_prev` of the one before).
+    /// evaluation that ended it (`div_v`, `curl2`, `div_v_prev` of the one before;
+    /// `curl2` and `div_v_prev` are read by Cullen–Dehnen only).
     pub fn update(
         &self,
         dt: f64,

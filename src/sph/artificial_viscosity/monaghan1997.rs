@@ -1,12 +1,14 @@
 //! Signal-velocity artificial viscosity, J. J. Monaghan, J. Comput. Phys. 136, 298
-//! (1997), in the form Phantom uses (Price et al. 2018, PASA 35, e031):
+//! (1997), with the particle-wise average Phantom uses (Price et al. 2018, PASA 35,
+//! e031, the viscous pressure q_i = −½ ρ_i α_i v_sig w_ij added to p_i in eq 8):
 //!
 //! (dv_i/dt)^AV = −Σ_j m_j Π_ij ∇_i W_ij,
-//! Π_ij = −½ ᾱ_ij v_sig,ij w_ij / ρ̄_ij   for approaching pairs (w_ij < 0), else 0,
+//! Π_ij = −¼ v_sig,ij w_ij (α_i/ρ_i + α_j/ρ_j)   for approaching pairs (w_ij < 0), else 0,
 //! w_ij = v_ij·r̂_ij,  v_sig,ij = c_i + c_j − β w_ij,
-//! ᾱ_ij = (α_i + α_j)/2,  ρ̄_ij = (ρ_i + ρ_j)/2,
 //!
-//! with c the local Tait sound speed (eq 5) and ∇_i W_ij = W′(r)/r · r_ij. Invariants
+//! with c the local Tait sound speed (eq 5) and ∇_i W_ij = W′(r)/r · r_ij. For equal
+//! α and ρ this is Monaghan's Π = −½ ᾱ v_sig w / ρ̄; the particle-wise α/ρ (one
+//! array, `Particles::av_a`) saves the pair loop a load and a division. Invariants
 //! (tested): zero for receding pairs and uniform motion; antisymmetric in i ↔ j (Π
 //! symmetric, ∇W antisymmetric), so momentum is conserved pair by pair; the pair
 //! power m_i v_i·a_i + m_j v_j·a_j = m s_ij (v_ij·r_ij) ≤ 0, i.e. it only dissipates.
@@ -16,27 +18,15 @@ use crate::sph::simd::Real;
 /// The pair's scalar factor s_ij ≥ 0 with a_i^AV = +s_ij r_ij, a_j^AV = −s_ij r_ij.
 ///
 /// `m_dw_over_r` = m W′/r ≤ 0 (mass folded into the kernel, as the force pass
-/// evaluates it); `dot` = v_ij·r_ij; `r` = |r_ij|; `c`, `alpha`, `rho` of i and j.
-/// s = (α_i + α_j) v_sig w (m W′/r) / (2 (ρ_i + ρ_j)) with w = min(dot, 0)/r.
+/// evaluates it); `dot` = v_ij·r_ij; `r` = |r_ij|; `c` and `a` = α/ρ of i and j.
+/// s = ¼ (a_i + a_j) v_sig w (m W′/r) with w = min(dot, 0)/r.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn factor<R: Real>(
-    m_dw_over_r: R,
-    dot: R,
-    r: R,
-    beta: R,
-    ci: R,
-    cj: R,
-    alpha_i: R,
-    alpha_j: R,
-    rho_i: R,
-    rho_j: R,
-) -> R {
+pub fn factor<R: Real>(m_dw_over_r: R, dot: R, r: R, beta: R, ci: R, cj: R, a_i: R, a_j: R) -> R {
     // A coincident pair (r = 0) has dot = 0 too: w = 0, finite.
     let w = dot.min(R::splat(0.0)) / (r + R::tiny());
     let v_sig = beta.mul_add(-w, ci + cj);
-    let num = (alpha_i + alpha_j) * v_sig * w * m_dw_over_r;
-    num / (R::splat(2.0) * (rho_i + rho_j))
+    R::splat(0.25) * (a_i + a_j) * v_sig * w * m_dw_over_r
 }
 
 /// The acceleration of i due to j for one pair (scalar reference of the pass):
@@ -61,10 +51,8 @@ pub fn pair(
         beta,
         c[0],
         c[1],
-        alpha[0],
-        alpha[1],
-        rho[0],
-        rho[1],
+        alpha[0] / rho[0],
+        alpha[1] / rho[1],
     );
     rij.map(|x| s * x)
 }
