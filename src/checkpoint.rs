@@ -96,8 +96,8 @@ pub struct DriverState {
     pub frames: u64,
     /// Next report time (`--every-time`).
     pub next_report_t: Option<f64>,
-    /// The `--start auto` detector: (sum, count, previous window mean).
-    pub detector: (f64, usize, Option<f64>),
+    /// The `--start auto` detector.
+    pub detector: crate::stream::DetectorState,
     /// When the statistics started (`--start auto`).
     pub started: Option<f64>,
     /// Next checkpoint time (`--checkpoint-every-time`).

@@ -116,6 +116,26 @@ const SCENES: &[(&str, &str)] = &[
         "paper-32-ma3-gamma1-d0",
         include_str!("../configs/paper-32-ma3-gamma1-d0.toml"),
     ),
+    (
+        "paper-32-ma1-av",
+        include_str!("../configs/paper-32-ma1-av.toml"),
+    ),
+    (
+        "paper-32-ma3-av",
+        include_str!("../configs/paper-32-ma3-av.toml"),
+    ),
+    (
+        "paper-32-ma10-av",
+        include_str!("../configs/paper-32-ma10-av.toml"),
+    ),
+];
+
+/// The runs made with both methods: (paper's method, with the artificial viscosity).
+const METHOD_PAIRS: &[(&str, &str)] = &[
+    ("ma1", "ma1-av"),
+    ("ma3", "ma3-av"),
+    ("ma10", "ma10-av"),
+    ("ma10-hi", "ma10-av-hi"),
 ];
 
 #[derive(Clone, Debug)]
@@ -151,6 +171,12 @@ fn entries(tier: Tier) -> Vec<Entry> {
         e("ma3-hi", "paper-32-ma3", hi, false, false),
         e("ma3-gamma7-d0", "paper-32-ma3-gamma7-d0", lo, false, false),
         e("ma3-gamma1-d0", "paper-32-ma3-gamma1-d0", lo, false, false),
+        // The same runs with the switch-controlled artificial viscosity and the Mach
+        // control (the `-av` scenes): the method column of the report.
+        e("ma1-av", "paper-32-ma1-av", lo, true, false),
+        e("ma3-av", "paper-32-ma3-av", lo, true, false),
+        e("ma10-av", "paper-32-ma10-av", lo, true, true),
+        e("ma10-av-hi", "paper-32-ma10-av", hi, false, true),
     ]
 }
 
@@ -165,11 +191,17 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         format!("name=\"reproduce-{}\"", e.id),
     ];
     // A pilot run calibrates c_s to the target Mach number (the dimensional v′
-    // estimate alone misses it by ~2×; see README, "Target Mach number").
+    // estimate alone misses it by ~2×; see README, "Target Mach number"); the `-av`
+    // scenes control c_s during their spin-up instead (`sph/mach_control.rs`).
+    let controlled = text.contains("mach_control_until");
     if tier == Tier::Tiny {
         sets.push("time.dynamical_times=0.5".into());
-        sets.push("eos.pilot_dynamical_times=0.5".into());
-    } else {
+        if controlled {
+            sets.push("eos.mach_control_until=0.1".into());
+        } else {
+            sets.push("eos.pilot_dynamical_times=0.5".into());
+        }
+    } else if !controlled {
         sets.push("eos.pilot_dynamical_times=2".into());
     }
     Scene::from_toml(text, e.scene, &sets)
@@ -230,7 +262,10 @@ fn options(e: &Entry, cfg: &Resolved, threads: usize) -> StreamOptions {
         mode: crate::pipeline::Mode::Threaded { capacity: 4 },
         threads,
         batch: 20,
-        start: 0.25 * cfg.t_end,
+        // After the Mach control froze c_s, where the scene has one.
+        start: cfg
+            .mach_control()
+            .map_or(0.25 * cfg.t_end, |m| m.until.max(0.25 * cfg.t_end)),
         start_auto: false,
         spectrum_every: 10,
         spectrum_grid: None,
@@ -657,6 +692,54 @@ fn write_report(
             show(f, g(id, "acceleration", "flatness_se")),
             fit_shown(&runs, id)
         );
+    }
+    let _ = writeln!(
+        md,
+        "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
+    );
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window.\n");
+    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | E_k drift | dissipated/injected | flatness | spectrum slope |");
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for (plain, av) in METHOD_PAIRS {
+        for (id, method) in [(*plain, "paper"), (*av, "AV (Cullen–Dehnen)")] {
+            let target = entries(tier)
+                .iter()
+                .find(|e| e.id == id)
+                .and_then(|e| scene_of(e, tier).ok())
+                .and_then(|c| c.scene.eos.target_mach);
+            let _ = writeln!(
+                md,
+                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} |",
+                target.map_or("–".into(), |t| format!("{t}")),
+                show(g(id, "global", "mach.mean"), g(id, "global", "mach.se")),
+                show(
+                    g(id, "global", "noise_fraction.mean"),
+                    g(id, "global", "noise_fraction.se")
+                ),
+                show(g(id, "global", "e_kin_drift"), None),
+                show(
+                    g(id, "global", "energy_balance.dissipated_over_injected"),
+                    None
+                ),
+                show(
+                    g(id, "acceleration", "flatness"),
+                    g(id, "acceleration", "flatness_se")
+                ),
+                show(g(id, "spectrum", "slope"), g(id, "spectrum", "slope_se")),
+            );
+            rows.push(json!({
+                "figure": "method", "run": id, "method": method,
+                "mach": g(id, "global", "mach.mean"),
+                "noise_fraction": g(id, "global", "noise_fraction.mean"),
+                "e_kin_drift": g(id, "global", "e_kin_drift"),
+                "dissipated_over_injected": g(id, "global", "energy_balance.dissipated_over_injected"),
+                "flatness": g(id, "acceleration", "flatness"),
+                "spectrum_slope": g(id, "spectrum", "slope"),
+            }));
+        }
     }
     let _ = writeln!(md, "\n## Fig. 8: ζ_4(τ/τ_η)\n");
     let _ = writeln!(md, "The paper: ζ_4 → 2 (non-intermittent) only for τ ≪ τ_η, with the strongest deviation (a dip below 2) in τ_η ≲ τ ≲ 5τ_η, for every Ma. Ours: the minimum of ζ_4 and where it lies are in the table above (τ_η nominal, (ν/ε0)^½); the curves are in `zeta4.svg`.\n");

@@ -27,6 +27,8 @@
 //!   resolution, or an exact online estimator: history depth ≥ longest lag), with the
 //!   error bar √(se² + se_ref²) from the batch-means standard errors. Use the same seed
 //!   and a fixed Δt in the base scene so that settings share their random numbers.
+//! * `noise` (the window-mean `noise_fraction`, its own error) and `mach-error`
+//!   (|⟨Ma⟩/Ma_target − 1|): absolute, no reference (`study-dissipation.toml`).
 //!
 //! The study's `[stream]` table gives the stream options of every setting (`start`,
 //! `lags`, `batch`, `stride`, `history_depth`, `spectrum_every`); its lags are in steps
@@ -83,6 +85,10 @@ pub enum Measure {
     LnrhoSkewness,
     SpectrumSlope,
     StructureOnline,
+    /// The window-mean `noise_fraction` (global stage): its own error, no reference.
+    Noise,
+    /// |⟨Ma⟩/Ma_target − 1| over the window (global stage), no reference.
+    MachError,
 }
 
 impl Measure {
@@ -94,6 +100,8 @@ impl Measure {
             Measure::LnrhoSkewness => "lnrho-skewness",
             Measure::SpectrumSlope => "spectrum-slope",
             Measure::StructureOnline => "structure-online",
+            Measure::Noise => "noise",
+            Measure::MachError => "mach-error",
         }
     }
 
@@ -107,6 +115,8 @@ impl Measure {
             Measure::LnrhoSkewness => "|S − S_ref|, S the skewness of ln ρ (per volume)",
             Measure::SpectrumSlope => "|α − α_ref|, α the spectrum slope",
             Measure::StructureOnline => "|S_2/S_2,ref − 1| at the longest lag",
+            Measure::Noise => "⟨noise_fraction⟩, the share of E_k at scales ≲ h (no reference)",
+            Measure::MachError => "|⟨Ma⟩/Ma_target − 1| over the window (no reference)",
         }
     }
 
@@ -318,8 +328,13 @@ pub fn settings(spec: &StudySpec) -> Result<Vec<Setting>, StudyError> {
         .collect())
 }
 
+/// A knob's value as `--set` text; the empty string removes the key (or section),
+/// as `--set key=` does.
 fn toml_text(v: &toml::Value) -> String {
-    v.to_string()
+    match v {
+        toml::Value::String(s) if s.is_empty() => String::new(),
+        v => v.to_string(),
+    }
 }
 
 /// Process CPU time (user + system, all threads) in seconds, where /proc tells.
@@ -380,8 +395,11 @@ fn configure(
             Measure::LnrhoSkewness => "density",
             Measure::SpectrumSlope => "spectrum",
             Measure::StructureOnline => "structure",
+            Measure::Noise | Measure::MachError => "global",
         };
-        stages.push(stage.to_string());
+        if !stages.iter().any(|s| s == stage) {
+            stages.push(stage.to_string());
+        }
     }
     // Lags are given in steps, so that a lag is the same τ whatever the stride.
     let steps = crate::stream::parse_lags(&st.lags).map_err(bad)?;
@@ -562,6 +580,8 @@ fn run_once(
                 "ln_rho_se.per_volume.skewness",
             )?,
             Measure::SpectrumSlope => get("spectrum", "slope", "slope_se")?,
+            Measure::Noise => get("global", "noise_fraction.mean", "noise_fraction.se")?,
+            Measure::MachError => get("global", "mach.mean", "mach.se")?,
             Measure::StructureOnline => {
                 let r = finals
                     .get("structure")
@@ -687,6 +707,19 @@ pub fn run(
             .estimates
             .iter()
             .map(|&(m, e)| {
+                if m == Measure::Noise {
+                    return (m, Some(e));
+                }
+                if m == Measure::MachError {
+                    let target = configs[i].0.scene.eos.target_mach.unwrap_or(f64::NAN);
+                    return (
+                        m,
+                        Some(Estimate {
+                            value: (e.value / target - 1.0).abs(),
+                            se: e.se.map(|s| s / target),
+                        }),
+                    );
+                }
                 if is_taylor_green(&[m]) {
                     let nu = configs[i].0.nu.unwrap_or(f64::NAN);
                     let exact = 4.0 * nu;

@@ -19,7 +19,8 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
         |id| ids.push(id.to_string()),
     )
     .unwrap();
-    assert_eq!(ids.len(), 13, "{ids:?}");
+    // 13 runs of the paper's method, 4 with the artificial viscosity.
+    assert_eq!(ids.len(), 17, "{ids:?}");
     let md = std::fs::read_to_string(&md_path).unwrap();
     for fig in [
         "Fig. 2", "Fig. 3", "Fig. 4", "Fig. 5a", "Fig. 5b", "Fig. 6", "Fig. 7", "Fig. 8",
@@ -33,6 +34,21 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
         assert!(md.contains(paper), "report lacks the paper's {paper}");
     }
     assert!(md.contains("Sensitivity to the EOS"));
+    // The method column: each pair of runs, both methods.
+    assert!(md.contains("## The method"));
+    for id in [
+        "ma10",
+        "ma10-av",
+        "ma10-hi",
+        "ma10-av-hi",
+        "ma1-av",
+        "ma3-av",
+    ] {
+        assert!(
+            md.contains(&format!("| `{id}` | ")),
+            "method table lacks {id}"
+        );
+    }
     assert!(md.contains("| `ma3-gamma1-d0` | 1 | 0 |"));
     for f in [
         "fig2_spectrum.svg",

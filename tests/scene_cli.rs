@@ -315,9 +315,13 @@ fn stream_lags_in_tau_eta_auto_start_and_time_interval() {
         "--set",
         "time.dynamical_times=",
         "--set",
-        "time.end=12.0",
+        "time.end=30.0",
         "--set",
         "time.fixed_dt=0.05",
+        // The detector also asks for a balanced energy budget, which the paper's
+        // method never reaches (its energy piles up as particle noise).
+        "--set",
+        "artificial_viscosity.switch=cullen-dehnen",
         "--lags-tau-eta",
         "0.5,1,2",
         "--start",

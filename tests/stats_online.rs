@@ -494,3 +494,35 @@ fn automatic_history_depth_keeps_64_cubed_with_lags_to_1000_within_1_gib() {
     assert_eq!(history_depth(&lags, 16 * 16 * 16, None), 64);
     assert_eq!(history_depth(&lags, n, Some(8)), 8);
 }
+
+/// `--start auto`: E_k steady within 5% between windows *and* dissipation within 20%
+/// of the mean injection ε0 M over the window (forced runs); unforced runs need E_k
+/// alone.
+#[test]
+fn stationarity_detector_needs_steady_energy_and_a_balanced_budget() {
+    use sphturb::stream::StationarityDetector;
+    // 10-frame windows (one frame per unit time), E_k constant, injection 1 per unit time.
+    let run = |rate: Option<f64>, diss_per_time: f64| {
+        let mut d = StationarityDetector::new(10);
+        (0..100).find_map(|k| {
+            let t = k as f64;
+            d.push(t, 0.5, rate, diss_per_time * t)
+        })
+    };
+    // Balanced: the first window spans t = 0–9, the second 9–19 and fires (the first
+    // has no predecessor).
+    assert_eq!(run(Some(1.0), 0.95), Some(19.0));
+    // Energy piling up (dissipation at half the injection), or dissipating more than
+    // is injected: never.
+    assert_eq!(run(Some(1.0), 0.5), None);
+    assert_eq!(run(Some(1.0), 1.3), None);
+    // Unforced: the budget test is skipped.
+    assert_eq!(run(None, 0.0), Some(19.0));
+    // Drifting E_k (10% per window), balanced budget: never.
+    let mut d = StationarityDetector::new(10);
+    let fired = (0..100).find_map(|k| {
+        let t = k as f64;
+        d.push(t, 1.0 + 0.01 * t, Some(1.0), t)
+    });
+    assert_eq!(fired, None);
+}
