@@ -135,6 +135,36 @@ pub fn report(cfg: &Resolved) -> String {
         "Δt (initial)     {dt:.4e} ({what} bound), ≈ {:.0} steps at that Δt",
         cfg.t_end / dt
     );
+    let _ = writeln!(
+        s,
+        "stream Δt        {}",
+        match cfg.scene.time.fixed_dt {
+            Some(dt) => format!("fixed {dt:e} (time.fixed_dt)"),
+            None => format!(
+                "adaptive: with the structure stages `stream` first probes the first quarter of the run (t < {:.4}) and fixes Δt at half its smallest adaptive Δt (recorded in the header as dt_probe; override with --set time.fixed_dt=…)",
+                0.25 * cfg.t_end
+            ),
+        }
+    );
+    if let Some(m) = cfg.mach_control() {
+        let _ = writeln!(
+            s,
+            "Mach control     c_s adjusted every {:.4} from ⟨v′²⟩ over {:.4}, frozen at t = {:.4} (target Ma = {})",
+            m.interval, m.memory, m.until, m.target
+        );
+    }
+    if let Some(a) = &cfg.av {
+        let _ = writeln!(
+            s,
+            "artificial visc. Monaghan (1997), switch {}, α = {} / [{}, {}], β = {}, decay C = {}",
+            a.switch.name(),
+            a.alpha,
+            a.alpha_min,
+            a.alpha_max,
+            a.beta,
+            a.decay
+        );
+    }
     let _ = writeln!(s, "skin             {} Δx", cfg.scene.time.skin);
     let _ = writeln!(
         s,

@@ -10,6 +10,7 @@ pub mod check;
 pub mod checkpoint;
 pub mod cli;
 pub mod diagnostics;
+pub mod dt_probe;
 pub mod error;
 pub mod longrun;
 pub mod npy;

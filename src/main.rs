@@ -322,11 +322,22 @@ fn real_main() -> Result<ExitCode> {
                 return Ok(stream_exit(end, None));
             }
             let cfg = load(&scene)?;
-            if let Some(list) = &lags_tau_eta {
-                opts.lags = lags_from_tau_eta(&cfg, list, stride)?;
+            // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
+            // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
+            // as if it were set.
+            let probe_dt = cfg.scene.time.fixed_dt.is_none()
+                && sphturb::dt_probe::stages_need_fixed_dt(&opts.stages);
+            {
+                let mut check = cfg.clone();
+                if probe_dt {
+                    check.scene.time.fixed_dt = Some(sphturb::check::dt_estimate(&cfg).0);
+                }
+                if let Some(list) = &lags_tau_eta {
+                    opts.lags = lags_from_tau_eta(&check, list, stride)?;
+                }
+                // Reject bad stage options before any output (and before the pilot).
+                build_stages(&check, &opts).map_err(anyhow::Error::msg)?;
             }
-            // Reject bad stage options before any output (and before the pilot).
-            build_stages(&cfg, &opts).map_err(anyhow::Error::msg)?;
             let plan = match &long_run.out {
                 Some(_) => Some(checkpoint_plan(&long_run)?),
                 None => None,
@@ -342,7 +353,19 @@ fn real_main() -> Result<ExitCode> {
                     sphturb::rundir::RunDir::create(p, false)?;
                 }
             }
-            let cfg = pool.install(|| calibrated(cfg))?;
+            let mut cfg = pool.install(|| calibrated(cfg))?;
+            if probe_dt {
+                let p = pool
+                    .install(|| sphturb::dt_probe::probe(&cfg))
+                    .map_err(|u| {
+                        anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}")
+                    })?;
+                cfg.scene.time.fixed_dt = Some(p.fixed_dt);
+                cfg.dt_probe = Some(p);
+                if let Some(list) = &lags_tau_eta {
+                    opts.lags = lags_from_tau_eta(&cfg, list, stride)?;
+                }
+            }
             match (&long_run.out, plan) {
                 (Some(out), Some(plan)) => {
                     let argv: Vec<String> = std::env::args().collect();

@@ -26,7 +26,6 @@ use crate::plots::{write_svg, Curve, Panel};
 use crate::report::{read, RunRecords};
 use crate::rundir::CheckpointPlan;
 use crate::scene::{Resolved, Scene};
-use crate::sph::engine::Simulation;
 use crate::stream::{stream_with, Control, Sink, StreamEnd, StreamOptions};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -212,21 +211,15 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         })
 }
 
-/// Half the smallest adaptive Δt of a probe over the first quarter of the run.
+/// The fixed Δt of `dt_probe.rs` (half the smallest adaptive Δt of a probe over the
+/// first quarter of the run).
 fn probe_dt(cfg: &Resolved, id: &str) -> Result<f64, ReproduceError> {
-    let mut sim = Simulation::new(cfg);
-    let t_probe = 0.25 * cfg.t_end;
-    let mut min_dt = f64::INFINITY;
-    while sim.t < t_probe {
-        sim.step().map_err(|u| ReproduceError::Run {
+    crate::dt_probe::probe(cfg)
+        .map(|p| p.fixed_dt)
+        .map_err(|u| ReproduceError::Run {
             id: id.into(),
             message: format!("probe run: {u}"),
-        })?;
-        if sim.t > 0.5 * t_probe {
-            min_dt = min_dt.min(sim.last_dt);
-        }
-    }
-    Ok(0.5 * min_dt)
+        })
 }
 
 fn options(e: &Entry, cfg: &Resolved, threads: usize) -> StreamOptions {

@@ -396,6 +396,8 @@ pub struct Resolved {
     pub effects: Effects,
     /// The pilot run that set c_s, when the scene asked for one (see `pilot.rs`).
     pub pilot: Option<crate::pilot::PilotReport>,
+    /// The probe that fixed Δt for a stream of an adaptive scene (`dt_probe.rs`).
+    pub dt_probe: Option<crate::dt_probe::DtProbe>,
 }
 
 impl Resolved {
@@ -738,6 +740,7 @@ impl Scene {
             t_end,
             effects,
             pilot: None,
+            dt_probe: None,
         })
     }
 }

@@ -250,7 +250,9 @@ fn a_closed_pipe_is_not_an_error() {
 }
 
 #[test]
-fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
+fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
+    // An adaptive scene with the structure stage: Δt fixed by the probe (it was
+    // refused before `dt_probe.rs`), recorded in the header and used by the run.
     let o = sphturb(&[
         "stream",
         "--set",
@@ -260,9 +262,19 @@ fn stream_writes_stage_reports_and_refuses_lags_without_fixed_dt() {
         "--set",
         "time.end=2.0",
     ]);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("time.fixed_dt"), "{err}");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let probe = &lines[0]["dt_probe"];
+    let dt = probe["fixed_dt"].as_f64().expect("the header records the probe");
+    assert_eq!(dt, 0.5 * probe["min_adaptive_dt"].as_f64().unwrap());
+    assert_eq!(probe["probe_until"].as_f64(), Some(0.5));
+    assert!(probe["override"].as_str().unwrap().contains("time.fixed_dt="));
+    let summary = lines.last().unwrap();
+    assert_eq!(summary["final"]["dt"].as_f64(), Some(dt));
+    assert_eq!(summary["final"]["dt_limiter"], "fixed");
     let o = sphturb(&[
         "stream",
         "--set",
@@ -385,4 +397,65 @@ fn stream_into_a_closed_pipe_is_not_an_error() {
         "--threads",
         "1",
     ]);
+}
+
+/// Every shipped scene streams with the default stages, adaptive Δt or not (the
+/// structure stages get a fixed Δt from the probe, `dt_probe.rs`, recorded in the
+/// header): a few steps each, exit 0, every line JSON, the summary completed.
+#[test]
+fn every_shipped_scene_streams_with_the_default_stages() {
+    let mut scenes = 0;
+    let mut probed = 0;
+    let mut names: Vec<_> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .filter(|p| {
+            !p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("study-")
+        })
+        .collect();
+    names.sort();
+    for path in names {
+        let p = path.display().to_string();
+        let o = sphturb(&[
+            "stream",
+            &p,
+            "--set",
+            "time.dynamical_times=",
+            "--set",
+            "time.end=1.0",
+            "--set",
+            "time.max_steps=4",
+            "--lags",
+            "1,2",
+            "--threads",
+            "2",
+        ]);
+        assert!(
+            o.status.success(),
+            "{p}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{p}: {e}: {l}")))
+            .collect();
+        let head = &lines[0];
+        assert_eq!(head["record"], "header", "{p}");
+        if !head["dt_probe"].is_null() {
+            probed += 1;
+            let dt = head["dt_probe"]["fixed_dt"].as_f64().unwrap();
+            assert!(dt > 0.0 && dt.is_finite(), "{p}: {dt}");
+            assert_eq!(head["scene"]["time"]["fixed_dt"].as_f64(), Some(dt), "{p}");
+        }
+        let summary = lines.last().unwrap();
+        assert_eq!(summary["record"], "summary", "{p}");
+        assert_eq!(summary["status"], "completed", "{p}");
+        scenes += 1;
+    }
+    assert!(scenes >= 25, "{scenes} scenes");
+    assert!(probed >= 20, "adaptive scenes probed: {probed}");
 }
