@@ -99,6 +99,10 @@ fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
             eprintln!("sphturb: {e}");
             ExitCode::from(3)
         }
+        StreamEnd::BadInput(e) => {
+            eprintln!("sphturb: error: {e}");
+            ExitCode::from(2)
+        }
         StreamEnd::Interrupted { step, t } => {
             match dir {
                 Some(d) => eprintln!(

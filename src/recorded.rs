@@ -6,6 +6,14 @@
 //! `rho.npy` (T, N) and `x.npy` (T, N, 3, in a box [0, 2π)³), float32 or float64, C
 //! order. Frames are read one at a time. Shapes must agree (a clear error says which
 //! file disagrees); a stage whose inputs are missing is skipped with a notice.
+//!
+//! Values are validated like a scene's fields, never passed on silently: an empty
+//! recording (T = 0 or N = 0), non-finite or non-increasing times (`open`), and, as
+//! each frame is read, a non-finite velocity, acceleration or position, or a density
+//! that is not finite and > 0, are refused with an error naming the file, the frame
+//! and the particle index of the first bad value and what is allowed. Non-uniform
+//! times are refused by the stages that need fixed lags (`structure`), with the
+//! largest deviation named.
 
 use crate::npy::{NpyArray, NpyError};
 use crate::pipeline::{Frame, Needs};
@@ -19,6 +27,40 @@ pub struct Recorded {
     rho: Option<NpyArray>,
     x: Option<NpyArray>,
     buf: Vec<f64>,
+}
+
+fn bad(file: &str, message: String) -> NpyError {
+    NpyError {
+        path: file.to_string(),
+        message,
+    }
+}
+
+/// The first particle of frame `k` whose value fails `ok`, as an error.
+fn check_values(
+    file: &str,
+    k: usize,
+    comps: &[&[f64]],
+    ok: fn(f64) -> bool,
+    allowed: &str,
+) -> Result<(), NpyError> {
+    for (c, a) in comps.iter().enumerate() {
+        if let Some(i) = a.iter().position(|&x| !ok(x)) {
+            let which = if comps.len() > 1 {
+                format!(", component {c}")
+            } else {
+                String::new()
+            };
+            return Err(bad(
+                file,
+                format!(
+                    "frame {k}, particle {i}{which}: value {} is not allowed; {allowed}",
+                    a[i]
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn mismatch(file: &str, shape: &[usize], want: String) -> NpyError {
@@ -35,17 +77,50 @@ impl Recorded {
             return Err(mismatch("t.npy", &tf.shape, "(T,)".into()));
         }
         let nt = tf.shape[0];
+        if nt == 0 {
+            return Err(bad(
+                "t.npy",
+                "the recording is empty (T = 0 frames); need at least one frame".into(),
+            ));
+        }
         let mut t = vec![0.0; nt];
         for (k, tk) in t.iter_mut().enumerate() {
             let mut one = [0.0];
             tf.read_frame(k, &mut one)?;
             *tk = one[0];
         }
+        if let Some(k) = t.iter().position(|x| !x.is_finite()) {
+            return Err(bad(
+                "t.npy",
+                format!(
+                    "frame {k}: time {} is not finite; times must be finite and increasing",
+                    t[k]
+                ),
+            ));
+        }
+        if let Some(k) = t.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(bad(
+                "t.npy",
+                format!(
+                    "frame {}: time {} is not after frame {}'s {}; times must increase",
+                    k + 1,
+                    t[k + 1],
+                    k,
+                    t[k]
+                ),
+            ));
+        }
         let v = NpyArray::open(&dir.join("v.npy"))?;
         if v.shape.len() != 3 || v.shape[0] != nt || v.shape[2] != 3 {
             return Err(mismatch("v.npy", &v.shape, format!("({nt}, N, 3)")));
         }
         let n = v.shape[1];
+        if n == 0 {
+            return Err(bad(
+                "v.npy",
+                "the recording has no particles (N = 0)".into(),
+            ));
+        }
         let optional = |name: &str, dims: usize| -> Result<Option<NpyArray>, NpyError> {
             let p = dir.join(name);
             if !p.exists() {
@@ -88,6 +163,19 @@ impl Recorded {
             position: self.x.is_some(),
             globals: false,
         }
+    }
+
+    /// The largest relative deviation of a time step from the first, and its frame.
+    pub fn spacing_deviation(&self) -> Option<(usize, f64)> {
+        if self.t.len() < 3 {
+            return None;
+        }
+        let d = self.t[1] - self.t[0];
+        self.t
+            .windows(2)
+            .enumerate()
+            .map(|(k, w)| (k + 1, ((w[1] - w[0]) - d).abs() / d))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// Uniform spacing of the times (relative tolerance 1e-9)?
@@ -140,23 +228,49 @@ impl Recorded {
             rho0: 1.0,
             ..Frame::default()
         };
+        let finite: fn(f64) -> bool = f64::is_finite;
+        fn three(a: &[Vec<f64>; 3]) -> [&[f64]; 3] {
+            [&a[0][..], &a[1][..], &a[2][..]]
+        }
         if needs.velocity {
             f.v = Self::read3(&mut self.v, k, n, &mut self.buf)?;
+            check_values(
+                "v.npy",
+                k,
+                &three(&f.v),
+                finite,
+                "velocities must be finite",
+            )?;
         }
         if needs.acceleration {
             if let Some(a) = self.a.as_mut() {
                 f.a = Self::read3(a, k, n, &mut self.buf)?;
+                check_values(
+                    "a.npy",
+                    k,
+                    &three(&f.a),
+                    finite,
+                    "accelerations must be finite",
+                )?;
             }
         }
         if needs.position {
             if let Some(x) = self.x.as_mut() {
                 f.x = Self::read3(x, k, n, &mut self.buf)?;
+                check_values("x.npy", k, &three(&f.x), finite, "positions must be finite")?;
             }
         }
         if needs.density {
             if let Some(r) = self.rho.as_mut() {
                 let mut v = vec![0.0; n];
                 r.read_frame(k, &mut v)?;
+                check_values(
+                    "rho.npy",
+                    k,
+                    &[&v[..]],
+                    |x| x.is_finite() && x > 0.0,
+                    "densities must be finite and > 0",
+                )?;
                 f.rho = v;
             }
         }

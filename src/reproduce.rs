@@ -340,7 +340,7 @@ fn run_entry(
     let _ = crate::report::write(&dir);
     match end {
         StreamEnd::Completed | StreamEnd::OutputClosed => Ok(()),
-        StreamEnd::Failed(m) => Err(err(m)),
+        StreamEnd::Failed(m) | StreamEnd::BadInput(m) => Err(err(m)),
         StreamEnd::Interrupted { .. } => Err(ReproduceError::Interrupted(e.id.clone())),
     }
 }

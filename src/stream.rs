@@ -289,6 +289,9 @@ pub enum StreamEnd {
     Completed,
     OutputClosed,
     Failed(String),
+    /// Refused input (a bad recorded frame): the message names the file, frame,
+    /// particle and what is allowed. Exit code 2, as for a bad scene.
+    BadInput(String),
     /// Stopped on request (SIGINT/SIGTERM) at this step; with a run directory, after
     /// writing a checkpoint to resume from.
     Interrupted {
@@ -614,6 +617,13 @@ fn stream_recorded_inner(
         eps0: None,
         fixed_dt: rec.evenly_spaced(),
     };
+    if !ctx.fixed_dt && opts.stages.iter().any(|s| s.starts_with("structure")) {
+        let (k, dev) = rec.spacing_deviation().unwrap_or((0, 0.0));
+        return Ok(StreamEnd::BadInput(format!(
+            "t.npy: the times are not evenly spaced (frame {k}: its step differs from the first step by {:.3e} relative); stage `structure` needs evenly spaced frames (lags are whole frames), within 1e-9 relative; drop it with --stages or resample the recording",
+            dev
+        )));
+    }
     let mut stages = Vec::new();
     let mut used = Vec::new();
     let mut notices = Vec::new();
@@ -665,6 +675,7 @@ fn stream_recorded_inner(
     let mut pipe = Pipeline::new(stages, opts.mode);
     let needs = pipe.needs();
     let mut failure = None;
+    let mut bad_input = None;
     let mut rep = Reporter::new(opts);
     let (mut step, mut t) = (0, 0.0);
     for k in 0..rec.t.len() {
@@ -674,6 +685,7 @@ fn stream_recorded_inner(
         let frame = match rec.frame(k, needs, cs.unwrap_or(0.0)) {
             Ok(f) => f,
             Err(e) => {
+                bad_input = Some(e.to_string());
                 failure = Some(e.to_string());
                 break;
             }
@@ -695,9 +707,10 @@ fn stream_recorded_inner(
             "stage_wait_s": waits_json(waits),
         }),
     )?;
-    Ok(match failure {
-        Some(e) => StreamEnd::Failed(e),
-        None => StreamEnd::Completed,
+    Ok(match (bad_input, failure) {
+        (Some(e), _) => StreamEnd::BadInput(e),
+        (None, Some(e)) => StreamEnd::Failed(e),
+        (None, None) => StreamEnd::Completed,
     })
 }
 

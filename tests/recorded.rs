@@ -165,3 +165,74 @@ fn recorded_frames_give_the_same_structure_functions() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Each bad recording of issue 14 is refused with exit 2 and a message naming the
+/// file, the frame and the particle of the first bad value (never a silent `null`),
+/// and a good recording beside it still streams.
+#[test]
+fn bad_recorded_frames_are_refused_with_file_frame_and_particle() {
+    let dir = std::env::temp_dir().join(format!("sphturb-rec-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (nt, n) = (20, 30);
+    let frames = brownian(nt, n);
+    let t: Vec<f64> = (0..nt).map(|k| 0.5 * k as f64).collect();
+    let good_v = interleave(&frames);
+    let write_good = || {
+        write_npy(&dir.join("t.npy"), &[nt], &t, false);
+        write_npy(&dir.join("v.npy"), &[nt, n, 3], &good_v, false);
+        write_npy(&dir.join("rho.npy"), &[nt, n], &vec![1.0; nt * n], false);
+    };
+    write_good();
+    let (code, _, err) = run(&dir, &["--stages", "structure,density"]);
+    assert_eq!(code, Some(0), "the good recording streams: {err}");
+    // A NaN velocity: frame 7, particle 11, component 2.
+    let mut v = good_v.clone();
+    v[(7 * n + 11) * 3 + 2] = f64::NAN;
+    write_npy(&dir.join("v.npy"), &[nt, n, 3], &v, false);
+    let (code, _, err) = run(&dir, &["--stages", "structure"]);
+    assert_eq!(code, Some(2), "{err}");
+    for w in ["v.npy", "frame 7", "particle 11", "component 2", "finite"] {
+        assert!(err.contains(w), "NaN velocity: {w} missing in {err}");
+    }
+    write_good();
+    // A negative density: frame 3, particle 5.
+    let mut rho = vec![1.0; nt * n];
+    rho[3 * n + 5] = -0.5;
+    write_npy(&dir.join("rho.npy"), &[nt, n], &rho, false);
+    let (code, _, err) = run(&dir, &["--stages", "density"]);
+    assert_eq!(code, Some(2), "{err}");
+    for w in ["rho.npy", "frame 3", "particle 5", "> 0"] {
+        assert!(err.contains(w), "negative density: {w} missing in {err}");
+    }
+    write_good();
+    // Times that do not increase; times that are not evenly spaced (structure).
+    let mut t2 = t.clone();
+    t2[9] = t2[8];
+    write_npy(&dir.join("t.npy"), &[nt], &t2, false);
+    let (code, _, err) = run(&dir, &["--stages", "density"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("t.npy") && err.contains("frame 9") && err.contains("increase"),
+        "{err}"
+    );
+    let mut t3 = t.clone();
+    t3[12] += 0.1;
+    write_npy(&dir.join("t.npy"), &[nt], &t3, false);
+    let (code, _, err) = run(&dir, &["--stages", "structure"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("t.npy") && err.contains("evenly spaced"),
+        "{err}"
+    );
+    // …which the density stage does not need.
+    let (code, _, err) = run(&dir, &["--stages", "density"]);
+    assert_eq!(code, Some(0), "{err}");
+    // An empty recording.
+    write_npy(&dir.join("t.npy"), &[0], &[], false);
+    write_npy(&dir.join("v.npy"), &[0, n, 3], &[], false);
+    let (code, _, err) = run(&dir, &["--stages", "density"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("empty"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -268,10 +268,15 @@ fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let probe = &lines[0]["dt_probe"];
-    let dt = probe["fixed_dt"].as_f64().expect("the header records the probe");
+    let dt = probe["fixed_dt"]
+        .as_f64()
+        .expect("the header records the probe");
     assert_eq!(dt, 0.5 * probe["min_adaptive_dt"].as_f64().unwrap());
     assert_eq!(probe["probe_until"].as_f64(), Some(0.5));
-    assert!(probe["override"].as_str().unwrap().contains("time.fixed_dt="));
+    assert!(probe["override"]
+        .as_str()
+        .unwrap()
+        .contains("time.fixed_dt="));
     let summary = lines.last().unwrap();
     assert_eq!(summary["final"]["dt"].as_f64(), Some(dt));
     assert_eq!(summary["final"]["dt_limiter"], "fixed");
