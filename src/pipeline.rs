@@ -208,12 +208,16 @@ struct Worker {
     tx: Sender<Msg>,
     handle: JoinHandle<()>,
     waited: Duration,
+    /// Nanoseconds the stage's thread spent in `consume`.
+    busy: Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// The stages of a run, inline or each on its own thread.
 pub struct Pipeline {
     needs: Needs,
     inline: Vec<Box<dyn Stage>>,
+    /// Time each inline stage spent in `consume`.
+    inline_busy: Vec<Duration>,
     workers: Vec<Worker>,
     frames: u64,
 }
@@ -221,6 +225,8 @@ pub struct Pipeline {
 fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
     let (tx, rx): (Sender<Msg>, Receiver<Msg>) = bounded(capacity);
     let name = stage.name();
+    let busy = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let busy_in = Arc::clone(&busy);
     let handle = std::thread::Builder::new()
         .name(format!("stage-{name}"))
         .spawn(move || {
@@ -229,9 +235,14 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
                 match msg {
                     Msg::Frame(f) => {
                         if failed.is_none() {
+                            let t = Instant::now();
                             if let Err(e) = stage.consume(&f) {
                                 failed = Some(e);
                             }
+                            busy_in.fetch_add(
+                                t.elapsed().as_nanos() as u64,
+                                std::sync::atomic::Ordering::Relaxed,
+                            );
                         }
                     }
                     // A failed stage answers every request with its failure.
@@ -250,6 +261,7 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
         tx,
         handle,
         waited: Duration::ZERO,
+        busy,
     }
 }
 
@@ -261,6 +273,7 @@ impl Pipeline {
         match mode {
             Mode::Inline => Pipeline {
                 needs,
+                inline_busy: vec![Duration::ZERO; stages.len()],
                 inline: stages,
                 workers: Vec::new(),
                 frames: 0,
@@ -268,6 +281,7 @@ impl Pipeline {
             Mode::Threaded { capacity } => Pipeline {
                 needs,
                 inline: Vec::new(),
+                inline_busy: Vec::new(),
                 workers: stages
                     .into_iter()
                     .map(|s| spawn(s, capacity.max(1)))
@@ -288,9 +302,11 @@ impl Pipeline {
     /// Hands one frame to every stage (blocking while a threaded stage is full).
     pub fn push(&mut self, frame: Frame) -> Result<(), String> {
         self.frames += 1;
-        for s in &mut self.inline {
+        for (s, busy) in self.inline.iter_mut().zip(self.inline_busy.iter_mut()) {
+            let t = Instant::now();
             s.consume(&frame)
                 .map_err(|e| format!("stage {}: {e}", s.name()))?;
+            *busy += t.elapsed();
         }
         if !self.workers.is_empty() {
             let f = Arc::new(frame);
@@ -350,6 +366,23 @@ impl Pipeline {
             .iter()
             .map(|w| (w.name, w.waited.as_secs_f64()))
             .collect()
+    }
+
+    /// Seconds each stage spent consuming frames (its own cost, inline or on its
+    /// thread), in stage order.
+    pub fn busy(&self) -> Vec<(&'static str, f64)> {
+        let inline = self
+            .inline
+            .iter()
+            .zip(&self.inline_busy)
+            .map(|(s, b)| (s.name(), b.as_secs_f64()));
+        let threaded = self.workers.iter().map(|w| {
+            (
+                w.name,
+                w.busy.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9,
+            )
+        });
+        inline.chain(threaded).collect()
     }
 
     /// Seconds waited on all threaded stages together (None when inline).

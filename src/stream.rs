@@ -515,16 +515,36 @@ fn feed(
     Ok(None)
 }
 
+/// What the stream's summary says of the stages: the frames, each stage's wait and
+/// its own time.
+struct Closed {
+    frames: u64,
+    waits: Vec<(&'static str, f64)>,
+    busy: Vec<(&'static str, f64)>,
+}
+
 /// Final reports (whatever stopped the stream), then the error record if any.
-/// Returns the frame count and the per-stage waits.
 fn close(
     pipe: Pipeline,
     step: u64,
     t: f64,
     failure: &mut Option<String>,
     out: &mut dyn Write,
-) -> io::Result<(u64, Vec<(&'static str, f64)>)> {
+) -> io::Result<Closed> {
     close_as(pipe, step, t, true, failure, out)
+}
+
+/// Each stage's cost: seconds in `consume` and µs per particle per frame.
+fn stage_cost_json(busy: &[(&'static str, f64)], frames: u64, n: usize) -> Vec<Value> {
+    busy.iter()
+        .map(|&(name, s)| {
+            json!({
+                "stage": name,
+                "busy_s": s,
+                "us_per_particle_frame": (frames > 0).then(|| s * 1e6 / (frames as f64 * n as f64)),
+            })
+        })
+        .collect()
 }
 
 /// As [`close`]; `is_final` false marks the reports of an interrupted run (which a
@@ -536,8 +556,9 @@ fn close_as(
     is_final: bool,
     failure: &mut Option<String>,
     out: &mut dyn Write,
-) -> io::Result<(u64, Vec<(&'static str, f64)>)> {
+) -> io::Result<Closed> {
     let waits = pipe.waits();
+    let busy = pipe.busy();
     let frames = pipe.frames();
     let finals = match pipe.finish() {
         Ok(r) => r,
@@ -555,7 +576,11 @@ fn close_as(
             &json!({"record": "error", "step": step, "t": t, "message": e}),
         )?;
     }
-    Ok((frames, waits))
+    Ok(Closed {
+        frames,
+        waits,
+        busy,
+    })
 }
 
 fn waits_json(waits: Vec<(&'static str, f64)>) -> Vec<Value> {
@@ -696,15 +721,16 @@ fn stream_recorded_inner(
             break;
         }
     }
-    let (frames, waits) = close(pipe, step, t, &mut failure, out)?;
+    let c = close(pipe, step, t, &mut failure, out)?;
     emit(
         out,
         &json!({
             "record": "summary",
             "status": if failure.is_some() { "failed" } else { "completed" },
-            "frames": frames,
+            "frames": c.frames,
             "wall_s": wall.elapsed().as_secs_f64(),
-            "stage_wait_s": waits_json(waits),
+            "stage_wait_s": waits_json(c.waits),
+            "stage_cost": stage_cost_json(&c.busy, c.frames, rec.n),
         }),
     )?;
     Ok(match (bad_input, failure) {
@@ -827,6 +853,8 @@ fn stream_inner(
     let mut failure: Option<String> = None;
     let mut interrupted = false;
     let mut checkpointed_at: Option<u64> = None;
+    // Time spent building frames (gathers into id order, the global diagnostics).
+    let mut frame_build = std::time::Duration::ZERO;
     while sim.t < cfg.t_end && sim.step < max_steps {
         if ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
             interrupted = true;
@@ -869,7 +897,10 @@ fn stream_inner(
             if feed_now && sim.t >= opts.start {
                 let due = rep.due(pipe.frames() + 1, sim.t, opts);
                 let (step, t) = (sim.step, sim.t);
-                if let Err(e) = pipe.push(Frame::from_sim(&sim, needs)) {
+                let tb = Instant::now();
+                let frame = Frame::from_sim(&sim, needs);
+                frame_build += tb.elapsed();
+                if let Err(e) = pipe.push(frame) {
                     failure = Some(e);
                     break;
                 }
@@ -943,7 +974,11 @@ fn stream_inner(
     } else {
         None
     };
-    let (frames, waits) = close_as(pipe, sim.step, sim.t, !interrupted, &mut failure, out)?;
+    let Closed {
+        frames,
+        waits,
+        busy,
+    } = close_as(pipe, sim.step, sim.t, !interrupted, &mut failure, out)?;
     let secs = wall.elapsed().as_secs_f64();
     let status = if failure.is_some() {
         "failed"
@@ -962,6 +997,9 @@ fn stream_inner(
         "wall_s_total": driver.wall_s + secs,
         "particle_steps_per_s": (sim.step - resumed_at.unwrap_or(0)) as f64 * cfg.n_particles as f64 / secs,
         "stage_wait_s": waits_json(waits),
+        "stage_cost": stage_cost_json(&busy, frames, cfg.n_particles),
+        "frame_build_s": frame_build.as_secs_f64(),
+        "frame_build_us_per_particle_frame": (frames > 0).then(|| frame_build.as_secs_f64() * 1e6 / (frames as f64 * cfg.n_particles as f64)),
         "statistics_started_at": started.or(if opts.start_auto { None } else { Some(opts.start) }),
         "final": Diagnostics::of(&sim),
     });

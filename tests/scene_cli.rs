@@ -280,6 +280,20 @@ fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
     let summary = lines.last().unwrap();
     assert_eq!(summary["final"]["dt"].as_f64(), Some(dt));
     assert_eq!(summary["final"]["dt_limiter"], "fixed");
+    // The cost of each statistic: one entry per stage, its seconds in `consume` and
+    // µs per particle per frame = busy_s · 1e6 / (frames · N).
+    let frames = summary["frames"].as_f64().unwrap();
+    let cost = summary["stage_cost"].as_array().unwrap();
+    let names: Vec<&str> = cost.iter().map(|c| c["stage"].as_str().unwrap()).collect();
+    assert_eq!(names, ["global", "structure", "acceleration", "density"]);
+    for c in cost {
+        let busy = c["busy_s"].as_f64().unwrap();
+        let per = c["us_per_particle_frame"].as_f64().unwrap();
+        assert!(
+            busy >= 0.0 && (per - busy * 1e6 / (frames * 512.0)).abs() <= 1e-12 * per.max(1e-300)
+        );
+    }
+    assert!(summary["frame_build_s"].as_f64().unwrap() > 0.0);
     let o = sphturb(&[
         "stream",
         "--set",
