@@ -188,7 +188,7 @@ pub enum Command {
 #[derive(Debug, Args)]
 pub struct LongRunArgs {
     /// Run directory: resolved scene, run description, stats, checkpoints,
-    /// snapshots, report (see README, "Run directories").
+    /// snapshots, report (see docs/long-runs.md).
     #[arg(long, value_name = "DIR")]
     pub out: Option<String>,
     /// Replace an earlier run directory at DIR.

@@ -1,6 +1,6 @@
 //! Global diagnostics of the running simulation (the live `diag` records).
 //!
-//! Conventions (stated in the README): averages over particles are mass-weighted
+//! Conventions (stated in docs/quantities.md): averages over particles are mass-weighted
 //! (all masses are equal); energies are per unit mass, E/M with M = N m;
 //! v′ is the 3D rms velocity with the mean removed, u′ = v′/√3, Ma = v′/c_s,
 //! T_D = L/(2v′); ε_visc = −Σ m v·a^v / M is the explicit viscous dissipation rate;

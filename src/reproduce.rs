@@ -190,7 +190,7 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         format!("name=\"reproduce-{}\"", e.id),
     ];
     // A pilot run calibrates c_s to the target Mach number (the dimensional v′
-    // estimate alone misses it by ~2×; see README, "Target Mach number"); the `-av`
+    // estimate alone misses it by ~2×; see docs/scenes.md, "Target Mach number"); the `-av`
     // scenes control c_s during their spin-up instead (`sph/mach_control.rs`).
     let controlled = text.contains("mach_control_until");
     if tier == Tier::Tiny {
@@ -447,7 +447,7 @@ fn write_report(
     );
     let _ = writeln!(
         md,
-        "Runs at {lo}³ (sweeps) and {hi}³ (resolution partners); the paper used 32³ and 64³. Every number of ours is the final report of a run under `runs/<id>/` (± batch-means standard error). Definitions: README, *Stages and their definitions*.\n"
+        "Runs at {lo}³ (sweeps) and {hi}³ (resolution partners); the paper used 32³ and 64³. Every number of ours is the final report of a run under `runs/<id>/` (± batch-means standard error). Definitions: docs/streaming.md, *Stages and their definitions*.\n"
     );
     let mut row = |md: &mut String,
                    fig: &str,

@@ -356,7 +356,7 @@ fn av_scene_errors_name_the_field() {
 
 /// Mach control (`sph/mach_control.rs`) on a quick forced scene with the AV: c_s is
 /// adjusted during the spin-up and frozen at `mach_control_until`; the mean Ma over
-/// the window after it is within 5% of the target (the run the README quotes,
+/// the window after it is within 5% of the target (the run docs/artificial-viscosity.md quotes,
 /// `paper-32-ma10-av`, likewise). Here 12³, target Ma 2, frozen at 3 T_D, window
 /// 3–8 T_D.
 #[test]

@@ -1,5 +1,5 @@
-//! The isothermal shock test of the artificial viscosity (README *Artificial
-//! viscosity*): two streams at ±v0 collide at x = L/2 in the periodic box, with the
+//! The isothermal shock test of the artificial viscosity (docs/artificial-viscosity.md,
+//! *Tests*): two streams at ±v0 collide at x = L/2 in the periodic box, with the
 //! Tait EOS at γ = 1, d = 0 (p = c²ρ, isothermal). The post-shock gas is at rest;
 //! the shock moves out at u_s = (√(v0² + 4c²) − v0)/2 and the jump is
 //! ρ2/ρ1 = (v0 + u_s)/u_s = M1², M1 = (v0 + u_s)/c (REFERENCES.md).

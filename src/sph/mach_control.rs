@@ -3,7 +3,7 @@
 //! spin-up so that the rms Mach number Ma = v′/c_s reaches its target, then freezes
 //! it. The estimate v′_est = (ε0 L)^(1/3) that sets the initial c_s misses the
 //! forced state's v′ by tens of per cent (and by more when particle noise inflates
-//! it, README), which is why the paper's runs reached Ma 12.6 for a target of 10.
+//! it, docs/artificial-viscosity.md), which is why the paper's runs reached Ma 12.6 for a target of 10.
 //!
 //! Rule: over consecutive intervals of `mach_control_interval` T_D (T_D = L/(2v′_est))
 //! the time average of v′² (mean velocity removed) is accumulated; at each interval's

@@ -4,7 +4,7 @@
 //! (`neighbours_min/max/mean`: 92 on the initial lattice for κ = 3, about 113 once
 //! disordered). It is not part of the step: the density pass used to count in every
 //! step (a compare, a select and a masked read-modify-write per block, 16% of the
-//! pass, measured in README *Performance*) for a number printed only at output
+//! pass, measured in docs/performance.md) for a number printed only at output
 //! times. A diagnostic that the run does not print costs nothing in between.
 //!
 //! One traversal of the half list (`pairs.rs`), each pair counted once by its owner

@@ -27,7 +27,7 @@
 //! two rows in y, so the passes can run blocks of cells far enough apart in
 //! parallel (the [`Schedule`] of `pairs.rs`).
 //!
-//! Measured at 32³ (see README): contiguous ranges replaced a Verlet list of
+//! Measured at 32³ (see docs/performance.md): contiguous ranges replaced a Verlet list of
 //! neighbour indices, whose gathers and compaction cost more than the arithmetic
 //! they fed; the half list halves the pair evaluations.
 //!

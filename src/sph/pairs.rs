@@ -21,7 +21,7 @@
 //! to it in block order, and within a block the owners run in index order: every
 //! output receives its terms in one order whatever the thread count — the results
 //! are bit-identical with 1 or 64 threads, and identical to running the phases one
-//! after the other (measured, README *Performance*: the barriers between phases left
+//! after the other (measured, docs/performance.md: the barriers between phases left
 //! a core idle 10–18% of the passes).
 //!
 //! Invariants: outputs are zeroed before the traversal; a particle is never its own

@@ -7,7 +7,7 @@
 //! end of a range are masked (no padding copy, no fault), the j-side additions of the
 //! half-list passes are masked read-modify-writes, and the arithmetic runs on full
 //! 512-bit vectors (the compiler's auto-vectoriser, tuned for these CPUs, stops at
-//! 256 bits; measured in README). Elsewhere both are plain arrays whose loops the
+//! 256 bits; measured in docs/performance.md). Elsewhere both are plain arrays whose loops the
 //! auto-vectoriser handles. Lane arithmetic is IEEE in both (no approximate square
 //! roots or reciprocals); horizontal sums add the lanes in one fixed order per build,
 //! so results do not depend on the thread count.

@@ -1,7 +1,7 @@
 //! Sixteen f32 lanes for the mixed-precision pair passes (`particles.precision =
 //! "mixed"`): the same block arithmetic as [`super::simd::F64x8`] at twice the lanes
 //! per register, for scenes that trade the pair arithmetic's round-off (about 1e-7
-//! relative instead of 1e-16) for fewer blocks per particle (measured in README).
+//! relative instead of 1e-16) for fewer blocks per particle (measured in docs/performance.md).
 //!
 //! On a CPU with AVX-512 [`F32x16`] is one 512-bit register and [`M16`] one mask
 //! register; elsewhere plain arrays. Lane arithmetic is IEEE single precision (no

@@ -3,7 +3,7 @@
 //! the measured injection rate ε_inj (the forcing's work between frames divided by
 //! the time between them), against ε0 = F_C + F_R; from them u′ = v′/√3,
 //! λ = (15νu′²/ε)^½, Re_λ = u′λ/ν (with ε = ⟨ε_visc⟩ and with ε0), T_D = L/(2v′),
-//! τ_η = (ν/ε)^½ and η = (ν³/ε)^¼ (measured ε), per the README's definitions.
+//! τ_η = (ν/ε)^½ and η = (ν³/ε)^¼ (measured ε), per docs/quantities.md.
 //!
 //! Stationarity: E_k is averaged over consecutive windows of `window` frames; the
 //! flow is reported stationary from the end of the first window whose mean differs
