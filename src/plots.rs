@@ -75,7 +75,14 @@ fn range(vals: impl Iterator<Item = f64>, log: bool) -> Option<(f64, f64)> {
         let pad = ((b - a) * 0.05).max(0.05);
         Some((10f64.powf(a - pad), 10f64.powf(b + pad)))
     } else {
-        let pad = ((hi - lo) * 0.05).max(hi.abs().max(1e-300) * 1e-3);
+        let scale = hi.abs().max(lo.abs());
+        if hi - lo <= 1e-9 * scale || scale == 0.0 {
+            // A constant series (a fixed Δt): an axis of ±50% around it (±1 around 0),
+            // not a window of rounding noise.
+            let half = if scale > 0.0 { 0.5 * scale } else { 1.0 };
+            return Some((lo - half, hi + half));
+        }
+        let pad = ((hi - lo) * 0.05).max(scale * 1e-3);
         Some((lo - pad, hi + pad))
     }
 }
@@ -245,4 +252,21 @@ pub fn write_svg(path: &Path, panels: &[Panel]) -> Result<(), String> {
         draw_panel(a, p)?;
     }
     root.present().map_err(plot_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::range;
+
+    /// Regression: a constant Δt drew an axis of 0.00999–0.01001 (ticks of rounding).
+    #[test]
+    fn a_constant_series_gets_an_axis_wider_than_its_rounding() {
+        let (a, b) = range([0.01, 0.01, 0.01].into_iter(), false).unwrap();
+        assert!(a <= 0.005 + 1e-15 && b >= 0.015 - 1e-15, "{a} {b}");
+        let (a, b) = range([0.0, 0.0].into_iter(), false).unwrap();
+        assert_eq!((a, b), (-1.0, 1.0));
+        // A varying series keeps a 5% margin.
+        let (a, b) = range([1.0, 2.0].into_iter(), false).unwrap();
+        assert!((a - 0.95).abs() < 1e-12 && (b - 2.05).abs() < 1e-12);
+    }
 }
