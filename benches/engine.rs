@@ -150,6 +150,7 @@ fn artificial_viscosity(c: &mut Criterion) {
         });
         let h = sim.cfg.h;
         let av = sim.cfg.av;
+        let mut partials = Vec::new();
         g.bench_function(BenchmarkId::new("forces", label), |b| {
             b.iter(|| {
                 sphturb::sph::forces::pair_forces_with::<_, true>(
@@ -158,6 +159,7 @@ fn artificial_viscosity(c: &mut Criterion) {
                     av.as_ref(),
                     &sim.nl,
                     &mut sim.p,
+                    &mut partials,
                 )
             })
         });

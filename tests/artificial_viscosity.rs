@@ -211,7 +211,8 @@ fn force_pass_with_av_matches_brute_force() {
         let k = Lucy::new(cfg.h);
         summation_density(k, &sim.nl, &mut sim.p);
         update_pressure(&sim.eos, &mut sim.p);
-        let power = pair_forces_with::<_, true>(k, 0.0, Some(&av), &sim.nl, &mut sim.p);
+        let power =
+            pair_forces_with::<_, true>(k, 0.0, Some(&av), &sim.nl, &mut sim.p, &mut Vec::new());
         let r = brute_force(&sim, &av);
         for c in 0..3 {
             let e = max_rel(&sim.p.acc_p[c], &r.acc[c]);

@@ -32,13 +32,30 @@ static A: Counting = Counting;
 
 #[test]
 fn steps_do_not_allocate_after_warm_up() {
-    let cfg = common::resolved(&common::forced(12), &[]);
+    // The paper's method, then the artificial viscosity with the Cullen–Dehnen switch
+    // and the Mach control still active (their per-step sums must not allocate either).
+    let plain = common::resolved(&common::forced(12), &[]);
+    let av = common::resolved(
+        &common::forced(12),
+        &[
+            "artificial_viscosity.switch=cullen-dehnen",
+            "eos.mach_control_until=1000",
+        ],
+    );
+    // One test, so that no other test's allocations run while the counter is on.
+    for cfg in [plain, av] {
+        count_allocations(&cfg);
+    }
+}
+
+fn count_allocations(cfg: &sphturb::scene::Resolved) {
+    COUNT.store(0, Ordering::SeqCst);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
         .unwrap();
     pool.install(|| {
-        let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
+        let mut sim = sphturb::sph::engine::Simulation::new(cfg);
         // Warm-up: buffers grow to their working size (and the ranges get rebuilt).
         for _ in 0..40 {
             sim.step().unwrap();

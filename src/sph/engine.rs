@@ -16,7 +16,7 @@ use super::kernel::Kernel;
 use super::mach_control::MachControl;
 use super::neighbour_counts::neighbour_counts;
 use super::neighbours::{NeighbourList, CHUNK};
-use super::par::det_sum;
+use super::par::{det_sum, det_sum_with};
 use super::state::Particles;
 use crate::error::Unstable;
 use crate::scene::Resolved;
@@ -94,6 +94,9 @@ pub struct Simulation {
     /// Per-chunk partial results of the step's reductions (no allocation per step).
     scratch_ext: Vec<super::integrator::Extremes>,
     scratch_kick: Vec<super::integrator::KickWork>,
+    /// Per-chunk partial sums of the AV pair power and of the Mach control's v′².
+    scratch_pw: Vec<[f64; 1]>,
+    scratch_v: Vec<[f64; 4]>,
 }
 
 impl Simulation {
@@ -143,6 +146,8 @@ impl Simulation {
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
+            scratch_pw: Vec::new(),
+            scratch_v: Vec::new(),
         };
         sim.nl.rebuild(&mut sim.p);
         if let Some(f) = sim.forcing.as_mut() {
@@ -243,6 +248,8 @@ impl Simulation {
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
+            scratch_pw: Vec::new(),
+            scratch_v: Vec::new(),
             cfg,
         })
     }
@@ -266,7 +273,8 @@ impl Simulation {
                     eta,
                     av,
                     &self.nl,
-                    &mut self.p
+                    &mut self.p,
+                    &mut self.scratch_pw
                 ))
             }
             None => with_kernel!(kind, h, |k| pair_forces_with::<_, false>(
@@ -274,7 +282,8 @@ impl Simulation {
                 0.0,
                 av,
                 &self.nl,
-                &mut self.p
+                &mut self.p,
+                &mut self.scratch_pw
             )),
         };
         self.timers.forces += t1.elapsed();
@@ -375,7 +384,7 @@ impl Simulation {
             return;
         };
         let v = &self.p.v;
-        let s = det_sum(self.p.n, |i| {
+        let s = det_sum_with(self.p.n, &mut self.scratch_v, |i| {
             [
                 v[0][i],
                 v[1][i],

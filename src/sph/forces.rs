@@ -22,7 +22,7 @@ use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
-use super::par::{det_sum, for_each_chunk, DisjointMut};
+use super::par::{det_sum_with, for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
@@ -59,13 +59,15 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
 /// `pair_forces` with the artificial viscosity `av` when it is `Some` (f64 lists
 /// only). Afterwards, with a switch, `p.div_v` holds ∇·v_i and `p.curl2` |∇×v_i|²;
 /// the return value is the pair power of the artificial viscosity Σ m_i v_i·a_i^AV
-/// (≤ 0; 0 without it).
+/// (≤ 0; 0 without it), summed with the per-chunk partials in `partials` (reused
+/// across steps: no allocation per step).
 pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     k: K,
     eta: f64,
     av: Option<&AvParams>,
     nl: &NeighbourList,
     p: &mut Particles,
+    partials: &mut Vec<[f64; 1]>,
 ) -> f64 {
     let Some(av) = av else {
         pair_forces::<K, VISCOUS>(k, eta, nl, p);
@@ -138,7 +140,8 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     if grads {
         finish_gradients(p);
     }
-    p.mass * det_sum(n, |i| [p.av_power[i]])[0]
+    let pw = &p.av_power;
+    p.mass * det_sum_with(n, partials, |i| [pw[i]])[0]
 }
 
 /// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums (the

@@ -51,6 +51,12 @@ pub struct MachControl {
 
 impl MachControl {
     pub fn new(target: f64, interval: f64, until: f64, memory: f64, cs: f64) -> MachControl {
+        // Sized once, so that the step loop never allocates (`tests/no_alloc.rs`).
+        let slots = |span: f64| {
+            ((span / interval).ceil() as usize)
+                .saturating_add(2)
+                .min(1 << 20)
+        };
         MachControl {
             target,
             interval,
@@ -58,11 +64,11 @@ impl MachControl {
             cs,
             active: true,
             memory,
-            past: Vec::new(),
+            past: Vec::with_capacity(slots(memory)),
             window_start: 0.0,
             sum_v2_dt: 0.0,
             sum_dt: 0.0,
-            schedule: Vec::new(),
+            schedule: Vec::with_capacity(slots(until)),
         }
     }
 
