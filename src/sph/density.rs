@@ -17,7 +17,7 @@ use super::block::{for_each_block, Periodic};
 use super::kernel::Kernel;
 use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
-use super::par::{for_each_chunk, DisjointMut};
+use super::par::{disjoint3, for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
@@ -44,8 +44,7 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
         w.size_for_density(n);
         {
             // One loop: the list positions rounded to f32, the output zeroed.
-            let [x0, x1, x2] = &mut w.x;
-            let xo = [x0, x1, x2].map(|a| DisjointMut::new(a));
+            let xo = disjoint3(&mut w.x);
             let rho = DisjointMut::new(&mut w.rho);
             let xl = &p.x_list;
             // SAFETY: each chunk writes its own indices.

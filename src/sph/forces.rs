@@ -22,7 +22,7 @@ use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
 use super::pairs::for_each_owner;
-use super::par::{det_sum_with, for_each_chunk, DisjointMut};
+use super::par::{det_sum_with, disjoint3, for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
@@ -83,12 +83,9 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     assert!(!grads || p.av_gradients());
     assert!(!curl || p.av_curl());
     {
-        let [a0, a1, a2] = &mut p.acc_p;
-        let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
-        let [b0, b1, b2] = &mut p.acc_v;
-        let avv = [b0, b1, b2].map(|a| DisjointMut::new(a));
-        let [c0, c1, c2] = &mut p.curl;
-        let cu = [c0, c1, c2].map(|a| DisjointMut::new(a));
+        let ap = disjoint3(&mut p.acc_p);
+        let avv = disjoint3(&mut p.acc_v);
+        let cu = disjoint3(&mut p.curl);
         let dv = DisjointMut::new(&mut p.div_v);
         let pw = DisjointMut::new(&mut p.av_power);
         // SAFETY: each chunk writes its own indices.
@@ -190,10 +187,8 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
     if nl.width() == F64x8::N {
         {
             // Outputs zeroed (the pass adds into them), in one loop.
-            let [a0, a1, a2] = &mut p.acc_p;
-            let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
-            let [b0, b1, b2] = &mut p.acc_v;
-            let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+            let ap = disjoint3(&mut p.acc_p);
+            let av = disjoint3(&mut p.acc_v);
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
                 for c in 0..3 {
@@ -218,14 +213,10 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         w.size_for_forces(n, VISCOUS);
         {
             // One loop: the inputs rounded to f32, the outputs zeroed.
-            let [x0, x1, x2] = &mut w.x;
-            let xo = [x0, x1, x2].map(|a| DisjointMut::new(a));
-            let [v0, v1, v2] = &mut w.v;
-            let vo = [v0, v1, v2].map(|a| DisjointMut::new(a));
-            let [a0, a1, a2] = &mut w.acc_p;
-            let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
-            let [b0, b1, b2] = &mut w.acc_v;
-            let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+            let xo = disjoint3(&mut w.x);
+            let vo = disjoint3(&mut w.v);
+            let ap = disjoint3(&mut w.acc_p);
+            let av = disjoint3(&mut w.acc_v);
             let pr = DisjointMut::new(&mut w.p_over_rho2);
             let ir = DisjointMut::new(&mut w.inv_rho);
             let (xl, v, pr64, ir64) = (&p.x_list, &p.v, &p.p_over_rho2, &p.inv_rho);
@@ -255,10 +246,8 @@ pub fn pair_forces<K: Kernel, const VISCOUS: bool>(
         };
         dispatch::<K, F32x16, VISCOUS>(k, c, nl, io);
         // One loop: the accelerations widened back to f64.
-        let [a0, a1, a2] = &mut p.acc_p;
-        let ap = [a0, a1, a2].map(|a| DisjointMut::new(a));
-        let [b0, b1, b2] = &mut p.acc_v;
-        let av = [b0, b1, b2].map(|a| DisjointMut::new(a));
+        let ap = disjoint3(&mut p.acc_p);
+        let av = disjoint3(&mut p.acc_v);
         let (ap32, av32) = (&w.acc_p, &w.acc_v);
         // SAFETY: each chunk writes its own indices.
         for_each_chunk(n, |r| unsafe {

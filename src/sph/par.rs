@@ -70,6 +70,16 @@ pub struct DisjointMut<'a, T = f64> {
 unsafe impl<T: Send> Sync for DisjointMut<'_, T> {}
 unsafe impl<T: Send> Send for DisjointMut<'_, T> {}
 
+/// The three components of a struct-of-arrays field as [`DisjointMut`]s.
+pub fn disjoint3<T: Copy + std::ops::AddAssign>(a: &mut [Vec<T>; 3]) -> [DisjointMut<'_, T>; 3] {
+    let [a0, a1, a2] = a;
+    [
+        DisjointMut::new(a0),
+        DisjointMut::new(a1),
+        DisjointMut::new(a2),
+    ]
+}
+
 impl<'a, T: Copy + std::ops::AddAssign> DisjointMut<'a, T> {
     pub fn new(s: &'a mut [T]) -> Self {
         DisjointMut {

@@ -19,7 +19,7 @@
 use super::kernel::Kernel;
 use super::neighbours::{min_image, NeighbourList};
 use super::pairs::for_each_owner;
-use super::par::{det_sum, DisjointMut};
+use super::par::{det_sum, disjoint3, DisjointMut};
 use super::simd::{F64x8, Lanes, Real, LANES};
 use super::state::Particles;
 
@@ -52,8 +52,7 @@ pub fn smoothed_velocity<K: Kernel>(
     let w0 = k.w(0.0);
     let m = p.mass;
     {
-        let [s0, s1, s2] = &mut sm;
-        let out = [s0, s1, s2].map(|a| DisjointMut::new(a));
+        let out = disjoint3(&mut sm);
         let cn = DisjointMut::new(&mut close_n);
         let cd = DisjointMut::new(&mut close_dv2);
         let rc2 = F64x8::splat(r_close * r_close);
