@@ -516,6 +516,12 @@ mod imp {
         pub fn count(self) -> u32 {
             self.0.iter().map(|&b| b as u32).sum()
         }
+        /// Whether every lane is set: the lanes of a full block are the contiguous
+        /// indices s..s + 8, loaded and stored without a branch per lane.
+        #[inline(always)]
+        pub fn full(self) -> bool {
+            self.0 == [true; LANES]
+        }
     }
 
     impl BitAnd for M8 {
@@ -581,6 +587,15 @@ mod imp {
         /// they are in bounds.
         #[inline(always)]
         pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            if m.full() {
+                // SAFETY: the caller owns s..s + 8, in bounds; the same additions
+                // as the lane loop below, without its branches.
+                let p = unsafe { dst.ptr_at(s) };
+                for t in 0..LANES {
+                    unsafe { *p.add(t) += self.0[t] };
+                }
+                return;
+            }
             for t in 0..LANES {
                 if m.0[t] {
                     unsafe { dst.add(s + t, self.0[t]) };
@@ -604,6 +619,14 @@ mod imp {
         /// As for [`F64x8::add_into`].
         #[inline(always)]
         pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            if m.full() {
+                // SAFETY: as in `add_into`.
+                let p = unsafe { dst.ptr_at(s) };
+                for t in 0..LANES {
+                    unsafe { *p.add(t) -= self.0[t] };
+                }
+                return;
+            }
             for t in 0..LANES {
                 if m.0[t] {
                     // SAFETY: the caller owns index s + t, in bounds.
@@ -623,6 +646,14 @@ mod imp {
             s: usize,
             m: M8,
         ) {
+            if m.full() {
+                // SAFETY: as in `add_into`.
+                let p = unsafe { dst.ptr_at(s) };
+                for t in 0..LANES {
+                    unsafe { *p.add(t) = super::fma64(self.0[t], a.0[t], *p.add(t)) };
+                }
+                return;
+            }
             for t in 0..LANES {
                 if m.0[t] {
                     // SAFETY: the caller owns index s + t, in bounds.
