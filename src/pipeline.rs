@@ -65,7 +65,7 @@ pub struct Frame {
     pub force: [Vec<f64>; 3],
     pub rho: Vec<f64>,
     pub x: [Vec<f64>; 3],
-    pub globals: Option<crate::diagnostics::Diagnostics>,
+    pub globals: Option<crate::sph::diagnostics::Diagnostics>,
 }
 
 impl Frame {
@@ -122,7 +122,9 @@ impl Frame {
             // Without the neighbour counts (no stage reads them); the particle-noise
             // pass at every NOISE_EVERY-th step only (a second pair pass).
             let noise = sim.step.is_multiple_of(NOISE_EVERY);
-            fr.globals = Some(crate::diagnostics::Diagnostics::with(sim, false, noise));
+            fr.globals = Some(crate::sph::diagnostics::Diagnostics::with(
+                sim, false, noise,
+            ));
         }
         fr
     }

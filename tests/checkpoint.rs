@@ -4,10 +4,10 @@
 mod common;
 
 use common::resolved;
-use sphturb::checkpoint;
+use sphturb::drivers::stream::{build_stages, StreamOptions};
+use sphturb::io::checkpoint;
 use sphturb::pipeline::{Frame, Needs};
 use sphturb::sph::engine::Simulation;
-use sphturb::stream::{build_stages, StreamOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -17,7 +17,7 @@ fn memory_estimate_of_check_matches_the_engine() {
         for _ in 0..10 {
             sim.step().unwrap();
         }
-        let est = sphturb::check::memory_estimate(&cfg);
+        let est = sphturb::scene::check::memory_estimate(&cfg);
         let got = sim.memory_bytes() as f64;
         assert!(
             (est / got - 1.0).abs() < 0.25,

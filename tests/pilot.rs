@@ -2,8 +2,8 @@
 //! target far more closely than with the dimensional v′ estimate.
 
 mod common;
-use sphturb::diagnostics::Diagnostics;
-use sphturb::pilot::calibrate;
+use sphturb::drivers::pilot::calibrate;
+use sphturb::sph::diagnostics::Diagnostics;
 use sphturb::sph::engine::Simulation;
 
 fn reached(cfg: &sphturb::scene::Resolved) -> f64 {

@@ -109,7 +109,7 @@ fn report_numbers_equal_the_final_records_and_figures_are_labelled() {
 }
 
 fn read_npy_f64(p: &Path) -> (Vec<usize>, Vec<f64>) {
-    let mut a = sphturb::npy::NpyArray::open(p).unwrap();
+    let mut a = sphturb::io::npy::NpyArray::open(p).unwrap();
     let shape = a.shape.clone();
     let mut out = vec![0.0; shape.iter().product()];
     // One "frame" is everything after the first axis.

@@ -10,8 +10,8 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
     let _ = std::fs::remove_dir_all(&dir);
     let stop = Arc::new(AtomicBool::new(false));
     let mut ids = Vec::new();
-    let md_path = sphturb::reproduce::run(
-        sphturb::reproduce::Tier::Tiny,
+    let md_path = sphturb::analysis::reproduce::run(
+        sphturb::analysis::reproduce::Tier::Tiny,
         &dir,
         2,
         false,
@@ -78,8 +78,8 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
     );
     // A second invocation reuses the completed runs: the same report.
     let t = std::time::Instant::now();
-    sphturb::reproduce::run(
-        sphturb::reproduce::Tier::Tiny,
+    sphturb::analysis::reproduce::run(
+        sphturb::analysis::reproduce::Tier::Tiny,
         &dir,
         2,
         false,

@@ -123,8 +123,8 @@ fn default_and_shipped_scenes_validate() {
             .is_some_and(|n| n.to_string_lossy().starts_with("study-"));
         if study {
             // Study files: every setting of the matrix resolves.
-            let (spec, base) = sphturb::study::load(&path).unwrap();
-            let k = sphturb::study::validate(&spec, &base)
+            let (spec, base) = sphturb::analysis::study::load(&path).unwrap();
+            let k = sphturb::analysis::study::validate(&spec, &base)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(k >= 2, "{}: {k} settings", path.display());
         } else if path.extension().is_some_and(|e| e == "toml") {

@@ -6,7 +6,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod common;
-use sphturb::diagnostics::Diagnostics;
+use sphturb::sph::diagnostics::Diagnostics;
 use sphturb::sph::engine::Simulation;
 
 fn hard_case(mach: f64, nu: f64) {

@@ -479,7 +479,7 @@ fn layered_history_serves_long_lags_from_fewer_origins_exactly() {
 
 #[test]
 fn automatic_history_depth_keeps_64_cubed_with_lags_to_1000_within_1_gib() {
-    use sphturb::stream::{history_depth, parse_lags, HISTORY_BUDGET};
+    use sphturb::drivers::stream::{history_depth, parse_lags, HISTORY_BUDGET};
     let lags = parse_lags("log:1:1000:20").unwrap();
     let n = 64 * 64 * 64;
     let d = history_depth(&lags, n, None);
@@ -500,7 +500,7 @@ fn automatic_history_depth_keeps_64_cubed_with_lags_to_1000_within_1_gib() {
 /// alone.
 #[test]
 fn stationarity_detector_needs_steady_energy_and_a_balanced_budget() {
-    use sphturb::stream::StationarityDetector;
+    use sphturb::stats::stationarity::StationarityDetector;
     // 10-frame windows (one frame per unit time), E_k constant, injection 1 per unit time.
     let run = |rate: Option<f64>, diss_per_time: f64| {
         let mut d = StationarityDetector::new(10);

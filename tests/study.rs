@@ -2,7 +2,7 @@
 //! bars, the Taylor–Green error falling with resolution, reference-based errors, the
 //! Pareto front, and refusals of bad study files.
 
-use sphturb::study::{self, Measure};
+use sphturb::analysis::study::{self, Measure};
 use std::path::{Path, PathBuf};
 
 fn write_study(tag: &str, text: &str) -> PathBuf {

@@ -21,7 +21,7 @@ fn tg_decay_rate(n: usize, nu: Option<f64>) -> f64 {
     let sets: Vec<&str> = sets.iter().map(|s| s.as_str()).collect();
     let cfg = common::resolved(&common::base(n, 1.0, "taylor-green"), &sets);
     let mut sim = Simulation::new(&cfg);
-    let amp = sphturb::study::taylor_green_amplitude;
+    let amp = sphturb::analysis::study::taylor_green_amplitude;
     let (mut st, mut sy, mut stt, mut sty, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0);
     while sim.t < 2.0 {
         sim.step().unwrap();

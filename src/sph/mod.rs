@@ -1,8 +1,15 @@
-//! The SPH engine of Shi, Ellero & Adams (2012), Sec. II–IV.
+//! The SPH engine of Shi, Ellero & Adams (2012), Sec. II–IV: the particle state,
+//! the kernels, the neighbour list and the pair passes (density, pressure, viscous
+//! and artificial viscous forces), the EOS, the forcing, the integrator and the
+//! engine that composes them (`engine.rs`), and the global diagnostics of a state
+//! (`diagnostics.rs`). It imports nothing of the crate but `scene` (what to
+//! simulate) and `error`; the drivers above it decide who reads its states.
 
 pub mod artificial_viscosity;
 pub mod block;
+pub mod cells;
 pub mod density;
+pub mod diagnostics;
 pub mod engine;
 pub mod eos;
 pub mod forces;
@@ -17,6 +24,7 @@ pub mod pairs;
 pub mod par;
 pub mod particle_noise;
 pub mod pressure;
+pub mod schedule;
 pub mod simd;
 pub mod simd32;
 pub mod state;

@@ -41,19 +41,13 @@
 //! the same way whatever the thread count (determinism), and rebuilds reuse the
 //! buffers.
 
-use super::pairs::Schedule;
+pub use super::cells::{CHUNK, REACH};
+use super::cells::{REACH_X, SPAN};
+use super::schedule::Schedule;
 use super::simd::Real;
 use super::state::Particles;
 use rayon::prelude::*;
 
-/// Cells per search radius across a row (y and z): cells of side ≥ r_list/REACH, a
-/// stencil of (2·REACH + 1)² rows.
-pub const REACH: usize = 2;
-/// Cells per search radius along a row (x): thin cells, so the candidate range of a
-/// row is clipped to the sphere's chord (measured: a third fewer candidates than
-/// cubic cells of side r_list/2, at no extra range count).
-pub const REACH_X: usize = 8;
-pub(crate) const SPAN: usize = 2 * REACH + 1;
 /// Rows a half list scans: the owner's slab and the REACH slabs ahead.
 const ROWS: usize = (REACH + 1) * SPAN;
 /// Ranges per particle: at most two per row (a chord that wraps around the box).
@@ -63,9 +57,6 @@ const EMPTY: Span = Span {
     b: 0,
     image: Image::ANY,
 };
-
-/// Particles per work chunk for every parallel pass.
-pub const CHUNK: usize = 512;
 
 /// Minimum-image displacement component for |d| < L (a scalar or a block).
 #[inline(always)]

@@ -4,7 +4,7 @@
 //! number of threads, and partial results are combined in chunk order, so every
 //! reduction gives bit-identical results with 1, 2 or 64 threads.
 
-use super::neighbours::CHUNK;
+use super::cells::CHUNK;
 use rayon::prelude::*;
 use std::marker::PhantomData;
 

@@ -199,7 +199,7 @@ impl Stage for GlobalStats {
         let u = v.map(|v| v / 3f64.sqrt());
         let eps = self.eps_visc.mean();
         let re_l = |e: Option<f64>| match (u, self.nu, e) {
-            (Some(u), Some(nu), Some(e)) => crate::diagnostics::re_lambda(u, nu, e),
+            (Some(u), Some(nu), Some(e)) => crate::sph::diagnostics::re_lambda(u, nu, e),
             _ => None,
         };
         let (tau_eta, eta) = match (self.nu, eps) {

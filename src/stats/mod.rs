@@ -7,4 +7,5 @@ pub mod global;
 pub mod laporta;
 pub mod moments;
 pub mod spectrum;
+pub mod stationarity;
 pub mod structure;

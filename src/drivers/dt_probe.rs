@@ -11,22 +11,9 @@
 //! stream's header (`dt_probe`) with how to override it (`--set time.fixed_dt=…`).
 
 use crate::error::Unstable;
+pub use crate::scene::calibration::DtProbe;
 use crate::scene::Resolved;
 use crate::sph::engine::Simulation;
-use serde::Serialize;
-
-/// What the probe measured and chose.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct DtProbe {
-    /// The fixed Δt chosen: `factor` × `min_adaptive_dt`.
-    pub fixed_dt: f64,
-    /// The smallest adaptive Δt over t ∈ [t_until/2, t_until].
-    pub min_adaptive_dt: f64,
-    pub factor: f64,
-    /// End of the probe (a quarter of the run).
-    pub t_until: f64,
-    pub steps: u64,
-}
 
 /// Fraction of the probe's smallest Δt that is used.
 pub const FACTOR: f64 = 0.5;

@@ -41,78 +41,7 @@ pub enum Command {
         output: Option<String>,
     },
     /// Run a scene and compute online statistics from its frames (JSON lines).
-    Stream {
-        #[command(flatten)]
-        scene: SceneArgs,
-        /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT (default 1,2,4,8,16,32).
-        #[arg(long)]
-        lags: Option<String>,
-        /// Stages to run (comma list): global, structure, acceleration, density, spectrum.
-        #[arg(
-            long,
-            default_value = "global,structure,acceleration,density",
-            value_delimiter = ','
-        )]
-        stages: Vec<String>,
-        /// Publish a frame every this many steps.
-        #[arg(long, default_value_t = 1)]
-        stride: u64,
-        /// Write the stages' reports every this many frames.
-        #[arg(long, default_value_t = 100)]
-        every: u64,
-        /// Write the reports every this much simulated time instead.
-        #[arg(long, conflicts_with = "every_wall")]
-        every_time: Option<f64>,
-        /// Write the reports every this many wall-clock seconds instead.
-        #[arg(long)]
-        every_wall: Option<f64>,
-        /// Lags in units of the nominal τ_η = (ν/ε0)^½ (comma list), instead of --lags;
-        /// converted to whole frames with the fixed Δt and the stride.
-        #[arg(long, conflicts_with = "lags")]
-        lags_tau_eta: Option<String>,
-        /// Run the stages on the simulation thread instead of one thread each.
-        #[arg(long)]
-        inline: bool,
-        /// Frames a threaded stage may queue before the simulation waits.
-        #[arg(long, default_value_t = 4)]
-        capacity: usize,
-        /// Analyse recorded frames from DIR (t.npy, v.npy, optional a.npy, rho.npy,
-        /// x.npy) instead of running a scene.
-        #[arg(long, value_name = "DIR")]
-        from: Option<String>,
-        /// Recorded frames: the sound speed for Mach numbers (density stage).
-        #[arg(long)]
-        cs: Option<f64>,
-        /// Structure functions: frames kept per history layer; lags beyond it are served
-        /// by coarser layers (fewer time origins, lags rounded by at most 1/D). Default:
-        /// the largest of 64, 32, 16, … whose history fits 1 GiB.
-        #[arg(long)]
-        history_depth: Option<usize>,
-        /// Spectrum stage: transform every this many frames.
-        #[arg(long, default_value_t = 10)]
-        spectrum_every: u64,
-        /// Spectrum stage: grid points per side (default: particles per side).
-        #[arg(long)]
-        spectrum_grid: Option<usize>,
-        /// Spectrum stage: slope fit range KMIN:KMAX (default 2:n/3).
-        #[arg(long)]
-        spectrum_fit: Option<String>,
-        /// Feed frames to the stages from this simulated time on (stationary window),
-        /// or `auto`: from when the E_k detector finds the flow stationary.
-        #[arg(long, default_value = "0")]
-        start: String,
-        /// Frames per batch for batch-means standard errors.
-        #[arg(long, default_value_t = 20)]
-        batch: usize,
-        /// Worker threads of the simulation (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Write the JSON lines to this file instead of stdout.
-        #[arg(long, short, conflicts_with = "out")]
-        output: Option<String>,
-        #[command(flatten)]
-        long_run: LongRunArgs,
-    },
+    Stream(StreamArgs),
     /// Continue a run directory from its latest checkpoint, bit for bit.
     Resume {
         /// The run directory (`stream --out DIR`).
@@ -210,4 +139,79 @@ pub struct LongRunArgs {
     /// No progress bar (it is drawn only when stderr is a terminal anyway).
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// The arguments of `sphturb stream`.
+#[derive(Debug, Args)]
+pub struct StreamArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Lags in frames: a list (1,2,4,8) or log:MIN:MAX:COUNT (default 1,2,4,8,16,32).
+    #[arg(long)]
+    pub lags: Option<String>,
+    /// Stages to run (comma list): global, structure, acceleration, density, spectrum.
+    #[arg(
+        long,
+        default_value = "global,structure,acceleration,density",
+        value_delimiter = ','
+    )]
+    pub stages: Vec<String>,
+    /// Publish a frame every this many steps.
+    #[arg(long, default_value_t = 1)]
+    pub stride: u64,
+    /// Write the stages' reports every this many frames.
+    #[arg(long, default_value_t = 100)]
+    pub every: u64,
+    /// Write the reports every this much simulated time instead.
+    #[arg(long, conflicts_with = "every_wall")]
+    pub every_time: Option<f64>,
+    /// Write the reports every this many wall-clock seconds instead.
+    #[arg(long)]
+    pub every_wall: Option<f64>,
+    /// Lags in units of the nominal τ_η = (ν/ε0)^½ (comma list), instead of --lags;
+    /// converted to whole frames with the fixed Δt and the stride.
+    #[arg(long, conflicts_with = "lags")]
+    pub lags_tau_eta: Option<String>,
+    /// Run the stages on the simulation thread instead of one thread each.
+    #[arg(long)]
+    pub inline: bool,
+    /// Frames a threaded stage may queue before the simulation waits.
+    #[arg(long, default_value_t = 4)]
+    pub capacity: usize,
+    /// Analyse recorded frames from DIR (t.npy, v.npy, optional a.npy, rho.npy,
+    /// x.npy) instead of running a scene.
+    #[arg(long, value_name = "DIR")]
+    pub from: Option<String>,
+    /// Recorded frames: the sound speed for Mach numbers (density stage).
+    #[arg(long)]
+    pub cs: Option<f64>,
+    /// Structure functions: frames kept per history layer; lags beyond it are served
+    /// by coarser layers (fewer time origins, lags rounded by at most 1/D). Default:
+    /// the largest of 64, 32, 16, … whose history fits 1 GiB.
+    #[arg(long)]
+    pub history_depth: Option<usize>,
+    /// Spectrum stage: transform every this many frames.
+    #[arg(long, default_value_t = 10)]
+    pub spectrum_every: u64,
+    /// Spectrum stage: grid points per side (default: particles per side).
+    #[arg(long)]
+    pub spectrum_grid: Option<usize>,
+    /// Spectrum stage: slope fit range KMIN:KMAX (default 2:n/3).
+    #[arg(long)]
+    pub spectrum_fit: Option<String>,
+    /// Feed frames to the stages from this simulated time on (stationary window),
+    /// or `auto`: from when the E_k detector finds the flow stationary.
+    #[arg(long, default_value = "0")]
+    pub start: String,
+    /// Frames per batch for batch-means standard errors.
+    #[arg(long, default_value_t = 20)]
+    pub batch: usize,
+    /// Worker threads of the simulation (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write the JSON lines to this file instead of stdout.
+    #[arg(long, short, conflicts_with = "out")]
+    pub output: Option<String>,
+    #[command(flatten)]
+    pub long_run: LongRunArgs,
 }

@@ -6,24 +6,11 @@
 //! T_D = L/(2v′_pilot) for `time.dynamical_times`). The pilot and its result are
 //! recorded in the run header (`pilot`).
 
-use crate::diagnostics::Diagnostics;
 use crate::error::Unstable;
+pub use crate::scene::calibration::PilotReport;
 use crate::scene::{Resolved, BOX};
+use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
-use serde::{Deserialize, Serialize};
-
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct PilotReport {
-    pub n: usize,
-    pub t_end: f64,
-    pub steps: u64,
-    /// v′ estimate before the pilot, (ε0 L)^(1/3).
-    pub v_rms_estimate: f64,
-    /// v′ averaged over the second half of the pilot.
-    pub v_rms_pilot: f64,
-    /// The sound speed the run then uses.
-    pub cs: f64,
-}
 
 /// Runs the pilot when the scene asks for one; returns the scene to run.
 pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {

@@ -4,9 +4,9 @@
 //! diagnostics it has, an `error` record and the summary before it is returned.
 
 use crate::buildinfo::build_info;
-use crate::diagnostics::Diagnostics;
 use crate::error::Unstable;
 use crate::scene::Resolved;
+use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
 use serde_json::json;
 use std::io::{self, Write};

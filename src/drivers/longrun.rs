@@ -1,5 +1,5 @@
 //! Starting and resuming a run directory: everything between the command line and
-//! [`crate::stream::stream_with`] for `stream --out DIR` and `resume DIR`.
+//! [`crate::drivers::stream::stream_with`] for `stream --out DIR` and `resume DIR`.
 //!
 //! Resume, in order: read `scene.toml` and `run.json` and re-resolve the scene (with
 //! the pilot's recorded calibration, never a new pilot); read the checkpoint and refuse
@@ -10,11 +10,11 @@
 //! checkpoint. The continuation then gives the same bytes of statistics as a run that
 //! was never stopped.
 
-use crate::checkpoint::{self, CheckpointError, Payload};
+use crate::drivers::rundir::{scene_text, CheckpointPlan, RunDir, RunDirError, RunSpec};
+use crate::drivers::stream::{DirControl, StreamOptions};
 use crate::error::SceneError;
-use crate::rundir::{scene_text, CheckpointPlan, RunDir, RunDirError, RunSpec};
+use crate::io::checkpoint::{self, CheckpointError, Payload};
 use crate::scene::{Resolved, Scene};
-use crate::stream::{DirControl, StreamOptions};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
@@ -97,7 +97,7 @@ pub fn resolve(dir: &RunDir) -> Result<(Resolved, RunSpec, String), LongRunError
     let scene = Scene::load(Some(&path.display().to_string()), &[])?;
     let mut cfg = scene.resolve()?;
     if let Some(p) = &spec.pilot {
-        cfg = crate::pilot::apply(&cfg, p);
+        cfg = crate::drivers::pilot::apply(&cfg, p);
     }
     Ok((cfg, spec, text))
 }
@@ -191,7 +191,7 @@ pub fn resume(
         ));
     }
     stats.seek(SeekFrom::End(0)).map_err(io(&stats_path))?;
-    let pruned = crate::snapshot::prune_after(&dir.snapshots(), header.step)
+    let pruned = crate::io::snapshot::prune_after(&dir.snapshots(), header.step)
         .map_err(io(&dir.snapshots()))?;
     if pruned > 0 {
         let n = format!("removed {pruned} snapshot(s) newer than the checkpoint");

@@ -13,7 +13,7 @@
 //! On resume, snapshots newer than the checkpoint are deleted (they would be written
 //! again, identically).
 
-use crate::npy::write_f64;
+use crate::io::npy::write_f64;
 use crate::sph::engine::Simulation;
 use std::fs;
 use std::io::{BufWriter, Write};

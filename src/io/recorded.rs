@@ -15,7 +15,7 @@
 //! times are refused by the stages that need fixed lags (`structure`), with the
 //! largest deviation named.
 
-use crate::npy::{NpyArray, NpyError};
+use crate::io::npy::{NpyArray, NpyError};
 use crate::pipeline::{Frame, Needs};
 use std::path::Path;
 

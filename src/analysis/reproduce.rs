@@ -21,12 +21,12 @@
 //! `reproduce` again on the same DIR reuses completed runs and resumes interrupted ones
 //! from their checkpoints, so the paper tier can be stopped and continued.
 
-use crate::longrun;
-use crate::plots::{write_svg, Curve, Panel};
-use crate::report::{read, RunRecords};
-use crate::rundir::CheckpointPlan;
+use crate::analysis::plots::{write_svg, Curve, Panel};
+use crate::analysis::report::{read, RunRecords};
+use crate::drivers::longrun;
+use crate::drivers::rundir::CheckpointPlan;
+use crate::drivers::stream::{stream_with, Control, Sink, StreamEnd, StreamOptions};
 use crate::scene::{Resolved, Scene};
-use crate::stream::{stream_with, Control, Sink, StreamEnd, StreamOptions};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -79,53 +79,59 @@ impl Tier {
 const SCENES: &[(&str, &str)] = &[
     (
         "paper-32-ma0.1",
-        include_str!("../configs/paper-32-ma0.1.toml"),
+        include_str!("../../configs/paper-32-ma0.1.toml"),
     ),
     (
         "paper-32-ma0.5",
-        include_str!("../configs/paper-32-ma0.5.toml"),
+        include_str!("../../configs/paper-32-ma0.5.toml"),
     ),
-    ("paper-32-ma1", include_str!("../configs/paper-32-ma1.toml")),
-    ("paper-32-ma3", include_str!("../configs/paper-32-ma3.toml")),
+    (
+        "paper-32-ma1",
+        include_str!("../../configs/paper-32-ma1.toml"),
+    ),
+    (
+        "paper-32-ma3",
+        include_str!("../../configs/paper-32-ma3.toml"),
+    ),
     (
         "paper-32-ma10",
-        include_str!("../configs/paper-32-ma10.toml"),
+        include_str!("../../configs/paper-32-ma10.toml"),
     ),
     (
         "paper-32-ma10-nu2e-3",
-        include_str!("../configs/paper-32-ma10-nu2e-3.toml"),
+        include_str!("../../configs/paper-32-ma10-nu2e-3.toml"),
     ),
     (
         "paper-32-ma10-nu1e-3",
-        include_str!("../configs/paper-32-ma10-nu1e-3.toml"),
+        include_str!("../../configs/paper-32-ma10-nu1e-3.toml"),
     ),
     (
         "paper-32-ma10-nu5e-4",
-        include_str!("../configs/paper-32-ma10-nu5e-4.toml"),
+        include_str!("../../configs/paper-32-ma10-nu5e-4.toml"),
     ),
     (
         "paper-32-ma10-nu2e-4",
-        include_str!("../configs/paper-32-ma10-nu2e-4.toml"),
+        include_str!("../../configs/paper-32-ma10-nu2e-4.toml"),
     ),
     (
         "paper-32-ma3-gamma7-d0",
-        include_str!("../configs/paper-32-ma3-gamma7-d0.toml"),
+        include_str!("../../configs/paper-32-ma3-gamma7-d0.toml"),
     ),
     (
         "paper-32-ma3-gamma1-d0",
-        include_str!("../configs/paper-32-ma3-gamma1-d0.toml"),
+        include_str!("../../configs/paper-32-ma3-gamma1-d0.toml"),
     ),
     (
         "paper-32-ma1-av",
-        include_str!("../configs/paper-32-ma1-av.toml"),
+        include_str!("../../configs/paper-32-ma1-av.toml"),
     ),
     (
         "paper-32-ma3-av",
-        include_str!("../configs/paper-32-ma3-av.toml"),
+        include_str!("../../configs/paper-32-ma3-av.toml"),
     ),
     (
         "paper-32-ma10-av",
-        include_str!("../configs/paper-32-ma10-av.toml"),
+        include_str!("../../configs/paper-32-ma10-av.toml"),
     ),
 ];
 
@@ -214,7 +220,7 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
 /// The fixed Δt of `dt_probe.rs` (half the smallest adaptive Δt of a probe over the
 /// first quarter of the run).
 fn probe_dt(cfg: &Resolved, id: &str) -> Result<f64, ReproduceError> {
-    crate::dt_probe::probe(cfg)
+    crate::drivers::dt_probe::probe(cfg)
         .map(|p| p.fixed_dt)
         .map_err(|u| ReproduceError::Run {
             id: id.into(),
@@ -294,8 +300,8 @@ fn run_entry(
     let prepared = if dir.join("checkpoint.bin").exists() {
         longrun::resume(&dir, false, allow_build_change, threads).map_err(|x| err(x.to_string()))?
     } else {
-        let mut cfg =
-            crate::pilot::calibrate(&scene_of(e, tier)?).map_err(|u| err(u.to_string()))?;
+        let mut cfg = crate::drivers::pilot::calibrate(&scene_of(e, tier)?)
+            .map_err(|u| err(u.to_string()))?;
         if e.structure {
             let dt = probe_dt(&cfg, &e.id)?;
             let mut scene = cfg.scene.clone();
@@ -303,7 +309,7 @@ fn run_entry(
             let pilot = cfg.pilot.clone();
             cfg = scene.resolve().map_err(|x| err(x.to_string()))?;
             if let Some(p) = &pilot {
-                cfg = crate::pilot::apply(&cfg, p);
+                cfg = crate::drivers::pilot::apply(&cfg, p);
             }
         }
         let opts = options(e, &cfg, threads);
@@ -337,7 +343,7 @@ fn run_entry(
     let mut file = stats.try_clone().map_err(|x| err(x.to_string()))?;
     let mut sink = Sink::for_file(&mut file, offset, stats);
     let end = stream_with(&cfg, &opts, &mut ctl, &mut sink).map_err(|x| err(x.to_string()))?;
-    let _ = crate::report::write(&dir);
+    let _ = crate::analysis::report::write(&dir);
     match end {
         StreamEnd::Completed | StreamEnd::OutputClosed => Ok(()),
         StreamEnd::Failed(m) | StreamEnd::BadInput(m) => Err(err(m)),

@@ -97,7 +97,7 @@ pub struct DriverState {
     /// Next report time (`--every-time`).
     pub next_report_t: Option<f64>,
     /// The `--start auto` detector.
-    pub detector: crate::stream::DetectorState,
+    pub detector: crate::stats::stationarity::DetectorState,
     /// When the statistics started (`--start auto`).
     pub started: Option<f64>,
     /// Next checkpoint time (`--checkpoint-every-time`).

@@ -14,7 +14,7 @@
 //!
 //! A torn last line (a run killed mid-write) is skipped, not an error.
 
-use crate::plots::{write_svg, Curve, Panel};
+use crate::analysis::plots::{write_svg, Curve, Panel};
 use crate::stats::laporta::LaPorta;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;

@@ -16,8 +16,8 @@
 //! `run.json` are written once, before the first step, and their text's fingerprint
 //! is what every checkpoint of the run carries.
 
-use crate::pilot::PilotReport;
-use crate::stream::StreamOptions;
+use crate::drivers::pilot::PilotReport;
+use crate::drivers::stream::StreamOptions;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -162,7 +162,7 @@ impl RunDir {
             "spec": spec,
             "build": crate::buildinfo::build_info(),
             "command": command,
-            "fingerprint": crate::checkpoint::fingerprint(scene_toml, &spec.identity_text()),
+            "fingerprint": crate::io::checkpoint::fingerprint(scene_toml, &spec.identity_text()),
         });
         let text = serde_json::to_string_pretty(&doc).expect("run.json serialises");
         fs::write(self.run_json(), text + "\n").map_err(io(&self.run_json()))

@@ -11,13 +11,16 @@
 //! with every derived quantity (Δx, h, m, c_s, end time), after checking every field
 //! against what is allowed.
 
+pub mod calibration;
+pub mod check;
+
 use crate::error::SceneError;
 use crate::sph::kernel::KernelKind;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// The scene `cargo run --release -- run` uses when no file is given.
-pub const DEFAULT_SCENE: &str = include_str!("../configs/default.toml");
+pub const DEFAULT_SCENE: &str = include_str!("../../configs/default.toml");
 
 /// Box side L = 2π (paper Sec. III).
 pub const BOX: f64 = 2.0 * PI;
@@ -395,9 +398,9 @@ pub struct Resolved {
     pub t_end: f64,
     pub effects: Effects,
     /// The pilot run that set c_s, when the scene asked for one (see `pilot.rs`).
-    pub pilot: Option<crate::pilot::PilotReport>,
+    pub pilot: Option<calibration::PilotReport>,
     /// The probe that fixed Δt for a stream of an adaptive scene (`dt_probe.rs`).
-    pub dt_probe: Option<crate::dt_probe::DtProbe>,
+    pub dt_probe: Option<calibration::DtProbe>,
 }
 
 impl Resolved {

@@ -39,10 +39,10 @@
 //! (the same as a table) and `pareto.svg` (error against wall time per measure, log–log,
 //! the Pareto front — settings no other setting beats in both — joined by a line).
 
-use crate::plots::{write_svg, Curve, Panel};
+use crate::analysis::plots::{write_svg, Curve, Panel};
+use crate::drivers::stream::{stream, StreamOptions};
 use crate::scene::{Resolved, Scene};
 use crate::sph::engine::Simulation;
-use crate::stream::{stream, StreamOptions};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -402,7 +402,7 @@ fn configure(
         }
     }
     // Lags are given in steps, so that a lag is the same τ whatever the stride.
-    let steps = crate::stream::parse_lags(&st.lags).map_err(bad)?;
+    let steps = crate::drivers::stream::parse_lags(&st.lags).map_err(bad)?;
     let stride = st.stride.max(1) as usize;
     let mut lags = Vec::new();
     for l in steps {
@@ -541,7 +541,7 @@ fn run_once(
     }
     let mut buf: Vec<u8> = Vec::new();
     let end = stream(cfg, opts, &mut buf).map_err(|e| bad(e.to_string()))?;
-    if let crate::stream::StreamEnd::Failed(e) = end {
+    if let crate::drivers::stream::StreamEnd::Failed(e) = end {
         return Err(bad(e));
     }
     let text = String::from_utf8_lossy(&buf);
@@ -678,7 +678,11 @@ pub fn run(
         };
         let wall = med(&mut walls.clone());
         let history = if opts.stages.iter().any(|s| s == "structure") {
-            let d = crate::stream::history_depth(&opts.lags, cfg.n_particles, opts.history_depth);
+            let d = crate::drivers::stream::history_depth(
+                &opts.lags,
+                cfg.n_particles,
+                opts.history_depth,
+            );
             crate::stats::structure::StructureFunctions::with_depth(opts.lags.clone(), None, d)
                 .map(|sf| sf.history_bytes(cfg.n_particles) as f64)
                 .unwrap_or(0.0)
@@ -693,7 +697,7 @@ pub fn run(
             wall_s_runs: walls,
             cpu_s: (!cpus.is_empty()).then(|| med(&mut cpus)),
             particle_steps_per_s: o.steps as f64 * cfg.n_particles as f64 / wall,
-            memory_bytes_estimate: crate::check::memory_estimate(cfg) + history,
+            memory_bytes_estimate: crate::scene::check::memory_estimate(cfg) + history,
             estimates: o.estimates,
             errors: Vec::new(),
         };

@@ -1,0 +1,595 @@
+//! One function per subcommand: arguments checked (each bad value refused with its
+//! name, the value and what is allowed), the scene loaded, the driver or analysis
+//! called, and the exit code chosen: 0 done, 2 bad input, 3 the run failed (or went
+//! unstable), 130 stopped on request. [`dispatch`] picks the function.
+
+use super::args::{Cli, Command, LongRunArgs, SceneArgs, StreamArgs};
+use crate::drivers::longrun::Prepared;
+use crate::drivers::run::{run, RunEnd, RunOptions};
+use crate::drivers::rundir::CheckpointPlan;
+use crate::drivers::stream::{
+    build_stages, parse_lags, stream_recorded, stream_with, Control, Sink, StreamEnd, StreamOptions,
+};
+use crate::pipeline::Mode;
+use crate::scene::{Resolved, Scene};
+use anyhow::{Context, Result};
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// Runs the parsed command line.
+pub fn dispatch(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Check { scene } => check(&scene),
+        Command::Run {
+            scene,
+            threads,
+            timing,
+            output,
+        } => run_scene(&scene, threads, timing, &output),
+        Command::Stream(a) => stream(a),
+        Command::Resume {
+            dir,
+            threads,
+            quiet,
+            previous,
+            allow_build_change,
+        } => resume(&dir, threads, quiet, previous, allow_build_change),
+        Command::Study {
+            study,
+            out,
+            force,
+            threads,
+            quiet,
+            dry_run,
+        } => run_study(&study, out, force, threads, quiet, dry_run),
+        Command::Reproduce {
+            tier,
+            out,
+            threads,
+            quiet,
+            allow_build_change,
+        } => reproduce(&tier, out, threads, quiet, allow_build_change),
+        Command::Report { dir } => report(&dir),
+    }
+}
+
+/// `sphturb check`: what a scene implies, without running it.
+pub fn check(scene: &SceneArgs) -> Result<ExitCode> {
+    let cfg = load(scene)?;
+    let text = crate::scene::check::report(&cfg);
+    let mut out = std::io::stdout().lock();
+    // A closed pipe is not an error.
+    let _ = out.write_all(text.as_bytes());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `sphturb run`: steps a scene to its end, JSON lines of diagnostics.
+pub fn run_scene(
+    scene: &SceneArgs,
+    threads: Option<usize>,
+    timing: bool,
+    output: &Option<String>,
+) -> Result<ExitCode> {
+    let cfg = load(scene)?;
+    let (pool, threads) = pool(threads)?;
+    let cfg = pool.install(|| calibrated(cfg))?;
+    let opts = RunOptions { threads, timing };
+    let end = pool.install(|| with_output(output, |w| run(&cfg, &opts, w)))?;
+    match end {
+        RunEnd::Completed | RunEnd::OutputClosed => Ok(ExitCode::SUCCESS),
+        RunEnd::Unstable(u) => {
+            eprintln!("sphturb: {u}");
+            Ok(ExitCode::from(3))
+        }
+    }
+}
+/// `sphturb stream`: the options checked, then recorded frames (`--from DIR`) or a
+/// scene (into a run directory with `--out DIR`).
+pub fn stream(a: StreamArgs) -> Result<ExitCode> {
+    let opts = stream_options(&a)?;
+    let (pool, threads) = pool(a.threads)?;
+    let opts = StreamOptions { threads, ..opts };
+    match &a.from {
+        Some(dir) => stream_recording(&a, dir, &pool, &opts),
+        None => stream_scene(&a, &pool, opts),
+    }
+}
+
+/// `--spectrum-fit KMIN:KMAX`.
+fn spectrum_fit(f: &str) -> Result<(f64, f64)> {
+    let parts: Vec<Option<f64>> = f.split(':').map(|p| p.parse().ok()).collect();
+    match parts.as_slice() {
+        [Some(a), Some(b)] => Ok((*a, *b)),
+        _ => {
+            anyhow::bail!("invalid value for `--spectrum-fit`: {f}; expected KMIN:KMAX, e.g. 2:10")
+        }
+    }
+}
+
+/// `--start T|auto`: (T, whether automatic).
+fn start_time(start: &str) -> Result<(f64, bool)> {
+    if start == "auto" {
+        return Ok((0.0, true));
+    }
+    match start.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok((v, false)),
+        _ => anyhow::bail!(
+            "invalid value for `--start`: {start}; allowed: a finite time ≥ 0 or `auto`"
+        ),
+    }
+}
+
+/// The stream's options from its arguments (threads still unset); every bad value
+/// refused by name.
+fn stream_options(a: &StreamArgs) -> Result<StreamOptions> {
+    let spectrum_fit = a.spectrum_fit.as_deref().map(spectrum_fit).transpose()?;
+    if a.history_depth == Some(0) {
+        anyhow::bail!("invalid value for `--history-depth`: 0; must be ≥ 1");
+    }
+    if a.spectrum_every == 0 {
+        anyhow::bail!("invalid value for `--spectrum-every`: 0; must be ≥ 1");
+    }
+    let lags =
+        parse_lags(a.lags.as_deref().unwrap_or("1,2,4,8,16,32")).map_err(anyhow::Error::msg)?;
+    for (name, v) in [
+        ("--every-time", a.every_time),
+        ("--every-wall", a.every_wall),
+    ] {
+        if let Some(v) = v {
+            if !v.is_finite() || v <= 0.0 {
+                anyhow::bail!("invalid value for `{name}`: {v}; must be a finite number > 0");
+            }
+        }
+    }
+    let (start, start_auto) = start_time(&a.start)?;
+    for (name, v) in [
+        ("--stride", a.stride),
+        ("--every", a.every),
+        ("--capacity", a.capacity as u64),
+        ("--batch", a.batch as u64),
+    ] {
+        if v == 0 {
+            anyhow::bail!("invalid value for `{name}`: 0; must be ≥ 1");
+        }
+    }
+    Ok(StreamOptions {
+        stages: a.stages.clone(),
+        lags,
+        stride: a.stride,
+        every: a.every,
+        every_time: a.every_time,
+        every_wall: a.every_wall,
+        start_auto,
+        mode: if a.inline {
+            Mode::Inline
+        } else {
+            Mode::Threaded {
+                capacity: a.capacity,
+            }
+        },
+        threads: 0,
+        batch: a.batch,
+        start,
+        spectrum_every: a.spectrum_every,
+        spectrum_grid: a.spectrum_grid,
+        spectrum_fit,
+        history_depth: a.history_depth,
+    })
+}
+
+/// `stream --from DIR`: recorded frames through the stages.
+fn stream_recording(
+    a: &StreamArgs,
+    dir: &str,
+    pool: &rayon::ThreadPool,
+    opts: &StreamOptions,
+) -> Result<ExitCode> {
+    if a.lags_tau_eta.is_some() {
+        anyhow::bail!(
+            "`--lags-tau-eta` needs a scene (τ_η comes from ν and ε0); give --lags in frames"
+        );
+    }
+    if opts.start_auto {
+        anyhow::bail!("`--start auto` needs a scene (the detector reads the engine's E_k)");
+    }
+    if a.scene.scene.is_some() || !a.scene.set.is_empty() {
+        anyhow::bail!("`--from` analyses recorded frames: give no scene and no --set");
+    }
+    if a.long_run.out.is_some() {
+        anyhow::bail!("`--out` runs a scene; `--from` analyses recordings: give one");
+    }
+    if let Some(c) = a.cs {
+        if !c.is_finite() || c <= 0.0 {
+            anyhow::bail!("invalid value for `--cs`: {c}; must be a finite number > 0");
+        }
+    }
+    let mut rec = crate::io::recorded::Recorded::open(Path::new(dir))
+        .with_context(|| format!("cannot read recorded frames from {dir}"))?;
+    let end =
+        pool.install(|| with_output(&a.output, |w| stream_recorded(&mut rec, opts, a.cs, w)))?;
+    Ok(stream_exit(end, None))
+}
+
+/// `stream SCENE`: stage options checked before any output, the pilot and the Δt
+/// probe when the scene needs them, then the stream (to stdout, a file, or a run
+/// directory).
+fn stream_scene(
+    a: &StreamArgs,
+    pool: &rayon::ThreadPool,
+    mut opts: StreamOptions,
+) -> Result<ExitCode> {
+    let long_run = &a.long_run;
+    let cfg = load(&a.scene)?;
+    // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
+    // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
+    // as if it were set.
+    let probe_dt = cfg.scene.time.fixed_dt.is_none()
+        && crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages);
+    {
+        let mut check = cfg.clone();
+        if probe_dt {
+            check.scene.time.fixed_dt = Some(crate::scene::check::dt_estimate(&cfg).0);
+        }
+        if let Some(list) = &a.lags_tau_eta {
+            opts.lags = lags_from_tau_eta(&check, list, a.stride)?;
+        }
+        // Reject bad stage options before any output (and before the pilot).
+        build_stages(&check, &opts).map_err(anyhow::Error::msg)?;
+    }
+    let plan = match &long_run.out {
+        Some(_) => Some(checkpoint_plan(long_run)?),
+        None => None,
+    };
+    // Refuse a non-empty directory before the pilot runs.
+    if let Some(out) = &long_run.out {
+        let p = Path::new(out);
+        if !long_run.force
+            && p.read_dir()
+                .map(|mut d| d.next().is_some())
+                .unwrap_or(false)
+        {
+            crate::drivers::rundir::RunDir::create(p, false)?;
+        }
+    }
+    let mut cfg = pool.install(|| calibrated(cfg))?;
+    if probe_dt {
+        let p = pool
+            .install(|| crate::drivers::dt_probe::probe(&cfg))
+            .map_err(|u| anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}"))?;
+        cfg.scene.time.fixed_dt = Some(p.fixed_dt);
+        cfg.dt_probe = Some(p);
+        if let Some(list) = &a.lags_tau_eta {
+            opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
+        }
+    }
+    match (&long_run.out, plan) {
+        (Some(out), Some(plan)) => {
+            let argv: Vec<String> = std::env::args().collect();
+            let prepared = crate::drivers::longrun::start(
+                Path::new(out),
+                long_run.force,
+                &cfg,
+                &opts,
+                plan,
+                long_run.snapshot_every,
+                &argv,
+            )?;
+            stream_dir(prepared, pool, long_run.quiet)
+        }
+        _ => {
+            let mut ctl = Control {
+                stop: Some(stop_flag()?),
+                dir: None,
+                progress: !long_run.quiet && a.output.is_some(),
+            };
+            let end = pool.install(|| {
+                with_output(&a.output, |w| {
+                    let mut sink = Sink::new(w);
+                    stream_with(&cfg, &opts, &mut ctl, &mut sink)
+                })
+            })?;
+            Ok(stream_exit(end, None))
+        }
+    }
+}
+
+/// `sphturb resume DIR`.
+pub fn resume(
+    dir: &str,
+    threads: Option<usize>,
+    quiet: bool,
+    previous: bool,
+    allow_build_change: bool,
+) -> Result<ExitCode> {
+    let (pool, threads) = pool(threads)?;
+    let prepared =
+        crate::drivers::longrun::resume(Path::new(dir), previous, allow_build_change, threads)?;
+    if let Some(n) = &prepared.dir.resume_notice {
+        if !quiet {
+            eprintln!("sphturb: {n}");
+        }
+    }
+    stream_dir(prepared, &pool, quiet)
+}
+
+/// `sphturb study FILE`.
+pub fn run_study(
+    study: &str,
+    out: Option<String>,
+    force: bool,
+    threads: Option<usize>,
+    quiet: bool,
+    dry_run: bool,
+) -> Result<ExitCode> {
+    use crate::analysis::study;
+    let (spec, base) = study::load(Path::new(study))?;
+    if dry_run {
+        study::validate(&spec, &base)?;
+        let mut o = std::io::stdout().lock();
+        for (i, s) in study::settings(&spec)?.iter().enumerate() {
+            let _ = writeln!(o, "{i}: {}", s.label);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let dir = std::path::PathBuf::from(out.unwrap_or_else(|| format!("study-{}", spec.name)));
+    if !force
+        && dir
+            .read_dir()
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(false)
+    {
+        anyhow::bail!(
+            "output directory {} is not empty; choose another with --out, or pass --force",
+            dir.display()
+        );
+    }
+    let (pool, threads) = pool(threads)?;
+    let result = pool.install(|| {
+        study::run(&spec, &base, threads, |r| {
+            if !quiet {
+                eprintln!(
+                    "sphturb study: {} — {:.2} s, {} steps",
+                    r.setting.label, r.wall_s, r.steps
+                );
+            }
+        })
+    })?;
+    study::write(&result, &dir)?;
+    let mut o = std::io::stdout().lock();
+    let _ = o.write_all(study::markdown(&result).as_bytes());
+    let _ = writeln!(o, "\n(written to {})", dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `sphturb reproduce --tier T`.
+pub fn reproduce(
+    tier: &str,
+    out: Option<String>,
+    threads: Option<usize>,
+    quiet: bool,
+    allow_build_change: bool,
+) -> Result<ExitCode> {
+    use crate::analysis::reproduce::{self as rp, ReproduceError, Tier};
+    let t = Tier::parse(tier).map_err(anyhow::Error::msg)?;
+    let dir = std::path::PathBuf::from(out.unwrap_or_else(|| format!("reproduce-{tier}")));
+    let (pool, threads) = pool(threads)?;
+    let stop = stop_flag()?;
+    let wall = std::time::Instant::now();
+    let r = pool.install(|| {
+        rp::run(t, &dir, threads, allow_build_change, &stop, |id| {
+            if !quiet {
+                eprintln!(
+                    "sphturb reproduce: run {id} (at {:.0} s)",
+                    wall.elapsed().as_secs_f64()
+                );
+            }
+        })
+    });
+    match r {
+        Ok(p) => {
+            println!("{}", p.display());
+            if !quiet {
+                eprintln!(
+                    "sphturb reproduce: done in {:.0} s",
+                    wall.elapsed().as_secs_f64()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(ReproduceError::Interrupted(id)) => {
+            eprintln!("sphturb: stopped during run {id}; the same command continues");
+            Ok(ExitCode::from(130))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// `sphturb report DIR`.
+pub fn report(dir: &str) -> Result<ExitCode> {
+    let p = crate::analysis::report::write(Path::new(dir))?;
+    println!("{}", p.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+// The parts the commands share.
+
+fn load(args: &SceneArgs) -> Result<Resolved> {
+    let scene = Scene::load(args.scene.as_deref(), &args.set)?;
+    Ok(scene.resolve()?)
+}
+
+/// The scene to run: after its pilot run, if it asks for one.
+fn calibrated(cfg: Resolved) -> Result<Resolved> {
+    crate::drivers::pilot::calibrate(&cfg).map_err(|u| anyhow::anyhow!("{u}"))
+}
+
+fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {
+    if threads == Some(0) {
+        anyhow::bail!("invalid value for `--threads`: 0; must be ≥ 1");
+    }
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start the worker threads")?;
+    Ok((pool, threads))
+}
+
+/// Runs `f` on stdout or on a new file.
+fn with_output<T>(
+    output: &Option<String>,
+    f: impl FnOnce(&mut dyn Write) -> std::io::Result<T>,
+) -> Result<T> {
+    match output {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("cannot create output file {path}"))?;
+            let mut w = std::io::BufWriter::new(file);
+            Ok(f(&mut w)?)
+        }
+        None => {
+            let mut w = std::io::stdout().lock();
+            Ok(f(&mut w)?)
+        }
+    }
+}
+
+/// Lags given in units of the nominal τ_η, as whole frames of the fixed Δt × stride.
+fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usize>> {
+    let (Some(nu), Some((fc, fr))) = (cfg.nu, cfg.forcing) else {
+        anyhow::bail!("`--lags-tau-eta` needs viscosity and forcing (τ_η = (ν/ε0)^½)");
+    };
+    let Some(dt) = cfg.scene.time.fixed_dt else {
+        anyhow::bail!("`--lags-tau-eta` needs time.fixed_dt (lags are whole frames)");
+    };
+    let tau_eta = (nu / (fc + fr)).sqrt();
+    let frame = dt * stride as f64;
+    let mut out = Vec::new();
+    for p in list.split(',') {
+        let x: f64 = p.trim().parse().ok().filter(|x: &f64| x.is_finite() && *x > 0.0).ok_or_else(|| {
+            anyhow::anyhow!("invalid value for `--lags-tau-eta`: {p}; expected positive numbers like 0.5,1,2,5")
+        })?;
+        out.push(((x * tau_eta / frame).round() as usize).max(1));
+    }
+    Ok(out)
+}
+
+/// A flag that SIGINT and SIGTERM set (a second signal ends the process at once).
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag))
+            .context("cannot install the signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&flag))
+            .context("cannot install the signal handlers")?;
+    }
+    Ok(flag)
+}
+
+/// Exit code of a stream: 0 done (or closed pipe), 3 failed, 130 stopped on request.
+fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
+    match end {
+        StreamEnd::Completed | StreamEnd::OutputClosed => ExitCode::SUCCESS,
+        StreamEnd::Failed(e) => {
+            eprintln!("sphturb: {e}");
+            ExitCode::from(3)
+        }
+        StreamEnd::BadInput(e) => {
+            eprintln!("sphturb: error: {e}");
+            ExitCode::from(2)
+        }
+        StreamEnd::Interrupted { step, t } => {
+            match dir {
+                Some(d) => eprintln!(
+                    "sphturb: stopped at step {step}, t = {t}; checkpoint written: `sphturb resume {}` continues",
+                    d.display()
+                ),
+                None => eprintln!("sphturb: stopped at step {step}, t = {t}"),
+            }
+            ExitCode::from(130)
+        }
+    }
+}
+
+/// Streams into a prepared run directory, then writes its report.
+fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<ExitCode> {
+    let Prepared {
+        cfg,
+        opts,
+        dir,
+        stats,
+        offset,
+    } = p;
+    let root = dir.dir.root.clone();
+    let mut ctl = Control {
+        stop: Some(stop_flag()?),
+        dir: Some(dir),
+        progress: !quiet,
+    };
+    let mut file = stats.try_clone().context("cannot reopen stats.jsonl")?;
+    let end = pool.install(|| {
+        let mut sink = Sink::for_file(&mut file, offset, stats);
+        stream_with(&cfg, &opts, &mut ctl, &mut sink)
+    })?;
+    if !matches!(end, StreamEnd::OutputClosed) {
+        match crate::analysis::report::write(&root) {
+            Ok(p) => {
+                if !quiet {
+                    eprintln!("sphturb: report written to {}", p.display());
+                }
+            }
+            Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
+        }
+    }
+    Ok(stream_exit(end, Some(&root)))
+}
+
+fn checkpoint_plan(a: &LongRunArgs) -> Result<CheckpointPlan> {
+    if a.checkpoint_every == Some(0) {
+        anyhow::bail!("invalid value for `--checkpoint-every`: 0; must be ≥ 1 step");
+    }
+    if a.snapshot_every == Some(0) {
+        anyhow::bail!("invalid value for `--snapshot-every`: 0; must be ≥ 1 step");
+    }
+    for (name, v) in [
+        ("--checkpoint-every-time", a.checkpoint_every_time),
+        ("--checkpoint-every-wall", a.checkpoint_every_wall),
+    ] {
+        if let Some(v) = v {
+            if !v.is_finite() || v <= 0.0 {
+                anyhow::bail!("invalid value for `{name}`: {v}; must be a finite number > 0");
+            }
+        }
+    }
+    let mut plan = CheckpointPlan {
+        every_steps: a.checkpoint_every,
+        every_time: a.checkpoint_every_time,
+        every_wall_s: a.checkpoint_every_wall,
+    };
+    if plan == CheckpointPlan::default() {
+        plan.every_wall_s = Some(600.0);
+    }
+    Ok(plan)
+}
+
+/// The error and its causes, each cause once: the library's error messages already
+/// name their source (`cannot read scene file F: <the OS error>`), the CLI's contexts
+/// do not, so a cause is appended only where the text so far does not hold it.
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg
+}

@@ -1,0 +1,488 @@
+//! The `stream` driver: runs a scene and feeds every `stride`-th step, as a frame,
+//! to the requested online stages; writes JSON lines — a `header`, `stats` records
+//! (one per stage) every `every` frames, and a `summary` with the final reports and
+//! the time the simulation waited on each stage.
+
+mod control;
+mod options;
+mod recorded;
+mod records;
+mod schedule;
+mod stages;
+
+pub use control::{Control, DirControl};
+pub use options::{history_depth, parse_lags, StreamOptions, HISTORY_BUDGET};
+pub use recorded::stream_recorded;
+pub use records::Sink;
+pub use stages::{build_stage, build_stages, StageContext};
+
+use control::write_checkpoint;
+use control::write_checkpoint_with;
+use records::{close_as, emit, stage_cost_json, stats_records, waits_json, Closed};
+use schedule::{CheckpointClock, Reporter};
+
+use crate::drivers::progress::Progress;
+use crate::io::checkpoint::DriverState;
+use crate::pipeline::restore_stages;
+use crate::pipeline::{Frame, Mode, Needs, Pipeline};
+use crate::scene::Resolved;
+use crate::sph::diagnostics::Diagnostics;
+use crate::sph::engine::Simulation;
+use crate::stats::stationarity::StationarityDetector;
+use crate::stats::structure::StructureFunctions;
+use serde_json::{json, Value};
+use std::io::{self, Write};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+/// How a stream ended.
+#[derive(Debug, PartialEq)]
+pub enum StreamEnd {
+    Completed,
+    OutputClosed,
+    Failed(String),
+    /// Refused input (a bad recorded frame): the message names the file, frame,
+    /// particle and what is allowed. Exit code 2, as for a bad scene.
+    BadInput(String),
+    /// Stopped on request (SIGINT/SIGTERM) at this step; with a run directory, after
+    /// writing a checkpoint to resume from.
+    Interrupted {
+        step: u64,
+        t: f64,
+    },
+}
+
+/// Streams a scene to `out` (no run directory, no signal handling).
+pub fn stream(cfg: &Resolved, opts: &StreamOptions, out: &mut dyn Write) -> io::Result<StreamEnd> {
+    let mut sink = Sink::new(out);
+    stream_with(cfg, opts, &mut Control::default(), &mut sink)
+}
+
+/// Streams a scene with the extras of `ctl`: a stop flag, a run directory
+/// (checkpoints, snapshots, resume), progress on the terminal.
+pub fn stream_with(
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    ctl: &mut Control,
+    out: &mut Sink,
+) -> io::Result<StreamEnd> {
+    match stream_inner(cfg, opts, ctl, out) {
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(StreamEnd::OutputClosed),
+        r => r,
+    }
+}
+
+/// The stationarity gate: with `--start auto`, frames reach the stages only once
+/// the detector (`stats/stationarity.rs`) finds the flow stationary, and never while
+/// the Mach control still adjusts c_s; otherwise from `--start` on.
+struct Gate {
+    auto: bool,
+    start: f64,
+    detector: StationarityDetector,
+    started: Option<f64>,
+}
+
+impl Gate {
+    fn new(opts: &StreamOptions, driver: &DriverState) -> Self {
+        let mut detector = StationarityDetector::new(5 * opts.batch);
+        detector.set_state(driver.detector);
+        Gate {
+            auto: opts.start_auto,
+            start: opts.start,
+            detector,
+            started: driver.started,
+        }
+    }
+
+    /// Whether the frame of this step goes to the stages; announces the opening of
+    /// an automatic window with a notice.
+    fn admit(&mut self, sim: &Simulation, cfg: &Resolved, out: &mut dyn Write) -> io::Result<bool> {
+        if self.auto && self.started.is_none() {
+            // The window opens only once c_s is frozen (Mach control, `mach_control.rs`).
+            if sim.mach_control_active() {
+                return Ok(false);
+            }
+            let b = &sim.budget;
+            let dissipated = -b.viscous_work + b.av_dissipated;
+            let rate = cfg
+                .forcing
+                .map(|(fc, fr)| (fc + fr) * sim.p.mass * sim.p.n as f64);
+            let Some(t) = self
+                .detector
+                .push(sim.t, sim.e_kin_per_mass(), rate, dissipated)
+            else {
+                return Ok(false);
+            };
+            self.started = Some(t);
+            let bal = self.detector.last_balance();
+            emit(
+                out,
+                &json!({"record": "notice", "message": format!("flow stationary at t = {t} (E_k steady within 5%, dissipated/injected = {}): statistics start", bal.map_or("– (unforced)".into(), |b| format!("{b:.3}"))), "t": t, "dissipated_over_injected": bal.filter(|b| b.is_finite())}),
+            )?;
+        }
+        Ok(sim.t >= self.start)
+    }
+
+    /// When the statistics started (None: an automatic window that never opened).
+    fn started_at(&self) -> Option<f64> {
+        self.started
+            .or(if self.auto { None } else { Some(self.start) })
+    }
+}
+
+/// A stream of a scene in progress: the simulation, the stages and the small parts
+/// the driver composes (report schedule, stationarity gate, checkpoint clock).
+struct SceneStream<'a> {
+    cfg: &'a Resolved,
+    opts: &'a StreamOptions,
+    sim: Simulation,
+    pipe: Pipeline,
+    needs: Needs,
+    rep: Reporter,
+    gate: Gate,
+    ckpt: Option<CheckpointClock>,
+    snapshots: u64,
+    /// Wall time of the earlier legs of a resumed run, and this leg's start.
+    prior_wall_s: f64,
+    wall: Instant,
+    resumed_at: Option<u64>,
+    /// Time spent building frames (gathers into id order, the global diagnostics).
+    frame_build: Duration,
+}
+
+/// Why the step loop stopped early.
+#[derive(Default)]
+struct Stop {
+    failure: Option<String>,
+    interrupted: bool,
+    checkpointed_at: Option<u64>,
+}
+
+impl<'a> SceneStream<'a> {
+    /// Builds the stages and the simulation: a new one (the header written), or the
+    /// checkpoint's (a notice written). `Err` is a stream that cannot start.
+    fn open(
+        cfg: &'a Resolved,
+        opts: &'a StreamOptions,
+        ctl: &mut Control,
+        out: &mut Sink,
+    ) -> io::Result<Result<Self, StreamEnd>> {
+        let wall = Instant::now();
+        let mut stages = match build_stages(cfg, opts) {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(StreamEnd::Failed(e))),
+        };
+        let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
+        let (sim, driver) = match resume {
+            Some(p) => {
+                let sim = match Simulation::restore(cfg, &p.engine) {
+                    Ok(s) => s,
+                    Err(e) => return Ok(Err(StreamEnd::Failed(format!("cannot resume: {e}")))),
+                };
+                if let Err(e) = restore_stages(&mut stages, &p.stages) {
+                    return Ok(Err(StreamEnd::Failed(format!("cannot resume: {e}"))));
+                }
+                let mut msg = format!(
+                    "resumed from the checkpoint at step {}, t = {}",
+                    sim.step, sim.t
+                );
+                if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
+                    msg.push_str(&format!("; {n}"));
+                }
+                emit(
+                    out,
+                    &json!({"record": "notice", "message": msg, "step": sim.step, "t": sim.t}),
+                )?;
+                (sim, p.driver)
+            }
+            None => {
+                emit(out, &stream_header(cfg, opts))?;
+                (Simulation::new(cfg), DriverState::default())
+            }
+        };
+        let mut pipe = Pipeline::new(stages, opts.mode);
+        pipe.set_frames(driver.frames);
+        let mut rep = Reporter::new(opts);
+        rep.next_t = driver.next_report_t;
+        Ok(Ok(SceneStream {
+            cfg,
+            opts,
+            needs: pipe.needs(),
+            pipe,
+            rep,
+            gate: Gate::new(opts, &driver),
+            ckpt: ctl
+                .dir
+                .as_ref()
+                .map(|d| CheckpointClock::new(&d.spec.checkpoint, driver.next_checkpoint_t)),
+            snapshots: driver.snapshots,
+            resumed_at: (driver.frames > 0 || sim.step > 0).then_some(sim.step),
+            sim,
+            prior_wall_s: driver.wall_s,
+            wall,
+            frame_build: Duration::ZERO,
+        }))
+    }
+
+    /// The driver's state now, for a checkpoint.
+    fn driver_state(&self) -> DriverState {
+        DriverState {
+            frames: self.pipe.frames(),
+            next_report_t: self.rep.next_t,
+            detector: self.gate.detector.state(),
+            started: self.gate.started,
+            next_checkpoint_t: self.ckpt.as_ref().and_then(|c| c.next_t),
+            wall_s: self.prior_wall_s + self.wall.elapsed().as_secs_f64(),
+            snapshots: self.snapshots,
+        }
+    }
+
+    /// Turns the current step into a frame for the stages and writes their reports
+    /// (with the diagnostics) when due. Returns a stage's failure.
+    fn publish(&mut self, out: &mut dyn Write) -> io::Result<Option<String>> {
+        let due = self.rep.due(self.pipe.frames() + 1, self.sim.t, self.opts);
+        let (step, t) = (self.sim.step, self.sim.t);
+        let tb = Instant::now();
+        let frame = Frame::from_sim(&self.sim, self.needs);
+        self.frame_build += tb.elapsed();
+        if let Err(e) = self.pipe.push(frame) {
+            return Ok(Some(e));
+        }
+        if due {
+            match self.pipe.reports() {
+                Ok(r) => {
+                    emit(
+                        out,
+                        &serde_json::to_value(Diagnostics::of(&self.sim)).expect("serialise"),
+                    )?;
+                    for rec in stats_records(step, t, false, r) {
+                        emit(out, &rec)?;
+                    }
+                }
+                Err(e) => return Ok(Some(e)),
+            }
+        }
+        Ok(None)
+    }
+
+    /// The run directory's duties after a step: a snapshot and a checkpoint when
+    /// due. A snapshot that cannot be written stops the run; a checkpoint that cannot
+    /// be written is reported and the run goes on (the previous one is intact).
+    fn dir_duties(
+        &mut self,
+        d: &DirControl,
+        progress: &Progress,
+        stop: &mut Stop,
+        out: &mut Sink,
+    ) -> io::Result<()> {
+        let step = self.sim.step;
+        let snapshot_every = d.spec.snapshot_every;
+        if snapshot_every.is_some_and(|k| step.is_multiple_of(k)) {
+            match crate::io::snapshot::write(&self.sim, &d.dir.snapshots()) {
+                Ok(_) => self.snapshots += 1,
+                Err(e) => {
+                    stop.failure = Some(format!("cannot write the snapshot of step {step}: {e}"));
+                    return Ok(());
+                }
+            }
+        }
+        if self.ckpt.as_mut().is_some_and(|c| c.due(step, self.sim.t)) {
+            let st = self.driver_state();
+            match write_checkpoint(&self.sim, &mut self.pipe, st, d, out, false) {
+                Ok(()) => stop.checkpointed_at = Some(step),
+                Err(e) => {
+                    let msg = format!("{e}; the previous checkpoint is kept and the run goes on");
+                    progress.println(&format!("sphturb: {msg}"));
+                    emit(
+                        out,
+                        &json!({"record": "notice", "message": msg, "step": step}),
+                    )?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Steps to the end (or a stop request, an instability, a stage failure).
+    fn step_loop(&mut self, ctl: &Control, out: &mut Sink) -> io::Result<Stop> {
+        let mut stop = Stop::default();
+        let max_steps = self.cfg.scene.time.max_steps.unwrap_or(u64::MAX);
+        let progress = Progress::new(
+            ctl.progress,
+            self.cfg.t_end,
+            self.sim.t,
+            self.cfg.scene.time.max_steps,
+        );
+        while self.sim.t < self.cfg.t_end && self.sim.step < max_steps {
+            if ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                stop.interrupted = true;
+                break;
+            }
+            if let Err(u) = self.sim.step() {
+                stop.failure = Some(u.to_string());
+                break;
+            }
+            progress.update(
+                self.sim.step,
+                self.sim.t,
+                self.sim.last_dt,
+                self.pipe
+                    .waited_total()
+                    .map(|w| w / self.wall.elapsed().as_secs_f64().max(1e-9)),
+            );
+            if self.sim.step.is_multiple_of(self.opts.stride)
+                && self.gate.admit(&self.sim, self.cfg, out)?
+            {
+                if let Some(e) = self.publish(out)? {
+                    stop.failure = Some(e);
+                    break;
+                }
+            }
+            if let Some(d) = &ctl.dir {
+                self.dir_duties(d, &progress, &mut stop, out)?;
+                if stop.failure.is_some() {
+                    break;
+                }
+            }
+        }
+        progress.finish();
+        Ok(stop)
+    }
+
+    /// Final reports, the summary and, with a run directory, the last checkpoint
+    /// (an interrupted run's first, so that it can resume; a finished run's marked
+    /// finished, so that a resume refuses).
+    fn close(mut self, ctl: &Control, mut stop: Stop, out: &mut Sink) -> io::Result<StreamEnd> {
+        let interrupted = stop.interrupted;
+        if interrupted && stop.failure.is_none() {
+            if let Some(d) = &ctl.dir {
+                if stop.checkpointed_at != Some(self.sim.step) {
+                    let st = self.driver_state();
+                    if let Err(e) = write_checkpoint(&self.sim, &mut self.pipe, st, d, out, false) {
+                        stop.failure = Some(e);
+                    }
+                }
+            }
+        }
+        let st_end = self.driver_state();
+        // The stages' states for the finished checkpoint (before `close_as` consumes them).
+        let finished_stages = if ctl.dir.is_some() && !interrupted {
+            self.pipe.save().ok()
+        } else {
+            None
+        };
+        let SceneStream {
+            cfg,
+            sim,
+            pipe,
+            gate,
+            prior_wall_s,
+            wall,
+            resumed_at,
+            frame_build,
+            ..
+        } = self;
+        let mut failure = stop.failure;
+        let Closed {
+            frames,
+            waits,
+            busy,
+        } = close_as(pipe, sim.step, sim.t, !interrupted, &mut failure, out)?;
+        let secs = wall.elapsed().as_secs_f64();
+        let status = if failure.is_some() {
+            "failed"
+        } else if interrupted {
+            "interrupted"
+        } else {
+            "completed"
+        };
+        let mut summary = json!({
+            "record": "summary",
+            "status": status,
+            "steps": sim.step,
+            "frames": frames,
+            "t": sim.t,
+            "wall_s": secs,
+            "wall_s_total": prior_wall_s + secs,
+            "particle_steps_per_s": (sim.step - resumed_at.unwrap_or(0)) as f64 * cfg.n_particles as f64 / secs,
+            "stage_wait_s": waits_json(waits),
+            "stage_cost": stage_cost_json(&busy, frames, cfg.n_particles),
+            "frame_build_s": frame_build.as_secs_f64(),
+            "frame_build_us_per_particle_frame": (frames > 0).then(|| frame_build.as_secs_f64() * 1e6 / (frames as f64 * cfg.n_particles as f64)),
+            "statistics_started_at": gate.started_at(),
+            "final": Diagnostics::of(&sim),
+        });
+        if let Some(s) = resumed_at {
+            summary["resumed_from_step"] = json!(s);
+        }
+        if interrupted {
+            if let Some(d) = &ctl.dir {
+                summary["resume"] = json!(format!("sphturb resume {}", d.dir.root.display()));
+            }
+        }
+        emit(out, &summary)?;
+        if let (Some(d), Some(stages)) = (&ctl.dir, finished_stages) {
+            if let Err(e) = write_checkpoint_with(&sim, stages, st_end, d, out, true) {
+                eprintln!("sphturb: the final checkpoint: {e}");
+            }
+        }
+        Ok(match failure {
+            Some(e) => StreamEnd::Failed(e),
+            None if interrupted => StreamEnd::Interrupted {
+                step: sim.step,
+                t: sim.t,
+            },
+            None => StreamEnd::Completed,
+        })
+    }
+}
+
+/// A scene's stream: open (new or resumed), step, close.
+fn stream_inner(
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    ctl: &mut Control,
+    out: &mut Sink,
+) -> io::Result<StreamEnd> {
+    let mut s = match SceneStream::open(cfg, opts, ctl, out)? {
+        Ok(s) => s,
+        Err(end) => return Ok(end),
+    };
+    let stop = s.step_loop(ctl, out)?;
+    s.close(ctl, stop, out)
+}
+
+/// The scene stream's header: the run header extended with the stream's options.
+fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
+    let history: usize = opts
+        .stages
+        .iter()
+        .filter(|s| s.starts_with("structure"))
+        .filter_map(|_| {
+            let d = history_depth(&opts.lags, cfg.n_particles, opts.history_depth);
+            StructureFunctions::with_depth(opts.lags.clone(), None, d).ok()
+        })
+        .map(|sf| sf.history_bytes(cfg.n_particles))
+        .sum();
+    let mut head = crate::drivers::run::header(
+        cfg,
+        &crate::drivers::run::RunOptions {
+            threads: opts.threads,
+            timing: false,
+        },
+    );
+    let extra = json!({
+        "stages": opts.stages,
+        "lags_frames": opts.lags,
+        "stride_steps": opts.stride,
+        "start_time": opts.start,
+        "start_auto": opts.start_auto,
+        "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
+        "structure_history_bytes": history,
+        "structure_history_depth": history_depth(&opts.lags, cfg.n_particles, opts.history_depth),
+    });
+    if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
+        h.extend(e);
+    }
+    head
+}

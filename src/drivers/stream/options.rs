@@ -1,0 +1,92 @@
+//! What a stream is asked for: the stages, the lags, the stride, the report
+//! interval, the statistics window and the stages' own settings (`--lags`, …), and
+//! the structure history's depth within its memory budget.
+
+use crate::pipeline::Mode;
+use crate::stats::structure::StructureFunctions;
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct StreamOptions {
+    pub stages: Vec<String>,
+    /// Lags in frames.
+    pub lags: Vec<usize>,
+    pub stride: u64,
+    /// Report interval: every this many frames, or (if set) this much simulated time,
+    /// or this many wall-clock seconds.
+    pub every: u64,
+    pub every_time: Option<f64>,
+    pub every_wall: Option<f64>,
+    pub mode: Mode,
+    pub threads: usize,
+    pub batch: usize,
+    /// Simulated time from which frames are fed to the stages (the stationary
+    /// window); earlier steps only advance the flow.
+    pub start: f64,
+    /// Start feeding frames when the E_k detector finds the flow stationary.
+    pub start_auto: bool,
+    /// Spectrum: transform every this many frames, on an n_g³ grid (default n), and fit
+    /// the slope over [k_min, k_max] (default [2, n/3]).
+    pub spectrum_every: u64,
+    pub spectrum_grid: Option<usize>,
+    pub spectrum_fit: Option<(f64, f64)>,
+    /// Structure functions: history depth D per layer (see `stats/structure.rs`);
+    /// None: the largest D ≤ 64 (halving) whose history fits `HISTORY_BUDGET`.
+    pub history_depth: Option<usize>,
+}
+
+/// Parses `--lags`: a comma list (`1,2,4`) or `log:MIN:MAX:COUNT` (log-spaced,
+/// rounded to whole frames, deduplicated).
+pub fn parse_lags(s: &str) -> Result<Vec<usize>, String> {
+    let bad = |m: &str| format!("invalid value for `--lags`: {s}; {m}");
+    if let Some(rest) = s.strip_prefix("log:") {
+        let parts: Vec<&str> = rest.split(':').collect();
+        if parts.len() != 3 {
+            return Err(bad("expected log:MIN:MAX:COUNT"));
+        }
+        let lo: usize = parts[0]
+            .parse()
+            .map_err(|_| bad("MIN must be a whole number ≥ 1"))?;
+        let hi: usize = parts[1]
+            .parse()
+            .map_err(|_| bad("MAX must be a whole number"))?;
+        let k: usize = parts[2]
+            .parse()
+            .map_err(|_| bad("COUNT must be a whole number ≥ 2"))?;
+        if lo == 0 || hi < lo || k < 2 {
+            return Err(bad("need 1 ≤ MIN ≤ MAX and COUNT ≥ 2"));
+        }
+        let mut v: Vec<usize> = (0..k)
+            .map(|i| {
+                let f = (lo as f64).ln() + (hi as f64 / lo as f64).ln() * i as f64 / (k - 1) as f64;
+                f.exp().round() as usize
+            })
+            .collect();
+        v.dedup();
+        return Ok(v);
+    }
+    let v: Result<Vec<usize>, _> = s.split(',').map(|p| p.trim().parse::<usize>()).collect();
+    let v = v.map_err(|_| bad("expected whole numbers of frames like 1,2,4 or log:1:100:12"))?;
+    if v.is_empty() || v.contains(&0) {
+        return Err(bad("every lag must be ≥ 1 frame"));
+    }
+    Ok(v)
+}
+
+/// Memory the structure-function history may take when its depth is automatic.
+pub const HISTORY_BUDGET: usize = 1 << 30;
+
+/// The history depth: as given, or the largest D ≤ 64 (halving, at least 2) whose
+/// layered history for `n` particles fits [`HISTORY_BUDGET`].
+pub fn history_depth(lags: &[usize], n: usize, given: Option<usize>) -> usize {
+    if let Some(d) = given {
+        return d;
+    }
+    let mut d = crate::stats::structure::DEFAULT_DEPTH;
+    while d > 2 {
+        match StructureFunctions::with_depth(lags.to_vec(), None, d) {
+            Ok(sf) if sf.history_bytes(n) > HISTORY_BUDGET => d /= 2,
+            _ => break,
+        }
+    }
+    d
+}
