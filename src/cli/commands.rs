@@ -89,9 +89,8 @@ pub fn run_scene(
 /// `sphturb stream`: the options checked, then recorded frames (`--from DIR`) or a
 /// scene (into a run directory with `--out DIR`).
 pub fn stream(a: StreamArgs) -> Result<ExitCode> {
-    let opts = stream_options(&a)?;
     let (pool, threads) = pool(a.threads)?;
-    let opts = StreamOptions { threads, ..opts };
+    let opts = stream_options(&a, threads)?;
     match &a.from {
         Some(dir) => stream_recording(&a, dir, &pool, &opts),
         None => stream_scene(&a, &pool, opts),
@@ -122,9 +121,9 @@ fn start_time(start: &str) -> Result<(f64, bool)> {
     }
 }
 
-/// The stream's options from its arguments (threads still unset); every bad value
-/// refused by name.
-fn stream_options(a: &StreamArgs) -> Result<StreamOptions> {
+/// The stream's options from its arguments and the pool's thread count; every bad
+/// value refused by name.
+fn stream_options(a: &StreamArgs, threads: usize) -> Result<StreamOptions> {
     let spectrum_fit = a.spectrum_fit.as_deref().map(spectrum_fit).transpose()?;
     if a.history_depth == Some(0) {
         anyhow::bail!("invalid value for `--history-depth`: 0; must be ≥ 1");
@@ -170,7 +169,7 @@ fn stream_options(a: &StreamArgs) -> Result<StreamOptions> {
                 capacity: a.capacity,
             }
         },
-        threads: 0,
+        threads,
         batch: a.batch,
         start,
         spectrum_every: a.spectrum_every,

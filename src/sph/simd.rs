@@ -588,11 +588,11 @@ mod imp {
         #[inline(always)]
         pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
             if m.full() {
-                // SAFETY: the caller owns s..s + 8, in bounds; the same additions
-                // as the lane loop below, without its branches.
-                let p = unsafe { dst.ptr_at(s) };
-                for t in 0..LANES {
-                    unsafe { *p.add(t) += self.0[t] };
+                // SAFETY: the caller owns s..s + 8, in bounds. The same additions as
+                // the lane loop below, without its branches.
+                let d = unsafe { dst.slice_mut(s..s + LANES) };
+                for (d, &x) in d.iter_mut().zip(&self.0) {
+                    *d += x;
                 }
                 return;
             }
@@ -621,9 +621,9 @@ mod imp {
         pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
             if m.full() {
                 // SAFETY: as in `add_into`.
-                let p = unsafe { dst.ptr_at(s) };
-                for t in 0..LANES {
-                    unsafe { *p.add(t) -= self.0[t] };
+                let d = unsafe { dst.slice_mut(s..s + LANES) };
+                for (d, &x) in d.iter_mut().zip(&self.0) {
+                    *d -= x;
                 }
                 return;
             }
@@ -648,9 +648,9 @@ mod imp {
         ) {
             if m.full() {
                 // SAFETY: as in `add_into`.
-                let p = unsafe { dst.ptr_at(s) };
-                for t in 0..LANES {
-                    unsafe { *p.add(t) = super::fma64(self.0[t], a.0[t], *p.add(t)) };
+                let d = unsafe { dst.slice_mut(s..s + LANES) };
+                for (t, d) in d.iter_mut().enumerate() {
+                    *d = super::fma64(self.0[t], a.0[t], *d);
                 }
                 return;
             }
