@@ -6,7 +6,9 @@
 // `cli` (commands) → `analysis` (study, reproduce, report) → `drivers` (run, stream,
 // pilot, run directories) → `io` (file formats) → `pipeline` (frames, the `Stage`
 // trait) → `stats` (the online stages) → `scene` (what to simulate) → `sph` (the
-// engine) → `error`, `buildinfo`.
+// engine) → `error`, `buildinfo`; `scene` also reads its initial-condition file
+// through `io::npy`, and `sph::engine`/`sph::init` read the resolved scene (file by
+// file the imports have no cycle: `tests/layout.rs`).
 
 // Index loops over several struct-of-arrays fields at once read better than zips.
 #![allow(clippy::needless_range_loop)]

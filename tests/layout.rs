@@ -4,8 +4,8 @@
 //!   `crate::…` and `super::…` paths between the files of `src/` (unit tests left out)
 //!   has no cycle.
 //! * The layers: `cli` is imported by no library file; `analysis` only by `cli`;
-//!   `drivers` only by `cli` and `analysis`; `io` not by `pipeline`, `stats`, `scene`
-//!   or `sph`.
+//!   `drivers` only by `cli` and `analysis`; `io` not by `pipeline`, `stats` or `sph`
+//!   (the scene reads its initial-condition file through `io::npy`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -55,7 +55,7 @@ fn ident(c: char) -> bool {
 }
 
 /// The module paths a file's code (before its unit tests) refers to.
-fn references(me: &[String], is_dir_module: bool, text: &str) -> Vec<Vec<String>> {
+fn references(me: &[String], text: &str) -> Vec<Vec<String>> {
     let code = text.split("#[cfg(test)]").next().unwrap();
     let code: String = code
         .lines()
@@ -63,17 +63,9 @@ fn references(me: &[String], is_dir_module: bool, text: &str) -> Vec<Vec<String>
         .collect::<Vec<_>>()
         .join("\n");
     let mut out = Vec::new();
-    for (key, base) in [
-        ("crate::", Vec::new()),
-        ("super::", {
-            // The parent module of this file's module.
-            let mut p = me.to_vec();
-            if !is_dir_module || !p.is_empty() {
-                p.pop();
-            }
-            p
-        }),
-    ] {
+    // `super::` is the parent of this file's module.
+    let parent = me[..me.len().saturating_sub(1)].to_vec();
+    for (key, base) in [("crate::", Vec::new()), ("super::", parent)] {
         let mut rest = code.as_str();
         while let Some(i) = rest.find(key) {
             let before = rest[..i].chars().last();
@@ -104,9 +96,8 @@ fn graph() -> (BTreeMap<Module, PathBuf>, Edges) {
     let mut edges = BTreeMap::new();
     for (m, file) in &mods {
         let text = std::fs::read_to_string(file).unwrap();
-        let dir_module = file.ends_with("mod.rs") || file.ends_with("lib.rs");
         let mut to = BTreeSet::new();
-        for r in references(m, dir_module, &text) {
+        for r in references(m, &text) {
             if let Some(t) = resolve(&mods, &r) {
                 if &t != m && !t.is_empty() {
                     to.insert(t);
@@ -172,7 +163,7 @@ fn layers_are_imported_only_from_above() {
         ("cli", &[]),
         ("analysis", &["cli"]),
         ("drivers", &["cli", "analysis"]),
-        ("io", &["cli", "analysis", "drivers"]),
+        ("io", &["cli", "analysis", "drivers", "scene"]),
     ];
     let mut bad = Vec::new();
     for (from, tos) in &edges {

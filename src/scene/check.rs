@@ -68,6 +68,7 @@ pub fn dt_estimate(cfg: &Resolved) -> (f64, &'static str) {
         InitCfg::TaylorGreen { amplitude } => amplitude.abs(),
         InitCfg::Acoustic { amplitude } => amplitude.abs() * cfg.cs,
         InitCfg::Colliding { mach } => mach * cfg.cs,
+        InitCfg::File { .. } => cfg.initial.as_ref().map_or(0.0, |s| s.max_speed()),
     };
     let mut dt = t.cfl * cfg.dx / (cfg.cs + vmax);
     let mut what = "sound";

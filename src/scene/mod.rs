@@ -13,6 +13,7 @@
 
 pub mod calibration;
 pub mod check;
+pub mod initial_file;
 
 use crate::error::SceneError;
 use crate::sph::kernel::KernelKind;
@@ -228,6 +229,9 @@ pub enum InitCfg {
     /// above (they separate at x = 0); M = `mach`. The shock test of the
     /// artificial viscosity.
     Colliding { mach: f64 },
+    /// Positions and velocities from DIR/x.npy and DIR/v.npy, shape (N, 3), N = n³
+    /// (`initial_file.rs`: the rules and refusals).
+    File { path: String },
 }
 
 fn default_acoustic() -> f64 {
@@ -401,6 +405,10 @@ pub struct Resolved {
     pub pilot: Option<calibration::PilotReport>,
     /// The probe that fixed Δt for a stream of an adaptive scene (`dt_probe.rs`).
     pub dt_probe: Option<calibration::DtProbe>,
+    /// The particle state read from `init.path` (`init.kind = "file"`), read once at
+    /// resolve; shared by the clones of the scene (pilot, probes, studies).
+    #[serde(skip)]
+    pub initial: Option<std::sync::Arc<initial_file::InitialState>>,
 }
 
 impl Resolved {
@@ -613,6 +621,15 @@ impl Scene {
                 }
             }
             InitCfg::Colliding { mach } => finite_pos("init.mach", *mach)?,
+            InitCfg::File { .. } => {
+                if e.pilot_dynamical_times.is_some() {
+                    return Err(SceneError::invalid(
+                        "eos.pilot_dynamical_times",
+                        e.pilot_dynamical_times.unwrap_or(0.0),
+                        "not with init.kind = \"file\" (the pilot runs at pilot_n³ particles; the file has n³): use eos.mach_control_until, or give eos.cs",
+                    ));
+                }
+            }
         }
         let t = &self.time;
         finite_pos("time.cfl", t.cfl)?;
@@ -722,6 +739,7 @@ impl Scene {
                 InitCfg::TaylorGreen { .. } => "taylor-green",
                 InitCfg::Acoustic { .. } => "acoustic",
                 InitCfg::Colliding { .. } => "colliding",
+                InitCfg::File { .. } => "file",
             },
         };
         Ok(Resolved {
@@ -744,6 +762,12 @@ impl Scene {
             effects,
             pilot: None,
             dt_probe: None,
+            initial: match &self.init {
+                InitCfg::File { path } => {
+                    Some(std::sync::Arc::new(initial_file::load(path, p.n, BOX)?))
+                }
+                _ => None,
+            },
         })
     }
 }

@@ -1,14 +1,26 @@
 //! Initial conditions (paper Sec. IV): particles on a cubic lattice with spacing
 //! Δx = L/n at positions (i + ½)Δx, and a velocity field chosen by the scene:
 //! at rest, a 2D Taylor–Green vortex extruded in z, a standing acoustic wave, or two
-//! streams colliding along x (the shock test).
-//! The permanent id of a particle is its lattice index i + n(j + n k).
+//! streams colliding along x (the shock test); or a state read from files
+//! (`scene/initial_file.rs`), copied as it is.
+//! The permanent id of a particle is its lattice index i + n(j + n k) (a file's:
+//! its row).
 
 use super::state::Particles;
 use crate::scene::{InitCfg, Resolved};
 
 /// Lattice positions and the initial velocity field.
 pub fn initialise(cfg: &Resolved, p: &mut Particles) {
+    if let Some(s) = &cfg.initial {
+        for (k, (x, v)) in s.x.iter().zip(&s.v).enumerate() {
+            for c in 0..3 {
+                p.x[c][k] = x[c];
+                p.v[c][k] = v[c];
+            }
+            p.id[k] = k as u32;
+        }
+        return;
+    }
     let n = cfg.n;
     let dx = cfg.dx;
     for k in 0..n {
@@ -46,10 +58,11 @@ pub fn displace(init: &InitCfg, cs: f64, x: &mut [f64; 3]) {
     }
 }
 
-/// The initial velocity at x.
+/// The initial velocity at x (a file's velocities are per particle, set by
+/// [`initialise`]; zero here).
 pub fn velocity(init: &InitCfg, cs: f64, x: [f64; 3]) -> [f64; 3] {
     match *init {
-        InitCfg::Lattice => [0.0; 3],
+        InitCfg::Lattice | InitCfg::File { .. } => [0.0; 3],
         InitCfg::TaylorGreen { amplitude } => [
             amplitude * x[0].sin() * x[1].cos(),
             -amplitude * x[0].cos() * x[1].sin(),
