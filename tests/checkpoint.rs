@@ -138,7 +138,7 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-const STREAM_ARGS: [&str; 10] = [
+const STREAM_ARGS: [&str; 12] = [
     "--stages",
     "global,structure,acceleration,density,spectrum",
     "--lags",
@@ -149,6 +149,8 @@ const STREAM_ARGS: [&str; 10] = [
     "40",
     "--snapshot-every",
     "100",
+    "--snapshot-format",
+    "npy,vtk,hdf5",
 ];
 
 fn stream_cmd(scene: &Path, out: &Path, threads: &str) -> Command {
@@ -279,7 +281,11 @@ fn kill_9_mid_run_then_resume_equals_uninterrupted() {
     // set and every byte equal the uninterrupted run's.
     let reference_dir = scene.parent().unwrap().join("run");
     let (a, b) = (snapshots(&out), snapshots(&reference_dir));
-    assert_eq!(a.len(), 5 * 12, "12 snapshots of 4 .npy files and a .vtk");
+    assert_eq!(
+        a.len(),
+        6 * 12,
+        "12 snapshots of 4 .npy files, a .vtk and an .hdf5 (resume keeps the formats)"
+    );
     assert!(a == b, "snapshots differ from the uninterrupted run's");
 }
 

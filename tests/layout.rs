@@ -5,7 +5,7 @@
 //!   has no cycle.
 //! * The layers: `cli` is imported by no library file; `analysis` only by `cli`;
 //!   `drivers` only by `cli` and `analysis`; `io` not by `pipeline`, `stats` or `sph`
-//!   (the scene reads its initial-condition file through `io::npy`).
+//!   (the scene reads its initial-condition file through `io::npy` and `io::gadget_hdf5`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};

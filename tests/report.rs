@@ -154,3 +154,59 @@ fn snapshots_hold_the_state_in_id_order() {
     // Header, 512 points × 3 doubles, vertices, 2 vectors, 2 scalars.
     assert!(vtk.len() > 512 * 8 * (3 + 3 + 3 + 1) + 512 * 4 * 3);
 }
+
+#[test]
+fn hdf5_snapshots_are_written_in_the_formats_asked_and_hold_the_state() {
+    let dir = run_dir(
+        "h5",
+        &["--snapshot-every", "120", "--snapshot-format", "hdf5"],
+    );
+    let mut names: Vec<String> = std::fs::read_dir(dir.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["step_0000000120.hdf5", "step_0000000240.hdf5"]);
+    let text = std::fs::read_to_string(dir.join("scene.toml")).unwrap();
+    let cfg = sphturb::scene::Scene::from_toml(&text, "scene.toml", &[])
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
+    for _ in 0..240 {
+        sim.step().unwrap();
+    }
+    let (xs, vs) = sim.state_by_id();
+    let f = sphturb::io::gadget_hdf5::open(&dir.join("snapshots/step_0000000240.hdf5")).unwrap();
+    let x = sphturb::io::gadget_hdf5::read_vec3(&f, "PartType0/Coordinates").unwrap();
+    let v = sphturb::io::gadget_hdf5::read_vec3(&f, "PartType0/Velocities").unwrap();
+    for i in 0..512 {
+        for c in 0..3 {
+            assert_eq!(x[i][c], xs[c][i], "x of particle {i}, component {c}");
+            assert_eq!(v[i][c], vs[c][i], "v of particle {i}, component {c}");
+        }
+    }
+    assert_eq!(
+        sphturb::io::gadget_hdf5::header_f64s(&f, "Time"),
+        Some(vec![sim.t])
+    );
+}
+
+#[test]
+fn an_unknown_snapshot_format_is_refused_with_the_allowed_ones() {
+    let base = std::env::temp_dir().join(format!("sphturb-report-{}-badfmt", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let out = Command::new(BIN)
+        .args(["stream", "--out"])
+        .arg(&base)
+        .args(["--snapshot-every", "10", "--snapshot-format", "npy,png"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("--snapshot-format") && e.contains("`png`") && e.contains("npy, vtk, hdf5"),
+        "{e}"
+    );
+    assert!(!base.exists(), "nothing written on a refused option");
+}

@@ -323,7 +323,7 @@ fn run_entry(
             &cfg,
             &opts,
             plan,
-            None,
+            (None, None),
             &[format!("sphturb reproduce ({})", e.id)],
         )
         .map_err(|x| err(x.to_string()))?

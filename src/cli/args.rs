@@ -133,9 +133,18 @@ pub struct LongRunArgs {
     /// interval is given).
     #[arg(long, requires = "out", value_name = "SECONDS")]
     pub checkpoint_every_wall: Option<f64>,
-    /// Write a particle snapshot (.npy and .vtk) every this many steps.
+    /// Write a particle snapshot every this many steps.
     #[arg(long, requires = "out", value_name = "STEPS")]
     pub snapshot_every: Option<u64>,
+    /// Snapshot formats, a comma list of npy (a folder of .npy arrays), vtk (legacy VTK
+    /// for ParaView), hdf5 (Gadget/SWIFT layout for yt and h5py); default npy,vtk.
+    #[arg(
+        long,
+        requires = "snapshot_every",
+        value_name = "LIST",
+        value_delimiter = ','
+    )]
+    pub snapshot_format: Option<Vec<String>>,
     /// No progress bar (it is drawn only when stderr is a terminal anyway).
     #[arg(long, short)]
     pub quiet: bool,

@@ -273,7 +273,7 @@ fn stream_scene(
                 &cfg,
                 &opts,
                 plan,
-                long_run.snapshot_every,
+                (long_run.snapshot_every, snapshot_formats(long_run)?),
                 &argv,
             )?;
             stream_dir(prepared, pool, long_run.quiet)
@@ -548,6 +548,22 @@ fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<Exit
         }
     }
     Ok(stream_exit(end, Some(&root)))
+}
+
+/// The `--snapshot-format` list (None: the default npy,vtk).
+fn snapshot_formats(a: &LongRunArgs) -> Result<Option<Vec<crate::io::snapshot::Format>>> {
+    let Some(list) = &a.snapshot_format else {
+        return Ok(None);
+    };
+    let mut out = Vec::new();
+    for s in list {
+        let f = crate::io::snapshot::Format::parse(s)
+            .map_err(|e| anyhow::anyhow!("invalid value for `--snapshot-format`: {e}"))?;
+        if !out.contains(&f) {
+            out.push(f);
+        }
+    }
+    Ok(Some(out))
 }
 
 fn checkpoint_plan(a: &LongRunArgs) -> Result<CheckpointPlan> {

@@ -61,14 +61,15 @@ pub fn start(
     cfg: &Resolved,
     opts: &StreamOptions,
     checkpoint: CheckpointPlan,
-    snapshot_every: Option<u64>,
+    snapshots: (Option<u64>, Option<Vec<crate::io::snapshot::Format>>),
     command: &[String],
 ) -> Result<Prepared, LongRunError> {
     let dir = RunDir::create(root, force)?;
     let spec = RunSpec {
         options: opts.clone(),
         checkpoint,
-        snapshot_every,
+        snapshot_every: snapshots.0,
+        snapshot_formats: snapshots.1,
         pilot: cfg.pilot.clone(),
     };
     let text = scene_text(&cfg.scene);

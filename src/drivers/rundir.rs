@@ -64,10 +64,21 @@ pub struct RunSpec {
     pub checkpoint: CheckpointPlan,
     /// Write particle snapshots every this many steps.
     pub snapshot_every: Option<u64>,
+    /// The snapshot formats; absent (the default `npy,vtk`) in run.json when not named,
+    /// so that runs made before the option keep their fingerprint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub snapshot_formats: Option<Vec<crate::io::snapshot::Format>>,
     pub pilot: Option<PilotReport>,
 }
 
 impl RunSpec {
+    /// The snapshot formats to write.
+    pub fn formats(&self) -> &[crate::io::snapshot::Format] {
+        self.snapshot_formats
+            .as_deref()
+            .unwrap_or(&crate::io::snapshot::Format::DEFAULT)
+    }
+
     /// The text the fingerprint covers: the spec without what does not change the
     /// results (thread count, stage threading, wall-clock schedules).
     pub fn identity_text(&self) -> String {

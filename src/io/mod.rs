@@ -2,7 +2,8 @@
 //! file is refused (the file, the field and what is allowed).
 //!
 //! * `npy.rs` — NumPy `.npy` arrays (the reader of recordings, the writer of snapshots);
-//! * `snapshot.rs` — particle snapshots (.npy per field, legacy VTK);
+//! * `snapshot.rs` — particle snapshots (.npy per field, legacy VTK, HDF5);
+//! * `gadget_hdf5.rs` — HDF5 in the Gadget/SWIFT layout (snapshots, initial conditions);
 //! * `checkpoint.rs` — the checkpoint file: engine, stages and driver state;
 //! * `recorded.rs` — recorded frames for `stream --from DIR`.
 //!
@@ -10,6 +11,7 @@
 //! and the stages' (`stats`, `pipeline`) data and knows no driver.
 
 pub mod checkpoint;
+pub mod gadget_hdf5;
 pub mod npy;
 pub mod recorded;
 pub mod snapshot;

@@ -763,9 +763,12 @@ impl Scene {
             pilot: None,
             dt_probe: None,
             initial: match &self.init {
-                InitCfg::File { path } => {
-                    Some(std::sync::Arc::new(initial_file::load(path, p.n, BOX)?))
-                }
+                InitCfg::File { path } => Some(std::sync::Arc::new(initial_file::load(
+                    path,
+                    p.n,
+                    BOX,
+                    initial_file::Viscous { nu, h },
+                )?)),
                 _ => None,
             },
         })

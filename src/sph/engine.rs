@@ -154,6 +154,7 @@ impl Simulation {
             f.locate(&sim.p.x);
         }
         sim.budget.av_power = sim.compute_sph_forces();
+        sim.take_initial_viscous_acceleration();
         if sim.p.av_curl() {
             // d(∇·v)/dt starts from the initial state's ∇·v.
             sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
@@ -162,6 +163,28 @@ impl Simulation {
         sim.dt0 = dt0;
         sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
         sim
+    }
+
+    /// A file's initial state may carry the viscous acceleration of its last kick
+    /// (`InitialState::viscous_acc`): it replaces a^v(x, v) of the first step.
+    fn take_initial_viscous_acceleration(&mut self) {
+        let Some(av) = self
+            .cfg
+            .initial
+            .as_ref()
+            .and_then(|s| s.viscous_acc.as_ref())
+        else {
+            return;
+        };
+        if !self.p.viscous() {
+            return;
+        }
+        for i in 0..self.p.n {
+            let a = av[self.p.id[i] as usize];
+            for (c, &ac) in a.iter().enumerate() {
+                self.p.acc_v[c][i] = ac;
+            }
+        }
     }
 
     /// The engine state as bytes (see [`SavedState`]); `restore` inverts it exactly.

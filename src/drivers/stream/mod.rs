@@ -278,7 +278,7 @@ impl<'a> SceneStream<'a> {
         let step = self.sim.step;
         let snapshot_every = d.spec.snapshot_every;
         if snapshot_every.is_some_and(|k| step.is_multiple_of(k)) {
-            match crate::io::snapshot::write(&self.sim, &d.dir.snapshots()) {
+            match crate::io::snapshot::write(&self.sim, &d.dir.snapshots(), d.spec.formats()) {
                 Ok(_) => self.snapshots += 1,
                 Err(e) => {
                     stop.failure = Some(format!("cannot write the snapshot of step {step}: {e}"));
