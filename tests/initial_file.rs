@@ -486,7 +486,10 @@ fn an_hdf5_file_from_the_c_library_chunked_and_compressed_is_read_as_its_npy_twi
     let npy = cfg("tests/data/h5py-8");
     let (a, b) = (h5.initial.unwrap(), npy.initial.unwrap());
     assert_eq!(a.x.len(), 512);
-    assert!(a.x == b.x && a.v == b.v, "the HDF5 and .npy readers disagree");
+    assert!(
+        a.x == b.x && a.v == b.v,
+        "the HDF5 and .npy readers disagree"
+    );
     assert!(a.viscous_acc.is_none(), "a foreign file has no a^v to take");
     assert!(a.x.iter().flatten().any(|&c| c > 6.0) && a.max_speed() > 0.1);
 }

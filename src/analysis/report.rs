@@ -14,7 +14,7 @@
 //!
 //! A torn last line (a run killed mid-write) is skipped, not an error.
 
-use crate::analysis::plots::{write_svg, Curve, Panel};
+use crate::analysis::plots::{tick, write_svg, Curve, Panel};
 use crate::stats::laporta::LaPorta;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -325,7 +325,10 @@ fn spectrum_panel(r: &Value) -> Panel {
                 .sum::<f64>()
                 / pts.len() as f64;
             let line = [*k0, *k1].map(|k| (k, (c + slope * k.ln()).exp())).to_vec();
-            curves.push(Curve::line(&format!("fit: slope {slope:.3}"), line));
+            curves.push(Curve::line(
+                &format!("fit, k {}–{}: slope {slope:.2}", tick(k0), tick(k1)),
+                line,
+            ));
         }
     }
     Panel {
