@@ -493,3 +493,21 @@ fn an_hdf5_file_from_the_c_library_chunked_and_compressed_is_read_as_its_npy_twi
     assert!(a.viscous_acc.is_none(), "a foreign file has no a^v to take");
     assert!(a.x.iter().flatten().any(|&c| c > 6.0) && a.max_speed() > 0.1);
 }
+
+#[test]
+fn taylor_green_given_as_an_hdf5_file_steps_as_the_built_in_one() {
+    let built_in = taylor_green(&[]).unwrap();
+    let mut a = Simulation::new(&built_in);
+    let dir = tmpdir("tg-h5");
+    let path = hdf5_at(&dir, "tg.hdf5", &a);
+    let cfg = from_file(&path, &[]).unwrap();
+    let mut b = Simulation::new(&cfg);
+    for step in 0..=5 {
+        if step > 0 {
+            a.step().unwrap();
+            b.step().unwrap();
+        }
+        assert_eq!(rows(&a, &a.p.x), rows(&b, &b.p.x), "x after {step} steps");
+        assert_eq!(rows(&a, &a.p.v), rows(&b, &b.p.v), "v after {step} steps");
+    }
+}
