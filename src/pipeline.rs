@@ -304,11 +304,24 @@ impl Pipeline {
     /// Hands one frame to every stage (blocking while a threaded stage is full).
     pub fn push(&mut self, frame: Frame) -> Result<(), String> {
         self.frames += 1;
-        for (s, busy) in self.inline.iter_mut().zip(self.inline_busy.iter_mut()) {
-            let t = Instant::now();
-            s.consume(&frame)
-                .map_err(|e| format!("stage {}: {e}", s.name()))?;
-            *busy += t.elapsed();
+        if !self.inline.is_empty() {
+            // Inline stages run side by side on the caller's rayon pool (the engine's,
+            // between its steps): each stage still consumes its frames in order on one
+            // thread, so every result is the same as one after the other.
+            let fr = &frame;
+            let spent: Vec<Result<Duration, String>> = self
+                .inline
+                .par_iter_mut()
+                .map(|s| {
+                    let t = Instant::now();
+                    s.consume(fr)
+                        .map_err(|e| format!("stage {}: {e}", s.name()))?;
+                    Ok(t.elapsed())
+                })
+                .collect();
+            for (busy, r) in self.inline_busy.iter_mut().zip(spent) {
+                *busy += r?;
+            }
         }
         if !self.workers.is_empty() {
             let f = Arc::new(frame);

@@ -181,7 +181,8 @@ pub struct StreamArgs {
     /// converted to whole frames with the fixed Δt and the stride.
     #[arg(long, conflicts_with = "lags")]
     pub lags_tau_eta: Option<String>,
-    /// Run the stages on the simulation thread instead of one thread each.
+    /// Run the stages between steps on the engine's thread pool (side by side, each in
+    /// frame order) instead of one thread each.
     #[arg(long)]
     pub inline: bool,
     /// Frames a threaded stage may queue before the simulation waits.

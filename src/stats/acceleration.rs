@@ -165,18 +165,27 @@ impl Stage for AccelerationStats {
                 self.scale[c] *= 2.0;
             }
             let inv = 1.0 / (self.scale[c] * BIN);
+            // The accumulators as locals, so that they live in registers through the
+            // loop (through `self` the compiler must assume the histogram stores may
+            // alias them and reloads them per particle); the same additions in the
+            // same order, so bit for bit the same sums.
+            let (mut total, mut batch, mut fit) = (self.total[c], self.batch[c], self.fit_sums[c]);
+            let (hist, fit_hist) = (&mut self.hist[c][..nb], &mut self.fit_hist[c][..nb]);
+            let mut outside = 0;
             for &a in &f.a[c] {
-                self.total[c].add(a, 1.0);
-                self.batch[c].add(a, 1.0);
+                total.add(a, 1.0);
+                batch.add(a, 1.0);
                 let b = (a * inv + HALF_RANGE / BIN).floor();
-                self.fit_sums[c].add(a, 1.0);
+                fit.add(a, 1.0);
                 if b >= 0.0 && (b as usize) < nb {
-                    self.hist[c][b as usize] += 1;
-                    self.fit_hist[c][b as usize] += 1;
+                    hist[b as usize] += 1;
+                    fit_hist[b as usize] += 1;
                 } else {
-                    self.outside += 1;
+                    outside += 1;
                 }
             }
+            (self.total[c], self.batch[c], self.fit_sums[c]) = (total, batch, fit);
+            self.outside += outside;
             for &a in &f.force[c] {
                 self.forcing[c].add(a, 1.0);
             }

@@ -114,23 +114,35 @@ impl Stage for DensityStats {
         if f.rho.is_empty() {
             return Err("frames carry no density".into());
         }
+        // The accumulators as locals (registers, not reloaded through `self` after
+        // each histogram store); the same additions in the same order.
+        let (mut s_mass, mut s_vol, mut r_mass, mut r_vol) =
+            (self.s_mass, self.s_vol, self.r_mass, self.r_vol);
+        let [mut b_mass, mut b_vol] = self.batch;
+        let [h_mass, h_vol] = &mut self.hist;
+        let nb = h_mass.len().min(h_vol.len());
+        let (h_mass, h_vol) = (&mut h_mass[..nb], &mut h_vol[..nb]);
+        let mut outside = 0;
         for &rho in &f.rho {
             let x = rho / f.rho0;
             let s = x.ln();
-            self.s_mass.add(s, 1.0);
-            self.s_vol.add(s, 1.0 / x);
-            self.batch[0].add(s, 1.0);
-            self.batch[1].add(s, 1.0 / x);
+            s_mass.add(s, 1.0);
+            s_vol.add(s, 1.0 / x);
+            b_mass.add(s, 1.0);
+            b_vol.add(s, 1.0 / x);
             let b = ((s + S_RANGE) / S_BIN).floor();
-            if b >= 0.0 && (b as usize) < self.hist[0].len() {
-                self.hist[0][b as usize] += 1.0;
-                self.hist[1][b as usize] += 1.0 / x;
+            if b >= 0.0 && (b as usize) < nb {
+                h_mass[b as usize] += 1.0;
+                h_vol[b as usize] += 1.0 / x;
             } else {
-                self.outside += 1;
+                outside += 1;
             }
-            self.r_mass.add(x, 1.0);
-            self.r_vol.add(x, 1.0 / x);
+            r_mass.add(x, 1.0);
+            r_vol.add(x, 1.0 / x);
         }
+        (self.s_mass, self.s_vol, self.r_mass, self.r_vol) = (s_mass, s_vol, r_mass, r_vol);
+        self.batch = [b_mass, b_vol];
+        self.outside += outside;
         if !f.v[0].is_empty() && f.cs > 0.0 {
             let n = f.v[0].len() as f64;
             let mut v2 = 0.0;
