@@ -112,3 +112,39 @@ fn noise_fraction_of_uncorrelated_and_mixed_velocities() {
     );
     assert!((m.noise_fraction - expect).abs() < 0.01, "{m:?}");
 }
+
+/// The large-scale-fit measure (`sph/large_scale_fit.rs`, the run summary's
+/// `residual_beyond_k3`) on the same fields: Taylor–Green is made of |k| = √2 modes, so
+/// the fit explains it fully; of a mixture with a noise share f it leaves
+/// f (1 − p/N) (the fit also absorbs p/N of the noise, p = 123 functions).
+#[test]
+fn residual_beyond_k3_is_zero_for_taylor_green_and_the_noise_share_of_a_mixture() {
+    use sphturb::sph::large_scale_fit::residual_share;
+    let mut sim = lattice(24);
+    let n = sim.p.n;
+    let l = sim.cfg.l;
+    let mut g = Normal(0x2545_f491_4f6c_dd1d);
+    let noise: Vec<[f64; 3]> = (0..n).map(|_| [g.next(), g.next(), g.next()]).collect();
+    let f: f64 = 0.3;
+    let a = (f / (1.0 - f) * 0.5 / 3.0).sqrt();
+    for amp in [0.0, a] {
+        for i in 0..n {
+            let (px, py) = (sim.p.x[0][i], sim.p.x[1][i]);
+            let tg = [px.sin() * py.cos(), -px.cos() * py.sin(), 0.0];
+            for c in 0..3 {
+                sim.p.v[c][i] = tg[c] + amp * noise[i][c];
+            }
+        }
+        let r = residual_share(&sim.p.x, &sim.p.v, l, 3).unwrap();
+        let expect = if amp == 0.0 {
+            0.0
+        } else {
+            f * (1.0 - 123.0 / n as f64)
+        };
+        eprintln!("amplitude {amp:.3}: residual beyond |k| ≤ 3 {r:.4}, expected {expect:.4}");
+        assert!(
+            (r - expect).abs() < if amp == 0.0 { 1e-10 } else { 0.01 },
+            "{r}"
+        );
+    }
+}

@@ -144,6 +144,9 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
         "final": final_diag,
         "cs_final": sim.eos.cs,
         "mach_control": sim.mach,
+        // The share of Σ|v|² beyond a least-squares fit of the |k| ≤ 3 modes at the final
+        // state (`sph/large_scale_fit.rs`; outside wall_s).
+        "residual_beyond_k3": crate::sph::large_scale_fit::residual_share(&sim.p.x, &sim.p.v, cfg.l, 3),
     });
     if opts.timing {
         let tm = &sim.timers;

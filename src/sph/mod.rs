@@ -17,6 +17,7 @@ pub mod forcing;
 pub mod init;
 pub mod integrator;
 pub mod kernel;
+pub mod large_scale_fit;
 pub mod mach_control;
 pub mod neighbour_counts;
 pub mod neighbours;
