@@ -156,20 +156,26 @@ fn hdf5_at(dir: &Path, name: &str, sim: &Simulation) -> PathBuf {
     path
 }
 
-#[test]
-fn hdf5_snapshot_reads_back_as_the_engines_arrays_in_id_order() {
-    // A forced scene, so that the forcing dataset is written too.
+/// The forced quick scene at n³ particles after `steps` steps.
+fn quick_forced(n: usize, steps: usize) -> (Resolved, Simulation) {
     let cfg = Scene::load(
         Some("configs/quick-16-ma0.1.toml"),
-        &["particles.n=10".to_string()],
+        &[format!("particles.n={n}")],
     )
     .unwrap()
     .resolve()
     .unwrap();
     let mut sim = Simulation::new(&cfg);
-    for _ in 0..3 {
+    for _ in 0..steps {
         sim.step().unwrap();
     }
+    (cfg, sim)
+}
+
+#[test]
+fn hdf5_snapshot_reads_back_as_the_engines_arrays_in_id_order() {
+    // A forced scene, so that the forcing dataset is written too.
+    let (cfg, sim) = quick_forced(10, 3);
     let dir = tmpdir("h5-read");
     let path = hdf5_at(&dir, "snap.hdf5", &sim);
     let f = gadget_hdf5::open(&path).unwrap();
@@ -329,62 +335,66 @@ fn malformed_hdf5_initial_files_are_refused_with_the_dataset_and_what_is_wrong()
     let m = refused(&dir.join("absent.hdf5"));
     assert!(m.contains("absent.hdf5") && m.contains("missing"), "{m}");
 
-    let p = write("novel.hdf5", &|g| ds(g, "Coordinates", &good, 3));
-    let m = refused(&p);
-    assert!(m.contains("/PartType0/Velocities is missing"), "{m}");
-
-    let p = write("shape.hdf5", &|g| {
-        ds(g, "Coordinates", &good[..2 * n3], 2);
-        ds(g, "Velocities", &zero, 3);
-    });
-    let m = refused(&p);
-    assert!(
-        m.contains("/PartType0/Coordinates") && m.contains("expected (N, 3)"),
-        "{m}"
-    );
-
-    let p = write("int.hdf5", &|g| {
-        g.create_dataset("Coordinates")
-            .with_i64_data(&vec![1i64; 3 * n3])
-            .with_shape(&[n3 as u64, 3]);
-        ds(g, "Velocities", &zero, 3);
-    });
-    let m = refused(&p);
-    assert!(
-        m.contains("/PartType0/Coordinates") && m.contains("floating point"),
-        "{m}"
-    );
-
-    let p = write("count.hdf5", &|g| {
-        ds(g, "Coordinates", &good[..3000], 3);
-        ds(g, "Velocities", &zero[..3000], 3);
-    });
-    let m = refused(&p);
-    assert!(
-        m.contains("1000 particles") && m.contains(&n3.to_string()),
-        "{m}"
-    );
-
-    let p = write("nan.hdf5", &|g| {
-        let mut v = zero.clone();
-        v[3 * 17 + 1] = f64::INFINITY;
-        ds(g, "Coordinates", &good, 3);
-        ds(g, "Velocities", &v, 3);
-    });
-    let m = refused(&p);
-    assert!(
-        m.contains("/PartType0/Velocities, row 17") && m.contains("finite"),
-        "{m}"
-    );
-
-    let p = write("outside.hdf5", &|g| {
-        let mut x = good.clone();
-        x[3 * 5 + 2] = -0.1;
-        ds(g, "Coordinates", &x, 3);
-        ds(g, "Velocities", &zero, 3);
-    });
-    let m = refused(&p);
-    assert!(m.contains("row 5") && m.contains("not wrapped"), "{m}");
+    // Each malformed file: its contents and what the refusal must say.
+    type Build<'a> = Box<dyn Fn(&mut hdf5_pure::GroupBuilder) + 'a>;
+    let count = n3.to_string();
+    let cases: Vec<(&str, Build, Vec<&str>)> = vec![
+        (
+            "novel.hdf5",
+            Box::new(|g| ds(g, "Coordinates", &good, 3)),
+            vec!["/PartType0/Velocities is missing"],
+        ),
+        (
+            "shape.hdf5",
+            Box::new(|g| {
+                ds(g, "Coordinates", &good[..2 * n3], 2);
+                ds(g, "Velocities", &zero, 3);
+            }),
+            vec!["/PartType0/Coordinates", "expected (N, 3)"],
+        ),
+        (
+            "int.hdf5",
+            Box::new(|g| {
+                g.create_dataset("Coordinates")
+                    .with_i64_data(&vec![1i64; 3 * n3])
+                    .with_shape(&[n3 as u64, 3]);
+                ds(g, "Velocities", &zero, 3);
+            }),
+            vec!["/PartType0/Coordinates", "floating point"],
+        ),
+        (
+            "count.hdf5",
+            Box::new(|g| {
+                ds(g, "Coordinates", &good[..3000], 3);
+                ds(g, "Velocities", &zero[..3000], 3);
+            }),
+            vec!["1000 particles", &count],
+        ),
+        (
+            "nan.hdf5",
+            Box::new(|g| {
+                let mut v = zero.clone();
+                v[3 * 17 + 1] = f64::INFINITY;
+                ds(g, "Coordinates", &good, 3);
+                ds(g, "Velocities", &v, 3);
+            }),
+            vec!["/PartType0/Velocities, row 17", "finite"],
+        ),
+        (
+            "outside.hdf5",
+            Box::new(|g| {
+                let mut x = good.clone();
+                x[3 * 5 + 2] = -0.1;
+                ds(g, "Coordinates", &x, 3);
+                ds(g, "Velocities", &zero, 3);
+            }),
+            vec!["row 5", "not wrapped"],
+        ),
+    ];
+    for (name, build, expect) in &cases {
+        let m = refused(&write(name, build.as_ref()));
+        assert!(expect.iter().all(|e| m.contains(e)), "{name}: {m}");
+    }
 
     let mut b = FileBuilder::new();
     let mut h = b.create_group("Header");
@@ -426,15 +436,7 @@ fn h5dump(path: &Path, what: &[&str]) -> Option<Vec<f64>> {
 
 #[test]
 fn the_hdf5_c_library_reads_the_snapshot_as_written() {
-    let cfg = Scene::load(
-        Some("configs/quick-16-ma0.1.toml"),
-        &["particles.n=8".to_string()],
-    )
-    .unwrap()
-    .resolve()
-    .unwrap();
-    let mut sim = Simulation::new(&cfg);
-    sim.step().unwrap();
+    let (cfg, sim) = quick_forced(8, 1);
     let dir = tmpdir("h5-c");
     let path = hdf5_at(&dir, "snap.hdf5", &sim);
     let Some(x) = h5dump(&path, &["-d", "/PartType0/Coordinates"]) else {

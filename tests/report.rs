@@ -120,6 +120,20 @@ fn read_npy_f64(p: &Path) -> (Vec<usize>, Vec<f64>) {
     (shape, out)
 }
 
+/// The engine run directly on a run directory's scene for `steps` steps.
+fn replay(dir: &Path, steps: usize) -> sphturb::sph::engine::Simulation {
+    let text = std::fs::read_to_string(dir.join("scene.toml")).unwrap();
+    let cfg = sphturb::scene::Scene::from_toml(&text, "scene.toml", &[])
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
+    for _ in 0..steps {
+        sim.step().unwrap();
+    }
+    sim
+}
+
 #[test]
 fn snapshots_hold_the_state_in_id_order() {
     let dir = run_dir("snap", &["--snapshot-every", "120"]);
@@ -130,15 +144,7 @@ fn snapshots_hold_the_state_in_id_order() {
     assert_eq!(rs, vec![512]);
     // Positions in the box, densities near ρ0, and the same final state as a
     // direct engine run of the scene in id order.
-    let text = std::fs::read_to_string(dir.join("scene.toml")).unwrap();
-    let cfg = sphturb::scene::Scene::from_toml(&text, "scene.toml", &[])
-        .unwrap()
-        .resolve()
-        .unwrap();
-    let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
-    for _ in 0..240 {
-        sim.step().unwrap();
-    }
+    let sim = replay(&dir, 240);
     let (xs, _) = sim.state_by_id();
     for i in 0..512 {
         for c in 0..3 {
@@ -167,15 +173,7 @@ fn hdf5_snapshots_are_written_in_the_formats_asked_and_hold_the_state() {
         .collect();
     names.sort();
     assert_eq!(names, ["step_0000000120.hdf5", "step_0000000240.hdf5"]);
-    let text = std::fs::read_to_string(dir.join("scene.toml")).unwrap();
-    let cfg = sphturb::scene::Scene::from_toml(&text, "scene.toml", &[])
-        .unwrap()
-        .resolve()
-        .unwrap();
-    let mut sim = sphturb::sph::engine::Simulation::new(&cfg);
-    for _ in 0..240 {
-        sim.step().unwrap();
-    }
+    let sim = replay(&dir, 240);
     let (xs, vs) = sim.state_by_id();
     let f = sphturb::io::gadget_hdf5::open(&dir.join("snapshots/step_0000000240.hdf5")).unwrap();
     let x = sphturb::io::gadget_hdf5::read_vec3(&f, "PartType0/Coordinates").unwrap();
