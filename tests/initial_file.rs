@@ -60,17 +60,22 @@ fn taylor_green_given_as_a_file_steps_as_the_built_in_one() {
     assert_eq!(cfg.n_particles, N * N * N);
     assert_eq!(cfg.mass, built_in.mass, "uniform masses ρ0 L³/N");
     let mut b = Simulation::new(&cfg);
-    for step in 0..=5 {
+    steps_bit_for_bit(&mut a, &mut b, 5);
+    assert_eq!(a.p.id, b.p.id);
+    assert!(a.t > 0.0 && a.t == b.t);
+}
+
+/// Steps both engines `steps` times; positions and velocities in id order must agree
+/// bit for bit after every step (the same positions give the same cell order and sums).
+fn steps_bit_for_bit(a: &mut Simulation, b: &mut Simulation, steps: usize) {
+    for step in 0..=steps {
         if step > 0 {
             a.step().unwrap();
             b.step().unwrap();
         }
-        // Bit for bit: the same positions give the same cell order and sums.
-        assert_eq!(rows(&a, &a.p.x), rows(&b, &b.p.x), "x after {step} steps");
-        assert_eq!(rows(&a, &a.p.v), rows(&b, &b.p.v), "v after {step} steps");
-        assert_eq!(a.p.id, b.p.id);
+        assert_eq!(rows(a, &a.p.x), rows(b, &b.p.x), "x after {step} steps");
+        assert_eq!(rows(a, &a.p.v), rows(b, &b.p.v), "v after {step} steps");
     }
-    assert!(a.t > 0.0 && a.t == b.t);
 }
 
 fn refusal(dir: &Path, extra: &[&str]) -> String {
@@ -504,12 +509,5 @@ fn taylor_green_given_as_an_hdf5_file_steps_as_the_built_in_one() {
     let path = hdf5_at(&dir, "tg.hdf5", &a);
     let cfg = from_file(&path, &[]).unwrap();
     let mut b = Simulation::new(&cfg);
-    for step in 0..=5 {
-        if step > 0 {
-            a.step().unwrap();
-            b.step().unwrap();
-        }
-        assert_eq!(rows(&a, &a.p.x), rows(&b, &b.p.x), "x after {step} steps");
-        assert_eq!(rows(&a, &a.p.v), rows(&b, &b.p.v), "v after {step} steps");
-    }
+    steps_bit_for_bit(&mut a, &mut b, 5);
 }
