@@ -135,19 +135,20 @@ pub fn write(path: &Path, s: &Snapshot) -> Result<(), String> {
     b.add_group(units.finish());
 
     let mut g = b.create_group("PartType0");
-    let vec3 = |g: &mut hdf5_pure::GroupBuilder, name: &str, d: &[f64], attrs| {
+    // One f64 dataset of shape (N, 3) or (N,) with its two attributes.
+    let dataset = |g: &mut hdf5_pure::GroupBuilder, name: &str, d: &[f64], shape: &[u64], attrs| {
         let ds = g.create_dataset(name);
-        ds.with_f64_data(d).with_shape(&[n as u64, 3]);
+        ds.with_f64_data(d).with_shape(shape);
         for (k, v) in attrs {
             ds.set_attr(k, v);
         }
     };
+    let (n3, n1) = ([n as u64, 3], [n as u64]);
+    let vec3 = |g: &mut hdf5_pure::GroupBuilder, name: &str, d: &[f64], attrs| {
+        dataset(g, name, d, &n3, attrs)
+    };
     let scalar = |g: &mut hdf5_pure::GroupBuilder, name: &str, d: &[f64], attrs| {
-        let ds = g.create_dataset(name);
-        ds.with_f64_data(d).with_shape(&[n as u64]);
-        for (k, v) in attrs {
-            ds.set_attr(k, v);
-        }
+        dataset(g, name, d, &n1, attrs)
     };
     vec3(
         &mut g,
