@@ -81,6 +81,7 @@ fn opts() -> StreamOptions {
         spectrum_grid: None,
         spectrum_fit: None,
         history_depth: Some(4),
+        lags_time: None,
     }
 }
 

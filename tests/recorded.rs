@@ -222,9 +222,39 @@ fn bad_recorded_frames_are_refused_with_file_frame_and_particle() {
     let (code, _, err) = run(&dir, &["--stages", "structure"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(
-        err.contains("t.npy") && err.contains("evenly spaced"),
+        err.contains("t.npy") && err.contains("evenly spaced") && err.contains("--lags-time"),
         "{err}"
     );
+    // …which lags in time accept: each bin holds pairs within τ(1 ± 0.1).
+    let o = Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args([
+            "stream",
+            "--from",
+            dir.to_str().unwrap(),
+            "--stages",
+            "structure",
+        ])
+        .args(["--lags-time", "0.5,1.5,4.5"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fin: serde_json::Value = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|l| l["record"] == "stats" && l["final"] == true)
+        .unwrap();
+    for (k, tau) in [0.5, 1.5, 4.5].into_iter().enumerate() {
+        let l = &fin["report"]["lags"][k];
+        let (lo, hi) = (
+            l["tau_min"].as_f64().unwrap(),
+            l["tau_max"].as_f64().unwrap(),
+        );
+        assert!(
+            lo >= 0.9 * tau - 1e-12 && hi <= 1.1 * tau + 1e-12,
+            "bin {k}: {lo}..{hi}"
+        );
+        assert!(l["S"][1].as_f64().unwrap() > 0.0);
+    }
     // …which the density stage does not need.
     let (code, _, err) = run(&dir, &["--stages", "density"]);
     assert_eq!(code, Some(0), "{err}");

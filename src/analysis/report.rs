@@ -640,7 +640,18 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
         for (i, l) in lags.iter().enumerate() {
             let mut row = format!(
                 "| {} | {} | {} |",
-                l["lag_frames"],
+                match (l["lag_frames"].as_u64(), l["tau_target"].as_f64()) {
+                    (Some(f), _) => f.to_string(),
+                    (None, Some(t)) => format!(
+                        "— (bin {} ± {})",
+                        fmt(t),
+                        r["lag_tolerance"]
+                            .as_f64()
+                            .map(|x| format!("{:.0}%", 100.0 * x))
+                            .unwrap_or_default()
+                    ),
+                    _ => "—".into(),
+                },
                 l["tau"].as_f64().map(fmt).unwrap_or_default(),
                 l["tau_over_tau_eta"]
                     .as_f64()

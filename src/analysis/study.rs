@@ -431,6 +431,7 @@ fn configure(
         spectrum_grid: None,
         spectrum_fit: None,
         history_depth: st.history_depth,
+        lags_time: None,
     };
     Ok((cfg, opts))
 }

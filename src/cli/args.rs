@@ -181,6 +181,15 @@ pub struct StreamArgs {
     /// converted to whole frames with the fixed Δt and the stride.
     #[arg(long, conflicts_with = "lags")]
     pub lags_tau_eta: Option<String>,
+    /// Lags in simulated time, binned by the frames' actual time differences, so the
+    /// Δt may stay adaptive (no probe): a list (0.05,0.1,0.2), log:MIN:MAX:COUNT, or
+    /// either after `tau_eta:` in units of the nominal τ_η (tau_eta:0.5,1,2).
+    #[arg(long, conflicts_with_all = ["lags", "lags_tau_eta"], value_name = "LIST")]
+    pub lags_time: Option<String>,
+    /// With --lags-time: a frame pair joins bin τ when its time difference lies in
+    /// τ(1 ± TOL).
+    #[arg(long, requires = "lags_time", value_name = "TOL")]
+    pub lag_tolerance: Option<f64>,
     /// Run the stages between steps on the engine's thread pool (side by side, each in
     /// frame order) instead of one thread each.
     #[arg(long)]

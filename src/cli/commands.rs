@@ -8,7 +8,8 @@ use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run, RunEnd, RunOptions};
 use crate::drivers::rundir::CheckpointPlan;
 use crate::drivers::stream::{
-    build_stages, parse_lags, stream_recorded, stream_with, Control, Sink, StreamEnd, StreamOptions,
+    build_stages, parse_lag_times, parse_lags, stream_recorded, stream_with, Control, LagTimes,
+    LagUnit, Sink, StreamEnd, StreamOptions,
 };
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
@@ -144,6 +145,21 @@ fn stream_options(a: &StreamArgs, threads: usize) -> Result<StreamOptions> {
         }
     }
     let (start, start_auto) = start_time(&a.start)?;
+    let lags_time = match &a.lags_time {
+        Some(list) => {
+            let (_, taus) = parse_lag_times(list).map_err(anyhow::Error::msg)?;
+            let tolerance = a
+                .lag_tolerance
+                .unwrap_or(crate::stats::structure_time::DEFAULT_TOLERANCE);
+            if !tolerance.is_finite() || tolerance <= 0.0 || tolerance >= 1.0 {
+                anyhow::bail!(
+                    "invalid value for `--lag-tolerance`: {tolerance}; allowed: 0 < TOL < 1"
+                );
+            }
+            Some(LagTimes { taus, tolerance })
+        }
+        None => None,
+    };
     for (name, v) in [
         ("--stride", a.stride),
         ("--every", a.every),
@@ -176,6 +192,7 @@ fn stream_options(a: &StreamArgs, threads: usize) -> Result<StreamOptions> {
         spectrum_grid: a.spectrum_grid,
         spectrum_fit,
         history_depth: a.history_depth,
+        lags_time,
     })
 }
 
@@ -193,6 +210,11 @@ fn stream_recording(
     }
     if opts.start_auto {
         anyhow::bail!("`--start auto` needs a scene (the detector reads the engine's E_k)");
+    }
+    if let Some(list) = &a.lags_time {
+        if parse_lag_times(list).map_err(anyhow::Error::msg)?.0 == LagUnit::TauEta {
+            anyhow::bail!("`--lags-time tau_eta:…` needs a scene (τ_η comes from ν and ε0); give the lags in simulated time");
+        }
     }
     if a.scene.scene.is_some() || !a.scene.set.is_empty() {
         anyhow::bail!("`--from` analyses recorded frames: give no scene and no --set");
@@ -226,7 +248,16 @@ fn stream_scene(
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
     let probe_dt = cfg.scene.time.fixed_dt.is_none()
+        && opts.lags_time.is_none()
         && crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages);
+    if let Some(list) = &a.lags_time {
+        if parse_lag_times(list).map_err(anyhow::Error::msg)?.0 == LagUnit::TauEta {
+            let tau_eta = nominal_tau_eta(&cfg, "--lags-time tau_eta:…")?;
+            if let Some(lt) = &mut opts.lags_time {
+                lt.taus.iter_mut().for_each(|t| *t *= tau_eta);
+            }
+        }
+    }
     {
         let mut check = cfg.clone();
         if probe_dt {
@@ -460,15 +491,21 @@ fn with_output<T>(
     }
 }
 
+/// The scene's nominal Kolmogorov time τ_η = (ν/ε0)^½; `what` names the option that
+/// needs it.
+fn nominal_tau_eta(cfg: &Resolved, what: &str) -> Result<f64> {
+    match (cfg.nu, cfg.forcing) {
+        (Some(nu), Some((fc, fr))) if nu > 0.0 => Ok((nu / (fc + fr)).sqrt()),
+        _ => anyhow::bail!("`{what}` needs viscosity and forcing (τ_η = (ν/ε0)^½)"),
+    }
+}
+
 /// Lags given in units of the nominal τ_η, as whole frames of the fixed Δt × stride.
 fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usize>> {
-    let (Some(nu), Some((fc, fr))) = (cfg.nu, cfg.forcing) else {
-        anyhow::bail!("`--lags-tau-eta` needs viscosity and forcing (τ_η = (ν/ε0)^½)");
-    };
+    let tau_eta = nominal_tau_eta(cfg, "--lags-tau-eta")?;
     let Some(dt) = cfg.scene.time.fixed_dt else {
         anyhow::bail!("`--lags-tau-eta` needs time.fixed_dt (lags are whole frames)");
     };
-    let tau_eta = (nu / (fc + fr)).sqrt();
     let frame = dt * stride as f64;
     let mut out = Vec::new();
     for p in list.split(',') {

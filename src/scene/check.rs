@@ -142,7 +142,7 @@ pub fn report(cfg: &Resolved) -> String {
         match cfg.scene.time.fixed_dt {
             Some(dt) => format!("fixed {dt:e} (time.fixed_dt)"),
             None => format!(
-                "adaptive: with the structure stages `stream` first probes the first quarter of the run (t < {:.4}) and fixes Δt at half its smallest adaptive Δt (recorded in the header as dt_probe; override with --set time.fixed_dt=…)",
+                "adaptive: with the structure stages and lags in frames (--lags) `stream` first probes the first quarter of the run (t < {:.4}) and fixes Δt at half its smallest adaptive Δt (recorded in the header as dt_probe; override with --set time.fixed_dt=…); with lags in time (--lags-time) Δt stays adaptive and the lags are binned by the frames' actual time differences",
                 0.25 * cfg.t_end
             ),
         }

@@ -9,3 +9,4 @@ pub mod moments;
 pub mod spectrum;
 pub mod stationarity;
 pub mod structure;
+pub mod structure_time;

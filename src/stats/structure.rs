@@ -43,8 +43,54 @@ struct Level {
     head: usize,
 }
 
+/// Σ|δ|^p for p = 1…6 and Σδ^p for p = 1, 3, 5 over δ = now − past (one component).
+pub(crate) fn increment_sums(now: &[f64], past: &[f64]) -> ([f64; ORDERS], [f64; 3]) {
+    let (mut a, mut sg) = ([0.0; ORDERS], [0.0; 3]);
+    for (vn, vo) in now.iter().zip(past) {
+        let d = vn - vo;
+        let ad = d.abs();
+        let d2 = d * d;
+        let d3 = d2 * d;
+        a[0] += ad;
+        a[1] += d2;
+        a[2] += d2 * ad;
+        a[3] += d2 * d2;
+        a[4] += d2 * d2 * ad;
+        a[5] += d3 * d3;
+        sg[0] += d;
+        sg[1] += d3;
+        sg[2] += d3 * d2;
+    }
+    (a, sg)
+}
+
+/// Advances the forcing integral ∫F dt by F × `since_last` and writes w = v − ∫F dt
+/// into `signal` (buffers sized on the first call).
+pub(crate) fn unforced_signal(
+    integral: &mut [Vec<f64>; 3],
+    signal: &mut [Vec<f64>; 3],
+    f: &Frame,
+    since_last: f64,
+) -> Result<(), String> {
+    let n = f.v[0].len();
+    if f.force[0].len() != n {
+        return Err("structure-unforced needs the forcing in the frames (a forced scene)".into());
+    }
+    if integral[0].len() != n {
+        *integral = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        *signal = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    }
+    for c in 0..3 {
+        for i in 0..n {
+            integral[c][i] += f.force[c][i] * since_last;
+            signal[c][i] = f.v[c][i] - integral[c][i];
+        }
+    }
+    Ok(())
+}
+
 /// The lags a centred difference at lag index i uses (one-sided at the ends).
-fn neighbours(i: usize, k: usize) -> (usize, usize) {
+pub(crate) fn neighbours(i: usize, k: usize) -> (usize, usize) {
     if i == 0 {
         (0, 1)
     } else if i == k - 1 {
@@ -269,21 +315,7 @@ impl Stage for StructureFunctions {
         self.last_t = Some(f.t);
         // The signal: v, or v − ∫F dt.
         let signal: &[Vec<f64>; 3] = if self.subtract_forcing {
-            if f.force[0].len() != n {
-                return Err(
-                    "structure-unforced needs the forcing in the frames (a forced scene)".into(),
-                );
-            }
-            if self.integral[0].is_empty() {
-                self.integral = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-                self.signal = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-            }
-            for c in 0..3 {
-                for i in 0..n {
-                    self.integral[c][i] += f.force[c][i] * since_last;
-                    self.signal[c][i] = f.v[c][i] - self.integral[c][i];
-                }
-            }
+            unforced_signal(&mut self.integral, &mut self.signal, f, since_last)?;
             &self.signal
         } else {
             &f.v
@@ -305,22 +337,7 @@ impl Stage for StructureFunctions {
             }
             let past = &lv.ring[(lv.head + lv.slots - m) % lv.slots];
             for c in 0..3 {
-                let (mut a, mut sg) = ([0.0; ORDERS], [0.0; 3]);
-                for (vn, vo) in signal[c].iter().zip(&past[c]) {
-                    let d = vn - vo;
-                    let ad = d.abs();
-                    let d2 = d * d;
-                    let d3 = d2 * d;
-                    a[0] += ad;
-                    a[1] += d2;
-                    a[2] += d2 * ad;
-                    a[3] += d2 * d2;
-                    a[4] += d2 * d2 * ad;
-                    a[5] += d3 * d3;
-                    sg[0] += d;
-                    sg[1] += d3;
-                    sg[2] += d3 * d2;
-                }
+                let (a, sg) = increment_sums(&signal[c], &past[c]);
                 for p in 0..ORDERS {
                     self.abs[li][c][p] += a[p];
                     self.batch_abs[li][p] += a[p];

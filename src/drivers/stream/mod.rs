@@ -11,7 +11,9 @@ mod schedule;
 mod stages;
 
 pub use control::{Control, DirControl};
-pub use options::{history_depth, parse_lags, StreamOptions, HISTORY_BUDGET};
+pub use options::{
+    history_depth, parse_lag_times, parse_lags, LagTimes, LagUnit, StreamOptions, HISTORY_BUDGET,
+};
 pub use recorded::stream_recorded;
 pub use records::Sink;
 pub use stages::{build_stage, build_stages, StageContext};
@@ -473,13 +475,14 @@ fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
     );
     let extra = json!({
         "stages": opts.stages,
-        "lags_frames": opts.lags,
+        "lags_frames": opts.lags_time.is_none().then_some(&opts.lags),
+        "lags_time": opts.lags_time,
         "stride_steps": opts.stride,
         "start_time": opts.start,
         "start_auto": opts.start_auto,
         "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
-        "structure_history_bytes": history,
-        "structure_history_depth": history_depth(&opts.lags, cfg.n_particles, opts.history_depth),
+        "structure_history_bytes": opts.lags_time.is_none().then_some(history),
+        "structure_history_depth": opts.lags_time.is_none().then(|| history_depth(&opts.lags, cfg.n_particles, opts.history_depth)),
     });
     if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
         h.extend(e);

@@ -32,6 +32,68 @@ pub struct StreamOptions {
     /// Structure functions: history depth D per layer (see `stats/structure.rs`);
     /// None: the largest D ≤ 64 (halving) whose history fits `HISTORY_BUDGET`.
     pub history_depth: Option<usize>,
+    /// Structure functions at lags in simulated time, binned by the frames' actual
+    /// time differences (`--lags-time`; the Δt may stay adaptive); None: `lags` in
+    /// frames.
+    #[serde(default)]
+    pub lags_time: Option<LagTimes>,
+}
+
+/// `--lags-time`: bin centres in simulated time and the bins' relative half-width.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LagTimes {
+    pub taus: Vec<f64>,
+    pub tolerance: f64,
+}
+
+/// The unit `--lags-time` was given in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LagUnit {
+    /// Simulated time.
+    Time,
+    /// The nominal Kolmogorov time τ_η = (ν/ε0)^½.
+    TauEta,
+}
+
+/// Parses `--lags-time`: `0.1,0.2,0.4` or `log:MIN:MAX:COUNT` in simulated time, or
+/// either form after `tau_eta:` in units of τ_η (`tau_eta:0.5,1,2`,
+/// `tau_eta:log:0.5:20:8`). Every value finite and > 0.
+pub fn parse_lag_times(s: &str) -> Result<(LagUnit, Vec<f64>), String> {
+    let bad = |m: &str| format!("invalid value for `--lags-time`: {s}; {m}");
+    let (unit, rest) = match s.strip_prefix("tau_eta:") {
+        Some(r) => (LagUnit::TauEta, r),
+        None => (LagUnit::Time, s),
+    };
+    let num = |p: &str| -> Result<f64, String> {
+        p.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .ok_or_else(|| bad(&format!("`{p}` is not a finite number > 0")))
+    };
+    let v = if let Some(log) = rest.strip_prefix("log:") {
+        let parts: Vec<&str> = log.split(':').collect();
+        let [lo, hi, k] = parts.as_slice() else {
+            return Err(bad("expected log:MIN:MAX:COUNT"));
+        };
+        let (lo, hi) = (num(lo)?, num(hi)?);
+        let k: usize = k
+            .parse()
+            .ok()
+            .filter(|k| *k >= 2)
+            .ok_or_else(|| bad("COUNT must be a whole number ≥ 2"))?;
+        if hi <= lo {
+            return Err(bad("need MIN < MAX"));
+        }
+        (0..k)
+            .map(|i| lo * (hi / lo).powf(i as f64 / (k - 1) as f64))
+            .collect()
+    } else {
+        rest.split(',')
+            .map(num)
+            .collect::<Result<Vec<f64>, String>>()?
+    };
+    Ok((unit, v))
 }
 
 /// Parses `--lags`: a comma list (`1,2,4`) or `log:MIN:MAX:COUNT` (log-spaced,

@@ -43,10 +43,13 @@ fn stream_recorded_inner(
         eps0: None,
         fixed_dt: rec.evenly_spaced(),
     };
-    if !ctx.fixed_dt && opts.stages.iter().any(|s| s.starts_with("structure")) {
+    if !ctx.fixed_dt
+        && opts.lags_time.is_none()
+        && opts.stages.iter().any(|s| s.starts_with("structure"))
+    {
         let (k, dev) = rec.spacing_deviation().unwrap_or((0, 0.0));
         return Ok(StreamEnd::BadInput(format!(
-            "t.npy: the times are not evenly spaced (frame {k}: its step differs from the first step by {:.3e} relative); stage `structure` needs evenly spaced frames (lags are whole frames), within 1e-9 relative; drop it with --stages or resample the recording",
+            "t.npy: the times are not evenly spaced (frame {k}: its step differs from the first step by {:.3e} relative); stage `structure` needs evenly spaced frames for lags in frames (within 1e-9 relative); give the lags in time with --lags-time (binned by the actual time differences), drop the stage with --stages, or resample the recording",
             dev
         )));
     }
@@ -88,7 +91,8 @@ fn stream_recorded_inner(
             "n_particles": rec.n,
             "frames_recorded": rec.t.len(),
             "stages": used,
-            "lags_frames": opts.lags,
+            "lags_frames": opts.lags_time.is_none().then_some(&opts.lags),
+            "lags_time": opts.lags_time,
             "stride_frames": opts.stride,
             "start_time": opts.start,
             "build": build_info(),

@@ -9,6 +9,7 @@ use crate::stats::density::DensityStats;
 use crate::stats::global::GlobalStats;
 use crate::stats::spectrum::Spectrum;
 use crate::stats::structure::StructureFunctions;
+use crate::stats::structure_time::TimeBinnedStructure;
 
 /// What the stages need to know about the source of the frames.
 #[derive(Clone, Debug)]
@@ -47,22 +48,24 @@ pub fn build_stage(
         _ => None,
     };
     Ok(match name {
-        "structure" => {
+        "structure" | "structure-unforced" => {
+            let unforced = name == "structure-unforced";
+            if let Some(lt) = &opts.lags_time {
+                let mut sf = TimeBinnedStructure::new(lt.taus.clone(), lt.tolerance, tau_eta)?;
+                if unforced {
+                    sf.set_unforced();
+                }
+                sf.set_batch(opts.batch);
+                return Ok(Box::new(sf));
+            }
             if !ctx.fixed_dt {
-                return Err("stage `structure` needs a fixed time step: set time.fixed_dt (lags are whole frames; with an adaptive Δt a lag is not a fixed τ)".into());
+                return Err(format!("stage `{name}` needs a fixed time step for lags in frames: set time.fixed_dt, or give the lags in time with --lags-time (binned by the frames' actual time differences)"));
             }
             let d = history_depth(&opts.lags, ctx.n_particles, opts.history_depth);
             let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, d)?;
-            sf.set_batch(opts.batch);
-            Box::new(sf)
-        }
-        "structure-unforced" => {
-            if !ctx.fixed_dt {
-                return Err("stage `structure-unforced` needs a fixed time step: set time.fixed_dt".into());
+            if unforced {
+                sf.set_unforced();
             }
-            let d = history_depth(&opts.lags, ctx.n_particles, opts.history_depth);
-            let mut sf = StructureFunctions::with_depth(opts.lags.clone(), tau_eta, d)?;
-            sf.set_unforced();
             sf.set_batch(opts.batch);
             Box::new(sf)
         }

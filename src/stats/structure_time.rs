@@ -1,0 +1,585 @@
+//! Lagrangian structure functions at lags in simulated time (paper eq 20, eq 19),
+//! for frames at uneven times: an adaptive Δt, or a recording with irregular `t.npy`.
+//!
+//! Bin k collects the increments δw = w(t) − w(t′) of pairs of frames whose time
+//! difference Δ = t − t′ lies in τ_k(1 ± tol) (tol = `--lag-tolerance`, default 0.1):
+//! for every frame as the end t and every bin, the one stored frame whose Δ is nearest
+//! to τ_k, if inside the bin; every particle contributes. w = v, or v − ∫F dt for the
+//! `structure-unforced` variant (as in `structure.rs`). Per bin:
+//! S_p = ⟨|δw|^p⟩ (p = 1…6, per component and averaged over the three), the signed
+//! odd moments, and the moments of the Δ actually used — mean τ = ⟨Δ⟩, rms
+//! τ = ⟨Δ²⟩^½, min and max — so that a binned S_p is read at the τ it measured. For
+//! a signal linear in time, w = b t, S_2 = ⟨b²⟩ τ_rms² and S_1 = ⟨|b|⟩ τ_mean exactly.
+//! With evenly spaced frames and τ_k a whole number of spacings the bins are exact
+//! lags and the results equal `structure.rs`'s.
+//!
+//! History: a frame is kept as an origin while it may still serve a bin, thinned by
+//! age on cells of absolute time: at age a ≥ τ_1 (the smallest bin) a frame is kept
+//! only if it is the earliest kept frame in its cell of width s(a) = (tol/2) τ_1 2^ℓ,
+//! ℓ = ⌊log₂(a/τ_1)⌋, so s(a) ≤ tol·a/2; younger frames are all kept. Cells of a level
+//! nest in those of the next, so a dropped frame is never needed again, and kept
+//! frames at age a are less than 2s(a) ≤ tol·a apart: the nearest to a target age a
+//! lies within tol·a/2 of it, inside the bin whenever the frames themselves are that
+//! dense. Frames older than τ_max(1 + tol) are dropped. The thinning looks at times
+//! only, never at velocities, so it selects no particular increments (no bias).
+//! Kept frames ≤ (frames younger than τ_1) + (2/tol + 1) per octave of τ_max/τ_1 (and
+//! never more than the frames there are); their buffers are reused, nothing is
+//! allocated per frame once the history is full.
+//!
+//! A bin narrower than the frame spacing is served only when one spacing happens to
+//! fall inside it; with an adaptive Δt, which depends on the flow, those pairs select
+//! flow states. `served_fraction` (frame pairs / frames) shows it: near 1 for a bin
+//! several steps wide, small for such a bin.
+//!
+//! ζ_p by centred differences of log S_p against log S_2 between neighbouring bins,
+//! as in `structure.rs`; standard errors by batch means over frames.
+
+use super::batch::BatchMeans;
+use super::structure::{increment_sums, neighbours, unforced_signal, ORDERS};
+use crate::pipeline::{Frame, Needs, Stage};
+use serde_json::{json, Value};
+use std::collections::VecDeque;
+
+/// Default relative half-width of a lag bin.
+pub const DEFAULT_TOLERANCE: f64 = 0.1;
+
+/// One kept origin frame.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Origin {
+    t: f64,
+    w: [Vec<f64>; 3],
+}
+
+/// The sums one bin accumulates.
+#[derive(Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Bin {
+    /// |δw|^p sums, [component][p − 1].
+    abs: [[f64; ORDERS]; 3],
+    /// (δw)^p sums for p = 1, 3, 5, [component][k].
+    signed: [[f64; 3]; 3],
+    /// Particle samples (per component).
+    samples: u64,
+    /// Frame pairs, Σ Δ and Σ Δ² over them, the smallest and largest Δ.
+    pairs: u64,
+    sum_tau: f64,
+    sum_tau2: f64,
+    tau_min: f64,
+    tau_max: f64,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct TimeBinnedStructure {
+    /// Bin centres τ_k (simulated time), ascending.
+    taus: Vec<f64>,
+    tolerance: f64,
+    bins: Vec<Bin>,
+    history: VecDeque<Origin>,
+    /// Buffers of dropped origins, reused.
+    #[serde(skip)]
+    spare: Vec<[Vec<f64>; 3]>,
+    largest_history: usize,
+    last_t: Option<f64>,
+    frames_seen: u64,
+    tau_eta: Option<f64>,
+    subtract_forcing: bool,
+    integral: [Vec<f64>; 3],
+    signal: [Vec<f64>; 3],
+    /// Batch means: the current batch's Σ|δw|^p (component-summed) and count per bin.
+    batch_abs: Vec<[f64; ORDERS]>,
+    batch_count: Vec<u64>,
+    batch_errors: Vec<[BatchMeans; ORDERS]>,
+    zeta_errors: Vec<[BatchMeans; ORDERS]>,
+    frames_per_batch: usize,
+    in_batch: usize,
+}
+
+impl TimeBinnedStructure {
+    /// Bins centred on `taus` (simulated time, each finite and > 0) with relative
+    /// half-width `tolerance` (0 < tol < 1); `tau_eta` for τ/τ_η.
+    pub fn new(mut taus: Vec<f64>, tolerance: f64, tau_eta: Option<f64>) -> Result<Self, String> {
+        if let Some(bad) = taus.iter().find(|t| !t.is_finite() || **t <= 0.0) {
+            return Err(format!(
+                "invalid lag time {bad}: every lag in `--lags-time` must be a finite time > 0"
+            ));
+        }
+        if taus.is_empty() {
+            return Err("`--lags-time` needs at least one lag".into());
+        }
+        if !tolerance.is_finite() || tolerance <= 0.0 || tolerance >= 1.0 {
+            return Err(format!(
+                "invalid value for `--lag-tolerance`: {tolerance}; allowed: 0 < tol < 1"
+            ));
+        }
+        taus.sort_by(f64::total_cmp);
+        taus.dedup();
+        let k = taus.len();
+        let bm = || std::array::from_fn(|_| BatchMeans::new(20));
+        Ok(TimeBinnedStructure {
+            taus,
+            tolerance,
+            bins: vec![
+                Bin {
+                    tau_min: f64::INFINITY,
+                    tau_max: 0.0,
+                    ..Bin::default()
+                };
+                k
+            ],
+            history: VecDeque::new(),
+            spare: Vec::new(),
+            largest_history: 0,
+            last_t: None,
+            frames_seen: 0,
+            tau_eta,
+            subtract_forcing: false,
+            integral: [vec![], vec![], vec![]],
+            signal: [vec![], vec![], vec![]],
+            batch_abs: vec![[0.0; ORDERS]; k],
+            batch_count: vec![0; k],
+            batch_errors: (0..k).map(|_| bm()).collect(),
+            zeta_errors: (0..k).map(|_| bm()).collect(),
+            frames_per_batch: 20,
+            in_batch: 0,
+        })
+    }
+
+    /// Frames per batch for the standard errors.
+    pub fn set_batch(&mut self, frames: usize) {
+        self.frames_per_batch = frames.max(1);
+        let f = self.frames_per_batch;
+        for e in self
+            .batch_errors
+            .iter_mut()
+            .chain(self.zeta_errors.iter_mut())
+        {
+            *e = std::array::from_fn(|_| BatchMeans::new(f));
+        }
+    }
+
+    /// Analyse v − ∫F dt (the `structure-unforced` stage).
+    pub fn set_unforced(&mut self) {
+        self.subtract_forcing = true;
+    }
+
+    /// S_p of bin k averaged over components (None without samples).
+    pub fn s(&self, k: usize, p: usize) -> Option<f64> {
+        let b = &self.bins[k];
+        (b.samples > 0)
+            .then(|| (0..3).map(|c| b.abs[c][p - 1]).sum::<f64>() / (3 * b.samples) as f64)
+    }
+
+    /// Mean and rms Δ of the frame pairs in bin k.
+    pub fn tau_moments(&self, k: usize) -> Option<(f64, f64)> {
+        let b = &self.bins[k];
+        (b.pairs > 0).then(|| {
+            let n = b.pairs as f64;
+            (b.sum_tau / n, (b.sum_tau2 / n).sqrt())
+        })
+    }
+
+    /// The index of the kept origin whose Δ = t − t′ is nearest to `tau`, if inside
+    /// the bin τ(1 ± tol).
+    fn nearest_origin(&self, t: f64, tau: f64) -> Option<usize> {
+        let target = t - tau;
+        // First origin with t′ ≥ target (times ascend from front to back).
+        let i = self.history.partition_point(|o| o.t < target);
+        let candidates = [i.checked_sub(1), (i < self.history.len()).then_some(i)];
+        let best = candidates.into_iter().flatten().min_by(|&a, &b| {
+            let da = (self.history[a].t - target).abs();
+            let db = (self.history[b].t - target).abs();
+            da.total_cmp(&db).then(a.cmp(&b))
+        })?;
+        let delta = t - self.history[best].t;
+        ((delta - tau).abs() <= self.tolerance * tau && delta > 0.0).then_some(best)
+    }
+
+    /// Adds frame pair increments to every bin that a kept origin serves.
+    fn accumulate(&mut self, t: f64, signal: &[Vec<f64>; 3]) {
+        let n = signal[0].len() as u64;
+        for k in 0..self.taus.len() {
+            let Some(j) = self.nearest_origin(t, self.taus[k]) else {
+                continue;
+            };
+            let o = &self.history[j];
+            let delta = t - o.t;
+            let b = &mut self.bins[k];
+            for c in 0..3 {
+                let (a, sg) = increment_sums(&signal[c], &o.w[c]);
+                for p in 0..ORDERS {
+                    b.abs[c][p] += a[p];
+                    self.batch_abs[k][p] += a[p];
+                }
+                for q in 0..3 {
+                    b.signed[c][q] += sg[q];
+                }
+            }
+            b.samples += n;
+            b.pairs += 1;
+            b.sum_tau += delta;
+            b.sum_tau2 += delta * delta;
+            b.tau_min = b.tau_min.min(delta);
+            b.tau_max = b.tau_max.max(delta);
+            self.batch_count[k] += 3 * n;
+        }
+    }
+
+    /// Keeps the new frame as an origin, then thins the history by age (see the
+    /// module header) and drops what no bin can use.
+    fn remember(&mut self, t: f64, signal: &[Vec<f64>; 3]) {
+        let mut w = self.spare.pop().unwrap_or_else(|| [vec![], vec![], vec![]]);
+        for c in 0..3 {
+            w[c].clear();
+            w[c].extend_from_slice(&signal[c]);
+        }
+        self.history.push_back(Origin { t, w });
+        let tau_min = self.taus[0];
+        let cell0 = 0.5 * self.tolerance * tau_min;
+        let oldest_useful = self.taus[self.taus.len() - 1] * (1.0 + self.tolerance);
+        let mut kept: VecDeque<Origin> = VecDeque::with_capacity(self.history.len());
+        while let Some(o) = self.history.pop_front() {
+            let age = t - o.t;
+            let keep = age <= oldest_useful
+                && match kept.back() {
+                    None => true,
+                    Some(older) => {
+                        age < tau_min || {
+                            let level = (age / tau_min).log2().floor() as i32;
+                            let cell = cell0 * 2f64.powi(level);
+                            (older.t / cell).floor() != (o.t / cell).floor()
+                        }
+                    }
+                };
+            if keep {
+                kept.push_back(o);
+            } else {
+                self.spare.push(o.w);
+            }
+        }
+        self.history = kept;
+        self.largest_history = self.largest_history.max(self.history.len());
+    }
+
+    /// Closes a batch of frames: S_p and ζ_p of the batch alone into the batch means.
+    fn close_batch(&mut self) {
+        let nl = self.taus.len();
+        let sb = |s: &Self, k: usize, p: usize| s.batch_abs[k][p - 1] / s.batch_count[k] as f64;
+        if nl >= 2 && self.batch_count.iter().all(|&c| c > 0) {
+            for k in 0..nl {
+                let (a, b) = neighbours(k, nl);
+                for p in 1..=ORDERS {
+                    let z = (sb(self, b, p).ln() - sb(self, a, p).ln())
+                        / (sb(self, b, 2).ln() - sb(self, a, 2).ln());
+                    self.zeta_errors[k][p - 1].push(z);
+                }
+            }
+        }
+        for k in 0..nl {
+            if self.batch_count[k] > 0 {
+                for p in 1..=ORDERS {
+                    let v = sb(self, k, p);
+                    self.batch_errors[k][p - 1].push(v);
+                }
+            }
+            self.batch_abs[k] = [0.0; ORDERS];
+            self.batch_count[k] = 0;
+        }
+        self.in_batch = 0;
+    }
+
+    fn zeta(&self, p: usize) -> Vec<Option<f64>> {
+        let k = self.taus.len();
+        (0..k)
+            .map(|i| {
+                if k < 2 {
+                    return None;
+                }
+                let (a, b) = neighbours(i, k);
+                let (sa, sb) = (self.s(a, p)?, self.s(b, p)?);
+                let (s2a, s2b) = (self.s(a, 2)?, self.s(b, 2)?);
+                let z = (sb.ln() - sa.ln()) / (s2b.ln() - s2a.ln());
+                z.is_finite().then_some(z)
+            })
+            .collect()
+    }
+}
+
+impl Stage for TimeBinnedStructure {
+    fn name(&self) -> &'static str {
+        if self.subtract_forcing {
+            "structure-unforced"
+        } else {
+            "structure"
+        }
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            velocity: true,
+            forcing: self.subtract_forcing,
+            ..Needs::default()
+        }
+    }
+
+    fn consume(&mut self, f: &Frame) -> Result<(), String> {
+        if f.v[0].is_empty() {
+            return Err("frames carry no velocity".into());
+        }
+        if let Some(t0) = self.last_t {
+            if f.t.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) {
+                return Err(format!(
+                    "frame times must increase: t = {} after t = {t0} (step {})",
+                    f.t, f.step
+                ));
+            }
+        }
+        let since_last = self.last_t.map(|t0| f.t - t0).unwrap_or(f.dt);
+        self.last_t = Some(f.t);
+        let mut signal = std::mem::take(&mut self.signal);
+        let w: &[Vec<f64>; 3] = if self.subtract_forcing {
+            unforced_signal(&mut self.integral, &mut signal, f, since_last)?;
+            &signal
+        } else {
+            &f.v
+        };
+        self.accumulate(f.t, w);
+        self.remember(f.t, w);
+        self.signal = signal;
+        self.frames_seen += 1;
+        self.in_batch += 1;
+        if self.in_batch == self.frames_per_batch {
+            self.close_batch();
+        }
+        Ok(())
+    }
+
+    crate::serde_persistence!();
+
+    fn report(&self) -> Value {
+        let lags: Vec<Value> = (0..self.taus.len())
+            .map(|k| {
+                let b = &self.bins[k];
+                let c = b.samples as f64;
+                let has = b.samples > 0;
+                let moments = self.tau_moments(k);
+                let tau = moments.map(|m| m.0);
+                let sp: Vec<Option<f64>> = (1..=ORDERS).map(|p| self.s(k, p)).collect();
+                let s2c: Vec<Option<f64>> =
+                    (0..3).map(|q| has.then(|| b.abs[q][1] / c)).collect();
+                let signed: Vec<Option<f64>> = (0..3)
+                    .map(|q| has.then(|| (0..3).map(|i| b.signed[i][q]).sum::<f64>() / (3.0 * c)))
+                    .collect();
+                let per_component: Vec<Vec<Option<f64>>> = (0..3)
+                    .map(|q| (0..ORDERS).map(|p| has.then(|| b.abs[q][p] / c)).collect())
+                    .collect();
+                json!({
+                    "lag_frames": null,
+                    "tau_target": self.taus[k],
+                    "tau": tau,
+                    "tau_rms": moments.map(|m| m.1),
+                    "tau_min": (b.pairs > 0).then_some(b.tau_min),
+                    "tau_max": (b.pairs > 0).then_some(b.tau_max),
+                    "frame_pairs": b.pairs,
+                    "served_fraction": (self.frames_seen > 0).then(|| b.pairs as f64 / self.frames_seen as f64),
+                    "tau_over_tau_eta": match (tau, self.tau_eta) { (Some(t), Some(e)) => Some(t / e), _ => None },
+                    "samples": b.samples,
+                    "S": sp,
+                    "S_se": self.batch_errors[k].iter().map(|e| e.standard_error()).collect::<Vec<_>>(),
+                    "S2_components": s2c,
+                    "S3_signed": signed[1],
+                    "S_signed_odd": signed,
+                    "S_components": per_component,
+                })
+            })
+            .collect();
+        let zeta: Vec<Value> = (1..=ORDERS)
+            .map(|p| {
+                let se: Vec<Option<f64>> = self
+                    .zeta_errors
+                    .iter()
+                    .map(|e| e[p - 1].standard_error())
+                    .collect();
+                json!({"p": p, "zeta": self.zeta(p), "zeta_se": se})
+            })
+            .collect();
+        let n = self.history.front().map(|o| o.w[0].len()).unwrap_or(0);
+        json!({
+            "lags_in": "time",
+            "lag_tolerance": self.tolerance,
+            "lags": lags,
+            "zeta": zeta,
+            "frames_seen": self.frames_seen,
+            "history_frames": self.history.len(),
+            "history_frames_max": self.largest_history,
+            "history_bytes": self.largest_history * 24 * n,
+            "units": "bins of the frame-pair time difference Δ within tau_target(1 ± lag_tolerance); tau = mean Δ, tau_rms = ⟨Δ²⟩^½ over the frame pairs used; S_p in (box units/time)^p, averaged over components; zeta by centred differences of log S_p against log S_2 between bins",
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(t: f64, v: [Vec<f64>; 3]) -> Frame {
+        Frame {
+            t,
+            dt: 0.01,
+            v,
+            ..Frame::default()
+        }
+    }
+
+    /// Irregular times: gaps drawn from {0.007, 0.01, 0.013, 0.021} by a fixed rule.
+    fn irregular_times(count: usize) -> Vec<f64> {
+        let gaps = [0.007, 0.01, 0.013, 0.021];
+        let mut t = 0.0;
+        (0..count)
+            .map(|i| {
+                t += gaps[(i * 7 + i / 3) % 4];
+                t
+            })
+            .collect()
+    }
+
+    #[test]
+    fn linear_signal_gives_the_exact_binned_s1_and_s2() {
+        // w = b t per particle and component: δw = b Δ, so over a bin
+        // S_2 = ⟨b²⟩ ⟨Δ²⟩ and S_1 = ⟨|b|⟩ ⟨Δ⟩, whatever the times.
+        let b: [Vec<f64>; 3] = [
+            vec![1.0, -2.0, 0.5],
+            vec![0.25, 3.0, -1.5],
+            vec![-0.75, 1.25, 2.0],
+        ];
+        let mean_b2 = b.iter().flatten().map(|x| x * x).sum::<f64>() / 9.0;
+        let mean_b1 = b.iter().flatten().map(|x| x.abs()).sum::<f64>() / 9.0;
+        let mut s = TimeBinnedStructure::new(vec![0.05, 0.1, 0.2, 0.4], 0.1, None).unwrap();
+        for t in irregular_times(400) {
+            let v = std::array::from_fn(|c| b[c].iter().map(|x| x * t).collect());
+            s.consume(&frame(t, v)).unwrap();
+        }
+        for k in 0..4 {
+            let (mean, rms) = s.tau_moments(k).expect("every bin served");
+            let tau = s.taus[k];
+            assert!((mean - tau).abs() <= 0.1 * tau, "bin {k}: mean Δ {mean}");
+            let s2 = s.s(k, 2).unwrap();
+            let s1 = s.s(k, 1).unwrap();
+            assert!(
+                (s2 / (mean_b2 * rms * rms) - 1.0).abs() < 1e-12,
+                "bin {k}: S2 {s2}"
+            );
+            assert!(
+                (s1 / (mean_b1 * mean) - 1.0).abs() < 1e-12,
+                "bin {k}: S1 {s1}"
+            );
+            let b = &s.bins[k];
+            assert!(b.tau_min >= 0.9 * tau - 1e-12 && b.tau_max <= 1.1 * tau + 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_thinned_history_serves_every_end_frame_of_a_dense_recording() {
+        // Frames every 0.01: each end frame from t ≥ 0.4 · 1.1 on finds an origin
+        // inside each bin, and the history stays within the header's bound.
+        let mut s = TimeBinnedStructure::new(vec![0.05, 0.4, 1.6], 0.1, None).unwrap();
+        let n_frames = 1000;
+        for i in 1..=n_frames {
+            let t = 0.01 * i as f64;
+            s.consume(&frame(t, [vec![t], vec![0.0], vec![0.0]]))
+                .unwrap();
+        }
+        // Bin k can first be served at t ≈ τ_k(1 − tol); allow one frame's slack.
+        for (k, &tau) in s.taus.iter().enumerate() {
+            let possible = n_frames as f64 - (0.9 * tau / 0.01).ceil() - 1.0;
+            assert!(
+                s.bins[k].pairs as f64 >= possible,
+                "bin {k}: {} pairs of {possible}",
+                s.bins[k].pairs
+            );
+        }
+        // The header's bound: frames younger than τ_1, plus 2/tol + 1 per octave.
+        let octaves = (1.6 * 1.1 / 0.05f64).log2().ceil();
+        let bound = (0.05 / 0.01) as usize + 1 + (21.0 * octaves) as usize;
+        assert!(
+            s.largest_history <= bound,
+            "history {} > {bound}",
+            s.largest_history
+        );
+        assert!(s.largest_history < 176, "thinning kept every frame");
+    }
+
+    #[test]
+    fn evenly_spaced_frames_equal_the_frame_lag_stage() {
+        // With a fixed spacing and τ_k whole multiples of it, the bins are exact lags
+        // and every S_p equals the frame-lag stage's to round-off.
+        use crate::stats::structure::StructureFunctions;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let dt = 0.02;
+        let mut bins =
+            TimeBinnedStructure::new(vec![dt, 2.0 * dt, 4.0 * dt, 8.0 * dt], 0.1, None).unwrap();
+        let mut lags = StructureFunctions::new(vec![1, 2, 4, 8], None).unwrap();
+        let mut v = [vec![0.0; 50], vec![0.0; 50], vec![0.0; 50]];
+        for i in 1..=120 {
+            for c in &mut v {
+                for x in c.iter_mut() {
+                    *x += (rng.next_u64() >> 11) as f64 / (1u64 << 52) as f64 - 1.0;
+                }
+            }
+            let f = Frame {
+                step: i,
+                t: dt * i as f64,
+                dt,
+                v: v.clone(),
+                ..Frame::default()
+            };
+            bins.consume(&f).unwrap();
+            lags.consume(&f).unwrap();
+        }
+        for k in 0..4 {
+            for p in 1..=ORDERS {
+                let (a, b) = (bins.s(k, p).unwrap(), lags.s(k, p));
+                assert!((a / b - 1.0).abs() < 1e-12, "bin {k} p {p}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_restored_stage_continues_bit_for_bit() {
+        let times = irregular_times(300);
+        let v = |t: f64| {
+            [
+                vec![t.sin(), t * t],
+                vec![t.cos(), -t],
+                vec![1.0 / (1.0 + t), t],
+            ]
+        };
+        let mut a = TimeBinnedStructure::new(vec![0.05, 0.2], 0.1, None).unwrap();
+        for &t in &times[..150] {
+            a.consume(&frame(t, v(t))).unwrap();
+        }
+        let mut b = TimeBinnedStructure::new(vec![0.05, 0.2], 0.1, None).unwrap();
+        b.restore(&a.save()).unwrap();
+        for &t in &times[150..] {
+            a.consume(&frame(t, v(t))).unwrap();
+            b.consume(&frame(t, v(t))).unwrap();
+        }
+        assert_eq!(a.report().to_string(), b.report().to_string());
+    }
+
+    #[test]
+    fn refuses_bad_lags_tolerance_and_times() {
+        let err =
+            |taus: Vec<f64>, tol: f64| TimeBinnedStructure::new(taus, tol, None).err().unwrap();
+        assert!(err(vec![0.1, -1.0], 0.1).contains("-1"));
+        assert!(err(vec![f64::NAN], 0.1).contains("NaN"));
+        assert!(err(vec![], 0.1).contains("at least one"));
+        assert!(err(vec![0.1], 1.5).contains("--lag-tolerance"));
+        let mut s = TimeBinnedStructure::new(vec![0.1], 0.1, None).unwrap();
+        s.consume(&frame(1.0, [vec![0.0], vec![0.0], vec![0.0]]))
+            .unwrap();
+        let e = s
+            .consume(&frame(1.0, [vec![0.0], vec![0.0], vec![0.0]]))
+            .unwrap_err();
+        assert!(e.contains("must increase"), "{e}");
+    }
+}

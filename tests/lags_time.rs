@@ -1,0 +1,165 @@
+//! `stream --lags-time`: structure functions at lags in simulated time, binned by the
+//! frames' actual time differences, so the Δt may stay adaptive (issue 14).
+
+use std::process::Command;
+
+fn stream(args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .arg("stream")
+        .args(args)
+        .output()
+        .unwrap();
+    let lines = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (
+        o.status.code(),
+        lines,
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}
+
+fn record<'a>(lines: &'a [serde_json::Value], kind: &str) -> &'a serde_json::Value {
+    lines
+        .iter()
+        .find(|l| l["record"] == kind)
+        .unwrap_or_else(|| panic!("no {kind} record"))
+}
+
+fn final_structure(lines: &[serde_json::Value]) -> &serde_json::Value {
+    &lines
+        .iter()
+        .find(|l| l["record"] == "stats" && l["final"] == true && l["stage"] == "structure")
+        .expect("final structure report")["report"]
+}
+
+const SCENE: &str = "configs/quick-16-ma1.toml";
+
+#[test]
+fn with_a_fixed_step_lags_in_time_equal_lags_in_frames() {
+    // Frames at t = k Δt: bins centred on whole multiples of Δt hold exactly the
+    // frame lags, so every S_p is the frame-lag stage's.
+    let common = [
+        SCENE,
+        "--set",
+        "time.fixed_dt=0.05",
+        "--set",
+        "time.dynamical_times=0.25",
+        "--stages",
+        "structure",
+        "--every",
+        "100000",
+    ];
+    let (code, frames, err) = stream(&[&common[..], &["--lags", "1,2,4"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (code, times, err) = stream(&[&common[..], &["--lags-time", "0.05,0.1,0.2"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (a, b) = (final_structure(&frames), final_structure(&times));
+    assert_eq!(b["lags_in"], "time");
+    for k in 0..3 {
+        assert_eq!(a["lags"][k]["samples"], b["lags"][k]["samples"], "lag {k}");
+        for p in 0..6 {
+            let (x, y) = (
+                a["lags"][k]["S"][p].as_f64().unwrap(),
+                b["lags"][k]["S"][p].as_f64().unwrap(),
+            );
+            assert!(
+                (x / y - 1.0).abs() < 1e-12,
+                "lag {k} p {}: {x} vs {y}",
+                p + 1
+            );
+        }
+    }
+}
+
+#[test]
+fn adaptive_lags_in_time_agree_with_the_probed_fixed_step_within_errors() {
+    // The same scene twice: lags in frames on the fixed Δt the probe picks, and lags
+    // in time at those τ with the Δt left adaptive. Two realisations of one forced
+    // flow (the step sequences differ), so S_2 agrees within the batch-means errors.
+    // The lags span more than one adaptive step (≈ 0.1 here): a bin narrower than
+    // the step is served only when one step happens to match it, and the adaptive
+    // Δt depends on the flow, so such pairs select flow states (docs/streaming.md).
+    let common = [
+        SCENE,
+        "--set",
+        "time.dynamical_times=4",
+        "--stages",
+        "structure",
+        "--every",
+        "100000",
+        "--start",
+        "8",
+    ];
+    let (code, fixed, err) = stream(&[&common[..], &["--lags", "4,8,16"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let dt = record(&fixed, "header")["dt_probe"]["fixed_dt"]
+        .as_f64()
+        .expect("the frame lags run on a probed Δt");
+    let taus = format!("{},{},{}", 4.0 * dt, 8.0 * dt, 16.0 * dt);
+    let (code, adaptive, err) = stream(&[&common[..], &["--lags-time", &taus]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let head = record(&adaptive, "header");
+    assert!(head["dt_probe"].is_null(), "lags in time need no probe");
+    assert_eq!(head["lags_time"]["tolerance"], 0.1);
+    let (f, a) = (final_structure(&fixed), final_structure(&adaptive));
+    for k in 0..3 {
+        let (lf, la) = (&f["lags"][k], &a["lags"][k]);
+        let tau = la["tau"].as_f64().unwrap();
+        let target = la["tau_target"].as_f64().unwrap();
+        assert!(
+            (tau / target - 1.0).abs() < 0.1,
+            "bin {k}: mean τ {tau} for {target}"
+        );
+        let (sf, sa) = (lf["S"][1].as_f64().unwrap(), la["S"][1].as_f64().unwrap());
+        let (ef, ea) = (
+            lf["S_se"][1].as_f64().unwrap(),
+            la["S_se"][1].as_f64().unwrap(),
+        );
+        let z = (sf - sa).abs() / (ef * ef + ea * ea).sqrt();
+        assert!(
+            z < 3.0,
+            "lag {k}: S_2 {sf} ± {ef} (fixed) vs {sa} ± {ea} (adaptive), {z:.1}σ"
+        );
+    }
+}
+
+#[test]
+fn lags_in_tau_eta_and_bad_lag_options() {
+    let base = [
+        SCENE,
+        "--set",
+        "time.dynamical_times=0.1",
+        "--stages",
+        "structure",
+    ];
+    // τ_η = (ν/ε0)^½ = (1e-4/0.01)^½ = 0.1: tau_eta:1,2 are bins at 0.1 and 0.2.
+    let (code, lines, err) = stream(&[&base[..], &["--lags-time", "tau_eta:1,2"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let taus = &record(&lines, "header")["lags_time"]["taus"];
+    for (k, want) in [0.1, 0.2].into_iter().enumerate() {
+        let got = taus[k].as_f64().unwrap();
+        assert!((got / want - 1.0).abs() < 1e-12, "bin {k}: {got}");
+    }
+    for (args, words) in [
+        (
+            vec!["--lags-time", "0.1,-2"],
+            vec!["--lags-time", "-2", "> 0"],
+        ),
+        (
+            vec!["--lags-time", "log:1:0.5:4"],
+            vec!["--lags-time", "MIN < MAX"],
+        ),
+        (
+            vec!["--lags-time", "0.1", "--lag-tolerance", "1.5"],
+            vec!["--lag-tolerance", "1.5", "0 < TOL < 1"],
+        ),
+    ] {
+        let (code, _, err) = stream(&[&base[..], &args[..]].concat());
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{args:?}: `{w}` missing in {err}");
+        }
+    }
+}
