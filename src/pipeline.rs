@@ -47,7 +47,10 @@ impl Needs {
 
 /// One sampled step, in permanent-id order. Absent fields are empty.
 /// Frames of steps that are multiples of this carry the particle-noise measures.
-pub const NOISE_EVERY: u64 = 16;
+pub const NOISE_EVERY: u64 = 64;
+/// Frames of steps that are multiples of this carry `residual_beyond_k3` (the
+/// large-scale fit, about half a 32³ step).
+pub const LARGE_SCALE_EVERY: u64 = 256;
 
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
@@ -75,58 +78,67 @@ impl Frame {
 
     /// Builds a frame from the engine state with the fields `needs` asks for.
     pub fn from_sim(sim: &Simulation, needs: Needs) -> Frame {
+        let mut fr = Frame::default();
+        fr.fill_from_sim(sim, needs);
+        fr
+    }
+
+    /// Refills this frame from the engine state with the fields `needs` asks for,
+    /// reusing its buffers (no allocation once they are sized: frames come back
+    /// through [`Pipeline::take_frame`]); fields not asked for are left empty.
+    pub fn fill_from_sim(&mut self, sim: &Simulation, needs: Needs) {
         let n = sim.p.n;
+        (self.step, self.t, self.dt) = (sim.step, sim.t, sim.last_dt);
+        (self.cs, self.rho0) = (sim.cfg.cs, sim.cfg.rho0);
         // Components gathered into id order in parallel (three independent scatters).
-        let gather3 = |f: &[Vec<f64>; 3]| -> [Vec<f64>; 3] {
-            let mut out = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-            out.par_iter_mut()
-                .zip(f.par_iter())
-                .for_each(|(o, src)| sim.by_id(src, o));
-            out
+        let gather3 = |out: &mut [Vec<f64>; 3], f: &[Vec<f64>; 3]| {
+            out.par_iter_mut().zip(f.par_iter()).for_each(|(o, src)| {
+                o.resize(n, 0.0);
+                sim.by_id(src, o);
+            });
         };
-        let mut fr = Frame {
-            step: sim.step,
-            t: sim.t,
-            dt: sim.last_dt,
-            cs: sim.cfg.cs,
-            rho0: sim.cfg.rho0,
-            ..Frame::default()
-        };
+        let clear3 = |out: &mut [Vec<f64>; 3]| out.iter_mut().for_each(Vec::clear);
         if needs.velocity {
-            fr.v = gather3(&sim.p.v);
+            gather3(&mut self.v, &sim.p.v);
+        } else {
+            clear3(&mut self.v);
         }
         if needs.acceleration {
-            let mut a = gather3(&sim.p.acc_p);
+            // a′ = a^p + a^v, summed in array order while scattering (the same sums).
+            gather3(&mut self.a, &sim.p.acc_p);
             if sim.p.viscous() {
-                let av = gather3(&sim.p.acc_v);
-                for c in 0..3 {
-                    for (x, y) in a[c].iter_mut().zip(&av[c]) {
-                        *x += y;
-                    }
-                }
+                self.a
+                    .par_iter_mut()
+                    .zip(sim.p.acc_v.par_iter())
+                    .for_each(|(o, src)| sim.p.add_by_id(src, o));
             }
-            fr.a = a;
+        } else {
+            clear3(&mut self.a);
         }
         if needs.forcing && sim.p.forced() {
-            fr.force = gather3(&sim.p.force);
+            gather3(&mut self.force, &sim.p.force);
+        } else {
+            clear3(&mut self.force);
         }
         if needs.density {
-            let mut r = vec![0.0; n];
-            sim.by_id(&sim.p.rho, &mut r);
-            fr.rho = r;
+            self.rho.resize(n, 0.0);
+            sim.by_id(&sim.p.rho, &mut self.rho);
+        } else {
+            self.rho.clear();
         }
         if needs.position {
-            fr.x = gather3(&sim.p.x);
+            gather3(&mut self.x, &sim.p.x);
+        } else {
+            clear3(&mut self.x);
         }
-        if needs.globals {
+        self.globals = needs.globals.then(|| {
             // Without the neighbour counts (no stage reads them); the particle-noise
-            // pass at every NOISE_EVERY-th step only (a second pair pass).
+            // pass at every NOISE_EVERY-th step only (a second pair pass), the
+            // large-scale fit at every LARGE_SCALE_EVERY-th.
             let noise = sim.step.is_multiple_of(NOISE_EVERY);
-            fr.globals = Some(crate::sph::diagnostics::Diagnostics::with(
-                sim, false, noise,
-            ));
-        }
-        fr
+            let large = sim.step.is_multiple_of(LARGE_SCALE_EVERY);
+            crate::sph::diagnostics::Diagnostics::with(sim, false, noise, large)
+        });
     }
 }
 
@@ -193,6 +205,8 @@ enum Msg {
     Frame(Arc<Frame>),
     Report(Sender<Result<Value, String>>),
     Save(Sender<Result<Vec<u8>, String>>),
+    /// Answered once every frame sent before it has been consumed.
+    Barrier(Sender<()>),
 }
 
 /// How the stages run.
@@ -222,6 +236,10 @@ pub struct Pipeline {
     inline_busy: Vec<Duration>,
     workers: Vec<Worker>,
     frames: u64,
+    /// Frames every stage is done with, for reuse (no allocation per frame).
+    pool: Vec<Frame>,
+    /// Frames handed to threaded stages, oldest first, until every stage drops them.
+    in_flight: std::collections::VecDeque<Arc<Frame>>,
 }
 
 fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
@@ -254,6 +272,9 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
                     Msg::Save(reply) => {
                         let _ = reply.send(failed.clone().map_or_else(|| Ok(stage.save()), Err));
                     }
+                    Msg::Barrier(reply) => {
+                        let _ = reply.send(());
+                    }
                 }
             }
         })
@@ -279,6 +300,8 @@ impl Pipeline {
                 inline: stages,
                 workers: Vec::new(),
                 frames: 0,
+                pool: Vec::new(),
+                in_flight: Default::default(),
             },
             Mode::Threaded { capacity } => Pipeline {
                 needs,
@@ -289,6 +312,8 @@ impl Pipeline {
                     .map(|s| spawn(s, capacity.max(1)))
                     .collect(),
                 frames: 0,
+                pool: Vec::new(),
+                in_flight: Default::default(),
             },
         }
     }
@@ -299,6 +324,22 @@ impl Pipeline {
 
     pub fn is_empty(&self) -> bool {
         self.inline.is_empty() && self.workers.is_empty()
+    }
+
+    /// A frame to fill ([`Frame::fill_from_sim`]) and push: one that every stage is
+    /// done with, its buffers kept, or a new empty one.
+    pub fn take_frame(&mut self) -> Frame {
+        while self
+            .in_flight
+            .front()
+            .is_some_and(|f| Arc::strong_count(f) == 1)
+        {
+            let f = self.in_flight.pop_front().expect("checked");
+            if let Ok(fr) = Arc::try_unwrap(f) {
+                self.pool.push(fr);
+            }
+        }
+        self.pool.pop().unwrap_or_default()
     }
 
     /// Hands one frame to every stage (blocking while a threaded stage is full).
@@ -323,7 +364,9 @@ impl Pipeline {
                 *busy += r?;
             }
         }
-        if !self.workers.is_empty() {
+        if self.workers.is_empty() {
+            self.pool.push(frame);
+        } else {
             let f = Arc::new(frame);
             for w in &mut self.workers {
                 let t = Instant::now();
@@ -331,6 +374,7 @@ impl Pipeline {
                     .map_err(|_| format!("stage {} stopped", w.name))?;
                 w.waited += t.elapsed();
             }
+            self.in_flight.push_back(f);
         }
         Ok(())
     }
@@ -368,6 +412,18 @@ impl Pipeline {
     /// stages are drained).
     pub fn save(&mut self) -> Result<Vec<(&'static str, Vec<u8>)>, String> {
         self.ask(|s| s.save(), Msg::Save)
+    }
+
+    /// Returns once every threaded stage has consumed every frame pushed so far (the
+    /// whole cost of those frames, for timing); inline stages are always drained.
+    pub fn drain(&mut self) -> Result<(), String> {
+        for w in &mut self.workers {
+            let (tx, rx) = bounded(1);
+            w.tx.send(Msg::Barrier(tx))
+                .map_err(|_| format!("stage {} stopped", w.name))?;
+            rx.recv().map_err(|_| format!("stage {} stopped", w.name))?;
+        }
+        Ok(())
     }
 
     /// Sets the frame count (after a restore: the report schedule counts frames).

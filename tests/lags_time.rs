@@ -1,23 +1,10 @@
 //! `stream --lags-time`: structure functions at lags in simulated time, binned by the
 //! frames' actual time differences, so the Δt may stay adaptive (issue 14).
 
-use std::process::Command;
+mod common;
 
 fn stream(args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_sphturb"))
-        .arg("stream")
-        .args(args)
-        .output()
-        .unwrap();
-    let lines = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    (
-        o.status.code(),
-        lines,
-        String::from_utf8_lossy(&o.stderr).to_string(),
-    )
+    common::sphturb_json(&[&["stream"], args].concat())
 }
 
 fn record<'a>(lines: &'a [serde_json::Value], kind: &str) -> &'a serde_json::Value {

@@ -1,11 +1,11 @@
 //! `sphturb stream --from DIR`: recorded .npy frames go through the same stages.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
 use sphturb::pipeline::Stage;
 use sphturb::stats::structure::StructureFunctions;
 use std::io::Write;
 use std::path::Path;
-use std::process::Command;
 
 /// Writes a C-order little-endian .npy (format 1.0), as numpy.save does.
 fn write_npy(path: &Path, shape: &[usize], data: &[f64], f32s: bool) {
@@ -92,19 +92,7 @@ fn run(dir: &Path, extra: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, Stri
         "1000",
     ];
     args.extend_from_slice(extra);
-    let o = Command::new(env!("CARGO_BIN_EXE_sphturb"))
-        .args(&args)
-        .output()
-        .unwrap();
-    let lines = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    (
-        o.status.code(),
-        lines,
-        String::from_utf8_lossy(&o.stderr).to_string(),
-    )
+    common::sphturb_json(&args)
 }
 
 #[test]
@@ -226,21 +214,18 @@ fn bad_recorded_frames_are_refused_with_file_frame_and_particle() {
         "{err}"
     );
     // …which lags in time accept: each bin holds pairs within τ(1 ± 0.1).
-    let o = Command::new(env!("CARGO_BIN_EXE_sphturb"))
-        .args([
-            "stream",
-            "--from",
-            dir.to_str().unwrap(),
-            "--stages",
-            "structure",
-        ])
-        .args(["--lags-time", "0.5,1.5,4.5"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let fin: serde_json::Value = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+    let (code, lines, err) = common::sphturb_json(&[
+        "stream",
+        "--from",
+        dir.to_str().unwrap(),
+        "--stages",
+        "structure",
+        "--lags-time",
+        "0.5,1.5,4.5",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let fin = lines
+        .iter()
         .find(|l| l["record"] == "stats" && l["final"] == true)
         .unwrap();
     for (k, tau) in [0.5, 1.5, 4.5].into_iter().enumerate() {

@@ -526,3 +526,41 @@ fn stationarity_detector_needs_steady_energy_and_a_balanced_budget() {
     });
     assert_eq!(fired, None);
 }
+
+/// The large-scale measure over the window: frames at every LARGE_SCALE_EVERY-th step
+/// carry `residual_beyond_k3` of the engine state at that step (and no others do),
+/// and the global stage's mean is the mean of those samples.
+#[test]
+fn global_stage_averages_the_large_scale_residual_of_its_sampled_frames() {
+    use sphturb::pipeline::{Needs, LARGE_SCALE_EVERY};
+    use sphturb::sph::large_scale_fit::residual_share;
+    use sphturb::stats::global::GlobalStats;
+    let steps = 2 * LARGE_SCALE_EVERY + 3;
+    let cfg = common::resolved(&common::forced_fixed_dt(10, steps, 3), &[]);
+    let mut sim = Simulation::new(&cfg);
+    let mut g = GlobalStats::new(cfg.l, cfg.nu, Some(0.06), 10, 20);
+    let needs = Needs {
+        globals: true,
+        ..Needs::default()
+    };
+    let mut offline = Vec::new();
+    for _ in 0..steps {
+        sim.step().unwrap();
+        let f = Frame::from_sim(&sim, needs);
+        let carried = f.globals.as_ref().unwrap().residual_beyond_k3;
+        if sim.step.is_multiple_of(LARGE_SCALE_EVERY) {
+            let r = residual_share(&sim.p.x, &sim.p.v, cfg.l, 3).unwrap();
+            assert_eq!(carried, Some(r), "step {}", sim.step);
+            assert!(r > 0.0 && r < 1.0, "a share: {r}");
+            offline.push(r);
+        } else {
+            assert_eq!(carried, None, "step {}", sim.step);
+        }
+        g.consume(&f).unwrap();
+    }
+    assert_eq!(offline.len(), 2);
+    let r = g.report();
+    let mean = r["residual_beyond_k3"]["mean"].as_f64().unwrap();
+    let want = (offline[0] + offline[1]) / 2.0;
+    assert!((mean - want).abs() < 1e-15, "online {mean} offline {want}");
+}

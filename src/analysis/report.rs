@@ -128,6 +128,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ),
         (
             "global",
+            "residual_beyond_k3.mean",
+            "residual_beyond_k3.se",
+            "beyond |k| ≤ 3",
+            "share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps); Phantom's driven 32³ Ma 6.8: 0.17",
+        ),
+        (
+            "global",
             "e_kin_drift",
             "",
             "E_k drift",
@@ -489,6 +496,11 @@ fn timeseries_panels(diags: &[Value]) -> Vec<Panel> {
             "noise",
             "noise_fraction",
             "noise_fraction (share of E_k at scales ≲ h)",
+        ),
+        (
+            "beyond |k| ≤ 3",
+            "residual_beyond_k3",
+            "share of Σ|v|² beyond a fit of the |k| ≤ 3 modes",
         ),
         ("Δt", "dt", "Δt  [T]"),
     ]

@@ -697,11 +697,11 @@ fn write_report(
         md,
         "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
     );
-    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window.\n");
-    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | E_k drift | dissipated/injected | flatness | spectrum slope |");
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17).\n");
+    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | beyond k ≤ 3 | E_k drift | dissipated/injected | flatness | spectrum slope |");
     let _ = writeln!(
         md,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     for (plain, av) in METHOD_PAIRS {
         for (id, method) in [(*plain, "paper"), (*av, "AV (Cullen–Dehnen)")] {
@@ -712,12 +712,16 @@ fn write_report(
                 .and_then(|c| c.scene.eos.target_mach);
             let _ = writeln!(
                 md,
-                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} |",
+                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 target.map_or("–".into(), |t| format!("{t}")),
                 show(g(id, "global", "mach.mean"), g(id, "global", "mach.se")),
                 show(
                     g(id, "global", "noise_fraction.mean"),
                     g(id, "global", "noise_fraction.se")
+                ),
+                show(
+                    g(id, "global", "residual_beyond_k3.mean"),
+                    g(id, "global", "residual_beyond_k3.se")
                 ),
                 show(g(id, "global", "e_kin_drift"), None),
                 show(
@@ -734,6 +738,7 @@ fn write_report(
                 "figure": "method", "run": id, "method": method,
                 "mach": g(id, "global", "mach.mean"),
                 "noise_fraction": g(id, "global", "noise_fraction.mean"),
+                "residual_beyond_k3": g(id, "global", "residual_beyond_k3.mean"),
                 "e_kin_drift": g(id, "global", "e_kin_drift"),
                 "dissipated_over_injected": g(id, "global", "energy_balance.dissipated_over_injected"),
                 "flatness": g(id, "acceleration", "flatness"),

@@ -9,7 +9,8 @@
 //! With the artificial viscosity: `av_dissipated` = ∫ −P_AV dt / M (trapezoidal over
 //! each step), `eps_av` = −P_AV / M now, P_AV = Σ m v·a^AV; `alpha_mean`, `alpha_max`
 //! of the per-particle α. `numerical_dissipated` = E(0) + injected − viscous − AV − E.
-//! `noise_fraction` and `close_pair_ratio`: `sph/particle_noise.rs`.
+//! `noise_fraction` and `close_pair_ratio`: `sph/particle_noise.rs`;
+//! `residual_beyond_k3`: `sph/large_scale_fit.rs`.
 
 use crate::sph::engine::Simulation;
 use crate::sph::integrator::Limiter;
@@ -53,6 +54,9 @@ pub struct Diagnostics {
     pub noise_fraction: Option<f64>,
     pub close_pair_ratio: Option<f64>,
     pub close_pairs: u64,
+    /// The share of Σ|v|² beyond a least-squares fit of the Fourier modes |k| ≤ 3
+    /// (`sph/large_scale_fit.rs`); `None` where not computed.
+    pub residual_beyond_k3: Option<f64>,
     pub re: Option<f64>,
     pub re_lambda: Option<f64>,
     pub re_lambda_nominal: Option<f64>,
@@ -74,23 +78,21 @@ pub fn re_lambda(u_rms: f64, nu: f64, eps: f64) -> Option<f64> {
 impl Diagnostics {
     /// Every diagnostic (the `diag` records).
     pub fn of(sim: &Simulation) -> Diagnostics {
-        Diagnostics::with(sim, true, true)
+        Diagnostics::with(sim, true, true, true)
     }
 
-    /// The diagnostics, with the two on-demand pair passes optional: the neighbour
-    /// counts (`neighbours_*` are 0 without them) and the particle-noise measures
-    /// (`noise_fraction`, `close_pair_ratio` null without them).
-    pub fn with(sim: &Simulation, counts: bool, noise: bool) -> Diagnostics {
+    /// The diagnostics, with the three on-demand measures optional: the neighbour
+    /// counts (`neighbours_*` are 0 without them), the particle-noise measures
+    /// (`noise_fraction`, `close_pair_ratio` null without them) and the large-scale
+    /// fit (`residual_beyond_k3` null without it).
+    pub fn with(sim: &Simulation, counts: bool, noise: bool, large_scale: bool) -> Diagnostics {
         let p = &sim.p;
         let n = p.n;
         let total_mass = p.mass * n as f64;
         let v = &p.v;
         let visc = p.viscous();
-        let counts = if counts {
-            sim.neighbour_counts()
-        } else {
-            vec![0; n]
-        };
+        let counts = counts.then(|| sim.neighbour_counts());
+        let count = |i: usize| counts.as_ref().map_or(0, |c| c[i]);
         let s = det_sum(n, |i| {
             let (vx, vy, vz) = (v[0][i], v[1][i], v[2][i]);
             let pv = if visc {
@@ -104,7 +106,7 @@ impl Diagnostics {
                 vz,
                 vx * vx + vy * vy + vz * vz,
                 p.rho[i],
-                counts[i] as f64,
+                count(i) as f64,
                 pv,
             ]
         });
@@ -119,11 +121,17 @@ impl Diagnostics {
         let e_int = sim.internal_energy() / total_mass;
         let (mut rmin, mut rmax) = (f64::INFINITY, f64::NEG_INFINITY);
         let (mut nmin, mut nmax) = (u32::MAX, 0u32);
-        for i in 0..n {
-            rmin = rmin.min(p.rho[i]);
-            rmax = rmax.max(p.rho[i]);
-            nmin = nmin.min(counts[i]);
-            nmax = nmax.max(counts[i]);
+        for &r in &p.rho {
+            rmin = rmin.min(r);
+            rmax = rmax.max(r);
+        }
+        if let Some(c) = &counts {
+            for &k in c {
+                nmin = nmin.min(k);
+                nmax = nmax.max(k);
+            }
+        } else {
+            (nmin, nmax) = (0, 0);
         }
         let (isolated, min_r2, _) = sim.health();
         let nu = sim.cfg.nu;
@@ -144,6 +152,9 @@ impl Diagnostics {
             (None, None)
         };
         let noise = noise.then(|| sim.particle_noise());
+        let residual_beyond_k3 = large_scale
+            .then(|| crate::sph::large_scale_fit::residual_share(&p.x, &p.v, sim.cfg.l, 3))
+            .flatten();
         let l = sim.cfg.l;
         Diagnostics {
             record: "diag",
@@ -179,6 +190,7 @@ impl Diagnostics {
             noise_fraction: noise.map(|m| m.noise_fraction),
             close_pair_ratio: noise.and_then(|m| m.close_pair_ratio),
             close_pairs: noise.map_or(0, |m| m.close_pairs),
+            residual_beyond_k3,
             re: nu.filter(|&nu| nu > 0.0).map(|nu| l * v_rms / nu),
             re_lambda: match (nu, eps_visc) {
                 (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),

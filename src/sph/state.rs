@@ -211,6 +211,13 @@ impl Particles {
             out[id as usize] = field[i];
         }
     }
+
+    /// `out[id] += field[i]`: adds a field (array order) into one in id order.
+    pub fn add_by_id(&self, field: &[f64], out: &mut [f64]) {
+        for (i, &id) in self.id.iter().enumerate() {
+            out[id as usize] += field[i];
+        }
+    }
 }
 
 /// `dst[k] = src[k]` rounded to f32 (a vectorised loop).

@@ -11,7 +11,9 @@
 //! the stream's `--start` time; the detector tells the user where to put it.
 //!
 //! Over the whole statistics window the report also gives the particle-noise share
-//! `noise_fraction` (where frames carry it, `sph/particle_noise.rs`), the artificial
+//! `noise_fraction` (where frames carry it, `sph/particle_noise.rs`), the share of
+//! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` (where frames carry
+//! it, `sph/large_scale_fit.rs`; batches of two samples), the artificial
 //! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the
 //! window's duration, over ⟨E_k⟩) and the energy balance between the first and the
 //! last frame: injected work against viscous + AV dissipation + the change of
@@ -70,6 +72,8 @@ pub struct GlobalStats {
     eps_visc: Series,
     eps_inj: Series,
     noise: Series,
+    /// `residual_beyond_k3` where frames carry it.
+    large_scale: Series,
     eps_av: Series,
     last: Option<(f64, f64)>,
     last_av: Option<(f64, f64)>,
@@ -102,7 +106,12 @@ impl GlobalStats {
             mach: Series::new(per_batch),
             eps_visc: Series::new(per_batch),
             eps_inj: Series::new(per_batch),
-            noise: Series::new(per_batch),
+            // One sample every NOISE_EVERY (64) frames: batches of a quarter as many
+            // samples as the other series' frames (≈ 16 × `per_batch` frames each).
+            noise: Series::new((per_batch / 4).max(2)),
+            // One sample every LARGE_SCALE_EVERY frames (a turnover time or so apart):
+            // batches of two samples.
+            large_scale: Series::new(2),
             eps_av: Series::new(per_batch),
             last: None,
             last_av: None,
@@ -153,6 +162,9 @@ impl Stage for GlobalStats {
         self.last = Some((f.t, d.injected));
         if let Some(x) = d.noise_fraction {
             self.noise.push(x);
+        }
+        if let Some(x) = d.residual_beyond_k3 {
+            self.large_scale.push(x);
         }
         if let Some(av) = d.av_dissipated {
             if let Some((t0, a0)) = self.last_av {
@@ -235,6 +247,7 @@ impl Stage for GlobalStats {
         json!({
             "frames": self.e_kin.n,
             "noise_fraction": self.noise.json(),
+            "residual_beyond_k3": self.large_scale.json(),
             "eps_av": self.eps_av.json(),
             "e_kin_drift": drift,
             "energy_balance": balance,

@@ -89,6 +89,45 @@ pub(crate) fn unforced_signal(
     Ok(())
 }
 
+/// The stage's name: `structure`, or `structure-unforced` for w = v − ∫F dt.
+pub(crate) fn stage_name(unforced: bool) -> &'static str {
+    if unforced {
+        "structure-unforced"
+    } else {
+        "structure"
+    }
+}
+
+/// The frame fields the stage reads: velocities, and the forcing when unforced.
+pub(crate) fn stage_needs(unforced: bool) -> Needs {
+    Needs {
+        velocity: true,
+        forcing: unforced,
+        ..Needs::default()
+    }
+}
+
+/// ζ_p at each of `k` lags by centred differences of ln S_p against ln S_2 between
+/// the neighbouring lags (one-sided at the ends); `s(lag, p)` is None without samples.
+pub(crate) fn local_exponents(
+    k: usize,
+    p: usize,
+    s: impl Fn(usize, usize) -> Option<f64>,
+) -> Vec<Option<f64>> {
+    (0..k)
+        .map(|i| {
+            if k < 2 {
+                return None;
+            }
+            let (a, b) = neighbours(i, k);
+            let (sa, sb) = (s(a, p)?, s(b, p)?);
+            let (s2a, s2b) = (s(a, 2)?, s(b, 2)?);
+            let z = (sb.ln() - sa.ln()) / (s2b.ln() - s2a.ln());
+            z.is_finite().then_some(z)
+        })
+        .collect()
+}
+
 /// The lags a centred difference at lag index i uses (one-sided at the ends).
 pub(crate) fn neighbours(i: usize, k: usize) -> (usize, usize) {
     if i == 0 {
@@ -247,40 +286,19 @@ impl StructureFunctions {
     }
 
     fn zeta(&self, p: usize) -> Vec<Option<f64>> {
-        let k = self.lags.len();
-        (0..k)
-            .map(|i| {
-                if k < 2 {
-                    return None;
-                }
-                let (a, b) = neighbours(i, k);
-                if self.count[a] == 0 || self.count[b] == 0 {
-                    return None;
-                }
-                let num = self.s(b, p).ln() - self.s(a, p).ln();
-                let den = self.s(b, 2).ln() - self.s(a, 2).ln();
-                let z = num / den;
-                z.is_finite().then_some(z)
-            })
-            .collect()
+        local_exponents(self.lags.len(), p, |i, q| {
+            (self.count[i] > 0).then(|| self.s(i, q))
+        })
     }
 }
 
 impl Stage for StructureFunctions {
     fn name(&self) -> &'static str {
-        if self.subtract_forcing {
-            "structure-unforced"
-        } else {
-            "structure"
-        }
+        stage_name(self.subtract_forcing)
     }
 
     fn needs(&self) -> Needs {
-        Needs {
-            velocity: true,
-            forcing: self.subtract_forcing,
-            ..Needs::default()
-        }
+        stage_needs(self.subtract_forcing)
     }
 
     fn consume(&mut self, f: &Frame) -> Result<(), String> {

@@ -35,7 +35,9 @@
 //! as in `structure.rs`; standard errors by batch means over frames.
 
 use super::batch::BatchMeans;
-use super::structure::{increment_sums, neighbours, unforced_signal, ORDERS};
+use super::structure::{
+    increment_sums, local_exponents, neighbours, stage_name, stage_needs, unforced_signal, ORDERS,
+};
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 use std::collections::VecDeque;
@@ -287,37 +289,17 @@ impl TimeBinnedStructure {
     }
 
     fn zeta(&self, p: usize) -> Vec<Option<f64>> {
-        let k = self.taus.len();
-        (0..k)
-            .map(|i| {
-                if k < 2 {
-                    return None;
-                }
-                let (a, b) = neighbours(i, k);
-                let (sa, sb) = (self.s(a, p)?, self.s(b, p)?);
-                let (s2a, s2b) = (self.s(a, 2)?, self.s(b, 2)?);
-                let z = (sb.ln() - sa.ln()) / (s2b.ln() - s2a.ln());
-                z.is_finite().then_some(z)
-            })
-            .collect()
+        local_exponents(self.taus.len(), p, |k, q| self.s(k, q))
     }
 }
 
 impl Stage for TimeBinnedStructure {
     fn name(&self) -> &'static str {
-        if self.subtract_forcing {
-            "structure-unforced"
-        } else {
-            "structure"
-        }
+        stage_name(self.subtract_forcing)
     }
 
     fn needs(&self) -> Needs {
-        Needs {
-            velocity: true,
-            forcing: self.subtract_forcing,
-            ..Needs::default()
-        }
+        stage_needs(self.subtract_forcing)
     }
 
     fn consume(&mut self, f: &Frame) -> Result<(), String> {

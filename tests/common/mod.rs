@@ -80,3 +80,20 @@ max_steps = {steps}
 "#
     )
 }
+
+/// Runs the `sphturb` binary with `args`: exit code, stdout as JSON lines, stderr.
+pub fn sphturb_json(args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args(args)
+        .output()
+        .unwrap();
+    let lines = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (
+        o.status.code(),
+        lines,
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}

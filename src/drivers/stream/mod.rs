@@ -26,7 +26,7 @@ use schedule::{CheckpointClock, Reporter};
 use crate::drivers::progress::Progress;
 use crate::io::checkpoint::DriverState;
 use crate::pipeline::restore_stages;
-use crate::pipeline::{Frame, Mode, Needs, Pipeline};
+use crate::pipeline::{Mode, Needs, Pipeline};
 use crate::scene::Resolved;
 use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
@@ -245,7 +245,8 @@ impl<'a> SceneStream<'a> {
         let due = self.rep.due(self.pipe.frames() + 1, self.sim.t, self.opts);
         let (step, t) = (self.sim.step, self.sim.t);
         let tb = Instant::now();
-        let frame = Frame::from_sim(&self.sim, self.needs);
+        let mut frame = self.pipe.take_frame();
+        frame.fill_from_sim(&self.sim, self.needs);
         self.frame_build += tb.elapsed();
         if let Err(e) = self.pipe.push(frame) {
             return Ok(Some(e));
