@@ -128,6 +128,20 @@ pub(crate) fn local_exponents(
         .collect()
 }
 
+/// The report's `zeta` entries: per order p, ζ_p at every lag and the batch-means
+/// standard errors of the batches' own ζ_p.
+pub(crate) fn zeta_json(
+    zeta: impl Fn(usize) -> Vec<Option<f64>>,
+    errors: &[[BatchMeans; ORDERS]],
+) -> Vec<Value> {
+    (1..=ORDERS)
+        .map(|p| {
+            let se: Vec<Option<f64>> = errors.iter().map(|e| e[p - 1].standard_error()).collect();
+            json!({"p": p, "zeta": zeta(p), "zeta_se": se})
+        })
+        .collect()
+}
+
 /// The lags a centred difference at lag index i uses (one-sided at the ends).
 pub(crate) fn neighbours(i: usize, k: usize) -> (usize, usize) {
     if i == 0 {
@@ -441,16 +455,7 @@ impl Stage for StructureFunctions {
                 })
             })
             .collect();
-        let zeta: Vec<Value> = (1..=ORDERS)
-            .map(|p| {
-                let se: Vec<Option<f64>> = self
-                    .zeta_errors
-                    .iter()
-                    .map(|e| e[p - 1].standard_error())
-                    .collect();
-                json!({"p": p, "zeta": self.zeta(p), "zeta_se": se})
-            })
-            .collect();
+        let zeta = zeta_json(|p| self.zeta(p), &self.zeta_errors);
         json!({
             "lags": lags,
             "zeta": zeta,

@@ -36,7 +36,8 @@
 
 use super::batch::BatchMeans;
 use super::structure::{
-    increment_sums, local_exponents, neighbours, stage_name, stage_needs, unforced_signal, ORDERS,
+    increment_sums, local_exponents, neighbours, stage_name, stage_needs, unforced_signal,
+    zeta_json, ORDERS,
 };
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
@@ -373,16 +374,7 @@ impl Stage for TimeBinnedStructure {
                 })
             })
             .collect();
-        let zeta: Vec<Value> = (1..=ORDERS)
-            .map(|p| {
-                let se: Vec<Option<f64>> = self
-                    .zeta_errors
-                    .iter()
-                    .map(|e| e[p - 1].standard_error())
-                    .collect();
-                json!({"p": p, "zeta": self.zeta(p), "zeta_se": se})
-            })
-            .collect();
+        let zeta = zeta_json(|p| self.zeta(p), &self.zeta_errors);
         let n = self.history.front().map(|o| o.w[0].len()).unwrap_or(0);
         json!({
             "lags_in": "time",
