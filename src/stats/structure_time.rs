@@ -238,27 +238,30 @@ impl TimeBinnedStructure {
         let tau_min = self.taus[0];
         let cell0 = 0.5 * self.tolerance * tau_min;
         let oldest_useful = self.taus[self.taus.len() - 1] * (1.0 + self.tolerance);
-        let mut kept: VecDeque<Origin> = VecDeque::with_capacity(self.history.len());
-        while let Some(o) = self.history.pop_front() {
+        // In place, oldest first (`retain_mut` visits in order): each frame is judged
+        // against the last one kept before it.
+        let mut older_kept: Option<f64> = None;
+        let spare = &mut self.spare;
+        self.history.retain_mut(|o| {
             let age = t - o.t;
             let keep = age <= oldest_useful
-                && match kept.back() {
+                && match older_kept {
                     None => true,
-                    Some(older) => {
+                    Some(older_t) => {
                         age < tau_min || {
                             let level = (age / tau_min).log2().floor() as i32;
                             let cell = cell0 * 2f64.powi(level);
-                            (older.t / cell).floor() != (o.t / cell).floor()
+                            (older_t / cell).floor() != (o.t / cell).floor()
                         }
                     }
                 };
             if keep {
-                kept.push_back(o);
+                older_kept = Some(o.t);
             } else {
-                self.spare.push(o.w);
+                spare.push(std::mem::take(&mut o.w));
             }
-        }
-        self.history = kept;
+            keep
+        });
         self.largest_history = self.largest_history.max(self.history.len());
     }
 
