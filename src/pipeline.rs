@@ -154,6 +154,13 @@ pub trait Stage: Send {
     fn save(&self) -> Vec<u8>;
     /// Replaces the whole state with bytes from [`Stage::save`] of the same stage.
     fn restore(&mut self, bytes: &[u8]) -> Result<(), String>;
+    /// The accumulators [`Stage::report`] reads, as bytes, for merging across
+    /// ensemble members (`stats/merge.rs`): no history, no batch still being filled.
+    fn share(&self) -> Vec<u8>;
+    /// Folds another member's [`Stage::share`] (the same stage, built with the same
+    /// options) into this stage's accumulators; the report is then the ensemble's.
+    /// Into a freshly built stage, one member's share reports exactly as that member.
+    fn merge(&mut self, share: &[u8]) -> Result<(), String>;
 }
 
 /// Implements [`Stage::save`] and [`Stage::restore`] for a stage whose whole state is
@@ -205,6 +212,7 @@ enum Msg {
     Frame(Arc<Frame>),
     Report(Sender<Result<Value, String>>),
     Save(Sender<Result<Vec<u8>, String>>),
+    Share(Sender<Result<Vec<u8>, String>>),
     /// Answered once every frame sent before it has been consumed.
     Barrier(Sender<()>),
 }
@@ -271,6 +279,9 @@ fn spawn(mut stage: Box<dyn Stage>, capacity: usize) -> Worker {
                     }
                     Msg::Save(reply) => {
                         let _ = reply.send(failed.clone().map_or_else(|| Ok(stage.save()), Err));
+                    }
+                    Msg::Share(reply) => {
+                        let _ = reply.send(failed.clone().map_or_else(|| Ok(stage.share()), Err));
                     }
                     Msg::Barrier(reply) => {
                         let _ = reply.send(());
@@ -412,6 +423,12 @@ impl Pipeline {
     /// stages are drained).
     pub fn save(&mut self) -> Result<Vec<(&'static str, Vec<u8>)>, String> {
         self.ask(|s| s.save(), Msg::Save)
+    }
+
+    /// Every stage's [`Stage::share`] (for an ensemble's merged report), in stage
+    /// order, including every frame sent so far.
+    pub fn shares(&mut self) -> Result<Vec<(&'static str, Vec<u8>)>, String> {
+        self.ask(|s| s.share(), Msg::Share)
     }
 
     /// Returns once every threaded stage has consumed every frame pushed so far (the

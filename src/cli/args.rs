@@ -101,6 +101,16 @@ pub enum Command {
         #[arg(long)]
         allow_build_change: bool,
     },
+    /// Merge the statistics of finished run directories of one scene with different
+    /// seeds into one ensemble's (JSON lines: one final stats record per stage).
+    Merge {
+        /// The run directories (`stream --out DIR`), in member order.
+        #[arg(required = true)]
+        dirs: Vec<String>,
+        /// Write the JSON lines to this file instead of stdout.
+        #[arg(long, short)]
+        output: Option<String>,
+    },
     /// Write the report (markdown + SVG figures) of a run directory.
     Report {
         /// The run directory (`stream --out DIR`).
@@ -225,6 +235,11 @@ pub struct StreamArgs {
     /// Frames per batch for batch-means standard errors.
     #[arg(long, default_value_t = 20)]
     pub batch: usize,
+    /// Run K independent realisations (member r with its own seed, recorded in the
+    /// header) in lock step and report their merged statistics
+    /// (docs/ensembles.md). In this process: K member threads.
+    #[arg(long, value_name = "K")]
+    pub ensemble: Option<usize>,
     /// Worker threads of the simulation (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

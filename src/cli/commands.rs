@@ -54,6 +54,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
             allow_build_change,
         } => reproduce(&tier, out, threads, quiet, allow_build_change),
         Command::Report { dir } => report(&dir),
+        Command::Merge { dirs, output } => merge(&dirs, &output),
     }
 }
 
@@ -222,6 +223,11 @@ fn stream_recording(
     if a.long_run.out.is_some() {
         anyhow::bail!("`--out` runs a scene; `--from` analyses recordings: give one");
     }
+    if a.ensemble.is_some() {
+        anyhow::bail!(
+            "`--ensemble` runs realisations of a scene; `--from` analyses one recording: give one"
+        );
+    }
     if let Some(c) = a.cs {
         if !c.is_finite() || c <= 0.0 {
             anyhow::bail!("invalid value for `--cs`: {c}; must be a finite number > 0");
@@ -244,12 +250,15 @@ fn stream_scene(
 ) -> Result<ExitCode> {
     let long_run = &a.long_run;
     let cfg = load(&a.scene)?;
+    let ensemble = ensemble_size(a)?;
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
+    // An ensemble's members step in lock step: one fixed Δt for all.
     let probe_dt = cfg.scene.time.fixed_dt.is_none()
-        && opts.lags_time.is_none()
-        && crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages);
+        && (ensemble.is_some()
+            || (opts.lags_time.is_none()
+                && crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages)));
     if let Some(list) = &a.lags_time {
         if parse_lag_times(list).map_err(anyhow::Error::msg)?.0 == LagUnit::TauEta {
             let tau_eta = nominal_tau_eta(&cfg, "--lags-time tau_eta:…")?;
@@ -295,6 +304,19 @@ fn stream_scene(
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
+    if let Some(k) = ensemble {
+        let stop = stop_flag()?;
+        #[cfg(feature = "mpi")]
+        if let Some(end) = stream_mpi_member(a, pool, &cfg, &opts, k, &stop)? {
+            return Ok(stream_exit(end, None));
+        }
+        let end = pool.install(|| {
+            with_output(&a.output, |w| {
+                crate::drivers::stream::stream_ensemble(&cfg, &opts, k, Some(&stop), w)
+            })
+        })?;
+        return Ok(stream_exit(end, None));
+    }
     match (&long_run.out, plan) {
         (Some(out), Some(plan)) => {
             let argv: Vec<String> = std::env::args().collect();
@@ -324,6 +346,89 @@ fn stream_scene(
             Ok(stream_exit(end, None))
         }
     }
+}
+
+/// Under `mpirun -n R` (R > 1): this rank's member of an R-member ensemble (K must
+/// be R); None when the process is alone (the in-process ensemble then runs).
+/// Every rank resolves the scene, the pilot and the probe alike (deterministic);
+/// only rank 0 writes.
+#[cfg(feature = "mpi")]
+fn stream_mpi_member(
+    a: &StreamArgs,
+    pool: &rayon::ThreadPool,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    k: usize,
+    stop: &AtomicBool,
+) -> Result<Option<crate::drivers::stream::StreamEnd>> {
+    use mpi::traits::Communicator;
+    let universe = mpi::initialize().context("MPI could not be initialised")?;
+    let world = universe.world();
+    let ranks = world.size() as usize;
+    if ranks == 1 {
+        return Ok(None);
+    }
+    if k != ranks {
+        anyhow::bail!("invalid value for `--ensemble`: {k}; under mpirun -n {ranks} an ensemble has one member per rank: give --ensemble {ranks}");
+    }
+    let rank = world.rank() as usize;
+    // MPI is called from this (the main) thread only; the engine's parallel loops
+    // run on rayon's global pool, sized for the ranks sharing this node.
+    let _ = pool;
+    let local = std::env::var("OMPI_COMM_WORLD_LOCAL_SIZE")
+        .ok()
+        .and_then(|s| s.parse::<usize>().ok())
+        .unwrap_or(1)
+        .max(1);
+    let threads = a.threads.unwrap_or_else(|| {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        (cores / local).max(1)
+    });
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .context("cannot start the worker threads")?;
+    let mut opts = opts.clone();
+    opts.threads = threads;
+    let mut link = crate::drivers::stream::MpiLink::new(world);
+    let members = crate::drivers::stream::member_scenes(cfg, ranks);
+    let mut run = |w: &mut dyn Write| {
+        crate::drivers::stream::stream_member(cfg, &members[rank], &opts, &mut link, Some(stop), w)
+    };
+    let end = if rank == 0 {
+        with_output(&a.output, run)?
+    } else {
+        run(&mut std::io::sink())?
+    };
+    Ok(Some(end))
+}
+
+/// `--ensemble K`: K ≥ 1 members, in this process for now (not with `--out`).
+fn ensemble_size(a: &StreamArgs) -> Result<Option<usize>> {
+    let Some(k) = a.ensemble else {
+        return Ok(None);
+    };
+    if k == 0 {
+        anyhow::bail!("invalid value for `--ensemble`: 0; must be ≥ 1 (members)");
+    }
+    if a.long_run.out.is_some() {
+        anyhow::bail!("`--ensemble` writes to stdout or `--output FILE`; a run directory (`--out`, checkpoints of every member, resume) is not available for ensembles yet");
+    }
+    Ok(Some(k))
+}
+
+/// `sphturb merge DIR…`: the merged final stats records.
+fn merge(dirs: &[String], output: &Option<String>) -> Result<ExitCode> {
+    let paths: Vec<&Path> = dirs.iter().map(Path::new).collect();
+    let records = crate::analysis::merge_runs::merge_runs(&paths)?;
+    with_output(output, |w| {
+        for r in &records {
+            serde_json::to_writer(&mut *w, r)?;
+            w.write_all(b"\n")?;
+        }
+        w.flush()
+    })?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `sphturb resume DIR`.

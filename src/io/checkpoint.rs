@@ -29,8 +29,9 @@ use thiserror::Error;
 
 pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// Bumped whenever the payload's layout or meaning changes (2: half neighbour list;
-/// 4: the neighbour counts left the particle state).
-pub const FORMAT: u32 = 5;
+/// 4: the neighbour counts left the particle state; 6: the stages' states carry
+/// what an ensemble merge needs — member count, particles per frame).
+pub const FORMAT: u32 = 6;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

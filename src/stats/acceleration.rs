@@ -7,8 +7,10 @@
 //! batch means over frames. The forcing's own flatness is reported beside it (the
 //! Kida–Orszag force is a sum of Gaussian fields: 3 on average).
 //!
-//! PDF: each component is binned (width 0.02 in units of its rms in the first frame,
-//! over ±400 of those units). A frame with a sample beyond the range doubles it first,
+//! PDF: each component is binned (width 0.01 in units of s_c, the rms of the first
+//! frame rounded up to a power of two, over ±400 s_c: bins of 0.01–0.02 rms; the
+//! power of two lets histograms of ensemble members, `stats/merge.rs`, meet at a
+//! common scale by whole doublings, exactly). A frame with a sample beyond the range doubles it first,
 //! merging bins pairwise (exact for the counts, half the resolution), as often as
 //! needed — so a run whose statistics start from rest, where the first frame's rms is
 //! tiny, loses nothing; only non-finite samples are counted in `outside_range`. At report time every bin is re-expressed in units of the
@@ -22,11 +24,12 @@
 
 use super::batch::BatchMeans;
 use super::laporta;
+use super::merge::{same, Merge};
 use super::moments::PowerSums;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
-const BIN: f64 = 0.02;
+const BIN: f64 = 0.01;
 const HALF_RANGE: f64 = 400.0;
 const OUT_BIN: f64 = 0.05;
 /// Error batches per fit batch for the error of the fitted flatness.
@@ -34,7 +37,8 @@ const FIT_BATCHES: usize = 5;
 
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct AccelerationStats {
-    /// Per-component histogram in units of `scale[c]` (the first frame's rms).
+    /// Per-component histogram in units of `scale[c]` (a power of two: the first
+    /// frame's rms rounded up, doubled as the range widens).
     hist: [Vec<u64>; 3],
     scale: [f64; 3],
     outside: u64,
@@ -151,7 +155,11 @@ impl Stage for AccelerationStats {
             if self.hist[c].is_empty() {
                 let n = f.a[c].len() as f64;
                 let rms = (f.a[c].iter().map(|a| a * a).sum::<f64>() / n).sqrt();
-                self.scale[c] = if rms > 0.0 { rms } else { 1.0 };
+                self.scale[c] = if rms > 0.0 && rms.is_finite() {
+                    2f64.powi(rms.log2().ceil() as i32)
+                } else {
+                    1.0
+                };
                 self.hist[c] = vec![0; nb];
                 self.fit_hist[c] = vec![0; nb];
             }
@@ -213,6 +221,75 @@ impl Stage for AccelerationStats {
     }
 
     crate::serde_persistence!();
+
+    fn share(&self) -> Vec<u8> {
+        crate::pipeline::save_state(&(
+            &self.hist,
+            &self.scale,
+            &self.outside,
+            &self.total,
+            &self.forcing,
+            &self.frames,
+            &self.errors,
+            &self.fit_errors,
+        ))
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        type Share = (
+            [Vec<u64>; 3],
+            [f64; 3],
+            u64,
+            [PowerSums; 3],
+            [PowerSums; 3],
+            u64,
+            BatchMeans,
+            BatchMeans,
+        );
+        let (mut hist, mut scale, outside, total, forcing, frames, errors, fit_errors): Share =
+            crate::pipeline::load_state(self.name(), share)?;
+        same(
+            "batch length",
+            &self.errors.frames_per_batch,
+            &errors.frames_per_batch,
+        )?;
+        if frames == 0 {
+            return Ok(());
+        }
+        if self.frames == 0 {
+            // A freshly built stage takes the member's accumulators as they are.
+            self.hist = hist;
+            self.scale = scale;
+            self.fit_hist = self.hist.clone().map(|h| vec![0; h.len()]);
+        } else {
+            for c in 0..3 {
+                // Both scales are powers of two: widen the finer one to the coarser.
+                let ratio = (scale[c] / self.scale[c]).log2();
+                if ratio.fract() != 0.0 || hist[c].len() != self.hist[c].len() {
+                    return Err(format!(
+                        "acceleration histograms of scales {} and {} do not merge (not a power of two apart)",
+                        self.scale[c], scale[c]
+                    ));
+                }
+                while self.scale[c] < scale[c] {
+                    widen(&mut self.hist[c]);
+                    widen(&mut self.fit_hist[c]);
+                    self.scale[c] *= 2.0;
+                }
+                while scale[c] < self.scale[c] {
+                    widen(&mut hist[c]);
+                    scale[c] *= 2.0;
+                }
+            }
+            self.hist.merge(&hist)?;
+        }
+        self.outside += outside;
+        self.total.merge(&total)?;
+        self.forcing.merge(&forcing)?;
+        self.frames += frames;
+        self.errors.merge(&errors)?;
+        self.fit_errors.merge(&fit_errors)
+    }
 
     fn report(&self) -> Value {
         let per: Vec<f64> = self.total.iter().map(|c| c.flatness_about_zero()).collect();

@@ -24,6 +24,16 @@ impl BatchMeans {
         }
     }
 
+    /// Appends another accumulator's batch values (`stats/merge.rs`).
+    pub fn extend(&mut self, other: &BatchMeans) {
+        self.values.extend_from_slice(&other.values);
+    }
+
+    /// The batch values, in order.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
     pub fn batches(&self) -> usize {
         self.values.len()
     }

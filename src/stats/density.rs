@@ -10,6 +10,7 @@
 //! volume-weighted statement: ⟨s⟩_V = −σ²/2).
 
 use super::batch::BatchMeans;
+use super::merge::{same, Merge};
 use super::moments::PowerSums;
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
@@ -178,6 +179,29 @@ impl Stage for DensityStats {
     }
 
     crate::serde_persistence!();
+
+    fn share(&self) -> Vec<u8> {
+        self.save()
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        let o: DensityStats = crate::pipeline::load_state(self.name(), share)?;
+        same("batch length", &self.frames_per_batch, &o.frames_per_batch)?;
+        if self.frames == 0 {
+            *self = o;
+            return Ok(());
+        }
+        self.hist.merge(&o.hist)?;
+        self.outside += o.outside;
+        self.s_mass.merge(&o.s_mass);
+        self.s_vol.merge(&o.s_vol);
+        self.r_mass.merge(&o.r_mass);
+        self.r_vol.merge(&o.r_vol);
+        self.mach_sum += o.mach_sum;
+        self.frames += o.frames;
+        self.errors.merge(&o.errors)?;
+        self.b_errors.merge(&o.b_errors)
+    }
 
     fn report(&self) -> Value {
         let pdf = |h: &Vec<f64>| -> Value {

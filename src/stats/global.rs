@@ -15,11 +15,15 @@
 //! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` (where frames carry
 //! it, `sph/large_scale_fit.rs`; batches of two samples), the artificial
 //! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the
-//! window's duration, over ⟨E_k⟩) and the energy balance between the first and the
+//! window's duration, over ⟨E_k⟩) with the standard error a stationary flow's
+//! fluctuations give it (`stationarity::drift_standard_error`: from the variance and
+//! the integrated autocorrelation time τ_int of the E_k batch means; `e_kin_trend`
+//! says whether |drift| exceeds 2 SE) and the energy balance between the first and the
 //! last frame: injected work against viscous + AV dissipation + the change of
 //! E_k + E_int, per unit mass, and `dissipated_over_injected`.
 
 use super::batch::BatchMeans;
+use super::merge::{same, Merge};
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
@@ -61,12 +65,23 @@ impl Series {
     }
 }
 
+/// The sums and the finished batches merge; a batch being filled stays its member's.
+impl Merge for Series {
+    fn merge(&mut self, o: &Series) -> Result<(), String> {
+        self.sum += o.sum;
+        self.n += o.n;
+        self.errors.merge(&o.errors)
+    }
+}
+
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct GlobalStats {
     l: f64,
     nu: Option<f64>,
     eps0: Option<f64>,
     e_kin: Series,
+    /// The frames' times, batched as `e_kin` (the drift's error needs the batch times).
+    t_batches: Series,
     v_rms: Series,
     mach: Series,
     eps_visc: Series,
@@ -77,6 +92,9 @@ pub struct GlobalStats {
     eps_av: Series,
     last: Option<(f64, f64)>,
     last_av: Option<(f64, f64)>,
+    /// Members whose frames these accumulators hold (1; more after a merge). The
+    /// budgets and the drift's window are their sums over the members.
+    members: u64,
     /// (t, injected, viscous, AV, E_k + E_int) of the first frame and of the latest.
     first_budget: Option<[f64; 5]>,
     last_budget: Option<[f64; 5]>,
@@ -102,6 +120,7 @@ impl GlobalStats {
             nu,
             eps0,
             e_kin: Series::new(per_batch),
+            t_batches: Series::new(per_batch),
             v_rms: Series::new(per_batch),
             mach: Series::new(per_batch),
             eps_visc: Series::new(per_batch),
@@ -115,6 +134,7 @@ impl GlobalStats {
             eps_av: Series::new(per_batch),
             last: None,
             last_av: None,
+            members: 1,
             first_budget: None,
             last_budget: None,
             fit: [0.0; 4],
@@ -149,6 +169,7 @@ impl Stage for GlobalStats {
             .as_ref()
             .ok_or("frames carry no global diagnostics")?;
         self.e_kin.push(d.e_kin);
+        self.t_batches.push(f.t);
         self.v_rms.push(d.v_rms);
         self.mach.push(d.mach);
         if let Some(e) = d.eps_visc {
@@ -206,6 +227,52 @@ impl Stage for GlobalStats {
 
     crate::serde_persistence!();
 
+    fn share(&self) -> Vec<u8> {
+        self.save()
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        let o: GlobalStats = crate::pipeline::load_state(self.name(), share)?;
+        same("box size L", &self.l, &o.l)?;
+        same("ν", &self.nu, &o.nu)?;
+        same("ε0", &self.eps0, &o.eps0)?;
+        if self.e_kin.n == 0 {
+            *self = o;
+            return Ok(());
+        }
+        if o.e_kin.n == 0 {
+            return Ok(());
+        }
+        for (a, b) in [
+            (&mut self.e_kin, &o.e_kin),
+            (&mut self.t_batches, &o.t_batches),
+            (&mut self.v_rms, &o.v_rms),
+            (&mut self.mach, &o.mach),
+            (&mut self.eps_visc, &o.eps_visc),
+            (&mut self.eps_inj, &o.eps_inj),
+            (&mut self.noise, &o.noise),
+            (&mut self.large_scale, &o.large_scale),
+            (&mut self.eps_av, &o.eps_av),
+        ] {
+            a.merge(b)?;
+        }
+        self.members += o.members;
+        let add = |a: &mut Option<[f64; 5]>, b: Option<[f64; 5]>| {
+            if let (Some(a), Some(b)) = (a.as_mut(), b) {
+                a.merge(&b).expect("arrays of five");
+            }
+        };
+        add(&mut self.first_budget, o.first_budget);
+        add(&mut self.last_budget, o.last_budget);
+        self.fit.merge(&o.fit)?;
+        // Stationary once every member is: the latest of the members' times.
+        self.stationary_since = match (self.stationary_since, o.stationary_since) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            _ => None,
+        };
+        Ok(())
+    }
+
     fn report(&self) -> Value {
         let v = self.v_rms.mean();
         let u = v.map(|v| v / 3f64.sqrt());
@@ -220,7 +287,10 @@ impl Stage for GlobalStats {
             }
             _ => (None, None),
         };
-        let balance = match (self.first_budget, self.last_budget) {
+        // Per member: the budgets are sums over the members.
+        let per_member = |b: Option<[f64; 5]>| b.map(|b| b.map(|x| x / self.members as f64));
+        let (first, last) = (per_member(self.first_budget), per_member(self.last_budget));
+        let balance = match (first, last) {
             (Some(a), Some(b)) if b[0] > a[0] => {
                 let inj = b[1] - a[1];
                 let visc = b[2] - a[2];
@@ -236,7 +306,7 @@ impl Stage for GlobalStats {
             _ => Value::Null,
         };
         let nf = self.e_kin.n as f64;
-        let drift = match (self.first_budget, self.last_budget, self.e_kin.mean()) {
+        let drift = match (first, last, self.e_kin.mean()) {
             (Some(a), Some(b), Some(mean)) if self.e_kin.n > 2 && b[0] > a[0] && mean != 0.0 => {
                 let [st, stt, se, ste] = self.fit;
                 let den = nf * stt - st * st;
@@ -244,12 +314,25 @@ impl Stage for GlobalStats {
             }
             _ => None,
         };
+        let drift_error = super::stationarity::drift_standard_error(
+            self.e_kin.errors.values(),
+            self.t_batches.errors.values(),
+        );
         json!({
             "frames": self.e_kin.n,
+            "members": self.members,
             "noise_fraction": self.noise.json(),
             "residual_beyond_k3": self.large_scale.json(),
             "eps_av": self.eps_av.json(),
             "e_kin_drift": drift,
+            "e_kin_drift_se": drift_error.map(|e| e.0),
+            "e_kin_tau_int": drift_error.map(|e| e.1),
+            "e_kin_independent_samples": drift_error.map(|e| e.2),
+            "e_kin_trend": match (drift, drift_error) {
+                (Some(d), Some((se, _, _))) if d.abs() > 2.0 * se => Some("significant: |drift| > 2 SE"),
+                (Some(_), Some(_)) => Some("within the fluctuations of a stationary flow: |drift| ≤ 2 SE"),
+                _ => None,
+            },
             "energy_balance": balance,
             "e_kin": self.e_kin.json(),
             "v_rms": self.v_rms.json(),

@@ -5,6 +5,7 @@ pub mod batch;
 pub mod density;
 pub mod global;
 pub mod laporta;
+pub mod merge;
 pub mod moments;
 pub mod spectrum;
 pub mod stationarity;

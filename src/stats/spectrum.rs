@@ -17,6 +17,7 @@
 //! The stage transforms only every `every`-th frame it receives.
 
 use super::batch::BatchMeans;
+use super::merge::{same, Merge};
 use crate::pipeline::{Frame, Needs, Stage};
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
@@ -311,6 +312,54 @@ impl Stage for Spectrum {
         *self = crate::pipeline::load_state(self.name(), bytes)?;
         self.rebuild_work();
         Ok(())
+    }
+
+    fn share(&self) -> Vec<u8> {
+        crate::pipeline::save_state(&(
+            (self.ng, self.l, self.every, self.k_fit),
+            self.seen,
+            self.analysed,
+            &self.shell,
+            &self.modes,
+            self.grid_energy,
+            &self.slope_errors,
+            &self.shell_errors,
+        ))
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        type Share = (
+            (usize, f64, u64, (f64, f64)),
+            u64,
+            u64,
+            [Vec<f64>; 3],
+            Vec<u64>,
+            f64,
+            BatchMeans,
+            Vec<BatchMeans>,
+        );
+        let (config, seen, analysed, shell, modes, grid_energy, slope_errors, shell_errors): Share =
+            crate::pipeline::load_state(self.name(), share)?;
+        same(
+            "spectrum grid, box, frame interval and fit range",
+            &(self.ng, self.l, self.every, self.k_fit),
+            &config,
+        )?;
+        if analysed == 0 {
+            return Ok(());
+        }
+        if self.analysed == 0 {
+            self.modes = modes;
+        } else {
+            // Modes per shell belong to the grid: the same for every member.
+            same("modes per shell", &self.modes, &modes)?;
+        }
+        self.seen += seen;
+        self.analysed += analysed;
+        self.shell.merge(&shell)?;
+        self.grid_energy += grid_energy;
+        self.slope_errors.merge(&slope_errors)?;
+        self.shell_errors.merge(&shell_errors)
     }
 
     fn report(&self) -> Value {

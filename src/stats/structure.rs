@@ -25,6 +25,7 @@
 //! the step; first-order otherwise).
 
 use super::batch::BatchMeans;
+use super::merge::{agree, same, Merge};
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
 
@@ -183,6 +184,32 @@ pub struct StructureFunctions {
     subtract_forcing: bool,
     integral: [Vec<f64>; 3],
     signal: [Vec<f64>; 3],
+    /// Particles per frame (0 before the first): the history's size.
+    particles: usize,
+}
+
+type StructureConfig = (
+    Vec<usize>,
+    Vec<usize>,
+    Vec<(usize, usize)>,
+    Vec<(usize, usize)>,
+    (usize, bool),
+);
+
+/// What a member shares for a merge: its configuration, to check, and its sums.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct StructureShare {
+    config: StructureConfig,
+    tau_eta: Option<f64>,
+    dt: Option<f64>,
+    frame_dt: Option<f64>,
+    particles: usize,
+    frames_seen: usize,
+    abs: Vec<[[f64; ORDERS]; 3]>,
+    signed: Vec<[[f64; 3]; 3]>,
+    count: Vec<u64>,
+    batch_errors: Vec<[BatchMeans; ORDERS]>,
+    zeta_errors: Vec<[BatchMeans; ORDERS]>,
 }
 
 impl StructureFunctions {
@@ -281,7 +308,20 @@ impl StructureFunctions {
             subtract_forcing: false,
             integral: [vec![], vec![], vec![]],
             signal: [vec![], vec![], vec![]],
+            particles: 0,
         })
+    }
+
+    /// What two members must share to merge: lags (requested and served), the
+    /// history levels (stride, slots), the batch length and the signal.
+    fn config(&self) -> StructureConfig {
+        (
+            self.lags.clone(),
+            self.requested.clone(),
+            self.served.clone(),
+            self.levels.iter().map(|l| (l.stride, l.slots)).collect(),
+            (self.frames_per_batch, self.subtract_forcing),
+        )
     }
 
     /// Bytes of velocity history this stage will hold for `n` particles.
@@ -353,6 +393,7 @@ impl Stage for StructureFunctions {
             &f.v
         };
         if self.levels[0].ring.is_empty() {
+            self.particles = n;
             for lv in &mut self.levels {
                 lv.ring = (0..lv.slots)
                     .map(|_| [vec![0.0; n], vec![0.0; n], vec![0.0; n]])
@@ -422,6 +463,44 @@ impl Stage for StructureFunctions {
 
     crate::serde_persistence!();
 
+    fn share(&self) -> Vec<u8> {
+        crate::pipeline::save_state(&StructureShare {
+            config: self.config(),
+            tau_eta: self.tau_eta,
+            dt: self.dt,
+            frame_dt: self.frame_dt,
+            particles: self.particles,
+            frames_seen: self.frames_seen,
+            abs: self.abs.clone(),
+            signed: self.signed.clone(),
+            count: self.count.clone(),
+            batch_errors: self.batch_errors.clone(),
+            zeta_errors: self.zeta_errors.clone(),
+        })
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        let o: StructureShare = crate::pipeline::load_state(self.name(), share)?;
+        same(
+            "lags, history levels, batch length or signal",
+            &self.config(),
+            &o.config,
+        )?;
+        same("τ_η", &self.tau_eta, &o.tau_eta)?;
+        // Lags in frames mean the same τ only with the same Δt and frame spacing.
+        agree("time step Δt", &mut self.dt, &o.dt)?;
+        agree("frame spacing", &mut self.frame_dt, &o.frame_dt)?;
+        if self.particles == 0 {
+            self.particles = o.particles;
+        }
+        self.frames_seen += o.frames_seen;
+        self.abs.merge(&o.abs)?;
+        self.signed.merge(&o.signed)?;
+        self.count.merge(&o.count)?;
+        self.batch_errors.merge(&o.batch_errors)?;
+        self.zeta_errors.merge(&o.zeta_errors)
+    }
+
     fn report(&self) -> Value {
         let spacing = self.frame_dt;
         let lags: Vec<Value> = self
@@ -459,7 +538,7 @@ impl Stage for StructureFunctions {
         json!({
             "lags": lags,
             "zeta": zeta,
-            "history_bytes": self.levels.iter().map(|l| l.ring.iter().map(|r| 24 * r[0].len()).sum::<usize>()).sum::<usize>(),
+            "history_bytes": self.history_bytes(self.particles),
             "history_levels": self.levels.len(),
             "history_depth": self.levels.first().map(|l| l.slots - 1),
             "lags_requested": self.requested,

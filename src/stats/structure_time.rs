@@ -35,6 +35,7 @@
 //! as in `structure.rs`; standard errors by batch means over frames.
 
 use super::batch::BatchMeans;
+use super::merge::{same, Merge};
 use super::structure::{
     increment_sums, local_exponents, neighbours, stage_name, stage_needs, unforced_signal,
     zeta_json, ORDERS,
@@ -70,6 +71,32 @@ struct Bin {
     tau_max: f64,
 }
 
+impl Merge for Bin {
+    fn merge(&mut self, o: &Bin) -> Result<(), String> {
+        self.abs.merge(&o.abs)?;
+        self.signed.merge(&o.signed)?;
+        self.samples += o.samples;
+        self.pairs += o.pairs;
+        self.sum_tau += o.sum_tau;
+        self.sum_tau2 += o.sum_tau2;
+        self.tau_min = self.tau_min.min(o.tau_min);
+        self.tau_max = self.tau_max.max(o.tau_max);
+        Ok(())
+    }
+}
+
+/// What a member shares for a merge: its configuration, to check, and its sums.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct TimeShare {
+    config: (Vec<f64>, f64, usize, bool, Option<f64>),
+    bins: Vec<Bin>,
+    frames_seen: u64,
+    largest_history: usize,
+    particles: usize,
+    batch_errors: Vec<[BatchMeans; ORDERS]>,
+    zeta_errors: Vec<[BatchMeans; ORDERS]>,
+}
+
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct TimeBinnedStructure {
     /// Bin centres τ_k (simulated time), ascending.
@@ -94,6 +121,8 @@ pub struct TimeBinnedStructure {
     zeta_errors: Vec<[BatchMeans; ORDERS]>,
     frames_per_batch: usize,
     in_batch: usize,
+    /// Particles per frame (0 before the first).
+    particles: usize,
 }
 
 impl TimeBinnedStructure {
@@ -143,7 +172,19 @@ impl TimeBinnedStructure {
             zeta_errors: (0..k).map(|_| bm()).collect(),
             frames_per_batch: 20,
             in_batch: 0,
+            particles: 0,
         })
+    }
+
+    /// What two members must share to merge: bins, batch length, signal, τ_η.
+    fn config(&self) -> (Vec<f64>, f64, usize, bool, Option<f64>) {
+        (
+            self.taus.clone(),
+            self.tolerance,
+            self.frames_per_batch,
+            self.subtract_forcing,
+            self.tau_eta,
+        )
     }
 
     /// Frames per batch for the standard errors.
@@ -320,6 +361,7 @@ impl Stage for TimeBinnedStructure {
         }
         let since_last = self.last_t.map(|t0| f.t - t0).unwrap_or(f.dt);
         self.last_t = Some(f.t);
+        self.particles = f.v[0].len();
         let mut signal = std::mem::take(&mut self.signal);
         let w: &[Vec<f64>; 3] = if self.subtract_forcing {
             unforced_signal(&mut self.integral, &mut signal, f, since_last)?;
@@ -339,6 +381,35 @@ impl Stage for TimeBinnedStructure {
     }
 
     crate::serde_persistence!();
+
+    fn share(&self) -> Vec<u8> {
+        crate::pipeline::save_state(&TimeShare {
+            config: self.config(),
+            bins: self.bins.clone(),
+            frames_seen: self.frames_seen,
+            largest_history: self.largest_history,
+            particles: self.particles,
+            batch_errors: self.batch_errors.clone(),
+            zeta_errors: self.zeta_errors.clone(),
+        })
+    }
+
+    fn merge(&mut self, share: &[u8]) -> Result<(), String> {
+        let o: TimeShare = crate::pipeline::load_state(self.name(), share)?;
+        same(
+            "lag bins, tolerance, batch length, signal or τ_η",
+            &self.config(),
+            &o.config,
+        )?;
+        if self.particles == 0 {
+            self.particles = o.particles;
+        }
+        self.bins.merge(&o.bins)?;
+        self.frames_seen += o.frames_seen;
+        self.largest_history = self.largest_history.max(o.largest_history);
+        self.batch_errors.merge(&o.batch_errors)?;
+        self.zeta_errors.merge(&o.zeta_errors)
+    }
 
     fn report(&self) -> Value {
         let lags: Vec<Value> = (0..self.taus.len())
@@ -378,7 +449,7 @@ impl Stage for TimeBinnedStructure {
             })
             .collect();
         let zeta = zeta_json(|p| self.zeta(p), &self.zeta_errors);
-        let n = self.history.front().map(|o| o.w[0].len()).unwrap_or(0);
+        let n = self.particles;
         json!({
             "lags_in": "time",
             "lag_tolerance": self.tolerance,

@@ -4,6 +4,10 @@
 //! the time the simulation waited on each stage.
 
 mod control;
+mod ensemble;
+mod gate;
+#[cfg(feature = "mpi")]
+mod mpi_link;
 mod options;
 mod recorded;
 mod records;
@@ -11,6 +15,11 @@ mod schedule;
 mod stages;
 
 pub use control::{Control, DirControl};
+pub use ensemble::{
+    member_scenes, member_seed, member_seeds, merged_reports, stream_ensemble, stream_member, Link,
+};
+#[cfg(feature = "mpi")]
+pub use mpi_link::MpiLink;
 pub use options::{
     history_depth, parse_lag_times, parse_lags, LagTimes, LagUnit, StreamOptions, HISTORY_BUDGET,
 };
@@ -20,19 +29,19 @@ pub use stages::{build_stage, build_stages, StageContext};
 
 use control::write_checkpoint;
 use control::write_checkpoint_with;
+use gate::Gate;
+use records::stream_header;
 use records::{close_as, emit, stage_cost_json, stats_records, waits_json, Closed};
 use schedule::{CheckpointClock, Reporter};
 
 use crate::drivers::progress::Progress;
 use crate::io::checkpoint::DriverState;
 use crate::pipeline::restore_stages;
-use crate::pipeline::{Mode, Needs, Pipeline};
+use crate::pipeline::{Needs, Pipeline};
 use crate::scene::Resolved;
 use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
-use crate::stats::stationarity::StationarityDetector;
-use crate::stats::structure::StructureFunctions;
-use serde_json::{json, Value};
+use serde_json::json;
 use std::io::{self, Write};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -71,64 +80,6 @@ pub fn stream_with(
     match stream_inner(cfg, opts, ctl, out) {
         Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(StreamEnd::OutputClosed),
         r => r,
-    }
-}
-
-/// The stationarity gate: with `--start auto`, frames reach the stages only once
-/// the detector (`stats/stationarity.rs`) finds the flow stationary, and never while
-/// the Mach control still adjusts c_s; otherwise from `--start` on.
-struct Gate {
-    auto: bool,
-    start: f64,
-    detector: StationarityDetector,
-    started: Option<f64>,
-}
-
-impl Gate {
-    fn new(opts: &StreamOptions, driver: &DriverState) -> Self {
-        let mut detector = StationarityDetector::new(5 * opts.batch);
-        detector.set_state(driver.detector);
-        Gate {
-            auto: opts.start_auto,
-            start: opts.start,
-            detector,
-            started: driver.started,
-        }
-    }
-
-    /// Whether the frame of this step goes to the stages; announces the opening of
-    /// an automatic window with a notice.
-    fn admit(&mut self, sim: &Simulation, cfg: &Resolved, out: &mut dyn Write) -> io::Result<bool> {
-        if self.auto && self.started.is_none() {
-            // The window opens only once c_s is frozen (Mach control, `mach_control.rs`).
-            if sim.mach_control_active() {
-                return Ok(false);
-            }
-            let b = &sim.budget;
-            let dissipated = -b.viscous_work + b.av_dissipated;
-            let rate = cfg
-                .forcing
-                .map(|(fc, fr)| (fc + fr) * sim.p.mass * sim.p.n as f64);
-            let Some(t) = self
-                .detector
-                .push(sim.t, sim.e_kin_per_mass(), rate, dissipated)
-            else {
-                return Ok(false);
-            };
-            self.started = Some(t);
-            let bal = self.detector.last_balance();
-            emit(
-                out,
-                &json!({"record": "notice", "message": format!("flow stationary at t = {t} (E_k steady within 5%, dissipated/injected = {}): statistics start", bal.map_or("– (unforced)".into(), |b| format!("{b:.3}"))), "t": t, "dissipated_over_injected": bal.filter(|b| b.is_finite())}),
-            )?;
-        }
-        Ok(sim.t >= self.start)
-    }
-
-    /// When the statistics started (None: an automatic window that never opened).
-    fn started_at(&self) -> Option<f64> {
-        self.started
-            .or(if self.auto { None } else { Some(self.start) })
     }
 }
 
@@ -453,40 +404,4 @@ fn stream_inner(
     };
     let stop = s.step_loop(ctl, out)?;
     s.close(ctl, stop, out)
-}
-
-/// The scene stream's header: the run header extended with the stream's options.
-fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
-    let history: usize = opts
-        .stages
-        .iter()
-        .filter(|s| s.starts_with("structure"))
-        .filter_map(|_| {
-            let d = history_depth(&opts.lags, cfg.n_particles, opts.history_depth);
-            StructureFunctions::with_depth(opts.lags.clone(), None, d).ok()
-        })
-        .map(|sf| sf.history_bytes(cfg.n_particles))
-        .sum();
-    let mut head = crate::drivers::run::header(
-        cfg,
-        &crate::drivers::run::RunOptions {
-            threads: opts.threads,
-            timing: false,
-        },
-    );
-    let extra = json!({
-        "stages": opts.stages,
-        "lags_frames": opts.lags_time.is_none().then_some(&opts.lags),
-        "lags_time": opts.lags_time,
-        "stride_steps": opts.stride,
-        "start_time": opts.start,
-        "start_auto": opts.start_auto,
-        "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
-        "structure_history_bytes": opts.lags_time.is_none().then_some(history),
-        "structure_history_depth": opts.lags_time.is_none().then(|| history_depth(&opts.lags, cfg.n_particles, opts.history_depth)),
-    });
-    if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
-        h.extend(e);
-    }
-    head
 }

@@ -2,9 +2,11 @@
 //! checkpoint records), the `stats` records of the stages, and the close of the
 //! pipeline that writes their final reports.
 
-use super::options::StreamOptions;
+use super::options::{history_depth, StreamOptions};
 use super::schedule::Reporter;
-use crate::pipeline::{Frame, Pipeline};
+use crate::pipeline::{Frame, Mode, Pipeline};
+use crate::scene::Resolved;
+use crate::stats::structure::StructureFunctions;
 use serde_json::{json, Value};
 use std::io::{self, Write};
 
@@ -179,4 +181,40 @@ pub(super) fn waits_json(waits: Vec<(&'static str, f64)>) -> Vec<Value> {
         .into_iter()
         .map(|(n, w)| json!({"stage": n, "wait_s": w}))
         .collect()
+}
+
+/// The scene stream's header: the run header extended with the stream's options.
+pub(super) fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
+    let history: usize = opts
+        .stages
+        .iter()
+        .filter(|s| s.starts_with("structure"))
+        .filter_map(|_| {
+            let d = history_depth(&opts.lags, cfg.n_particles, opts.history_depth);
+            StructureFunctions::with_depth(opts.lags.clone(), None, d).ok()
+        })
+        .map(|sf| sf.history_bytes(cfg.n_particles))
+        .sum();
+    let mut head = crate::drivers::run::header(
+        cfg,
+        &crate::drivers::run::RunOptions {
+            threads: opts.threads,
+            timing: false,
+        },
+    );
+    let extra = json!({
+        "stages": opts.stages,
+        "lags_frames": opts.lags_time.is_none().then_some(&opts.lags),
+        "lags_time": opts.lags_time,
+        "stride_steps": opts.stride,
+        "start_time": opts.start,
+        "start_auto": opts.start_auto,
+        "mode": match opts.mode { Mode::Inline => "inline".to_string(), Mode::Threaded { capacity } => format!("threaded (channel capacity {capacity})") },
+        "structure_history_bytes": opts.lags_time.is_none().then_some(history),
+        "structure_history_depth": opts.lags_time.is_none().then(|| history_depth(&opts.lags, cfg.n_particles, opts.history_depth)),
+    });
+    if let (Some(h), Value::Object(e)) = (head.as_object_mut(), extra) {
+        h.extend(e);
+    }
+    head
 }
