@@ -82,6 +82,7 @@ fn opts() -> StreamOptions {
         spectrum_fit: None,
         history_depth: Some(4),
         lags_time: None,
+        ensemble: None,
     }
 }
 

@@ -144,11 +144,120 @@ fn ensemble_refusals_name_the_option() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`--ensemble`: 0"), "{err}");
     let out = root.join("dir").display().to_string();
-    let (code, _, err) = common::sphturb_json(&["stream", &sc, "--ensemble", "2", "--out", &out]);
+    let (code, _, err) = common::sphturb_json(&[
+        "stream",
+        &sc,
+        "--ensemble",
+        "2",
+        "--out",
+        &out,
+        "--snapshot-every",
+        "10",
+    ]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("run directory"), "{err}");
+    assert!(err.contains("`--snapshot-every`"), "{err}");
     let (code, _, err) = common::sphturb_json(&["merge", &out]);
     assert_eq!(code, Some(2), "{err}");
     assert!(!err.is_empty());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn ensemble_dir_cmd(scene: &str, out: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"));
+    c.args(["stream", scene, "--ensemble", "2", "--out"])
+        .arg(out)
+        .args([
+            "--stages",
+            "global,structure,acceleration,density,spectrum",
+            "--lags",
+            "1,2,4,8",
+            "--every",
+            "25",
+            "--checkpoint-every",
+            "40",
+            "--quiet",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+    c
+}
+
+fn stats_lines(dir: &Path) -> (Vec<String>, Value) {
+    let text = std::fs::read_to_string(dir.join("stats.jsonl")).unwrap();
+    let stats = text
+        .lines()
+        .filter(|l| l.contains(r#""record":"stats""#))
+        .map(String::from)
+        .collect();
+    let summary = text
+        .lines()
+        .rfind(|l| l.contains(r#""record":"summary""#))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .unwrap_or(Value::Null);
+    (stats, summary)
+}
+
+#[test]
+fn an_ensemble_run_directory_holds_every_member_and_resumes_bit_for_bit() {
+    let root = tmp("dir");
+    std::fs::create_dir_all(&root).unwrap();
+    let sc = root.join("scene.toml");
+    std::fs::write(&sc, common::forced_fixed_dt(8, 600, 7)).unwrap();
+    let sc = sc.display().to_string();
+    // The uninterrupted reference.
+    let reference = root.join("reference");
+    let st = ensemble_dir_cmd(&sc, &reference).status().unwrap();
+    assert!(st.success());
+    let (stats, summary) = stats_lines(&reference);
+    assert_eq!(summary["status"], "completed");
+    assert_eq!(summary["members"], 2);
+    // kill -9 after the first checkpoint, then resume.
+    let out = root.join("run");
+    let mut child = ensemble_dir_cmd(&sc, &out).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !out.join("checkpoint.bin").exists() {
+        assert!(t0.elapsed().as_secs() < 60, "no checkpoint");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let (_, cut) = stats_lines(&out);
+    assert!(
+        cut.is_null(),
+        "the run ended before it was killed: make it longer"
+    );
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args(["resume", "--quiet", "--threads", "1"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (s, sum) = stats_lines(&out);
+    assert_eq!(s.len(), stats.len(), "number of stats records");
+    assert!(
+        s == stats,
+        "stats records differ from the uninterrupted ensemble's"
+    );
+    assert_eq!(sum["final_members"], summary["final_members"]);
+    assert_eq!(sum["status"], "completed");
+    let report = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(report.contains("Ensemble of 2 members"), "{report}");
+    // The finished directory merges as its two members.
+    let ds = out.display().to_string();
+    let (code, merged, err) = common::sphturb_json(&["merge", &ds]);
+    assert_eq!(code, Some(0), "{err}");
+    let last: Vec<(String, Value)> = s
+        .iter()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|l| l["final"] == true)
+        .map(|l| {
+            (
+                l["stage"].as_str().unwrap().to_string(),
+                l["report"].clone(),
+            )
+        })
+        .collect();
+    assert_eq!(finals(&merged), last);
+    assert_eq!(merged[0]["members"], 2);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -1,8 +1,8 @@
 //! `sphturb merge DIR DIR …`: the statistics of finished run directories of one
 //! scene with different seeds, merged as one ensemble (docs/ensembles.md).
 //!
-//! Each run's final checkpoint holds its stages' states. They are restored into
-//! stages built as the run built them, and their shares (`Stage::share`) are
+//! Each run's final checkpoint holds its stages' states (an ensemble's, those of
+//! every member). They are restored into stages built as the run built them, and their shares (`Stage::share`) are
 //! merged, in the order the directories are given, into fresh stages — exactly what
 //! `stream --ensemble K` does at its end with members of the same seeds (tested bit
 //! for bit). The runs must agree in everything but the seed: the scene (seed
@@ -10,7 +10,7 @@
 
 use crate::drivers::longrun::{self, LongRunError};
 use crate::drivers::rundir::RunDir;
-use crate::drivers::stream::{build_stages, merged_reports};
+use crate::drivers::stream::{build_stages, member_scenes, merged_reports};
 use crate::io::checkpoint;
 use crate::pipeline::restore_stages;
 use serde_json::{json, Value};
@@ -41,18 +41,34 @@ pub fn merge_runs(dirs: &[&Path]) -> Result<Vec<Value>, LongRunError> {
                 root.display()
             )));
         }
-        let mut stages = build_stages(&cfg, &spec.options).map_err(LongRunError::Refused)?;
-        restore_stages(&mut stages, &payload.stages)
-            .map_err(|e| LongRunError::Refused(format!("{}: {e}", root.display())))?;
-        if seeds.contains(&cfg.scene.seed) {
-            return Err(LongRunError::Refused(format!(
-                "{}: seed {} is already in the ensemble; runs of the same seed are not independent",
-                root.display(),
-                cfg.scene.seed
-            )));
+        // An ensemble's run directory holds every member: each is merged.
+        let k = payload.members.len() + 1;
+        let scenes = member_scenes(&cfg, k);
+        let states =
+            std::iter::once(&payload.stages).chain(payload.members.iter().map(|m| &m.stages));
+        for (member_cfg, saved) in scenes.iter().zip(states) {
+            let mut stages =
+                build_stages(member_cfg, &spec.options).map_err(LongRunError::Refused)?;
+            restore_stages(&mut stages, saved)
+                .map_err(|e| LongRunError::Refused(format!("{}: {e}", root.display())))?;
+            let seed = member_cfg.scene.seed;
+            if seeds.contains(&seed) {
+                return Err(LongRunError::Refused(format!(
+                    "{}: seed {seed} is already in the ensemble; runs of the same seed are not independent",
+                    root.display()
+                )));
+            }
+            seeds.push(seed);
+            shares.push(
+                stages
+                    .iter()
+                    .map(|s| (s.name().to_string(), s.share()))
+                    .collect::<Vec<_>>(),
+            );
         }
-        seeds.push(cfg.scene.seed);
-        let identity = identity(&cfg, &spec.options);
+        let mut plain = spec.options.clone();
+        plain.ensemble = None;
+        let identity = identity(&cfg, &plain);
         match &first {
             None => {
                 first = Some((cfg, spec.options, identity, root));
@@ -68,21 +84,16 @@ pub fn merge_runs(dirs: &[&Path]) -> Result<Vec<Value>, LongRunError> {
                 }
             }
         }
-        shares.push(
-            stages
-                .iter()
-                .map(|s| (s.name().to_string(), s.share()))
-                .collect::<Vec<_>>(),
-        );
     }
-    let (cfg, opts, _, _) = first.expect("at least one run");
+    let (cfg, mut opts, _, _) = first.expect("at least one run");
+    opts.ensemble = None;
     let reports = merged_reports(&cfg, &opts, &shares).map_err(LongRunError::Refused)?;
     let runs: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
     Ok(reports
         .into_iter()
         .map(|(name, r)| {
             json!({"record": "stats", "stage": name, "step": step, "t": t, "final": true,
-                   "members": dirs.len(), "runs": runs, "seeds": seeds, "report": r})
+                   "members": seeds.len(), "runs": runs, "seeds": seeds, "report": r})
         })
         .collect())
 }

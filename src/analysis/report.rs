@@ -583,6 +583,13 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
             "N = {} particles, c_s = {}, ν = {}, seed {}, stages {}; build {}.\n",
             h["n_particles"], h["cs"], h["nu"], h["seed"], h["stages"], h["build"]["git_revision"]
         );
+        if let Some(e) = h.get("ensemble") {
+            let _ = writeln!(
+                s,
+                "**Ensemble of {} members** (seeds {}): every statistic below merges all members' frames (docs/ensembles.md); the time series are member 0's.\n",
+                e["members"], e["seeds"]
+            );
+        }
     }
     match &rec.summary {
         Some(sm) => {

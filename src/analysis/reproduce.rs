@@ -271,6 +271,7 @@ fn options(e: &Entry, cfg: &Resolved, threads: usize) -> StreamOptions {
         spectrum_fit: Some((2.0, (cfg.n as f64 / 3.0).max(3.0))),
         history_depth: None,
         lags_time: None,
+        ensemble: None,
     }
 }
 

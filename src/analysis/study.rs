@@ -432,6 +432,7 @@ fn configure(
         spectrum_fit: None,
         history_depth: st.history_depth,
         lags_time: None,
+        ensemble: None,
     };
     Ok((cfg, opts))
 }

@@ -194,6 +194,7 @@ fn stream_options(a: &StreamArgs, threads: usize) -> Result<StreamOptions> {
         spectrum_fit,
         history_depth: a.history_depth,
         lags_time,
+        ensemble: a.ensemble,
     })
 }
 
@@ -304,18 +305,12 @@ fn stream_scene(
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
+    #[cfg(feature = "mpi")]
     if let Some(k) = ensemble {
         let stop = stop_flag()?;
-        #[cfg(feature = "mpi")]
         if let Some(end) = stream_mpi_member(a, pool, &cfg, &opts, k, &stop)? {
             return Ok(stream_exit(end, None));
         }
-        let end = pool.install(|| {
-            with_output(&a.output, |w| {
-                crate::drivers::stream::stream_ensemble(&cfg, &opts, k, Some(&stop), w)
-            })
-        })?;
-        return Ok(stream_exit(end, None));
     }
     match (&long_run.out, plan) {
         (Some(out), Some(plan)) => {
@@ -371,6 +366,9 @@ fn stream_mpi_member(
     if k != ranks {
         anyhow::bail!("invalid value for `--ensemble`: {k}; under mpirun -n {ranks} an ensemble has one member per rank: give --ensemble {ranks}");
     }
+    if a.long_run.out.is_some() {
+        anyhow::bail!("`--out` with an MPI ensemble is not available yet: run the members as single `--out` runs (`--set seed=S`) and `sphturb merge` them, or the ensemble in one process");
+    }
     let rank = world.rank() as usize;
     // MPI is called from this (the main) thread only; the engine's parallel loops
     // run on rayon's global pool, sized for the ranks sharing this node.
@@ -403,7 +401,7 @@ fn stream_mpi_member(
     Ok(Some(end))
 }
 
-/// `--ensemble K`: K ≥ 1 members, in this process for now (not with `--out`).
+/// `--ensemble K`: K ≥ 1 members (no snapshots).
 fn ensemble_size(a: &StreamArgs) -> Result<Option<usize>> {
     let Some(k) = a.ensemble else {
         return Ok(None);
@@ -411,8 +409,8 @@ fn ensemble_size(a: &StreamArgs) -> Result<Option<usize>> {
     if k == 0 {
         anyhow::bail!("invalid value for `--ensemble`: 0; must be ≥ 1 (members)");
     }
-    if a.long_run.out.is_some() {
-        anyhow::bail!("`--ensemble` writes to stdout or `--output FILE`; a run directory (`--out`, checkpoints of every member, resume) is not available for ensembles yet");
+    if a.long_run.snapshot_every.is_some() {
+        anyhow::bail!("`--snapshot-every` writes one run's particles; an ensemble's members are not snapshotted: run a member alone (`--set seed=S`, S from the header's ensemble.seeds) for its snapshots");
     }
     Ok(Some(k))
 }

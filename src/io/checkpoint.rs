@@ -30,7 +30,8 @@ use thiserror::Error;
 pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// Bumped whenever the payload's layout or meaning changes (2: half neighbour list;
 /// 4: the neighbour counts left the particle state; 6: the stages' states carry
-/// what an ensemble merge needs — member count, particles per frame).
+/// what an ensemble merge needs — member count, particles per frame — and the
+/// payload an ensemble's other members).
 pub const FORMAT: u32 = 6;
 
 #[derive(Debug, Error)]
@@ -112,6 +113,16 @@ pub struct DriverState {
 /// Everything below the header.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Payload {
+    pub engine: Vec<u8>,
+    pub stages: Vec<(String, Vec<u8>)>,
+    pub driver: DriverState,
+    /// An ensemble's members 1…K−1 (member 0 is the fields above); empty for one run.
+    pub members: Vec<MemberState>,
+}
+
+/// One ensemble member's state in a checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MemberState {
     pub engine: Vec<u8>,
     pub stages: Vec<(String, Vec<u8>)>,
     pub driver: DriverState,

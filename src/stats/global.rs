@@ -329,6 +329,7 @@ impl Stage for GlobalStats {
             "e_kin_tau_int": drift_error.map(|e| e.1),
             "e_kin_independent_samples": drift_error.map(|e| e.2),
             "e_kin_trend": match (drift, drift_error) {
+                (Some(_), Some((_, _, n))) if n < 5.0 => Some("window too short to tell a trend from a fluctuation: fewer than 5 independent samples of E_k (SE a lower bound)"),
                 (Some(d), Some((se, _, _))) if d.abs() > 2.0 * se => Some("significant: |drift| > 2 SE"),
                 (Some(_), Some(_)) => Some("within the fluctuations of a stationary flow: |drift| ≤ 2 SE"),
                 _ => None,

@@ -53,10 +53,6 @@ pub(super) fn write_checkpoint_with(
     out: &mut Sink,
     finished: bool,
 ) -> Result<(), String> {
-    out.sync()
-        .map_err(|e| format!("cannot sync {}: {e}", d.dir.stats().display()))?;
-    let mut header = Header::new(d.fingerprint.clone(), sim.step, sim.t, out.written());
-    header.finished = finished;
     let payload = Payload {
         engine: sim.save(),
         stages: stages
@@ -64,7 +60,25 @@ pub(super) fn write_checkpoint_with(
             .map(|(n, b)| (n.to_string(), b))
             .collect(),
         driver,
+        members: Vec::new(),
     };
+    write_payload(sim.step, sim.t, payload, d, out, finished)
+}
+
+/// Writes a checkpoint of `payload` taken at (`step`, `t`), after making the stats
+/// written so far durable.
+pub(super) fn write_payload(
+    step: u64,
+    t: f64,
+    payload: Payload,
+    d: &DirControl,
+    out: &mut Sink,
+    finished: bool,
+) -> Result<(), String> {
+    out.sync()
+        .map_err(|e| format!("cannot sync {}: {e}", d.dir.stats().display()))?;
+    let mut header = Header::new(d.fingerprint.clone(), step, t, out.written());
+    header.finished = finished;
     let path = d.dir.checkpoint();
     checkpoint::write_atomic(&path, &checkpoint::encode(&header, &payload))
         .map_err(|e| format!("cannot write checkpoint {}: {e}", path.display()))

@@ -18,14 +18,19 @@
 //! another's threads, and K members cost K times one), or one member per process
 //! over a [`Link`] ([`stream_member`]: MPI ranks, feature `mpi`).
 
+use super::control::{write_payload, Control};
 use super::gate::Gate;
 use super::options::StreamOptions;
 use super::records::stream_header;
+use super::records::Sink;
 use super::records::{emit, stage_cost_json, stats_records, waits_json};
+use super::schedule::CheckpointClock;
 use super::schedule::Reporter;
 use super::stages::build_stages;
 use super::StreamEnd;
-use crate::io::checkpoint::DriverState;
+use crate::drivers::progress::Progress;
+use crate::io::checkpoint::{DriverState, MemberState, Payload};
+use crate::pipeline::restore_stages;
 use crate::pipeline::Pipeline;
 use crate::scene::Resolved;
 use crate::sph::diagnostics::Diagnostics;
@@ -143,20 +148,56 @@ pub struct Member<'a> {
 }
 
 impl<'a> Member<'a> {
-    /// Member `rank` of an ensemble of `base`: the scene with the member's seed.
-    pub fn new(cfg: &'a Resolved, opts: &'a StreamOptions, root: bool) -> Result<Self, String> {
-        let pipe = Pipeline::new(build_stages(cfg, opts)?, opts.mode);
+    /// A member running `cfg` (the scene with the member's seed), new or from its
+    /// state in a checkpoint.
+    pub fn new(
+        cfg: &'a Resolved,
+        opts: &'a StreamOptions,
+        root: bool,
+        state: Option<MemberState>,
+    ) -> Result<Self, String> {
+        let mut stages = build_stages(cfg, opts)?;
+        let (sim, driver) = match state {
+            Some(st) => {
+                let sim = Simulation::restore(cfg, &st.engine)?;
+                restore_stages(&mut stages, &st.stages)?;
+                (sim, st.driver)
+            }
+            None => (Simulation::new(cfg), DriverState::default()),
+        };
+        let mut pipe = Pipeline::new(stages, opts.mode);
+        pipe.set_frames(driver.frames);
+        let mut rep = Reporter::new(opts);
+        rep.next_t = driver.next_report_t;
         Ok(Member {
             cfg,
             opts,
             root,
-            sim: Simulation::new(cfg),
+            sim,
             needs: pipe.needs(),
             pipe,
-            rep: Reporter::new(opts),
-            gate: Gate::new(opts, &DriverState::default()),
+            rep,
+            gate: Gate::new(opts, &driver),
             failure: None,
             max_steps: cfg.scene.time.max_steps.unwrap_or(u64::MAX),
+        })
+    }
+
+    /// This member's whole state, for a checkpoint (its stages drained).
+    fn save(&mut self, next_checkpoint_t: Option<f64>, wall_s: f64) -> Result<MemberState, String> {
+        let stages = self.pipe.save()?;
+        Ok(MemberState {
+            engine: self.sim.save(),
+            stages: owned(stages),
+            driver: DriverState {
+                frames: self.pipe.frames(),
+                next_report_t: self.rep.next_t,
+                detector: self.gate.detector.state(),
+                started: self.gate.started,
+                next_checkpoint_t,
+                wall_s,
+                snapshots: 0,
+            },
         })
     }
 
@@ -259,6 +300,14 @@ fn header(base: &Resolved, opts: &StreamOptions, k: usize) -> Value {
     head
 }
 
+/// How an ensemble's stream ends: stopped on request or not, when it started, the
+/// step it resumed from.
+struct Ending {
+    interrupted: bool,
+    wall: Instant,
+    resumed_at: Option<u64>,
+}
+
 /// The final merged reports, each member's failure and the summary (member 0);
 /// how the ensemble ended.
 fn write_close(
@@ -266,10 +315,14 @@ fn write_close(
     opts: &StreamOptions,
     root: Member,
     members: &[MemberMsg],
-    interrupted: bool,
-    wall: Instant,
+    how: Ending,
     out: &mut dyn Write,
 ) -> io::Result<StreamEnd> {
+    let Ending {
+        interrupted,
+        wall,
+        resumed_at,
+    } = how;
     write_report(base, opts, &root, members, !interrupted, out)?;
     let Member { sim, pipe, .. } = root;
     let (waits, busy, frames) = (pipe.waits(), pipe.busy(), pipe.frames());
@@ -300,9 +353,7 @@ fn write_close(
         })
         .collect();
     let k = members.len();
-    emit(
-        out,
-        &json!({
+    let mut summary = json!({
             "record": "summary",
             "status": status,
             "members": k,
@@ -310,13 +361,16 @@ fn write_close(
             "frames": frames,
             "t": sim.t,
             "wall_s": secs,
-            "particle_steps_per_s": sim.step as f64 * (k * base.n_particles) as f64 / secs,
+            "particle_steps_per_s": (sim.step - resumed_at.unwrap_or(0)) as f64 * (k * base.n_particles) as f64 / secs,
             "stage_wait_s_member0": waits_json(waits),
             "stage_cost_member0": stage_cost_json(&busy, frames, base.n_particles),
             "final": finals.first().cloned().unwrap_or(Value::Null),
             "final_members": finals,
-        }),
-    )?;
+    });
+    if let Some(s) = resumed_at {
+        summary["resumed_from_step"] = json!(s);
+    }
+    emit(out, &summary)?;
     Ok(match (first_failure, interrupted) {
         (Some(e), _) => StreamEnd::Failed(e),
         (None, true) => StreamEnd::Interrupted {
@@ -339,32 +393,107 @@ pub fn member_scenes(base: &Resolved, k: usize) -> Vec<Resolved> {
         .collect()
 }
 
+/// Every member's state as one checkpoint payload (member 0's in the main fields).
+fn payload(members: &mut [Member], next_t: Option<f64>, wall_s: f64) -> Result<Payload, String> {
+    let mut states = Vec::with_capacity(members.len());
+    for m in members.iter_mut() {
+        states.push(m.save(next_t, wall_s)?);
+    }
+    let first = states.remove(0);
+    Ok(Payload {
+        engine: first.engine,
+        stages: first.stages,
+        driver: first.driver,
+        members: states,
+    })
+}
+
 /// A K-member ensemble in this process: after each step of member 0 every other
 /// member takes the same step, on the caller's thread pool; member 0 writes to
-/// `out`. Each member is bit for bit the single run of its seed.
+/// `out`. Each member is bit for bit the single run of its seed. With a run
+/// directory in `ctl`, checkpoints hold every member (on the run's schedule, on
+/// SIGINT/SIGTERM and at the end) and a resume continues all of them.
 pub fn stream_ensemble(
     base: &Resolved,
     opts: &StreamOptions,
     k: usize,
-    stop: Option<&AtomicBool>,
-    out: &mut dyn Write,
+    ctl: &mut Control,
+    out: &mut Sink,
 ) -> io::Result<StreamEnd> {
     let wall = Instant::now();
     let cfgs = member_scenes(base, k);
+    let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
+    let prior_wall_s = resume.as_ref().map_or(0.0, |p| p.driver.wall_s);
+    let next_checkpoint_t = resume.as_ref().and_then(|p| p.driver.next_checkpoint_t);
+    let mut states: Vec<Option<MemberState>> = match resume {
+        Some(p) => {
+            if p.members.len() + 1 != k {
+                return Ok(StreamEnd::Failed(format!(
+                    "cannot resume: the checkpoint holds {} members, the run has {k}",
+                    p.members.len() + 1
+                )));
+            }
+            std::iter::once(MemberState {
+                engine: p.engine,
+                stages: p.stages,
+                driver: p.driver,
+            })
+            .chain(p.members)
+            .map(Some)
+            .collect()
+        }
+        None => (0..k).map(|_| None).collect(),
+    };
+    let resumed = states[0].is_some();
     let mut members = Vec::with_capacity(k);
     for (r, c) in cfgs.iter().enumerate() {
-        match Member::new(c, opts, r == 0) {
+        match Member::new(c, opts, r == 0, states[r].take()) {
             Ok(m) => members.push(m),
-            Err(e) => return Ok(StreamEnd::Failed(e)),
+            Err(e) => return Ok(StreamEnd::Failed(format!("member {r}: {e}"))),
         }
     }
-    emit(out, &header(base, opts, k))?;
+    let resumed_at = resumed.then_some(members[0].sim.step);
+    match resumed_at {
+        Some(step) => {
+            let mut msg = format!(
+                "resumed all {k} members from the checkpoint at step {step}, t = {}",
+                members[0].sim.t
+            );
+            if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
+                msg.push_str(&format!("; {n}"));
+            }
+            emit(
+                out,
+                &json!({"record": "notice", "message": msg, "step": step, "t": members[0].sim.t}),
+            )?
+        }
+        None => emit(out, &header(base, opts, k))?,
+    }
+    let mut ckpt = ctl
+        .dir
+        .as_ref()
+        .map(|d| CheckpointClock::new(&d.spec.checkpoint, next_checkpoint_t));
+    let progress = Progress::new(
+        ctl.progress,
+        base.t_end,
+        members[0].sim.t,
+        base.scene.time.max_steps,
+    );
+    let stop = ctl.stop.clone();
     let mut interrupted = false;
+    let mut checkpointed_at = None;
+    let walls = |w: &Instant| prior_wall_s + w.elapsed().as_secs_f64();
     while members[0].running() {
         let mut all = 0;
         for m in members.iter_mut() {
-            all |= m.advance(stop, out)?;
+            all |= m.advance(stop.as_deref(), out)?;
         }
+        let (step, t, dt) = (
+            members[0].sim.step,
+            members[0].sim.t,
+            members[0].sim.last_dt,
+        );
+        progress.update(step, t, dt, None);
         if all & DUE != 0 {
             let msgs: Vec<MemberMsg> = members.iter_mut().map(|m| m.message(false)).collect();
             write_report(base, opts, &members[0], &msgs, false, out)?;
@@ -372,15 +501,65 @@ pub fn stream_ensemble(
         if all & FAILED != 0 {
             break;
         }
+        if let (Some(d), Some(c)) = (&ctl.dir, ckpt.as_mut()) {
+            if c.due(step, t) {
+                let p = payload(&mut members, c.next_t, walls(&wall)).map_err(io::Error::other)?;
+                match write_payload(step, t, p, d, out, false) {
+                    Ok(()) => checkpointed_at = Some(step),
+                    Err(e) => emit(
+                        out,
+                        &json!({"record": "notice", "message": format!("{e}; the previous checkpoint is kept and the run goes on"), "step": step}),
+                    )?,
+                }
+            }
+        }
         if all & STOP != 0 {
             interrupted = true;
             break;
         }
     }
+    progress.finish();
+    let (step, t) = (members[0].sim.step, members[0].sim.t);
+    let next_t = ckpt.as_ref().and_then(|c| c.next_t);
+    if interrupted && checkpointed_at != Some(step) {
+        if let Some(d) = &ctl.dir {
+            let p = payload(&mut members, next_t, walls(&wall)).map_err(io::Error::other)?;
+            if let Err(e) = write_payload(step, t, p, d, out, false) {
+                emit(
+                    out,
+                    &json!({"record": "error", "step": step, "t": t, "message": e}),
+                )?;
+            }
+        }
+    }
+    // The finished checkpoint's states, taken before the close consumes member 0.
+    let finished = match (&ctl.dir, interrupted) {
+        (Some(_), false) => payload(&mut members, next_t, walls(&wall)).ok(),
+        _ => None,
+    };
     let msgs: Vec<MemberMsg> = members.iter_mut().map(|m| m.message(true)).collect();
     let root = members.swap_remove(0);
     drop(members);
-    write_close(base, opts, root, &msgs, interrupted, wall, out)
+    let how = Ending {
+        interrupted,
+        wall,
+        resumed_at,
+    };
+    let end = write_close(base, opts, root, &msgs, how, out)?;
+    if let (Some(d), Some(p)) = (&ctl.dir, finished) {
+        if let Err(e) = write_payload(step, t, p, d, out, true) {
+            eprintln!("sphturb: the final checkpoint: {e}");
+        }
+    }
+    if interrupted {
+        if let Some(d) = &ctl.dir {
+            eprintln!(
+                "sphturb: interrupted at step {step}; continue with `sphturb resume {}`",
+                d.dir.root.display()
+            );
+        }
+    }
+    Ok(end)
 }
 
 /// One member of an ensemble whose members are processes (MPI ranks): the same
@@ -396,7 +575,7 @@ pub fn stream_member(
 ) -> io::Result<StreamEnd> {
     let wall = Instant::now();
     let root = link.rank() == 0;
-    let mut me = match Member::new(cfg, opts, root) {
+    let mut me = match Member::new(cfg, opts, root, None) {
         Ok(m) => m,
         Err(e) => return Ok(StreamEnd::Failed(e)),
     };
@@ -431,7 +610,14 @@ pub fn stream_member(
     }
     let msg = me.message(true);
     match gather(link, &msg)? {
-        Some(msgs) => write_close(base, opts, me, &msgs, interrupted, wall, out),
+        Some(msgs) => {
+            let how = Ending {
+                interrupted,
+                wall,
+                resumed_at: None,
+            };
+            write_close(base, opts, me, &msgs, how, out)
+        }
         None => Ok(match me.failure {
             Some(e) => StreamEnd::Failed(e),
             None if interrupted => StreamEnd::Interrupted {

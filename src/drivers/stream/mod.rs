@@ -77,7 +77,11 @@ pub fn stream_with(
     ctl: &mut Control,
     out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    match stream_inner(cfg, opts, ctl, out) {
+    let r = match opts.ensemble {
+        Some(k) => ensemble::stream_ensemble(cfg, opts, k, ctl, out),
+        None => stream_inner(cfg, opts, ctl, out),
+    };
+    match r {
         Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(StreamEnd::OutputClosed),
         r => r,
     }

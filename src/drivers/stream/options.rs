@@ -37,6 +37,10 @@ pub struct StreamOptions {
     /// frames.
     #[serde(default)]
     pub lags_time: Option<LagTimes>,
+    /// Members of an ensemble (`--ensemble K`, `drivers/stream/ensemble.rs`); None: one
+    /// run. Absent from run.json when None, so that earlier runs keep their fingerprint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ensemble: Option<usize>,
 }
 
 /// `--lags-time`: bin centres in simulated time and the bins' relative half-width.
