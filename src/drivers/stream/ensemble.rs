@@ -366,6 +366,7 @@ fn write_close(
             "stage_cost_member0": stage_cost_json(&busy, frames, base.n_particles),
             "final": finals.first().cloned().unwrap_or(Value::Null),
             "final_members": finals,
+            "share_bytes_per_member": members.first().map(|m| m.shares.iter().map(|(_, b)| b.len()).sum::<usize>()),
     });
     if let Some(s) = resumed_at {
         summary["resumed_from_step"] = json!(s);
