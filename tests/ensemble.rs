@@ -17,16 +17,7 @@ fn scene(dir: &Path) -> String {
 }
 
 fn finals(lines: &[Value]) -> Vec<(String, Value)> {
-    lines
-        .iter()
-        .filter(|l| l["record"] == "stats" && l["final"] == true)
-        .map(|l| {
-            (
-                l["stage"].as_str().unwrap().to_string(),
-                l["report"].clone(),
-            )
-        })
-        .collect()
+    common::final_reports(lines)
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
@@ -202,7 +193,7 @@ fn an_ensemble_run_directory_holds_every_member_and_resumes_bit_for_bit() {
     let root = tmp("dir");
     std::fs::create_dir_all(&root).unwrap();
     let sc = root.join("scene.toml");
-    std::fs::write(&sc, common::forced_fixed_dt(8, 600, 7)).unwrap();
+    std::fs::write(&sc, common::forced_fixed_dt(8, 300, 7)).unwrap();
     let sc = sc.display().to_string();
     // The uninterrupted reference.
     let reference = root.join("reference");

@@ -14,34 +14,7 @@ use sphturb::pipeline::{Frame, Needs, Stage};
 use sphturb::sph::engine::Simulation;
 
 fn opts() -> StreamOptions {
-    StreamOptions {
-        stages: [
-            "global",
-            "structure",
-            "structure-unforced",
-            "acceleration",
-            "density",
-            "spectrum",
-        ]
-        .map(String::from)
-        .to_vec(),
-        lags: vec![1, 2, 4, 8],
-        stride: 1,
-        every: 10,
-        every_time: None,
-        every_wall: None,
-        mode: sphturb::pipeline::Mode::Inline,
-        threads: 1,
-        batch: 5,
-        start: 0.0,
-        start_auto: false,
-        spectrum_every: 3,
-        spectrum_grid: None,
-        spectrum_fit: None,
-        history_depth: Some(4),
-        lags_time: None,
-        ensemble: None,
-    }
+    common::every_stage_options()
 }
 
 /// The stages of one member (seed `seed`) after `steps` frames of a forced 8³ run.

@@ -33,16 +33,7 @@ fn mpirun(n: usize, args: &[&str]) -> (Option<i32>, Vec<Value>, String) {
 }
 
 fn finals(lines: &[Value]) -> Vec<(String, Value)> {
-    lines
-        .iter()
-        .filter(|l| l["record"] == "stats" && l["final"] == true)
-        .map(|l| {
-            (
-                l["stage"].as_str().unwrap().to_string(),
-                l["report"].clone(),
-            )
-        })
-        .collect()
+    common::final_reports(lines)
 }
 
 #[test]

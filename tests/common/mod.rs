@@ -97,3 +97,49 @@ pub fn sphturb_json(args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, Stri
         String::from_utf8_lossy(&o.stderr).to_string(),
     )
 }
+
+/// Stream options with every stage (lags 1,2,4,8, batches of 5, depth 4, inline).
+pub fn every_stage_options() -> sphturb::drivers::stream::StreamOptions {
+    sphturb::drivers::stream::StreamOptions {
+        stages: [
+            "global",
+            "structure",
+            "structure-unforced",
+            "acceleration",
+            "density",
+            "spectrum",
+        ]
+        .map(String::from)
+        .to_vec(),
+        lags: vec![1, 2, 4, 8],
+        stride: 1,
+        every: 10,
+        every_time: None,
+        every_wall: None,
+        mode: sphturb::pipeline::Mode::Inline,
+        threads: 1,
+        batch: 5,
+        start: 0.0,
+        start_auto: false,
+        spectrum_every: 3,
+        spectrum_grid: None,
+        spectrum_fit: None,
+        history_depth: Some(4),
+        lags_time: None,
+        ensemble: None,
+    }
+}
+
+/// The final `stats` records of a JSON-lines output: (stage, report), in order.
+pub fn final_reports(lines: &[serde_json::Value]) -> Vec<(String, serde_json::Value)> {
+    lines
+        .iter()
+        .filter(|l| l["record"] == "stats" && l["final"] == true)
+        .map(|l| {
+            (
+                l["stage"].as_str().unwrap().to_string(),
+                l["report"].clone(),
+            )
+        })
+        .collect()
+}
