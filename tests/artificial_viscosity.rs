@@ -380,7 +380,7 @@ fn mach_control_reaches_the_target_within_5_percent() {
     while sim.t < cfg.t_end {
         sim.step().unwrap();
         if !sim.mach_control_active() {
-            let d = sphturb::sph::diagnostics::Diagnostics::of(&sim);
+            let d = sphturb::sph::diagnostics::Diagnostics::bulk(&sim);
             sum += d.mach * sim.last_dt;
             dur += sim.last_dt;
         }

@@ -10,9 +10,11 @@
 //! the method must do at any resolution (the streams stop each other without
 //! interpenetrating, the shocked gas comes to rest, α rises to α_max within a few
 //! steps, the run stays stable) and the paper's method is shown to interpenetrate.
-//! The jump itself is asserted at M1 = 2 (v0 = 1.5c, ρ2/ρ1 = 4) at 64³, where the
-//! slab is wider than 2h before the rarefaction from the separating face (x = 0)
-//! reaches the shock.
+//! The jump itself is asserted at M1 = 2 (v0 = 1.5c, ρ2/ρ1 = 4) at 48³: the
+//! rarefaction from the separating face (x = 0) reaches the shock at t = π/3 ≈ 1.05
+//! at any resolution, and at t = 0.95 the shocked slab (0.95 wide, 2.4h) holds a
+//! plateau of ρ = 3.82–3.86 within 0.2 of the contact (−4%, the kernel reaching into
+//! the shock front; 4.055 at 64³, where the same test takes four times as long).
 #![allow(clippy::needless_range_loop)]
 mod common;
 use sphturb::sph::engine::Simulation;
@@ -135,13 +137,14 @@ fn mach5_colliding_flows_stop_without_interpenetration() {
 #[test]
 fn mach2_post_shock_density_matches_the_isothermal_jump() {
     // v0 = 1.5c: u_s = 0.5c, ρ2/ρ1 = 4 (M1 = 2). At t = 0.95 the slab is 0.95 wide
-    // (2.4h at 64³).
-    let r = run(64, true, 0.95, 1.5, 0.15);
+    // (2.4h at 48³); the core is its inner 0.2 (the plateau, clear of both fronts).
+    let r = run(48, true, 0.95, 1.5, 0.1);
     eprintln!(
-        "Mach 2, 64³, t = 0.95, AV: core ρ {:.3} (jump 4), penetration {:.3} h",
+        "Mach 2, 48³, t = 0.95, AV: core ρ {:.3} (jump 4), penetration {:.3} h",
         r.rho_core, r.penetration
     );
     assert!((r.rho_core / 4.0 - 1.0).abs() < 0.05, "ρ2 = {}", r.rho_core);
-    // The penetration (1.3h measured) is the rearrangement of the 4×-compressed
-    // lattice in the shocked slab once α has decayed, not the streams passing.
+    // The penetration (1.0h at 48³, 1.3h at 64³) is the rearrangement of the
+    // 4×-compressed lattice in the shocked slab once α has decayed, not the streams
+    // passing.
 }

@@ -34,7 +34,7 @@ end = 24.0
         sim.step().unwrap_or_else(|e| panic!("Ma = {mach}: {e}"));
         let (_, r2, _) = sim.health();
         min_pair = min_pair.min(r2.sqrt() / cfg.dx);
-        let d = Diagnostics::of(&sim);
+        let d = Diagnostics::bulk(&sim);
         rho_lo = rho_lo.min(d.rho_min);
         rho_hi = rho_hi.max(d.rho_max);
     }

@@ -46,7 +46,7 @@ pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {
             ..u
         })?;
         if sim.t >= half {
-            sum += Diagnostics::of(&sim).v_rms;
+            sum += Diagnostics::bulk(&sim).v_rms;
             k += 1.0;
         }
     }

@@ -81,6 +81,13 @@ impl Diagnostics {
         Diagnostics::with(sim, true, true, true)
     }
 
+    /// The diagnostics without the three on-demand measures (neighbour counts,
+    /// particle noise, large-scale fit): O(N) sums only, for loops that read bulk
+    /// quantities (v′, Ma, ρ extremes) at every step.
+    pub fn bulk(sim: &Simulation) -> Diagnostics {
+        Diagnostics::with(sim, false, false, false)
+    }
+
     /// The diagnostics, with the three on-demand measures optional: the neighbour
     /// counts (`neighbours_*` are 0 without them), the particle-noise measures
     /// (`noise_fraction`, `close_pair_ratio` null without them) and the large-scale
