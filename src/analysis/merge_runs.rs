@@ -87,7 +87,8 @@ pub fn merge_runs(dirs: &[&Path]) -> Result<Vec<Value>, LongRunError> {
     }
     let (cfg, mut opts, _, _) = first.expect("at least one run");
     opts.ensemble = None;
-    let reports = merged_reports(&cfg, &opts, &shares).map_err(LongRunError::Refused)?;
+    let views: Vec<&[(String, Vec<u8>)]> = shares.iter().map(|m| &m[..]).collect();
+    let reports = merged_reports(&cfg, &opts, &views).map_err(LongRunError::Refused)?;
     let runs: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
     Ok(reports
         .into_iter()

@@ -307,9 +307,24 @@ fn stream_scene(
     }
     #[cfg(feature = "mpi")]
     if let Some(k) = ensemble {
-        let stop = stop_flag()?;
-        if let Some(end) = stream_mpi_member(a, pool, &cfg, &opts, k, &stop)? {
-            return Ok(stream_exit(end, None));
+        if let Some(world) = super::mpi::world()? {
+            let start = |opts: &StreamOptions| -> Result<Prepared> {
+                let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
+                    unreachable!("called with --out only")
+                };
+                let argv: Vec<String> = std::env::args().collect();
+                Ok(crate::drivers::longrun::start(
+                    Path::new(out),
+                    long_run.force,
+                    &cfg,
+                    opts,
+                    plan.clone(),
+                    (long_run.snapshot_every, snapshot_formats(long_run)?),
+                    &argv,
+                )?)
+            };
+            let prepare: Option<super::mpi::StartDir> = long_run.out.as_ref().map(|_| &start as _);
+            return super::mpi::stream(world, a, &cfg, &opts, k, prepare);
         }
     }
     match (&long_run.out, plan) {
@@ -341,64 +356,6 @@ fn stream_scene(
             Ok(stream_exit(end, None))
         }
     }
-}
-
-/// Under `mpirun -n R` (R > 1): this rank's member of an R-member ensemble (K must
-/// be R); None when the process is alone (the in-process ensemble then runs).
-/// Every rank resolves the scene, the pilot and the probe alike (deterministic);
-/// only rank 0 writes.
-#[cfg(feature = "mpi")]
-fn stream_mpi_member(
-    a: &StreamArgs,
-    pool: &rayon::ThreadPool,
-    cfg: &Resolved,
-    opts: &StreamOptions,
-    k: usize,
-    stop: &AtomicBool,
-) -> Result<Option<crate::drivers::stream::StreamEnd>> {
-    use mpi::traits::Communicator;
-    let universe = mpi::initialize().context("MPI could not be initialised")?;
-    let world = universe.world();
-    let ranks = world.size() as usize;
-    if ranks == 1 {
-        return Ok(None);
-    }
-    if k != ranks {
-        anyhow::bail!("invalid value for `--ensemble`: {k}; under mpirun -n {ranks} an ensemble has one member per rank: give --ensemble {ranks}");
-    }
-    if a.long_run.out.is_some() {
-        anyhow::bail!("`--out` with an MPI ensemble is not available yet: run the members as single `--out` runs (`--set seed=S`) and `sphturb merge` them, or the ensemble in one process");
-    }
-    let rank = world.rank() as usize;
-    // MPI is called from this (the main) thread only; the engine's parallel loops
-    // run on rayon's global pool, sized for the ranks sharing this node.
-    let _ = pool;
-    let local = std::env::var("OMPI_COMM_WORLD_LOCAL_SIZE")
-        .ok()
-        .and_then(|s| s.parse::<usize>().ok())
-        .unwrap_or(1)
-        .max(1);
-    let threads = a.threads.unwrap_or_else(|| {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        (cores / local).max(1)
-    });
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build_global()
-        .context("cannot start the worker threads")?;
-    let mut opts = opts.clone();
-    opts.threads = threads;
-    let mut link = crate::drivers::stream::MpiLink::new(world);
-    let members = crate::drivers::stream::member_scenes(cfg, ranks);
-    let mut run = |w: &mut dyn Write| {
-        crate::drivers::stream::stream_member(cfg, &members[rank], &opts, &mut link, Some(stop), w)
-    };
-    let end = if rank == 0 {
-        with_output(&a.output, run)?
-    } else {
-        run(&mut std::io::sink())?
-    };
-    Ok(Some(end))
 }
 
 /// `--ensemble K`: K ≥ 1 members (no snapshots).
@@ -437,6 +394,20 @@ pub fn resume(
     previous: bool,
     allow_build_change: bool,
 ) -> Result<ExitCode> {
+    #[cfg(feature = "mpi")]
+    if is_ensemble_dir(dir) {
+        if let Some(world) = super::mpi::world()? {
+            let prepare = |t: usize| -> Result<Prepared> {
+                Ok(crate::drivers::longrun::resume(
+                    Path::new(dir),
+                    previous,
+                    allow_build_change,
+                    t,
+                )?)
+            };
+            return super::mpi::resume(world, dir, threads, quiet, &prepare);
+        }
+    }
     let (pool, threads) = pool(threads)?;
     let prepared =
         crate::drivers::longrun::resume(Path::new(dir), previous, allow_build_change, threads)?;
@@ -446,6 +417,15 @@ pub fn resume(
         }
     }
     stream_dir(prepared, &pool, quiet)
+}
+
+/// Whether `dir` is the run directory of an ensemble (false when it is unreadable:
+/// the resume itself then says why).
+#[cfg(feature = "mpi")]
+fn is_ensemble_dir(dir: &str) -> bool {
+    crate::drivers::rundir::RunDir::open(Path::new(dir))
+        .and_then(|d| d.read_definition())
+        .is_ok_and(|(_, spec)| spec.options.ensemble.is_some())
 }
 
 /// `sphturb study FILE`.
@@ -576,7 +556,7 @@ fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {
 }
 
 /// Runs `f` on stdout or on a new file.
-fn with_output<T>(
+pub(super) fn with_output<T>(
     output: &Option<String>,
     f: impl FnOnce(&mut dyn Write) -> std::io::Result<T>,
 ) -> Result<T> {
@@ -621,7 +601,7 @@ fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usiz
 }
 
 /// A flag that SIGINT and SIGTERM set (a second signal ends the process at once).
-fn stop_flag() -> Result<Arc<AtomicBool>> {
+pub(super) fn stop_flag() -> Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag))
@@ -633,7 +613,7 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
 }
 
 /// Exit code of a stream: 0 done (or closed pipe), 3 failed, 130 stopped on request.
-fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
+pub(super) fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
     match end {
         StreamEnd::Completed | StreamEnd::OutputClosed => ExitCode::SUCCESS,
         StreamEnd::Failed(e) => {
@@ -677,17 +657,23 @@ fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<Exit
         let mut sink = Sink::for_file(&mut file, offset, stats);
         stream_with(&cfg, &opts, &mut ctl, &mut sink)
     })?;
-    if !matches!(end, StreamEnd::OutputClosed) {
-        match crate::analysis::report::write(&root) {
-            Ok(p) => {
-                if !quiet {
-                    eprintln!("sphturb: report written to {}", p.display());
-                }
-            }
-            Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
-        }
-    }
+    write_dir_report(&end, &root, quiet);
     Ok(stream_exit(end, Some(&root)))
+}
+
+/// A run directory's report, written when its stream ends (unless its output closed).
+pub(super) fn write_dir_report(end: &StreamEnd, root: &Path, quiet: bool) {
+    if matches!(end, StreamEnd::OutputClosed) {
+        return;
+    }
+    match crate::analysis::report::write(root) {
+        Ok(p) => {
+            if !quiet {
+                eprintln!("sphturb: report written to {}", p.display());
+            }
+        }
+        Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
+    }
 }
 
 /// The `--snapshot-format` list (None: the default npy,vtk).

@@ -4,5 +4,7 @@
 
 pub mod args;
 pub mod commands;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 
 pub use args::{Cli, Command, LongRunArgs, SceneArgs};

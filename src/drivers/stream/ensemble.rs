@@ -13,10 +13,15 @@
 //! Only member 0 writes. The merge is `stats/merge.rs`'s: sums add, batch values
 //! concatenate (the members are independent, so the errors shrink as 1/√K).
 //!
-//! Two drivers compose the same [`Member`]: in one process all members step in
-//! turn on the caller's thread pool ([`stream_ensemble`]: no member waits on
-//! another's threads, and K members cost K times one), or one member per process
-//! over a [`Link`] ([`stream_member`]: MPI ranks, feature `mpi`).
+//! One loop (`run_members`) drives the [`Member`]s wherever they live: each process
+//! steps its own in turn on the caller's thread pool (no member waits on another's
+//! threads, and K members cost K times one), and the processes meet over a [`Link`]:
+//! in one process the trivial [`Solo`] ([`stream_ensemble`]), over MPI ranks K/R
+//! members each ([`stream_member`], feature `mpi`). With a run directory (member 0's
+//! process holds it) member 0's checkpoint clock adds a bit to the step's OR, every
+//! process sends its members' states to member 0's, which writes one checkpoint; a
+//! resume scatters them back, so a directory resumes in one process or over any R
+//! that divides K.
 
 use super::control::{write_payload, Control};
 use super::gate::Gate;
@@ -46,6 +51,8 @@ pub const FAILED: u8 = 1;
 pub const STOP: u8 = 2;
 /// Member 0's schedule: a report is due after this step.
 pub const DUE: u8 = 4;
+/// Member 0's checkpoint clock: every member's state is saved after this step.
+pub const CHECKPOINT: u8 = 8;
 
 /// How the members of an ensemble talk: collective calls that every member makes
 /// in the same order.
@@ -55,8 +62,11 @@ pub trait Link {
     fn size(&self) -> usize;
     /// The bitwise OR of every member's `bits`, on every member.
     fn or_all(&mut self, bits: u8) -> Result<u8, String>;
-    /// Every member's bytes, in member order, on member 0 (None on the others).
+    /// Every process's bytes, in process order, on process 0 (None on the others).
     fn gather(&mut self, mine: Vec<u8>) -> Result<Option<Vec<Vec<u8>>>, String>;
+    /// Process 0's `parts` (one per process, `Some` there, `None` elsewhere): each
+    /// process's own part.
+    fn scatter(&mut self, parts: Option<Vec<Vec<u8>>>) -> Result<Vec<u8>, String>;
 }
 
 /// Member r's seed: the scene's for r = 0, else SplitMix64 of seed + r·γ (γ the
@@ -92,7 +102,7 @@ struct MemberMsg {
 pub fn merged_reports(
     cfg: &Resolved,
     opts: &StreamOptions,
-    members: &[Vec<(String, Vec<u8>)>],
+    members: &[&[(String, Vec<u8>)]],
 ) -> Result<Vec<(&'static str, Value)>, String> {
     let mut shells = build_stages(cfg, opts)?;
     for (r, m) in members.iter().enumerate() {
@@ -103,26 +113,12 @@ pub fn merged_reports(
                 "member {r} runs stages {names:?}, the ensemble {ours:?}"
             ));
         }
-        for (s, (name, bytes)) in shells.iter_mut().zip(m) {
+        for (s, (name, bytes)) in shells.iter_mut().zip(m.iter()) {
             s.merge(bytes)
                 .map_err(|e| format!("stage {name}, member {r}: {e}"))?;
         }
     }
     Ok(shells.iter().map(|s| (s.name(), s.report())).collect())
-}
-
-fn encode(m: &MemberMsg) -> Vec<u8> {
-    postcard::to_stdvec(m).expect("a member's message serialises")
-}
-
-fn decode(all: Vec<Vec<u8>>) -> Result<Vec<MemberMsg>, String> {
-    all.iter()
-        .enumerate()
-        .map(|(r, b)| {
-            postcard::from_bytes(b)
-                .map_err(|e| format!("member {r}'s message does not decode: {e}"))
-        })
-        .collect()
 }
 
 fn owned(shares: Vec<(&'static str, Vec<u8>)>) -> Vec<(String, Vec<u8>)> {
@@ -273,7 +269,7 @@ fn write_report(
     if members.iter().any(|m| m.shares.is_empty()) {
         return Ok(());
     }
-    let shares: Vec<Vec<(String, Vec<u8>)>> = members.iter().map(|m| m.shares.clone()).collect();
+    let shares: Vec<&[(String, Vec<u8>)]> = members.iter().map(|m| &m.shares[..]).collect();
     match merged_reports(base, opts, &shares) {
         Ok(r) => {
             for mut rec in stats_records(step, t, is_final, r) {
@@ -394,19 +390,370 @@ pub fn member_scenes(base: &Resolved, k: usize) -> Vec<Resolved> {
         .collect()
 }
 
-/// Every member's state as one checkpoint payload (member 0's in the main fields).
-fn payload(members: &mut [Member], next_t: Option<f64>, wall_s: f64) -> Result<Payload, String> {
-    let mut states = Vec::with_capacity(members.len());
-    for m in members.iter_mut() {
-        states.push(m.save(next_t, wall_s)?);
+/// The members of one ensemble that this process holds, and where they sit in it.
+struct Locals<'a> {
+    members: Vec<Member<'a>>,
+}
+
+impl Locals<'_> {
+    fn running(&self) -> bool {
+        self.members[0].running()
     }
+
+    fn clock(&self) -> (u64, f64, f64) {
+        let s = &self.members[0].sim;
+        (s.step, s.t, s.last_dt)
+    }
+
+    /// The members' states, encoded for member 0's process.
+    fn states(&mut self, next_t: Option<f64>, wall_s: f64) -> Result<Vec<u8>, String> {
+        let mut v = Vec::with_capacity(self.members.len());
+        for m in self.members.iter_mut() {
+            v.push(m.save(next_t, wall_s)?);
+        }
+        Ok(postcard::to_stdvec(&v).expect("member states serialise"))
+    }
+
+    fn messages(&mut self, end: bool) -> Vec<u8> {
+        let v: Vec<MemberMsg> = self.members.iter_mut().map(|m| m.message(end)).collect();
+        postcard::to_stdvec(&v).expect("a member's message serialises")
+    }
+}
+
+/// Every process's part, in process order, flattened (member order).
+fn flatten<T: serde::de::DeserializeOwned>(
+    parts: Vec<Vec<u8>>,
+    what: &str,
+) -> Result<Vec<T>, String> {
+    let mut all = Vec::new();
+    for (r, b) in parts.iter().enumerate() {
+        let v: Vec<T> = postcard::from_bytes(b)
+            .map_err(|e| format!("process {r}'s {what} do not decode: {e}"))?;
+        all.extend(v);
+    }
+    Ok(all)
+}
+
+/// The gathered member states as one checkpoint payload (member 0's in the main fields).
+fn payload(mut states: Vec<MemberState>) -> Payload {
     let first = states.remove(0);
-    Ok(Payload {
+    Payload {
         engine: first.engine,
         stages: first.stages,
         driver: first.driver,
         members: states,
-    })
+    }
+}
+
+/// A checkpoint of every member: each process's states to member 0's, which writes.
+fn checkpoint_all(
+    link: &mut dyn Link,
+    locals: &mut Locals,
+    ctl: &Control,
+    next_t: Option<f64>,
+    wall_s: f64,
+    finished: bool,
+    out: &mut Sink,
+) -> io::Result<Result<(), String>> {
+    let mine = locals.states(next_t, wall_s).map_err(io::Error::other)?;
+    let Some(parts) = link.gather(mine).map_err(io::Error::other)? else {
+        return Ok(Ok(()));
+    };
+    let states: Vec<MemberState> = flatten(parts, "member states").map_err(io::Error::other)?;
+    let (step, t, _) = locals.clock();
+    let d = ctl
+        .dir
+        .as_ref()
+        .expect("member 0's process holds the run directory");
+    Ok(write_payload(step, t, payload(states), d, out, finished))
+}
+
+/// Each process's members' states from member 0's process: `Some` per member when
+/// resuming, `None` when starting; an error (on every process) when the checkpoint
+/// does not fit the ensemble.
+fn distribute_states(
+    link: &mut dyn Link,
+    ctl: &mut Control,
+    k: usize,
+    per: usize,
+) -> io::Result<Result<Vec<Option<MemberState>>, String>> {
+    type Part = Result<Option<Vec<MemberState>>, String>;
+    let parts: Option<Vec<Vec<u8>>> = (link.rank() == 0).then(|| {
+        let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
+        let split: Vec<Part> = match resume {
+            None => (0..link.size()).map(|_| Ok(None)).collect(),
+            Some(p) if p.members.len() + 1 != k => {
+                let e = format!(
+                    "cannot resume: the checkpoint holds {} members, the run has {k}",
+                    p.members.len() + 1
+                );
+                (0..link.size()).map(|_| Err(e.clone())).collect()
+            }
+            Some(p) => {
+                let mut all: Vec<MemberState> = std::iter::once(MemberState {
+                    engine: p.engine,
+                    stages: p.stages,
+                    driver: p.driver,
+                })
+                .chain(p.members)
+                .collect();
+                let mut split = Vec::new();
+                while !all.is_empty() {
+                    let rest = all.split_off(per.min(all.len()));
+                    split.push(Ok(Some(std::mem::replace(&mut all, rest))));
+                }
+                split
+            }
+        };
+        split
+            .iter()
+            .map(|x| postcard::to_stdvec(x).expect("member states serialise"))
+            .collect()
+    });
+    let mine = link.scatter(parts).map_err(io::Error::other)?;
+    let part: Part = postcard::from_bytes(&mine)
+        .map_err(|e| io::Error::other(format!("the members' states do not decode: {e}")))?;
+    Ok(part.map(|o| match o {
+        Some(v) => v.into_iter().map(Some).collect(),
+        None => (0..per).map(|_| None).collect(),
+    }))
+}
+
+/// The ensemble loop, wherever its members live: this process steps its `per`
+/// members (k/size of them, members rank·per … rank·per + per − 1) in turn on
+/// the caller's thread pool, the processes agree on the step's bits over `link`
+/// (and add member 0's checkpoint clock), and at reports, checkpoints and the end
+/// every process sends its members' shares or states to member 0's, which writes.
+/// In one process (`link` = [`Solo`]) every member is local; over MPI each rank
+/// holds k/R. The run directory (`ctl.dir`) lives with member 0's process.
+fn run_members(
+    base: &Resolved,
+    opts: &StreamOptions,
+    k: usize,
+    link: &mut dyn Link,
+    ctl: &mut Control,
+    out: &mut Sink,
+) -> io::Result<StreamEnd> {
+    let wall = Instant::now();
+    let (rank, size) = (link.rank(), link.size());
+    if !k.is_multiple_of(size) {
+        return Ok(StreamEnd::Failed(format!(
+            "an ensemble of {k} members cannot be split evenly over {size} processes"
+        )));
+    }
+    let per = k / size;
+    let root = rank == 0;
+    // Every process agrees whether there are checkpoints (the directory is member 0's).
+    let checkpoints = link
+        .or_all(ctl.dir.is_some() as u8)
+        .map_err(io::Error::other)?
+        != 0;
+    let prior_wall_s = ctl
+        .dir
+        .as_ref()
+        .and_then(|d| d.resume.as_ref())
+        .map_or(0.0, |p| p.driver.wall_s);
+    let next_checkpoint_t = ctl
+        .dir
+        .as_ref()
+        .and_then(|d| d.resume.as_ref())
+        .and_then(|p| p.driver.next_checkpoint_t);
+    let states = match distribute_states(link, ctl, k, per)? {
+        Ok(s) => s,
+        Err(e) => return Ok(StreamEnd::Failed(e)),
+    };
+    let resumed = states[0].is_some();
+    let cfgs = member_scenes(base, k);
+    let mut built = Ok(Vec::with_capacity(per));
+    for (i, st) in states.into_iter().enumerate() {
+        let r = rank * per + i;
+        if let Ok(v) = built.as_mut() {
+            match Member::new(&cfgs[r], opts, r == 0, st) {
+                Ok(m) => v.push(m),
+                Err(e) => built = Err(format!("member {r}: {e}")),
+            }
+        }
+    }
+    let all = link
+        .or_all(if built.is_err() { FAILED } else { 0 })
+        .map_err(io::Error::other)?;
+    let members = match built {
+        Ok(v) if all & FAILED == 0 => v,
+        Ok(_) => {
+            return Ok(StreamEnd::Failed(
+                "another ensemble member failed to start".into(),
+            ))
+        }
+        Err(e) => return Ok(StreamEnd::Failed(e)),
+    };
+    let mut locals = Locals { members };
+    let resumed_at = resumed.then_some(locals.clock().0);
+    if root {
+        match resumed_at {
+            Some(step) => {
+                let t = locals.clock().1;
+                let mut msg =
+                    format!("resumed all {k} members from the checkpoint at step {step}, t = {t}");
+                if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
+                    msg.push_str(&format!("; {n}"));
+                }
+                emit(
+                    out,
+                    &json!({"record": "notice", "message": msg, "step": step, "t": t}),
+                )?
+            }
+            None => emit(out, &header(base, opts, k))?,
+        }
+    }
+    let mut ckpt = ctl
+        .dir
+        .as_ref()
+        .map(|d| CheckpointClock::new(&d.spec.checkpoint, next_checkpoint_t));
+    let progress = Progress::new(
+        root && ctl.progress,
+        base.t_end,
+        locals.clock().1,
+        base.scene.time.max_steps,
+    );
+    let stop = ctl.stop.clone();
+    let mut interrupted = false;
+    let mut others_failed = false;
+    let mut checkpointed_at = None;
+    let walls = |w: &Instant| prior_wall_s + w.elapsed().as_secs_f64();
+    let gather_msgs = |link: &mut dyn Link,
+                       locals: &mut Locals,
+                       end: bool|
+     -> io::Result<Option<Vec<MemberMsg>>> {
+        match link
+            .gather(locals.messages(end))
+            .map_err(io::Error::other)?
+        {
+            Some(parts) => Ok(Some(flatten(parts, "messages").map_err(io::Error::other)?)),
+            None => Ok(None),
+        }
+    };
+    while locals.running() {
+        let mut bits = 0;
+        for m in locals.members.iter_mut() {
+            bits |= m.advance(stop.as_deref(), out)?;
+        }
+        let (step, t, dt) = locals.clock();
+        if let Some(c) = ckpt.as_mut() {
+            if c.due(step, t) {
+                bits |= CHECKPOINT;
+            }
+        }
+        let all = link.or_all(bits).map_err(io::Error::other)?;
+        progress.update(step, t, dt, None);
+        if all & DUE != 0 {
+            if let Some(msgs) = gather_msgs(link, &mut locals, false)? {
+                write_report(base, opts, &locals.members[0], &msgs, false, out)?;
+            }
+        }
+        if all & FAILED != 0 {
+            others_failed = true;
+            break;
+        }
+        if all & CHECKPOINT != 0 {
+            let next_t = ckpt.as_ref().and_then(|c| c.next_t);
+            match checkpoint_all(link, &mut locals, ctl, next_t, walls(&wall), false, out)? {
+                Ok(()) => checkpointed_at = Some(step),
+                Err(e) => emit(
+                    out,
+                    &json!({"record": "notice", "message": format!("{e}; the previous checkpoint is kept and the run goes on"), "step": step}),
+                )?,
+            }
+        }
+        if all & STOP != 0 {
+            interrupted = true;
+            break;
+        }
+    }
+    progress.finish();
+    let (step, t, _) = locals.clock();
+    let next_t = ckpt.as_ref().and_then(|c| c.next_t);
+    // Every process knows whether member 0 checkpointed at this step.
+    let fresh = link
+        .or_all((checkpointed_at == Some(step)) as u8)
+        .map_err(io::Error::other)?
+        != 0;
+    if checkpoints && interrupted && !fresh {
+        if let Err(e) = checkpoint_all(link, &mut locals, ctl, next_t, walls(&wall), false, out)? {
+            emit(
+                out,
+                &json!({"record": "error", "step": step, "t": t, "message": e}),
+            )?;
+        }
+    }
+    // The finished checkpoint's states, taken before the close consumes member 0.
+    let finished = if checkpoints && !interrupted {
+        let mine = locals
+            .states(next_t, walls(&wall))
+            .map_err(io::Error::other)?;
+        link.gather(mine)
+            .map_err(io::Error::other)?
+            .map(|parts| flatten::<MemberState>(parts, "member states"))
+            .transpose()
+            .map_err(io::Error::other)?
+    } else {
+        None
+    };
+    let msgs = gather_msgs(link, &mut locals, true)?;
+    let me = locals.members.swap_remove(0);
+    drop(locals);
+    let end = match msgs {
+        Some(msgs) => {
+            let how = Ending {
+                interrupted,
+                wall,
+                resumed_at,
+            };
+            write_close(base, opts, me, &msgs, how, out)?
+        }
+        None => match me.failure {
+            Some(e) => StreamEnd::Failed(e),
+            None if others_failed => StreamEnd::Failed("another ensemble member failed".into()),
+            None if interrupted => StreamEnd::Interrupted { step, t },
+            None => StreamEnd::Completed,
+        },
+    };
+    if let (Some(d), Some(states)) = (&ctl.dir, finished) {
+        if let Err(e) = write_payload(step, t, payload(states), d, out, true) {
+            eprintln!("sphturb: the final checkpoint: {e}");
+        }
+    }
+    if interrupted && root {
+        if let Some(d) = &ctl.dir {
+            eprintln!(
+                "sphturb: interrupted at step {step}; continue with `sphturb resume {}`",
+                d.dir.root.display()
+            );
+        }
+    }
+    Ok(end)
+}
+
+/// The [`Link`] of an ensemble held whole by one process.
+pub struct Solo;
+
+impl Link for Solo {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn or_all(&mut self, bits: u8) -> Result<u8, String> {
+        Ok(bits)
+    }
+    fn gather(&mut self, mine: Vec<u8>) -> Result<Option<Vec<Vec<u8>>>, String> {
+        Ok(Some(vec![mine]))
+    }
+    fn scatter(&mut self, parts: Option<Vec<Vec<u8>>>) -> Result<Vec<u8>, String> {
+        parts
+            .and_then(|mut p| (p.len() == 1).then(|| p.remove(0)))
+            .ok_or_else(|| "a process alone scatters one part to itself".to_string())
+    }
 }
 
 /// A K-member ensemble in this process: after each step of member 0 every other
@@ -421,211 +768,21 @@ pub fn stream_ensemble(
     ctl: &mut Control,
     out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    let wall = Instant::now();
-    let cfgs = member_scenes(base, k);
-    let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
-    let prior_wall_s = resume.as_ref().map_or(0.0, |p| p.driver.wall_s);
-    let next_checkpoint_t = resume.as_ref().and_then(|p| p.driver.next_checkpoint_t);
-    let mut states: Vec<Option<MemberState>> = match resume {
-        Some(p) => {
-            if p.members.len() + 1 != k {
-                return Ok(StreamEnd::Failed(format!(
-                    "cannot resume: the checkpoint holds {} members, the run has {k}",
-                    p.members.len() + 1
-                )));
-            }
-            std::iter::once(MemberState {
-                engine: p.engine,
-                stages: p.stages,
-                driver: p.driver,
-            })
-            .chain(p.members)
-            .map(Some)
-            .collect()
-        }
-        None => (0..k).map(|_| None).collect(),
-    };
-    let resumed = states[0].is_some();
-    let mut members = Vec::with_capacity(k);
-    for (r, c) in cfgs.iter().enumerate() {
-        match Member::new(c, opts, r == 0, states[r].take()) {
-            Ok(m) => members.push(m),
-            Err(e) => return Ok(StreamEnd::Failed(format!("member {r}: {e}"))),
-        }
-    }
-    let resumed_at = resumed.then_some(members[0].sim.step);
-    match resumed_at {
-        Some(step) => {
-            let mut msg = format!(
-                "resumed all {k} members from the checkpoint at step {step}, t = {}",
-                members[0].sim.t
-            );
-            if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
-                msg.push_str(&format!("; {n}"));
-            }
-            emit(
-                out,
-                &json!({"record": "notice", "message": msg, "step": step, "t": members[0].sim.t}),
-            )?
-        }
-        None => emit(out, &header(base, opts, k))?,
-    }
-    let mut ckpt = ctl
-        .dir
-        .as_ref()
-        .map(|d| CheckpointClock::new(&d.spec.checkpoint, next_checkpoint_t));
-    let progress = Progress::new(
-        ctl.progress,
-        base.t_end,
-        members[0].sim.t,
-        base.scene.time.max_steps,
-    );
-    let stop = ctl.stop.clone();
-    let mut interrupted = false;
-    let mut checkpointed_at = None;
-    let walls = |w: &Instant| prior_wall_s + w.elapsed().as_secs_f64();
-    while members[0].running() {
-        let mut all = 0;
-        for m in members.iter_mut() {
-            all |= m.advance(stop.as_deref(), out)?;
-        }
-        let (step, t, dt) = (
-            members[0].sim.step,
-            members[0].sim.t,
-            members[0].sim.last_dt,
-        );
-        progress.update(step, t, dt, None);
-        if all & DUE != 0 {
-            let msgs: Vec<MemberMsg> = members.iter_mut().map(|m| m.message(false)).collect();
-            write_report(base, opts, &members[0], &msgs, false, out)?;
-        }
-        if all & FAILED != 0 {
-            break;
-        }
-        if let (Some(d), Some(c)) = (&ctl.dir, ckpt.as_mut()) {
-            if c.due(step, t) {
-                let p = payload(&mut members, c.next_t, walls(&wall)).map_err(io::Error::other)?;
-                match write_payload(step, t, p, d, out, false) {
-                    Ok(()) => checkpointed_at = Some(step),
-                    Err(e) => emit(
-                        out,
-                        &json!({"record": "notice", "message": format!("{e}; the previous checkpoint is kept and the run goes on"), "step": step}),
-                    )?,
-                }
-            }
-        }
-        if all & STOP != 0 {
-            interrupted = true;
-            break;
-        }
-    }
-    progress.finish();
-    let (step, t) = (members[0].sim.step, members[0].sim.t);
-    let next_t = ckpt.as_ref().and_then(|c| c.next_t);
-    if interrupted && checkpointed_at != Some(step) {
-        if let Some(d) = &ctl.dir {
-            let p = payload(&mut members, next_t, walls(&wall)).map_err(io::Error::other)?;
-            if let Err(e) = write_payload(step, t, p, d, out, false) {
-                emit(
-                    out,
-                    &json!({"record": "error", "step": step, "t": t, "message": e}),
-                )?;
-            }
-        }
-    }
-    // The finished checkpoint's states, taken before the close consumes member 0.
-    let finished = match (&ctl.dir, interrupted) {
-        (Some(_), false) => payload(&mut members, next_t, walls(&wall)).ok(),
-        _ => None,
-    };
-    let msgs: Vec<MemberMsg> = members.iter_mut().map(|m| m.message(true)).collect();
-    let root = members.swap_remove(0);
-    drop(members);
-    let how = Ending {
-        interrupted,
-        wall,
-        resumed_at,
-    };
-    let end = write_close(base, opts, root, &msgs, how, out)?;
-    if let (Some(d), Some(p)) = (&ctl.dir, finished) {
-        if let Err(e) = write_payload(step, t, p, d, out, true) {
-            eprintln!("sphturb: the final checkpoint: {e}");
-        }
-    }
-    if interrupted {
-        if let Some(d) = &ctl.dir {
-            eprintln!(
-                "sphturb: interrupted at step {step}; continue with `sphturb resume {}`",
-                d.dir.root.display()
-            );
-        }
-    }
-    Ok(end)
+    run_members(base, opts, k, &mut Solo, ctl, out)
 }
 
-/// One member of an ensemble whose members are processes (MPI ranks): the same
-/// loop as [`stream_ensemble`], the bits and the shares over `link`. `cfg` is this
-/// member's scene ([`member_scenes`]); only member 0 writes to `out`.
+/// This process's share of an ensemble whose members are spread over processes
+/// (MPI ranks): k/size members each, the bits, shares and states over `link`.
+/// Member 0's process writes to `out` and holds the run directory in `ctl` (the
+/// others have none); with it, checkpoints gather every member's state there, and
+/// a resume scatters them back.
 pub fn stream_member(
     base: &Resolved,
-    cfg: &Resolved,
     opts: &StreamOptions,
+    k: usize,
     link: &mut dyn Link,
-    stop: Option<&AtomicBool>,
-    out: &mut dyn Write,
+    ctl: &mut Control,
+    out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    let wall = Instant::now();
-    let root = link.rank() == 0;
-    let mut me = match Member::new(cfg, opts, root, None) {
-        Ok(m) => m,
-        Err(e) => return Ok(StreamEnd::Failed(e)),
-    };
-    if root {
-        emit(out, &header(base, opts, link.size()))?;
-    }
-    let mut interrupted = false;
-    let gather = |link: &mut dyn Link, m: &MemberMsg| -> io::Result<Option<Vec<MemberMsg>>> {
-        match link.gather(encode(m)).map_err(io::Error::other)? {
-            Some(all) => Ok(Some(decode(all).map_err(io::Error::other)?)),
-            None => Ok(None),
-        }
-    };
-    while me.running() {
-        let bits = me.advance(stop, out)?;
-        let all = link.or_all(bits).map_err(io::Error::other)?;
-        if all & DUE != 0 {
-            let msg = me.message(false);
-            if let Some(msgs) = gather(link, &msg)? {
-                write_report(base, opts, &me, &msgs, false, out)?;
-            }
-        }
-        if all & FAILED != 0 {
-            me.failure
-                .get_or_insert_with(|| "another ensemble member failed".into());
-            break;
-        }
-        if all & STOP != 0 {
-            interrupted = true;
-            break;
-        }
-    }
-    let msg = me.message(true);
-    match gather(link, &msg)? {
-        Some(msgs) => {
-            let how = Ending {
-                interrupted,
-                wall,
-                resumed_at: None,
-            };
-            write_close(base, opts, me, &msgs, how, out)
-        }
-        None => Ok(match me.failure {
-            Some(e) => StreamEnd::Failed(e),
-            None if interrupted => StreamEnd::Interrupted {
-                step: me.sim.step,
-                t: me.sim.t,
-            },
-            None => StreamEnd::Completed,
-        }),
-    }
+    run_members(base, opts, k, link, ctl, out)
 }

@@ -2,7 +2,9 @@
 //! per rank, rank 0 the writer. `or_all` is an `MPI_Allreduce` with bitwise OR of
 //! one byte after every step; `gather` sends the byte counts to rank 0
 //! (`MPI_Gather`) and then the bytes (`MPI_Gatherv`), in rank order — the order
-//! member 0 merges them in, so a run is the same whatever the network does.
+//! member 0 merges them in, so a run is the same whatever the network does;
+//! `scatter` (a resume's member states) is the reverse, `MPI_Scatter` of the counts
+//! then `MPI_Scatterv`.
 
 use super::ensemble::Link;
 use mpi::collective::SystemOperation;
@@ -75,5 +77,43 @@ impl Link for MpiLink {
                 .map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec())
                 .collect(),
         ))
+    }
+
+    fn scatter(&mut self, parts: Option<Vec<Vec<u8>>>) -> Result<Vec<u8>, String> {
+        let root = self.world.process_at_rank(0);
+        let mut n: Count = 0;
+        if self.world.rank() != 0 {
+            root.scatter_into(&mut n);
+            let mut buf = vec![0u8; n as usize];
+            root.scatter_varcount_into(&mut buf[..]);
+            return Ok(buf);
+        }
+        let parts = parts.ok_or("process 0 scatters the parts")?;
+        if parts.len() != self.world.size() as usize {
+            return Err(format!(
+                "{} parts for {} processes",
+                parts.len(),
+                self.world.size()
+            ));
+        }
+        let counts = parts
+            .iter()
+            .map(|p| Count::try_from(p.len()))
+            .collect::<Result<Vec<Count>, _>>()
+            .map_err(|_| "a part exceeds MPI's count".to_string())?;
+        let displs: Vec<Count> = counts
+            .iter()
+            .scan(0 as Count, |acc, &c| {
+                let d = *acc;
+                *acc += c;
+                Some(d)
+            })
+            .collect();
+        let flat: Vec<u8> = parts.concat();
+        root.scatter_into_root(&counts[..], &mut n);
+        let mut buf = vec![0u8; n as usize];
+        let part = mpi::datatype::Partition::new(&flat[..], &counts[..], &displs[..]);
+        root.scatter_varcount_into_root(&part, &mut buf[..]);
+        Ok(buf)
     }
 }

@@ -1,0 +1,201 @@
+//! The command line's MPI edge (feature `mpi`): an ensemble's members spread over
+//! the ranks of `mpirun -n R`, K/R members each (docs/ensembles.md).
+//!
+//! `mpirun -n R sphturb stream SCENE --ensemble K [--out DIR]` and, for a run
+//! directory, `mpirun -n R sphturb resume DIR`. Every rank resolves the scene (and
+//! its pilot and Δt probe) alike; rank 0 alone writes: the JSON lines, and the run
+//! directory with every member's state in its checkpoints. MPI is called from the
+//! main thread only; the engine's parallel loops run on rayon's global pool, sized
+//! for the ranks sharing a node (cores / `OMPI_COMM_WORLD_LOCAL_SIZE`).
+
+use super::args::StreamArgs;
+use super::commands::{stop_flag, stream_exit, with_output, write_dir_report};
+use crate::drivers::longrun::Prepared;
+use crate::drivers::stream::{stream_member, Control, Link, MpiLink, Sink, StreamOptions};
+use crate::scene::Resolved;
+use anyhow::{Context, Result};
+use mpi::traits::Communicator;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// Creates a new run directory for the stream's options (`stream --out`).
+pub type StartDir<'a> = &'a dyn Fn(&StreamOptions) -> Result<Prepared>;
+
+/// An initialised MPI world of more than one process (finalised on drop).
+pub struct World {
+    _universe: mpi::environment::Universe,
+    link: MpiLink,
+}
+
+impl World {
+    pub fn rank(&self) -> usize {
+        self.link.rank()
+    }
+}
+
+/// MPI initialised; `None` when this process is alone (no mpirun, or `-n 1`).
+pub fn world() -> Result<Option<World>> {
+    let universe = mpi::initialize().context("MPI could not be initialised")?;
+    let world = universe.world();
+    if world.size() == 1 {
+        return Ok(None);
+    }
+    Ok(Some(World {
+        link: MpiLink::new(world),
+        _universe: universe,
+    }))
+}
+
+/// Rayon's global pool for this rank: `threads`, or the node's cores shared among
+/// its ranks.
+fn start_threads(threads: Option<usize>) -> Result<usize> {
+    let local = std::env::var("OMPI_COMM_WORLD_LOCAL_SIZE")
+        .ok()
+        .and_then(|s| s.parse::<usize>().ok())
+        .unwrap_or(1)
+        .max(1);
+    let threads = threads.unwrap_or_else(|| {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        (cores / local).max(1)
+    });
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .context("cannot start the worker threads")?;
+    Ok(threads)
+}
+
+/// K members over R ranks: K must be a multiple of R.
+fn check_split(k: usize, ranks: usize) -> Result<()> {
+    if !k.is_multiple_of(ranks) {
+        anyhow::bail!("invalid value for `--ensemble`: {k}; under mpirun -n {ranks} the members are split evenly over the ranks: give a multiple of {ranks}");
+    }
+    Ok(())
+}
+
+/// `stream SCENE --ensemble K` on this rank. `prepare` creates the run directory
+/// (`--out`) and is called on rank 0 only.
+pub fn stream(
+    mut w: World,
+    a: &StreamArgs,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    k: usize,
+    prepare: Option<StartDir>,
+) -> Result<ExitCode> {
+    check_split(k, w.link.size())?;
+    let mut opts = opts.clone();
+    opts.threads = start_threads(a.threads)?;
+    let prepared = match (w.rank(), prepare) {
+        (0, Some(f)) => Some(agree(&mut w, f(&opts))?),
+        (_, Some(_)) => {
+            agree::<()>(&mut w, Ok(()))?;
+            None
+        }
+        _ => None,
+    };
+    run(w, cfg, &opts, k, prepared, &a.output, a.long_run.quiet)
+}
+
+/// `resume DIR` on this rank: rank 0 prepares the directory (checks, truncation),
+/// the others read its scene and options; the checkpoint's member states go out
+/// from rank 0.
+pub fn resume(
+    mut w: World,
+    dir: &str,
+    threads: Option<usize>,
+    quiet: bool,
+    prepare: &dyn Fn(usize) -> Result<Prepared>,
+) -> Result<ExitCode> {
+    let threads = start_threads(threads)?;
+    let (cfg, opts, prepared) = if w.rank() == 0 {
+        let p = agree(&mut w, prepare(threads))?;
+        if let Some(n) = &p.dir.resume_notice {
+            if !quiet {
+                eprintln!("sphturb: {n}");
+            }
+        }
+        (p.cfg.clone(), p.opts.clone(), Some(p))
+    } else {
+        let read = || -> Result<(Resolved, StreamOptions)> {
+            let d = crate::drivers::rundir::RunDir::open(Path::new(dir))?;
+            let (cfg, spec, _) = crate::drivers::longrun::resolve(&d)?;
+            let mut opts = spec.options;
+            opts.threads = threads;
+            Ok((cfg, opts))
+        };
+        let (cfg, opts) = agree(&mut w, read())?;
+        (cfg, opts, None)
+    };
+    let Some(k) = opts.ensemble else {
+        anyhow::bail!("{dir} holds a single run, not an ensemble: resume it without mpirun");
+    };
+    check_split(k, w.link.size())?;
+    run(w, &cfg, &opts, k, prepared, &None, quiet)
+}
+
+/// Every rank learns whether every rank's `r` is Ok; each returns its own error,
+/// or says another rank failed.
+fn agree<T>(w: &mut World, r: Result<T>) -> Result<T> {
+    let bits = w
+        .link
+        .or_all(r.is_err() as u8)
+        .map_err(anyhow::Error::msg)?;
+    match r {
+        Err(e) => Err(e),
+        Ok(_) if bits != 0 => {
+            anyhow::bail!("another rank could not start the run (rank 0 says why)")
+        }
+        Ok(v) => Ok(v),
+    }
+}
+
+/// This rank's members: rank 0 writes to `output` or into the run directory.
+fn run(
+    mut w: World,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    k: usize,
+    prepared: Option<Prepared>,
+    output: &Option<String>,
+    quiet: bool,
+) -> Result<ExitCode> {
+    let stop = stop_flag()?;
+    let root = w.rank() == 0;
+    match prepared {
+        Some(p) => {
+            let Prepared {
+                dir, stats, offset, ..
+            } = p;
+            let dir_root = dir.dir.root.clone();
+            let mut ctl = Control {
+                stop: Some(stop),
+                dir: Some(dir),
+                progress: !quiet,
+            };
+            let mut file = stats.try_clone().context("cannot reopen stats.jsonl")?;
+            let mut sink = Sink::for_file(&mut file, offset, stats);
+            let end = stream_member(cfg, opts, k, &mut w.link, &mut ctl, &mut sink)?;
+            write_dir_report(&end, &dir_root, quiet);
+            Ok(stream_exit(end, Some(&dir_root)))
+        }
+        None => {
+            let mut ctl = Control {
+                stop: Some(stop),
+                dir: None,
+                progress: false,
+            };
+            let end = if root {
+                with_output(output, |out| {
+                    let mut sink = Sink::new(out);
+                    stream_member(cfg, opts, k, &mut w.link, &mut ctl, &mut sink)
+                })?
+            } else {
+                let mut quiet_out = std::io::sink();
+                let mut sink = Sink::new(&mut quiet_out);
+                stream_member(cfg, opts, k, &mut w.link, &mut ctl, &mut sink)?
+            };
+            Ok(stream_exit(end, None))
+        }
+    }
+}
