@@ -252,3 +252,80 @@ fn an_ensemble_run_directory_holds_every_member_and_resumes_bit_for_bit() {
     assert_eq!(merged[0]["members"], 2);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A 8³ forced scene whose c_s is controlled to Ma = 1 over its first 0.6 T_D.
+fn mach_scene(dir: &Path) -> String {
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join("mach.toml");
+    let toml = common::forced_fixed_dt(8, 120, 7).replace(
+        "cs = 5.0",
+        "target_mach = 1.0\nmach_control_until = 0.6\nmach_control_interval = 0.1\nmach_control_memory = 0.2",
+    );
+    std::fs::write(&p, toml).unwrap();
+    p.display().to_string()
+}
+
+/// c_s of a final diagnostics record, as v′/Ma.
+fn cs_of(d: &Value) -> f64 {
+    d["v_rms"].as_f64().unwrap() / d["mach"].as_f64().unwrap()
+}
+
+#[test]
+fn ensemble_members_share_one_mach_control_and_an_ensemble_of_one_is_the_single_run() {
+    let root = tmp("mach");
+    let sc = mach_scene(&root);
+    let base = [
+        "--stages",
+        "global,structure",
+        "--lags",
+        "1,2",
+        "--every",
+        "40",
+        "--threads",
+        "1",
+    ];
+    let run = |extra: &[&str]| {
+        let mut a = vec!["stream", sc.as_str()];
+        a.extend(extra);
+        a.extend(base);
+        let (code, lines, err) = common::sphturb_json(&a);
+        assert_eq!(code, Some(0), "{err}");
+        lines
+    };
+    let single = run(&[]);
+    let one = run(&["--ensemble", "1"]);
+    assert_eq!(
+        finals(&single),
+        finals(&one),
+        "an ensemble of one is the single run"
+    );
+    let schedule = single[0]["mach_control"].clone();
+    assert!(!schedule.is_null(), "the scene controls c_s");
+    let two = run(&["--ensemble", "2"]);
+    assert!(two[0]["ensemble"]["mach_control"]
+        .as_str()
+        .unwrap()
+        .starts_with("shared"));
+    let members = two.last().unwrap()["final_members"]
+        .as_array()
+        .unwrap()
+        .clone();
+    let (c0, c1) = (cs_of(&members[0]), cs_of(&members[1]));
+    assert!((c0 / c1 - 1.0).abs() < 1e-12, "members' c_s {c0} and {c1}");
+    // Member 1 alone would have frozen another c_s, and so would member 0.
+    let seed1 = two[0]["ensemble"]["seeds"][1].as_u64().unwrap().to_string();
+    let alone = run(&["--set", &format!("seed={seed1}")]);
+    let (s0, s1) = (
+        cs_of(&single.last().unwrap()["final"]),
+        cs_of(&alone.last().unwrap()["final"]),
+    );
+    assert!(
+        (s0 / s1 - 1.0).abs() > 1e-3,
+        "the single runs' c_s {s0}, {s1} differ"
+    );
+    assert!(
+        (c0 - s0).abs() > 1e-9 && (c0 - s1).abs() > 1e-9,
+        "the shared c_s {c0} is neither run's own ({s0}, {s1})"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -79,6 +79,35 @@ fn two_ranks_write_the_in_process_ensemble_bit_for_bit() {
     let (code, _, err) = mpirun(2, &wrong);
     assert_ne!(code, Some(0));
     assert!(err.contains("a multiple of 2"), "{err}");
+    // A Mach-controlled scene: the members' shared c_s schedule over the ranks.
+    let mach = dir.join("mach.toml");
+    let toml = common::forced_fixed_dt(8, 120, 7).replace(
+        "cs = 5.0",
+        "target_mach = 1.0\nmach_control_until = 0.6\nmach_control_interval = 0.1\nmach_control_memory = 0.2",
+    );
+    std::fs::write(&mach, toml).unwrap();
+    let mach = mach.display().to_string();
+    let margs = [
+        "stream",
+        &mach,
+        "--ensemble",
+        "2",
+        "--stages",
+        "global,structure",
+        "--lags",
+        "1,2",
+        "--every",
+        "40",
+        "--threads",
+        "1",
+    ];
+    let (code, mpi, err) = mpirun(2, &margs);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, local, err) = common::sphturb_json(&margs);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(finals(&mpi), finals(&local), "shared Mach control over MPI");
+    let last = |l: &[Value]| l.last().unwrap()["final_members"].clone();
+    assert_eq!(last(&mpi), last(&local));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

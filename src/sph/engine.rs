@@ -90,6 +90,10 @@ pub struct Simulation {
     pub budget: Budget,
     /// The Mach control when the scene asks for it (c_s adjusted, then frozen).
     pub mach: Option<MachControl>,
+    /// Whether the Mach control waits for an ensemble's v′² ([`Self::apply_shared_mach`])
+    /// instead of feeding on this run's at the end of each step (not engine state: an
+    /// ensemble member sets it).
+    pub shared_mach: bool,
     pub timers: Timers,
     /// Per-chunk partial results of the step's reductions (no allocation per step).
     scratch_ext: Vec<super::integrator::Extremes>,
@@ -143,6 +147,7 @@ impl Simulation {
             dt0: 0.0,
             budget: Budget::default(),
             mach: cfg.mach_control(),
+            shared_mach: false,
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
@@ -268,6 +273,7 @@ impl Simulation {
             dt0: s.dt0,
             budget: s.budget,
             mach,
+            shared_mach: false,
             timers: Timers::default(),
             scratch_ext: Vec::new(),
             scratch_kick: Vec::new(),
@@ -401,11 +407,20 @@ impl Simulation {
         r
     }
 
-    /// Feeds the Mach control (when active) and applies a new c_s.
+    /// Feeds the Mach control (when active, and not shared) and applies a new c_s.
     fn control_mach(&mut self, dt: f64) {
-        let Some(mc) = self.mach.as_mut().filter(|m| m.active) else {
+        if self.shared_mach {
             return;
-        };
+        }
+        if let Some(v2) = self.mach_v2() {
+            self.feed_mach(dt, v2);
+        }
+    }
+
+    /// This run's mean-removed ⟨|v|²⟩ when the Mach control is active (None after
+    /// the freeze, or without it): what the control feeds on.
+    pub fn mach_v2(&mut self) -> Option<f64> {
+        self.mach.as_ref().filter(|m| m.active)?;
         let v = &self.p.v;
         let s = det_sum_with(self.p.n, &mut self.scratch_v, |i| {
             [
@@ -417,10 +432,26 @@ impl Simulation {
         });
         let nf = self.p.n as f64;
         let v2 = s[3] / nf - (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]) / (nf * nf);
-        if let Some(cs) = mc.after_step(self.t, dt, v2.max(0.0)) {
+        Some(v2.max(0.0))
+    }
+
+    /// Feeds the active Mach control the v′² of the step just taken and applies a
+    /// new c_s.
+    fn feed_mach(&mut self, dt: f64, v2: f64) {
+        let Some(mc) = self.mach.as_mut().filter(|m| m.active) else {
+            return;
+        };
+        if let Some(cs) = mc.after_step(self.t, dt, v2) {
             self.eos.cs = cs;
             self.cfg.cs = cs;
         }
+    }
+
+    /// With `shared_mach`: feeds the Mach control an ensemble's v′² (the members'
+    /// mean of [`Self::mach_v2`]) for the step just taken, so that every member
+    /// follows one c_s schedule.
+    pub fn apply_shared_mach(&mut self, v2: f64) {
+        self.feed_mach(self.last_dt, v2);
     }
 
     /// Whether the Mach control may still change c_s.

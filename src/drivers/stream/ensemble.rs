@@ -161,6 +161,9 @@ impl<'a> Member<'a> {
             }
             None => (Simulation::new(cfg), DriverState::default()),
         };
+        let mut sim = sim;
+        // One c_s schedule for every member: the ensemble feeds the control.
+        sim.shared_mach = true;
         let mut pipe = Pipeline::new(stages, opts.mode);
         pipe.set_frames(driver.frames);
         let mut rep = Reporter::new(opts);
@@ -202,16 +205,26 @@ impl<'a> Member<'a> {
         self.sim.t < self.cfg.t_end && self.sim.step < self.max_steps
     }
 
-    /// One step and its frame; the bits this member contributes. Member 0's gate
-    /// notices go to `out`; the others' are dropped.
-    fn advance(&mut self, stop: Option<&AtomicBool>, out: &mut dyn Write) -> io::Result<u8> {
+    /// One step of the engine (the Mach control left to the ensemble); the bits
+    /// this member contributes.
+    fn step(&mut self, stop: Option<&AtomicBool>) -> u8 {
         let mut bits = 0;
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             bits |= STOP;
         }
         if let Err(u) = self.sim.step() {
             self.failure = Some(u.to_string());
-            return Ok(bits | FAILED);
+            bits |= FAILED;
+        }
+        bits
+    }
+
+    /// The step's frame (after the shared Mach control); the bits it contributes.
+    /// Member 0's gate notices go to `out`; the others' are dropped.
+    fn frame(&mut self, out: &mut dyn Write) -> io::Result<u8> {
+        let mut bits = 0;
+        if self.failure.is_some() {
+            return Ok(bits);
         }
         let mut quiet = io::sink();
         let w: &mut dyn Write = if self.root { out } else { &mut quiet };
@@ -293,6 +306,10 @@ fn header(base: &Resolved, opts: &StreamOptions, k: usize) -> Value {
         "seed_rule": "member 0: the scene's seed; member r: SplitMix64(seed + r·0x9E3779B97F4A7C15)",
         "merge": "sums over every member's frames; batch values concatenated (independent members: errors shrink as 1/√K)",
     });
+    if base.mach_control().is_some() {
+        head["ensemble"]["mach_control"] =
+            json!("shared: one c_s schedule for every member, fed the members' mean v'^2");
+    }
     head
 }
 
@@ -418,6 +435,35 @@ impl Locals<'_> {
         let v: Vec<MemberMsg> = self.members.iter_mut().map(|m| m.message(end)).collect();
         postcard::to_stdvec(&v).expect("a member's message serialises")
     }
+}
+
+/// The Mach control of every member fed the members' mean v′² (summed in member
+/// order on member 0's process and sent back), while it is active — the same steps
+/// for all, as the members step in lock step on one Δt. The mean of one member is
+/// its own v′²: an ensemble of one is the single run.
+fn share_mach(link: &mut dyn Link, locals: &mut Locals, k: usize) -> io::Result<()> {
+    let mine: Option<Vec<f64>> = locals.members.iter_mut().map(|m| m.sim.mach_v2()).collect();
+    let Some(mine) = mine else {
+        return Ok(());
+    };
+    let parts = link
+        .gather(postcard::to_stdvec(&mine).expect("f64s serialise"))
+        .map_err(io::Error::other)?;
+    let sums = parts
+        .map(|p| -> Result<Vec<Vec<u8>>, String> {
+            let all: Vec<f64> = flatten(p, "v′²")?;
+            let mean = all.iter().fold(0.0, |a, &b| a + b) / k as f64;
+            let b = postcard::to_stdvec(&mean).expect("f64 serialises");
+            Ok(vec![b; link.size()])
+        })
+        .transpose()
+        .map_err(io::Error::other)?;
+    let mean: f64 = postcard::from_bytes(&link.scatter(sums).map_err(io::Error::other)?)
+        .map_err(|e| io::Error::other(format!("the ensemble's v′² does not decode: {e}")))?;
+    for m in locals.members.iter_mut() {
+        m.sim.apply_shared_mach(mean);
+    }
+    Ok(())
 }
 
 /// Every process's part, in process order, flattened (member order).
@@ -635,7 +681,11 @@ fn run_members(
     while locals.running() {
         let mut bits = 0;
         for m in locals.members.iter_mut() {
-            bits |= m.advance(stop.as_deref(), out)?;
+            bits |= m.step(stop.as_deref());
+        }
+        share_mach(link, &mut locals, k)?;
+        for m in locals.members.iter_mut() {
+            bits |= m.frame(out)?;
         }
         let (step, t, dt) = locals.clock();
         if let Some(c) = ckpt.as_mut() {
