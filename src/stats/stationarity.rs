@@ -162,16 +162,23 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     for i in 1..b {
         member[i] = member[i - 1] + usize::from(times[i] < times[i - 1]);
     }
+    // Pairs more than CUTOFF τ_int apart weigh e^−40 ≈ 4e-18 of a diagonal term:
+    // left out, the sum costs O(B × the batches within 40 τ_int) instead of O(B²)
+    // (a week-long run has 10⁵ batches). A member's times increase, so each i walks
+    // forward to the first partner beyond the cutoff or in the next member.
+    const CUTOFF: f64 = 40.0;
     let dev: Vec<f64> = times.iter().map(|t| t - tm).collect();
     let mut sum = 0.0;
     for i in 0..b {
-        let mut row = 0.0;
-        for j in 0..b {
-            if member[j] == member[i] {
-                row += dev[j] * (-(times[i] - times[j]).abs() / tau).exp();
+        let mut off = 0.0;
+        for j in i + 1..b {
+            let gap = times[j] - times[i];
+            if member[j] != member[i] || gap > CUTOFF * tau {
+                break;
             }
+            off += dev[j] * (-gap / tau).exp();
         }
-        sum += dev[i] * row;
+        sum += dev[i] * (dev[i] + 2.0 * off);
     }
     let var_slope = var * sum / (stt * stt);
     // The drift's window: one member's span (members share their times).
@@ -278,5 +285,55 @@ mod tests {
         let d = drift(&x, &t);
         assert!((d - 0.4).abs() < 0.1, "drift {d}");
         assert!(d > 3.0 * se, "drift {d}, error {se}");
+    }
+
+    /// The slope variance's sum with the 40 τ_int cutoff equals the full double sum
+    /// over every pair within a member (2 members, a window of 300 τ_int).
+    #[test]
+    fn drift_se_with_the_cutoff_equals_the_full_pair_sum() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let (dt, n) = (0.05, 6000);
+        let mut bv = Vec::new();
+        let mut bt = Vec::new();
+        for _ in 0..2 {
+            let x = ou(&mut rng, 1.0, dt, n);
+            for (k, c) in x.chunks(4).enumerate() {
+                bv.push(c.iter().sum::<f64>() / 4.0);
+                bt.push((4 * k) as f64 * dt + 1.5 * dt);
+            }
+        }
+        let (se, tau, _) = drift_standard_error(&bv, &bt).unwrap();
+        // The definition, every pair of a member.
+        let b = bv.len();
+        let mean = bv.iter().sum::<f64>() / b as f64;
+        let tm = bt.iter().sum::<f64>() / b as f64;
+        let stt: f64 = bt.iter().map(|t| (t - tm).powi(2)).sum();
+        let slope = bt
+            .iter()
+            .zip(&bv)
+            .map(|(t, v)| (t - tm) * (v - mean))
+            .sum::<f64>()
+            / stt;
+        let res: Vec<f64> = bt
+            .iter()
+            .zip(&bv)
+            .map(|(t, v)| v - mean - slope * (t - tm))
+            .collect();
+        let var = res.iter().map(|r| r * r).sum::<f64>() / (b - 2) as f64;
+        let half = b / 2;
+        let mut sum = 0.0;
+        for i in 0..b {
+            for j in 0..b {
+                if (i < half) == (j < half) {
+                    sum += (bt[i] - tm) * (bt[j] - tm) * (-(bt[i] - bt[j]).abs() / tau).exp();
+                }
+            }
+        }
+        let span = bt[half - 1] - bt[0] + 4.0 * dt;
+        let direct = (var * sum).sqrt() / stt * span / mean.abs();
+        assert!(
+            (se / direct - 1.0).abs() < 1e-12,
+            "cutoff {se} vs every pair {direct} (τ_int {tau})"
+        );
     }
 }
