@@ -121,7 +121,8 @@ fn steps(c: &mut Criterion) {
 
 /// What the artificial viscosity costs: whole steps at 32³, Ma 10, ν = 1e-4,
 /// fixed Δt = 0.02 (the same steps for each variant), without it (the paper's
-/// method), with constant α, and with each switch; and the force pass alone.
+/// method), with constant α, and with each switch; and the density pass (which
+/// sums the switches' velocity gradients) and the force pass alone.
 fn artificial_viscosity(c: &mut Criterion) {
     let mut g = c.benchmark_group("av");
     g.sample_size(10).measurement_time(Duration::from_secs(6));
@@ -150,6 +151,9 @@ fn artificial_viscosity(c: &mut Criterion) {
         });
         let h = sim.cfg.h;
         let av = sim.cfg.av;
+        g.bench_function(BenchmarkId::new("density", label), |b| {
+            b.iter(|| summation_density(Lucy::new(h), &sim.nl, &mut sim.p))
+        });
         let mut partials = Vec::new();
         g.bench_function(BenchmarkId::new("forces", label), |b| {
             b.iter(|| {
