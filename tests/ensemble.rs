@@ -257,11 +257,7 @@ fn an_ensemble_run_directory_holds_every_member_and_resumes_bit_for_bit() {
 fn mach_scene(dir: &Path) -> String {
     std::fs::create_dir_all(dir).unwrap();
     let p = dir.join("mach.toml");
-    let toml = common::forced_fixed_dt(8, 120, 7).replace(
-        "cs = 5.0",
-        "target_mach = 1.0\nmach_control_until = 0.6\nmach_control_interval = 0.1\nmach_control_memory = 0.2",
-    );
-    std::fs::write(&p, toml).unwrap();
+    std::fs::write(&p, common::forced_mach_control(8, 120, 7)).unwrap();
     p.display().to_string()
 }
 

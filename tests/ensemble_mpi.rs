@@ -81,11 +81,7 @@ fn two_ranks_write_the_in_process_ensemble_bit_for_bit() {
     assert!(err.contains("a multiple of 2"), "{err}");
     // A Mach-controlled scene: the members' shared c_s schedule over the ranks.
     let mach = dir.join("mach.toml");
-    let toml = common::forced_fixed_dt(8, 120, 7).replace(
-        "cs = 5.0",
-        "target_mach = 1.0\nmach_control_until = 0.6\nmach_control_interval = 0.1\nmach_control_memory = 0.2",
-    );
-    std::fs::write(&mach, toml).unwrap();
+    std::fs::write(&mach, common::forced_mach_control(8, 120, 7)).unwrap();
     let mach = mach.display().to_string();
     let margs = [
         "stream",

@@ -4,12 +4,13 @@
 //! unstable), 130 stopped on request. [`dispatch`] picks the function.
 
 use super::args::{Cli, Command, LongRunArgs, SceneArgs, StreamArgs};
+use super::support::{stop_flag, stream_exit, with_output, write_dir_report};
 use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run, RunEnd, RunOptions};
 use crate::drivers::rundir::CheckpointPlan;
 use crate::drivers::stream::{
     build_stages, parse_lag_times, parse_lags, stream_recorded, stream_with, Control, LagTimes,
-    LagUnit, Sink, StreamEnd, StreamOptions,
+    LagUnit, Sink, StreamOptions,
 };
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
@@ -17,8 +18,6 @@ use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 /// Runs the parsed command line.
 pub fn dispatch(cli: Cli) -> Result<ExitCode> {
@@ -555,25 +554,6 @@ fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {
     Ok((pool, threads))
 }
 
-/// Runs `f` on stdout or on a new file.
-pub(super) fn with_output<T>(
-    output: &Option<String>,
-    f: impl FnOnce(&mut dyn Write) -> std::io::Result<T>,
-) -> Result<T> {
-    match output {
-        Some(path) => {
-            let file = std::fs::File::create(path)
-                .with_context(|| format!("cannot create output file {path}"))?;
-            let mut w = std::io::BufWriter::new(file);
-            Ok(f(&mut w)?)
-        }
-        None => {
-            let mut w = std::io::stdout().lock();
-            Ok(f(&mut w)?)
-        }
-    }
-}
-
 /// The scene's nominal Kolmogorov time τ_η = (ν/ε0)^½; `what` names the option that
 /// needs it.
 fn nominal_tau_eta(cfg: &Resolved, what: &str) -> Result<f64> {
@@ -600,43 +580,6 @@ fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usiz
     Ok(out)
 }
 
-/// A flag that SIGINT and SIGTERM set (a second signal ends the process at once).
-pub(super) fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag))
-            .context("cannot install the signal handlers")?;
-        signal_hook::flag::register(sig, Arc::clone(&flag))
-            .context("cannot install the signal handlers")?;
-    }
-    Ok(flag)
-}
-
-/// Exit code of a stream: 0 done (or closed pipe), 3 failed, 130 stopped on request.
-pub(super) fn stream_exit(end: StreamEnd, dir: Option<&std::path::Path>) -> ExitCode {
-    match end {
-        StreamEnd::Completed | StreamEnd::OutputClosed => ExitCode::SUCCESS,
-        StreamEnd::Failed(e) => {
-            eprintln!("sphturb: {e}");
-            ExitCode::from(3)
-        }
-        StreamEnd::BadInput(e) => {
-            eprintln!("sphturb: error: {e}");
-            ExitCode::from(2)
-        }
-        StreamEnd::Interrupted { step, t } => {
-            match dir {
-                Some(d) => eprintln!(
-                    "sphturb: stopped at step {step}, t = {t}; checkpoint written: `sphturb resume {}` continues",
-                    d.display()
-                ),
-                None => eprintln!("sphturb: stopped at step {step}, t = {t}"),
-            }
-            ExitCode::from(130)
-        }
-    }
-}
-
 /// Streams into a prepared run directory, then writes its report.
 fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<ExitCode> {
     let Prepared {
@@ -659,21 +602,6 @@ fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<Exit
     })?;
     write_dir_report(&end, &root, quiet);
     Ok(stream_exit(end, Some(&root)))
-}
-
-/// A run directory's report, written when its stream ends (unless its output closed).
-pub(super) fn write_dir_report(end: &StreamEnd, root: &Path, quiet: bool) {
-    if matches!(end, StreamEnd::OutputClosed) {
-        return;
-    }
-    match crate::analysis::report::write(root) {
-        Ok(p) => {
-            if !quiet {
-                eprintln!("sphturb: report written to {}", p.display());
-            }
-        }
-        Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
-    }
 }
 
 /// The `--snapshot-format` list (None: the default npy,vtk).

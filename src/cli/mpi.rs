@@ -9,7 +9,7 @@
 //! for the ranks sharing a node (cores / `OMPI_COMM_WORLD_LOCAL_SIZE`).
 
 use super::args::StreamArgs;
-use super::commands::{stop_flag, stream_exit, with_output, write_dir_report};
+use super::support::{stop_flag, stream_exit, with_output, write_dir_report};
 use crate::drivers::longrun::Prepared;
 use crate::drivers::stream::{stream_member, Control, Link, MpiLink, Sink, StreamOptions};
 use crate::scene::Resolved;

@@ -58,6 +58,15 @@ end = 100.0
 
 /// A forced, viscous scene at `n`³ with a fixed Δt = 0.005 (the structure stage needs
 /// one), c_s = 5, stopping after `steps` steps.
+/// `forced_fixed_dt` with c_s controlled to Ma = 1 over its first 0.6 T_D (intervals
+/// of 0.1 T_D, memory 0.2 T_D) instead of a fixed c_s.
+pub fn forced_mach_control(n: usize, steps: u64, seed: u64) -> String {
+    forced_fixed_dt(n, steps, seed).replace(
+        "cs = 5.0",
+        "target_mach = 1.0\nmach_control_until = 0.6\nmach_control_interval = 0.1\nmach_control_memory = 0.2",
+    )
+}
+
 pub fn forced_fixed_dt(n: usize, steps: u64, seed: u64) -> String {
     format!(
         r#"

@@ -13,6 +13,18 @@ use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
 use mpi::Count;
 
+/// Where each part starts in the concatenation of parts of `counts` bytes.
+fn displacements(counts: &[Count]) -> Vec<Count> {
+    counts
+        .iter()
+        .scan(0 as Count, |acc, &c| {
+            let d = *acc;
+            *acc += c;
+            Some(d)
+        })
+        .collect()
+}
+
 /// The world communicator of an initialised MPI universe.
 pub struct MpiLink {
     world: SimpleCommunicator,
@@ -56,14 +68,7 @@ impl Link for MpiLink {
         let size = self.world.size() as usize;
         let mut counts = vec![0 as Count; size];
         root.gather_into_root(&n, &mut counts[..]);
-        let displs: Vec<Count> = counts
-            .iter()
-            .scan(0 as Count, |acc, &c| {
-                let d = *acc;
-                *acc += c;
-                Some(d)
-            })
-            .collect();
+        let displs = displacements(&counts);
         let total: usize = counts.iter().map(|&c| c as usize).sum();
         let mut buf = vec![0u8; total];
         {
@@ -101,14 +106,7 @@ impl Link for MpiLink {
             .map(|p| Count::try_from(p.len()))
             .collect::<Result<Vec<Count>, _>>()
             .map_err(|_| "a part exceeds MPI's count".to_string())?;
-        let displs: Vec<Count> = counts
-            .iter()
-            .scan(0 as Count, |acc, &c| {
-                let d = *acc;
-                *acc += c;
-                Some(d)
-            })
-            .collect();
+        let displs = displacements(&counts);
         let flat: Vec<u8> = parts.concat();
         root.scatter_into_root(&counts[..], &mut n);
         let mut buf = vec![0u8; n as usize];
