@@ -13,11 +13,11 @@
 //! Only member 0 writes. The merge is `stats/merge.rs`'s: sums add, batch values
 //! concatenate (the members are independent, so the errors shrink as 1/√K).
 //!
-//! One loop (`run_members`) drives the [`Member`]s wherever they live: each process
+//! One loop ([`stream_member`]) drives the [`Member`]s wherever they live: each process
 //! steps its own in turn on the caller's thread pool (no member waits on another's
 //! threads, and K members cost K times one), and the processes meet over a [`Link`]:
 //! in one process the trivial [`Solo`] ([`stream_ensemble`]), over MPI ranks K/R
-//! members each ([`stream_member`], feature `mpi`). With a run directory (member 0's
+//! members each (feature `mpi`). With a run directory (member 0's
 //! process holds it) member 0's checkpoint clock adds a bit to the step's OR, every
 //! process sends its members' states to member 0's, which writes one checkpoint; a
 //! resume scatters them back, so a directory resumes in one process or over any R
@@ -572,7 +572,7 @@ fn distribute_states(
 /// every process sends its members' shares or states to member 0's, which writes.
 /// In one process (`link` = [`Solo`]) every member is local; over MPI each rank
 /// holds k/R. The run directory (`ctl.dir`) lives with member 0's process.
-fn run_members(
+pub fn stream_member(
     base: &Resolved,
     opts: &StreamOptions,
     k: usize,
@@ -818,21 +818,5 @@ pub fn stream_ensemble(
     ctl: &mut Control,
     out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    run_members(base, opts, k, &mut Solo, ctl, out)
-}
-
-/// This process's share of an ensemble whose members are spread over processes
-/// (MPI ranks): k/size members each, the bits, shares and states over `link`.
-/// Member 0's process writes to `out` and holds the run directory in `ctl` (the
-/// others have none); with it, checkpoints gather every member's state there, and
-/// a resume scatters them back.
-pub fn stream_member(
-    base: &Resolved,
-    opts: &StreamOptions,
-    k: usize,
-    link: &mut dyn Link,
-    ctl: &mut Control,
-    out: &mut Sink,
-) -> io::Result<StreamEnd> {
-    run_members(base, opts, k, link, ctl, out)
+    stream_member(base, opts, k, &mut Solo, ctl, out)
 }
