@@ -54,3 +54,133 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    /// The j-side read-modify-writes of the half-list passes with any lane mask
+    /// (full blocks take plain loads and stores, others masked ones): the lanes of
+    /// the mask change by exactly the scalar operation, every other index of the
+    /// array keeps its value (another task may own it). Masked loads of any lane
+    /// pattern read those lanes and zeros, also at the end of the slice.
+    #[test]
+    fn masked_updates_touch_only_their_lanes(
+        v in prop::collection::vec(-1e3f64..1e3, 8..40),
+        a in prop::collection::vec(-1e3f64..1e3, 8),
+        b in prop::collection::vec(-1e3f64..1e3, 8),
+        bits in any::<u8>(),
+        s_frac in 0.0f64..1.0,
+    ) {
+        use sphturb::sph::par::DisjointMut;
+        use sphturb::sph::simd::{fma64, Lanes};
+        let s = ((v.len() - LANES) as f64 * s_frac) as usize;
+        let blk = |x: &[f64]| F64x8::load(x, 0, LANES);
+        let (x, y) = (blk(&a), blk(&b));
+        let m = M8::from_bits(bits);
+        let on = |t: usize| bits >> t & 1 == 1;
+        prop_assert_eq!(m.count(), bits.count_ones());
+        // SAFETY: s + 8 ≤ len.
+        let loaded = unsafe { <F64x8 as Lanes>::load_masked(&v, s, m) }.to_array();
+        for t in 0..LANES {
+            prop_assert_eq!(loaded[t], if on(t) { v[s + t] } else { 0.0 });
+        }
+        for op in 0..3 {
+            let mut w = v.clone();
+            {
+                let d = DisjointMut::new(&mut w);
+                // SAFETY: this test owns every index; s + 8 ≤ len.
+                unsafe {
+                    match op {
+                        0 => x.add_into(&d, s, m),
+                        1 => x.sub_into(&d, s, m),
+                        _ => x.add_product_into(y, &d, s, m),
+                    }
+                }
+            }
+            for (k, (&got, &old)) in w.iter().zip(&v).enumerate() {
+                let lane = k.wrapping_sub(s);
+                let want = if lane < LANES && on(lane) {
+                    match op {
+                        0 => old + a[lane],
+                        1 => old - a[lane],
+                        _ => fma64(a[lane], b[lane], old),
+                    }
+                } else {
+                    old
+                };
+                prop_assert_eq!(got.to_bits(), want.to_bits(), "op {} index {}", op, k);
+            }
+        }
+        // Lane arithmetic against the scalar definitions.
+        let mw = x.min_where(m, y).to_array();
+        let fma = x.mul_add(y, y).to_array();
+        let neg = (-x).to_array();
+        let mn = x.min(y).to_array();
+        let rt = (x * x).sqrt().to_array();
+        let rd = (x * F64x8::splat(0.5)).round_even().to_array();
+        for t in 0..LANES {
+            prop_assert_eq!(mw[t], if on(t) { a[t].min(b[t]) } else { a[t] });
+            prop_assert_eq!(fma[t].to_bits(), fma64(a[t], b[t], b[t]).to_bits());
+            prop_assert_eq!(neg[t].to_bits(), (-a[t]).to_bits());
+            prop_assert_eq!(mn[t], a[t].min(b[t]));
+            prop_assert_eq!(rt[t], (a[t] * a[t]).sqrt());
+            prop_assert_eq!(rd[t], (a[t] * 0.5).round_ties_even());
+        }
+    }
+}
+
+proptest! {
+    /// As `masked_updates_touch_only_their_lanes`, for the sixteen f32 lanes.
+    #[test]
+    fn f32_masked_updates_touch_only_their_lanes(
+        v in prop::collection::vec(-1e3f32..1e3, 16..60),
+        a in prop::collection::vec(-1e3f32..1e3, 16),
+        b in prop::collection::vec(-1e3f32..1e3, 16),
+        bits in any::<u16>(),
+        s_frac in 0.0f64..1.0,
+    ) {
+        use sphturb::sph::par::DisjointMut;
+        use sphturb::sph::simd::{fma32, Lanes};
+        use sphturb::sph::simd32::{F32x16, LANES32};
+        let s = ((v.len() - LANES32) as f64 * s_frac) as usize;
+        let all = <F32x16 as Lanes>::mask(u16::MAX);
+        // SAFETY: 16 values each.
+        let (x, y) = unsafe { (F32x16::load_masked(&a, 0, all), F32x16::load_masked(&b, 0, all)) };
+        let m = <F32x16 as Lanes>::mask(bits);
+        let on = |t: usize| bits >> t & 1 == 1;
+        // SAFETY: s + 16 ≤ len.
+        let loaded = unsafe { F32x16::load_masked(&v, s, m) }.to_array();
+        for t in 0..LANES32 {
+            prop_assert_eq!(loaded[t], if on(t) { v[s + t] } else { 0.0 });
+        }
+        for op in 0..3 {
+            let mut w = v.clone();
+            {
+                let d = DisjointMut::new(&mut w);
+                // SAFETY: this test owns every index; s + 16 ≤ len.
+                unsafe {
+                    match op {
+                        0 => x.add_into(&d, s, m),
+                        1 => x.sub_into(&d, s, m),
+                        _ => x.add_product_into(y, &d, s, m),
+                    }
+                }
+            }
+            for (k, (&got, &old)) in w.iter().zip(&v).enumerate() {
+                let lane = k.wrapping_sub(s);
+                let want = if lane < LANES32 && on(lane) {
+                    match op {
+                        0 => old + a[lane],
+                        1 => old - a[lane],
+                        _ => fma32(a[lane], b[lane], old),
+                    }
+                } else {
+                    old
+                };
+                prop_assert_eq!(got.to_bits(), want.to_bits(), "op {} index {}", op, k);
+            }
+        }
+        let mw = x.min_where(m, y).to_array();
+        for t in 0..LANES32 {
+            prop_assert_eq!(mw[t], if on(t) { a[t].min(b[t]) } else { a[t] });
+        }
+    }
+}

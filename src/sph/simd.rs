@@ -7,8 +7,14 @@
 //! end of a range are masked (no padding copy, no fault), the j-side additions of the
 //! half-list passes are masked read-modify-writes, and the arithmetic runs on full
 //! 512-bit vectors (the compiler's auto-vectoriser, tuned for these CPUs, stops at
-//! 256 bits; measured in docs/performance.md). Elsewhere both are plain arrays whose loops the
-//! auto-vectoriser handles. Lane arithmetic is IEEE in both (no approximate square
+//! 256 bits; measured in docs/performance.md). On a CPU with AVX2 and FMA but not
+//! AVX-512 an [`F64x8`] is two 256-bit registers and a [`M8`] their all-ones lanes
+//! with the bits beside them: full blocks take plain loads and stores, partial ones
+//! `vmaskmovpd` (no fault past the end, other indices untouched). The plain arrays
+//! that were here before for these CPUs left the masked loads as a branch per lane
+//! and the pair passes three times slower (32³ step 81.7 → 27.4 ms, `cargo bench
+//! --bench engine -- av/step/paper_method`, 2026-12-18). Elsewhere both are plain
+//! arrays whose loops the auto-vectoriser handles. Lane arithmetic is IEEE in both (no approximate square
 //! roots or reciprocals); horizontal sums add the lanes in one fixed order per build,
 //! so results do not depend on the thread count.
 
@@ -488,7 +494,339 @@ mod imp {
     }
 }
 
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma",
+    not(target_feature = "avx512f")
+))]
+mod imp {
+    use super::super::par::DisjointMut;
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Eight f64 lanes in two AVX2 registers (lanes 0–3, 4–7).
+    #[derive(Clone, Copy)]
+    pub struct F64x8(__m256d, __m256d);
+
+    /// A lane mask: all-ones lanes in two AVX2 registers, and the bits (bit t for
+    /// lane t), which choose the plain load and store of a full block.
+    #[derive(Clone, Copy)]
+    pub struct M8(__m256d, __m256d, u8);
+
+    impl M8 {
+        /// The first `m` lanes.
+        #[inline(always)]
+        pub fn first(m: usize) -> M8 {
+            M8::from_bits(((1u32 << m) - 1) as u8)
+        }
+        /// The lanes of the set bits (bit t: lane t).
+        #[inline(always)]
+        pub fn from_bits(bits: u8) -> M8 {
+            // SAFETY: avx2 is enabled for this build (cfg above).
+            unsafe {
+                let b = _mm256_set1_epi64x(bits as i64);
+                let lo = _mm256_setr_epi64x(1, 2, 4, 8);
+                let hi = _mm256_setr_epi64x(16, 32, 64, 128);
+                let m =
+                    |w: __m256i| _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(b, w), w));
+                M8(m(lo), m(hi), bits)
+            }
+        }
+        /// A mask from all-ones lanes (a comparison's result).
+        #[inline(always)]
+        fn from_lanes(lo: __m256d, hi: __m256d) -> M8 {
+            // SAFETY: avx2 is enabled for this build.
+            let bits = unsafe { _mm256_movemask_pd(lo) | _mm256_movemask_pd(hi) << 4 };
+            M8(lo, hi, bits as u8)
+        }
+        #[inline(always)]
+        pub fn count(self) -> u32 {
+            self.2.count_ones()
+        }
+        #[inline(always)]
+        fn full(self) -> bool {
+            self.2 == u8::MAX
+        }
+        #[inline(always)]
+        fn int(self) -> (__m256i, __m256i) {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { (_mm256_castpd_si256(self.0), _mm256_castpd_si256(self.1)) }
+        }
+    }
+
+    impl BitAnd for M8 {
+        type Output = M8;
+        #[inline(always)]
+        fn bitand(self, o: M8) -> M8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                M8(
+                    _mm256_and_pd(self.0, o.0),
+                    _mm256_and_pd(self.1, o.1),
+                    self.2 & o.2,
+                )
+            }
+        }
+    }
+
+    impl F64x8 {
+        #[inline(always)]
+        pub fn zero() -> F64x8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { F64x8(_mm256_setzero_pd(), _mm256_setzero_pd()) }
+        }
+        /// Lanes `src[s .. s + m]`, the others zero. Panics unless s + m ≤ len.
+        #[inline(always)]
+        pub fn load(src: &[f64], s: usize, m: usize) -> F64x8 {
+            assert!(s + m <= src.len() && m <= LANES);
+            // SAFETY: reads only lanes t < m, in bounds by the assert.
+            unsafe { F64x8::load_masked(src, s, M8::first(m)) }
+        }
+        /// Lanes `src[s + t]` for the lanes t of `m`, the others zero, without a
+        /// bounds check.
+        ///
+        /// # Safety
+        /// `s + t < src.len()` for every lane t of `m`.
+        #[inline(always)]
+        pub unsafe fn load_masked(src: &[f64], s: usize, m: M8) -> F64x8 {
+            // SAFETY: a full mask reads s..s + 8, in bounds by the caller's
+            // guarantee; otherwise vmaskmovpd reads only the lanes of m (masked-off
+            // lanes never fault) and zeroes the others.
+            unsafe {
+                let p = src.as_ptr().add(s);
+                if m.full() {
+                    F64x8(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)))
+                } else {
+                    let (lo, hi) = m.int();
+                    F64x8(_mm256_maskload_pd(p, lo), _mm256_maskload_pd(p.add(4), hi))
+                }
+            }
+        }
+        /// Lane sum in a fixed order: ((0+4)+(2+6)) + ((1+5)+(3+7)).
+        #[inline(always)]
+        pub fn sum(self) -> f64 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                let a = _mm256_add_pd(self.0, self.1);
+                let b = _mm_add_pd(_mm256_castpd256_pd128(a), _mm256_extractf128_pd::<1>(a));
+                _mm_cvtsd_f64(_mm_add_sd(b, _mm_unpackhi_pd(b, b)))
+            }
+        }
+        /// Smallest lane.
+        #[inline(always)]
+        pub fn min_lane(self) -> f64 {
+            self.to_array().iter().fold(f64::INFINITY, |a, &b| a.min(b))
+        }
+        /// The lanes as an array.
+        #[inline(always)]
+        pub fn to_array(self) -> [f64; LANES] {
+            let mut out = [0.0; LANES];
+            // SAFETY: `out` holds LANES values.
+            unsafe {
+                _mm256_storeu_pd(out.as_mut_ptr(), self.0);
+                _mm256_storeu_pd(out.as_mut_ptr().add(4), self.1);
+            }
+            out
+        }
+        /// Adds lane t to `dst[s + t]` for the lanes of `m` (the other indices are
+        /// not touched).
+        ///
+        /// # Safety
+        /// The caller owns the indices of `m` in `dst` (see `DisjointMut`), and
+        /// they are in bounds.
+        #[inline(always)]
+        pub unsafe fn add_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            // SAFETY: as the caller guarantees.
+            unsafe {
+                update(dst, s, m, |o, h| {
+                    _mm256_add_pd(o, if h { self.1 } else { self.0 })
+                })
+            }
+        }
+        /// min(o, self) in the lanes of `m` (self where o is NaN), self elsewhere.
+        #[inline(always)]
+        pub fn min_where(self, m: M8, o: F64x8) -> F64x8 {
+            // vminpd returns its second operand when either is NaN.
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                F64x8(
+                    _mm256_blendv_pd(self.0, _mm256_min_pd(o.0, self.0), m.0),
+                    _mm256_blendv_pd(self.1, _mm256_min_pd(o.1, self.1), m.1),
+                )
+            }
+        }
+        /// Subtracts lane t from `dst[s + t]` for the lanes of `m`.
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn sub_into(self, dst: &DisjointMut<'_, f64>, s: usize, m: M8) {
+            // SAFETY: as the caller guarantees.
+            unsafe {
+                update(dst, s, m, |o, h| {
+                    _mm256_sub_pd(o, if h { self.1 } else { self.0 })
+                })
+            }
+        }
+        /// `dst[s + t] += self_t · a_t` for the lanes of `m` (one rounding).
+        ///
+        /// # Safety
+        /// As for [`F64x8::add_into`].
+        #[inline(always)]
+        pub unsafe fn add_product_into(
+            self,
+            a: F64x8,
+            dst: &DisjointMut<'_, f64>,
+            s: usize,
+            m: M8,
+        ) {
+            // SAFETY: as the caller guarantees.
+            unsafe {
+                update(dst, s, m, |o, h| {
+                    if h {
+                        _mm256_fmadd_pd(self.1, a.1, o)
+                    } else {
+                        _mm256_fmadd_pd(self.0, a.0, o)
+                    }
+                })
+            }
+        }
+    }
+
+    /// The read-modify-write of the j-side updates: the lanes of `m` at `dst[s..]`
+    /// replaced by `f(old, half)` (`half`: lanes 4–7), the other indices not
+    /// touched — plain loads and stores for a full block, vmaskmovpd otherwise.
+    ///
+    /// # Safety
+    /// As for [`F64x8::add_into`].
+    #[inline(always)]
+    unsafe fn update(
+        dst: &DisjointMut<'_, f64>,
+        s: usize,
+        m: M8,
+        f: impl Fn(__m256d, bool) -> __m256d,
+    ) {
+        unsafe {
+            let p = dst.ptr_at(s);
+            if m.full() {
+                let (a, b) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
+                _mm256_storeu_pd(p, f(a, false));
+                _mm256_storeu_pd(p.add(4), f(b, true));
+            } else {
+                let (lo, hi) = m.int();
+                let (a, b) = (_mm256_maskload_pd(p, lo), _mm256_maskload_pd(p.add(4), hi));
+                _mm256_maskstore_pd(p, lo, f(a, false));
+                _mm256_maskstore_pd(p.add(4), hi, f(b, true));
+            }
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for F64x8 {
+                type Output = F64x8;
+                #[inline(always)]
+                fn $f(self, o: F64x8) -> F64x8 {
+                    // SAFETY: avx2 is enabled for this build.
+                    unsafe { F64x8($intr(self.0, o.0), $intr(self.1, o.1)) }
+                }
+            }
+        };
+    }
+    binop!(Add, add, _mm256_add_pd);
+    binop!(Sub, sub, _mm256_sub_pd);
+    binop!(Mul, mul, _mm256_mul_pd);
+    binop!(Div, div, _mm256_div_pd);
+
+    impl Neg for F64x8 {
+        type Output = F64x8;
+        #[inline(always)]
+        fn neg(self) -> F64x8 {
+            // The sign bit flipped (a true negation, as in the other builds).
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                let sign = _mm256_set1_pd(-0.0);
+                F64x8(_mm256_xor_pd(self.0, sign), _mm256_xor_pd(self.1, sign))
+            }
+        }
+    }
+
+    lanes_f64x8!();
+
+    impl Real for F64x8 {
+        type Mask = M8;
+        #[inline(always)]
+        fn splat(x: f64) -> F64x8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { F64x8(_mm256_set1_pd(x), _mm256_set1_pd(x)) }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F64x8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { F64x8(_mm256_sqrt_pd(self.0), _mm256_sqrt_pd(self.1)) }
+        }
+        #[inline(always)]
+        fn round_even(self) -> F64x8 {
+            const R: i32 = _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC;
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { F64x8(_mm256_round_pd::<R>(self.0), _mm256_round_pd::<R>(self.1)) }
+        }
+        #[inline(always)]
+        fn min(self, o: F64x8) -> F64x8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe { F64x8(_mm256_min_pd(self.0, o.0), _mm256_min_pd(self.1, o.1)) }
+        }
+        #[inline(always)]
+        fn mul_add(self, a: F64x8, b: F64x8) -> F64x8 {
+            // SAFETY: fma is enabled for this build (cfg above).
+            unsafe {
+                F64x8(
+                    _mm256_fmadd_pd(self.0, a.0, b.0),
+                    _mm256_fmadd_pd(self.1, a.1, b.1),
+                )
+            }
+        }
+        #[inline(always)]
+        fn lt(self, o: F64x8) -> M8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                M8::from_lanes(
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0),
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(self.1, o.1),
+                )
+            }
+        }
+        #[inline(always)]
+        fn gt(self, o: F64x8) -> M8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                M8::from_lanes(
+                    _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0),
+                    _mm256_cmp_pd::<_CMP_GT_OQ>(self.1, o.1),
+                )
+            }
+        }
+        #[inline(always)]
+        fn select(m: M8, a: F64x8, b: F64x8) -> F64x8 {
+            // SAFETY: avx2 is enabled for this build.
+            unsafe {
+                F64x8(
+                    _mm256_blendv_pd(b.0, a.0, m.0),
+                    _mm256_blendv_pd(b.1, a.1, m.1),
+                )
+            }
+        }
+    }
+}
+
+#[cfg(not(all(
+    target_arch = "x86_64",
+    any(
+        target_feature = "avx512f",
+        all(target_feature = "avx2", target_feature = "fma")
+    )
+)))]
 mod imp {
     use super::super::par::DisjointMut;
     use super::*;
