@@ -437,8 +437,21 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             } else {
                 [V::zero(); 3]
             };
-            if AV > 0 {
+            // v_ij·r_ij, read by the artificial and the physical viscosity, and
+            // the viscous term's projection dot/r², whose division the artificial
+            // viscosity's approach speed shares (w = min(proj, 0) r).
+            let (dot, proj) = if VISCOUS || AV > 0 {
                 let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
+                let proj = if VISCOUS {
+                    espanol_revenga::projection(dot, r2)
+                } else {
+                    V::zero()
+                };
+                (dot, proj)
+            } else {
+                (V::zero(), V::zero())
+            };
+            if AV > 0 {
                 // SAFETY: as for p/ρ² above.
                 let (cj, aj) = unsafe {
                     (
@@ -446,28 +459,33 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
                         V::load_masked(av_a, s, valid),
                     )
                 };
-                let sa = monaghan1997::factor(f, dot, r, av_beta, c_i, cj, a_i, aj);
+                let w = if VISCOUS {
+                    proj.min(V::zero()) * r
+                } else {
+                    monaghan1997::approach(dot, r)
+                };
+                let sa = monaghan1997::factor_from_w(f, w, av_beta, c_i, cj, a_i, aj);
                 // a_i = −sp r_ij + sa r_ij: one factor for both terms.
                 sp = sp - sa;
                 pw = sa.mul_add(dot, pw);
                 if AV > 1 {
-                    // Symmetric sums: the same value for i and j.
-                    let g = f * dot;
-                    dv = dv + g;
+                    // Symmetric sums f (v_ij·r_ij): the same value for i and j.
+                    dv = f.mul_add(dot, dv);
                     // SAFETY: the partners in `blocks` are this task's (pairs.rs).
-                    unsafe { g.add_into(&div_out, s, valid) };
+                    unsafe { f.add_product_into(dot, &div_out, s, valid) };
                 }
                 if AV > 2 {
+                    // f (r_ij × v_ij), symmetric too.
                     let cr = [
-                        f * rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
-                        f * rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
-                        f * rij[1].mul_add(vij[0], -(rij[0] * vij[1])),
+                        rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
+                        rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
+                        rij[1].mul_add(vij[0], -(rij[0] * vij[1])),
                     ];
                     // SAFETY: as above.
                     unsafe {
                         for c in 0..3 {
-                            cu[c] = cu[c] + cr[c];
-                            cr[c].add_into(&curl_out[c], s, valid);
+                            cu[c] = f.mul_add(cr[c], cu[c]);
+                            f.add_product_into(cr[c], &curl_out[c], s, valid);
                         }
                     }
                 }
@@ -483,7 +501,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             }
             if VISCOUS {
                 let coef = ci_v * unsafe { V::load_masked(inv_rho, s, valid) };
-                let av = espanol_revenga::pair(coef, f, rij, r2, vij);
+                let av = espanol_revenga::pair_with_projection(coef, f, rij, vij, proj);
                 for c in 0..3 {
                     b[c] = b[c] + av[c];
                 }

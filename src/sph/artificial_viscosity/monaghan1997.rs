@@ -23,8 +23,21 @@ use crate::sph::simd::Real;
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn factor<R: Real>(m_dw_over_r: R, dot: R, r: R, beta: R, ci: R, cj: R, a_i: R, a_j: R) -> R {
-    // A coincident pair (r = 0) has dot = 0 too: w = 0, finite.
-    let w = dot.min(R::splat(0.0)) / (r + R::tiny());
+    factor_from_w(m_dw_over_r, approach(dot, r), beta, ci, cj, a_i, a_j)
+}
+
+/// w = min(v_ij·r̂_ij, 0), the approach speed (0 for receding pairs), from `dot` =
+/// v_ij·r_ij and r. A coincident pair (r = 0) has dot = 0 too: w = 0, finite. With
+/// the physical viscosity on, the force pass forms it as min(proj, 0) r from the
+/// viscous term's proj = dot/r² instead, sharing that division.
+#[inline(always)]
+pub fn approach<R: Real>(dot: R, r: R) -> R {
+    dot.min(R::splat(0.0)) / (r + R::tiny())
+}
+
+/// [`factor`] from the approach speed `w` ≤ 0 ([`approach`]).
+#[inline(always)]
+pub fn factor_from_w<R: Real>(m_dw_over_r: R, w: R, beta: R, ci: R, cj: R, a_i: R, a_j: R) -> R {
     let v_sig = beta.mul_add(-w, ci + cj);
     R::splat(0.25) * (a_i + a_j) * v_sig * w * m_dw_over_r
 }

@@ -17,12 +17,30 @@ use crate::sph::simd::Real;
 /// `rij` = r_i − r_j; `r2` = |r_ij|²; `vij` = v_i − v_j.
 #[inline(always)]
 pub fn pair<R: Real>(coef: R, dw_over_r: R, rij: [R; 3], r2: R, vij: [R; 3]) -> [R; 3] {
-    // MIN_POSITIVE keeps a coincident pair (r = 0, then rij = 0) finite.
     // Fused multiply–adds where the CPU has them (`Real::mul_add`).
     let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
-    let proj = dot / (r2 + R::tiny());
+    pair_with_projection(coef, dw_over_r, rij, vij, projection(dot, r2))
+}
+
+/// (v_ij·r_ij)/|r_ij|² from `dot` = v_ij·r_ij and `r2` = |r_ij|² (0 for a coincident
+/// pair: MIN_POSITIVE keeps it finite). The force pass shares it with the artificial
+/// viscosity's w_ij = min(proj, 0) r.
+#[inline(always)]
+pub fn projection<R: Real>(dot: R, r2: R) -> R {
+    dot / (r2 + R::tiny())
+}
+
+/// [`pair`] from its [`projection`].
+#[inline(always)]
+pub fn pair_with_projection<R: Real>(
+    coef: R,
+    dw_over_r: R,
+    rij: [R; 3],
+    vij: [R; 3],
+    proj: R,
+) -> [R; 3] {
     let s = coef * dw_over_r;
     let t = s * proj;
     // s (v_ij + r_ij proj) = s v_ij + (s proj) r_ij.
-    [0, 1, 2].map(|c| t.mul_add(rij[c], s * vij[c]))
+    std::array::from_fn(|c| t.mul_add(rij[c], s * vij[c]))
 }
