@@ -11,7 +11,9 @@ use super::eos::Tait;
 use super::forces::{pair_forces_with, update_pressure};
 use super::forcing::kida_orszag::KidaOrszag;
 use super::init::initialise;
-use super::integrator::{adaptive_dt, drift, extremes, kick, DtBounds, Limiter};
+use super::integrator::{
+    adaptive_dt, drift, extremes, extremes_where, kick, DtBounds, Extremes, Limiter,
+};
 use super::kernel::Kernel;
 use super::mach_control::MachControl;
 use super::neighbour_counts::neighbour_counts;
@@ -286,13 +288,28 @@ impl Simulation {
     /// Density, pressure and pair forces at the current positions; returns the
     /// artificial viscosity's pair power P_AV (0 without it).
     fn compute_sph_forces(&mut self) -> f64 {
+        self.density_pass();
+        self.force_pass()
+    }
+
+    /// The summation density (eq 6) at the current positions.
+    pub fn density_pass(&mut self) {
         let t0 = Instant::now();
         let kind = self.cfg.scene.particles.kernel;
         let h = self.cfg.h;
         with_kernel!(kind, h, |k| summation_density(k, &self.nl, &mut self.p));
+        self.timers.density += t0.elapsed();
+    }
+
+    /// Pressure (and sound speed) from the densities, then the pair forces; returns
+    /// the artificial viscosity's pair power P_AV (0 without it).
+    pub fn force_pass(&mut self) -> f64 {
+        let t0 = Instant::now();
         update_pressure(&self.eos, &mut self.p);
         let t1 = Instant::now();
         self.timers.density += t1 - t0;
+        let kind = self.cfg.scene.particles.kernel;
+        let h = self.cfg.h;
         let av = self.cfg.av.as_ref();
         let power = match self.cfg.nu {
             Some(nu) => {
@@ -333,16 +350,36 @@ impl Simulation {
         }
     }
 
-    /// Advances one step.
-    pub fn step(&mut self) -> Result<(), Unstable> {
-        let t0 = Instant::now();
-        let e = extremes(&self.eos, &self.p, &mut self.scratch_ext);
+    /// The adaptive Δt bound of this state and what sets it; refuses non-finite
+    /// values.
+    pub fn local_dt_bound(&mut self) -> Result<(f64, Limiter), Unstable> {
+        let e = self.extremes_where(|_| true)?;
+        Ok(self.dt_bound_of(&e))
+    }
+
+    /// The extremes the Δt bound reads, over the particles `keep` selects (a
+    /// domain's owned ones); refuses non-finite values.
+    pub fn extremes_where(
+        &mut self,
+        keep: impl Fn(usize) -> bool + Sync,
+    ) -> Result<Extremes, Unstable> {
+        let e = extremes_where(&self.eos, &self.p, &mut self.scratch_ext, keep);
         if e.non_finite {
             return Err(
                 self.unstable("non-finite position, velocity, density or acceleration".into())
             );
         }
-        let (bound, lim) = adaptive_dt(&self.bounds, self.cfg.dx, self.cfg.nu, &e);
+        Ok(e)
+    }
+
+    /// The adaptive Δt bound from extremes, and what sets it.
+    pub fn dt_bound_of(&self, e: &Extremes) -> (f64, Limiter) {
+        adaptive_dt(&self.bounds, self.cfg.dx, self.cfg.nu, e)
+    }
+
+    /// The step's Δt from the adaptive bound: the scene's fixed Δt when it has one;
+    /// refused below the floor.
+    pub fn choose_dt(&self, bound: f64, lim: Limiter) -> Result<(f64, Limiter), Unstable> {
         let (dt, lim) = match self.cfg.scene.time.fixed_dt {
             Some(dt) => (dt, Limiter::Fixed),
             None => (bound, lim),
@@ -354,6 +391,14 @@ impl Simulation {
                 "time step {dt:.3e} fell below the floor {floor:.3e} (limited by {lim:?})"
             )));
         }
+        Ok((dt, lim))
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) -> Result<(), Unstable> {
+        let t0 = Instant::now();
+        let (bound, lim) = self.local_dt_bound()?;
+        let (dt, lim) = self.choose_dt(bound, lim)?;
         self.timers.integrate += t0.elapsed();
         if let Some(f) = self.forcing.as_mut() {
             let t = Instant::now();
@@ -372,21 +417,11 @@ impl Simulation {
         }
         self.timers.neighbours += t.elapsed();
         let av_power = self.compute_sph_forces();
-        if let Some(av) = &self.cfg.av {
-            let t = Instant::now();
+        if self.cfg.av.is_some() {
             let b = &mut self.budget;
             b.av_dissipated -= 0.5 * (b.av_power + av_power) * dt;
             b.av_power = av_power;
-            let p = &mut self.p;
-            av.update(
-                dt,
-                &p.sound,
-                &p.div_v,
-                &p.curl2,
-                &mut p.div_v_prev,
-                &mut p.alpha,
-            );
-            self.timers.forces += t.elapsed();
+            self.update_alpha(dt);
         }
         if let Some(f) = self.forcing.as_mut() {
             let t = Instant::now();
@@ -405,6 +440,24 @@ impl Simulation {
         self.control_mach(dt);
         self.timers.integrate += t.elapsed();
         r
+    }
+
+    /// Advances every α_i over a step of `dt` from the gradients of the force pass
+    /// that ended it (the switch of the artificial viscosity; nothing without one).
+    pub fn update_alpha(&mut self, dt: f64) {
+        if let Some(av) = &self.cfg.av {
+            let t = Instant::now();
+            let p = &mut self.p;
+            av.update(
+                dt,
+                &p.sound,
+                &p.div_v,
+                &p.curl2,
+                &mut p.div_v_prev,
+                &mut p.alpha,
+            );
+            self.timers.forces += t.elapsed();
+        }
     }
 
     /// Feeds the Mach control (when active, and not shared) and applies a new c_s.
@@ -471,10 +524,21 @@ impl Simulation {
     /// Stops on isolated particles (density collapse) or pairing.
     fn check_health(&self) -> Result<(), Unstable> {
         let (isolated, min_r2, bad_rho) = self.health();
+        self.judge_health(isolated, min_r2, bad_rho, self.p.n)
+    }
+
+    /// The stability rules on a health measure of `n` particles ([`Self::health`]).
+    pub fn judge_health(
+        &self,
+        isolated: usize,
+        min_r2: f64,
+        bad_rho: bool,
+        n: usize,
+    ) -> Result<(), Unstable> {
         if bad_rho {
             return Err(self.unstable("non-finite density".into()));
         }
-        let allowed = self.cfg.scene.stability.max_isolated_fraction * self.p.n as f64;
+        let allowed = self.cfg.scene.stability.max_isolated_fraction * n as f64;
         if isolated as f64 > allowed {
             return Err(self.unstable(format!(
                 "density collapse: {isolated} particle(s) have no neighbour within h (allowed: {}, stability.max_isolated_fraction)",
@@ -500,6 +564,11 @@ impl Simulation {
     /// the mixed passes (a partner at r < h whose weight is below that counts as
     /// absent: the particle is isolated in effect).
     pub fn health(&self) -> (usize, f64, bool) {
+        self.health_where(|_| true)
+    }
+
+    /// [`Self::health`] over the particles `keep` selects (a domain's owned ones).
+    pub fn health_where(&self, keep: impl Fn(usize) -> bool + Sync) -> (usize, f64, bool) {
         let p = &self.p;
         let n = p.n;
         let w0 = with_kernel!(self.cfg.scene.particles.kernel, self.cfg.h, |k| k.w(0.0));
@@ -510,7 +579,7 @@ impl Simulation {
                 let mut iso = 0usize;
                 let mut m = f64::INFINITY;
                 let mut bad = false;
-                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                for i in (c * CHUNK..((c + 1) * CHUNK).min(n)).filter(|&i| keep(i)) {
                     if p.rho[i] < alone {
                         iso += 1;
                     }

@@ -52,12 +52,22 @@ pub struct Extremes {
 
 /// The extremes, with the per-chunk partials in `parts` (reused across steps).
 pub fn extremes(eos: &Tait, p: &Particles, parts: &mut Vec<Extremes>) -> Extremes {
+    extremes_where(eos, p, parts, |_| true)
+}
+
+/// [`extremes`] over the particles `keep` selects (a domain's owned ones).
+pub fn extremes_where(
+    eos: &Tait,
+    p: &Particles,
+    parts: &mut Vec<Extremes>,
+    keep: impl Fn(usize) -> bool + Sync,
+) -> Extremes {
     let n = p.n;
     let visc = p.viscous();
     parts.resize(n.div_ceil(CHUNK), Extremes::default());
     parts.par_iter_mut().enumerate().for_each(|(c, out)| {
         let mut e = Extremes::default();
-        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+        for i in (c * CHUNK..((c + 1) * CHUNK).min(n)).filter(|&i| keep(i)) {
             let v2 = p.v[0][i] * p.v[0][i] + p.v[1][i] * p.v[1][i] + p.v[2][i] * p.v[2][i];
             let mut a = [p.acc_p[0][i], p.acc_p[1][i], p.acc_p[2][i]];
             if visc {
@@ -76,14 +86,21 @@ pub fn extremes(eos: &Tait, p: &Particles, parts: &mut Vec<Extremes>) -> Extreme
         }
         *out = e;
     });
-    parts.iter().fold(Extremes::default(), |a, b| Extremes {
-        max_signal: a.max_signal.max(b.max_signal),
-        max_acc: a.max_acc.max(b.max_acc),
-        non_finite: a.non_finite || b.non_finite,
-    })
+    parts.iter().fold(Extremes::default(), |a, &b| a.join(b))
 }
 
 /// The adaptive step from the three bounds, and which one set it.
+impl Extremes {
+    /// The extremes of two sets of particles together.
+    pub fn join(self, o: Extremes) -> Extremes {
+        Extremes {
+            max_signal: self.max_signal.max(o.max_signal),
+            max_acc: self.max_acc.max(o.max_acc),
+            non_finite: self.non_finite || o.non_finite,
+        }
+    }
+}
+
 pub fn adaptive_dt(b: &DtBounds, dx: f64, nu: Option<f64>, e: &Extremes) -> (f64, Limiter) {
     let mut dt = b.cfl * dx / e.max_signal;
     let mut lim = Limiter::Sound;

@@ -2,14 +2,17 @@
 //! the kernels, the neighbour list and the pair passes (density, pressure, viscous
 //! and artificial viscous forces), the EOS, the forcing, the integrator and the
 //! engine that composes them (`engine.rs`), and the global diagnostics of a state
-//! (`diagnostics.rs`). It imports nothing of the crate but `scene` (what to
+//! (`diagnostics.rs`); the slab decomposition of one run into domains stepped with
+//! ghost exchanges (`domain.rs`, `decomposed.rs`). It imports nothing of the crate but `scene` (what to
 //! simulate) and `error`; the drivers above it decide who reads its states.
 
 pub mod artificial_viscosity;
 pub mod block;
 pub mod cells;
+pub mod decomposed;
 pub mod density;
 pub mod diagnostics;
+pub mod domain;
 pub mod engine;
 pub mod eos;
 pub mod forces;

@@ -111,6 +111,100 @@ impl Particles {
         !self.acc_v[0].is_empty()
     }
 
+    /// Every per-particle f64 array (the empty ones of switched-off effects too), in
+    /// one fixed order.
+    fn arrays(&self) -> Vec<&Vec<f64>> {
+        let mut out: Vec<&Vec<f64>> = Vec::with_capacity(35);
+        for a in [
+            &self.x,
+            &self.v,
+            &self.acc_p,
+            &self.acc_v,
+            &self.force,
+            &self.curl,
+            &self.x_ref,
+            &self.x_list,
+        ] {
+            out.extend(a.iter());
+        }
+        out.extend([
+            &self.rho,
+            &self.p_over_rho2,
+            &self.inv_rho,
+            &self.min_r2,
+            &self.alpha,
+            &self.sound,
+            &self.av_a,
+            &self.div_v,
+            &self.div_v_prev,
+            &self.curl2,
+            &self.av_power,
+        ]);
+        out
+    }
+
+    fn arrays_mut(&mut self) -> Vec<&mut Vec<f64>> {
+        let mut out: Vec<&mut Vec<f64>> = Vec::with_capacity(35);
+        for a in [
+            &mut self.x,
+            &mut self.v,
+            &mut self.acc_p,
+            &mut self.acc_v,
+            &mut self.force,
+            &mut self.curl,
+            &mut self.x_ref,
+            &mut self.x_list,
+        ] {
+            out.extend(a.iter_mut());
+        }
+        out.extend([
+            &mut self.rho,
+            &mut self.p_over_rho2,
+            &mut self.inv_rho,
+            &mut self.min_r2,
+            &mut self.alpha,
+            &mut self.sound,
+            &mut self.av_a,
+            &mut self.div_v,
+            &mut self.div_v_prev,
+            &mut self.curl2,
+            &mut self.av_power,
+        ]);
+        out
+    }
+
+    /// The particles `idx` of each source, in that order, with every per-particle
+    /// array and id (a domain's owned and ghost particles, or every domain's owned
+    /// ones gathered back; `sph/decomposed.rs`). The effect arrays are empty where the
+    /// first source's are.
+    pub fn concat(sources: &[(&Particles, &[u32])]) -> Particles {
+        let first = sources.first().expect("at least one source").0;
+        let n: usize = sources.iter().map(|(_, idx)| idx.len()).sum();
+        let mut out = Particles {
+            n,
+            mass: first.mass,
+            mirror: Mirror32::default(),
+            id: Vec::with_capacity(n),
+            ..Particles::new(0, first.mass, false, false)
+        };
+        let layout: Vec<bool> = first.arrays().iter().map(|a| a.is_empty()).collect();
+        for (dst, &empty) in out.arrays_mut().into_iter().zip(&layout) {
+            if !empty {
+                dst.reserve(n);
+            }
+        }
+        for (src, idx) in sources {
+            let arrays = src.arrays();
+            for ((dst, a), &empty) in out.arrays_mut().into_iter().zip(&arrays).zip(&layout) {
+                if !empty {
+                    dst.extend(idx.iter().map(|&i| a[i as usize]));
+                }
+            }
+            out.id.extend(idx.iter().map(|&i| src.id[i as usize]));
+        }
+        out
+    }
+
     pub fn forced(&self) -> bool {
         !self.force[0].is_empty()
     }

@@ -218,6 +218,22 @@ impl KidaOrszag {
     /// reuses the last one's positions, which the step has not changed since).
     pub fn evaluate_located(&mut self, force: &mut Vec3s) {
         let n = force[0].len();
+        self.field_located(force);
+        let s = self.sum(force);
+        subtract_mean(force, s.map(|s| s / n as f64));
+    }
+
+    /// Σ_i F_i over the particles (a fixed order: `det_sum_with`).
+    pub fn sum(&mut self, force: &Vec3s) -> [f64; 3] {
+        det_sum_with(force[0].len(), &mut self.partials, |i| {
+            [force[0][i], force[1][i], force[2][i]]
+        })
+    }
+
+    /// Eq 10 at the positions of the last [`KidaOrszag::locate`], the mean not
+    /// removed: a decomposed run removes the mean over every rank's particles.
+    pub fn field_located(&mut self, force: &mut Vec3s) {
+        let n = force[0].len();
         assert_eq!(self.trig[0].len(), n, "locate() the particles first");
         let (a, b, tr) = (&self.a, &self.b, &self.trig);
         {
@@ -247,23 +263,24 @@ impl KidaOrszag {
                 }
             });
         }
-        let s = det_sum_with(n, &mut self.partials, |i| {
-            [force[0][i], force[1][i], force[2][i]]
-        });
-        let mean = s.map(|s| s / n as f64);
-        let [fx, fy, fz] = force;
-        let out = [
-            DisjointMut::new(fx),
-            DisjointMut::new(fy),
-            DisjointMut::new(fz),
-        ];
-        // SAFETY: each chunk writes its own indices.
-        for_each_chunk(n, |r| unsafe {
-            for c in 0..3 {
-                for f in out[c].slice_mut(r.clone()) {
-                    *f -= mean[c];
-                }
-            }
-        });
     }
+}
+
+/// F_i −= `mean` for every particle.
+pub fn subtract_mean(force: &mut Vec3s, mean: [f64; 3]) {
+    let n = force[0].len();
+    let [fx, fy, fz] = force;
+    let out = [
+        DisjointMut::new(fx),
+        DisjointMut::new(fy),
+        DisjointMut::new(fz),
+    ];
+    // SAFETY: each chunk writes its own indices.
+    for_each_chunk(n, |r| unsafe {
+        for c in 0..3 {
+            for f in out[c].slice_mut(r.clone()) {
+                *f -= mean[c];
+            }
+        }
+    });
 }

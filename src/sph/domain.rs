@@ -1,0 +1,142 @@
+//! Domain decomposition of the periodic box into slabs along z, the first part of
+//! one run across R ranks (issue 16, item 2; docs/ensembles.md, "Not yet"): which
+//! rank owns a particle, and which particles a rank must hold as ghosts so that every
+//! pair sum of its own particles is complete.
+//!
+//! Slab r owns the particles with z in [b_r, b_{r+1}) (b_0 = 0, b_R = L). The cuts are
+//! either uniform (b_r = rL/R) or balanced by particle count (the cuts at the
+//! z-quantiles r/R of the current positions: Ma 10's density contrasts leave uniform
+//! slabs unevenly loaded). A particle is a ghost of slab r when it is owned by another
+//! slab and its periodic z-distance to slab r is below the halo width (the list radius
+//! r_list = h + skin, so ghosts chosen at a rebuild stay sufficient until the next):
+//! every partner within h of an owned particle is then either owned or a ghost.
+//!
+//! Invariants (tested in `tests/domain.rs`, against brute force): every particle has
+//! exactly one owner; for every owned particle, its neighbours within the halo
+//! width among owned and ghost particles are exactly its neighbours in the whole
+//! box; a slab narrower than the halo is refused (its ghosts would have to come from
+//! beyond the next slab, which the exchange does not do).
+
+use crate::error::SceneError;
+
+/// The slabs of one decomposition: R ranks, cuts b_0 = 0 < b_1 < … < b_R = L.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Slabs {
+    l: f64,
+    halo: f64,
+    cuts: Vec<f64>,
+}
+
+/// Which particles one rank holds: its own, then its ghosts (indices into the
+/// caller's arrays, increasing).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RankSet {
+    pub owned: Vec<u32>,
+    pub ghosts: Vec<u32>,
+}
+
+impl Slabs {
+    /// R equal slabs of a box of side `l`, with ghosts within `halo` of each.
+    pub fn uniform(l: f64, ranks: usize, halo: f64) -> Result<Slabs, SceneError> {
+        check_ranks(ranks)?;
+        let cuts = (0..=ranks).map(|r| l * r as f64 / ranks as f64).collect();
+        Slabs::from_cuts(l, halo, cuts)
+    }
+
+    /// R slabs holding equal numbers of the particles at heights `z` (±1): the cuts
+    /// halfway between the sorted heights at the quantiles r/R.
+    pub fn balanced(l: f64, ranks: usize, halo: f64, z: &[f64]) -> Result<Slabs, SceneError> {
+        check_ranks(ranks)?;
+        if z.len() < ranks {
+            return Err(SceneError::invalid(
+                "ranks",
+                ranks,
+                &format!("at most the number of particles, {}", z.len()),
+            ));
+        }
+        let mut sorted = z.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let mut cuts = vec![0.0];
+        for r in 1..ranks {
+            let k = r * n / ranks;
+            cuts.push(0.5 * (sorted[k - 1] + sorted[k]));
+        }
+        cuts.push(l);
+        Slabs::from_cuts(l, halo, cuts)
+    }
+
+    fn from_cuts(l: f64, halo: f64, cuts: Vec<f64>) -> Result<Slabs, SceneError> {
+        if !(halo.is_finite() && halo >= 0.0) {
+            return Err(SceneError::invalid("halo", halo, "a width ≥ 0"));
+        }
+        if let Some(w) = cuts.windows(2).map(|c| c[1] - c[0]).find(|&w| w < halo) {
+            return Err(SceneError::invalid(
+                "ranks",
+                cuts.len() - 1,
+                &format!(
+                    "slabs at least as wide as the halo {halo:.4} (one is {w:.4}): fewer ranks, \
+                     or a finer resolution"
+                ),
+            ));
+        }
+        Ok(Slabs { l, halo, cuts })
+    }
+
+    pub fn ranks(&self) -> usize {
+        self.cuts.len() - 1
+    }
+
+    /// The cuts b_0 = 0, …, b_R = L.
+    pub fn cuts(&self) -> &[f64] {
+        &self.cuts
+    }
+
+    /// The rank owning height `z` ∈ [0, L) (z = L, which round-off can give, is 0's).
+    pub fn owner(&self, z: f64) -> usize {
+        let z = if z >= self.l { z - self.l } else { z };
+        // The first cut above z, minus one; the last slab takes z ≥ b_{R−1}.
+        self.cuts[1..self.ranks()].partition_point(|&b| b <= z)
+    }
+
+    /// The periodic z-distance from height `z` to slab r (0 inside it).
+    pub fn distance(&self, z: f64, r: usize) -> f64 {
+        let (lo, hi) = (self.cuts[r], self.cuts[r + 1]);
+        if (lo..hi).contains(&z) {
+            return 0.0;
+        }
+        let below = (lo - z).rem_euclid(self.l);
+        let above = (z - hi).rem_euclid(self.l);
+        below.min(above)
+    }
+
+    /// Every rank's owned particles and ghosts, from the heights `z`.
+    pub fn split(&self, z: &[f64]) -> Vec<RankSet> {
+        let mut sets = vec![RankSet::default(); self.ranks()];
+        for (i, &zi) in z.iter().enumerate() {
+            let o = self.owner(zi);
+            sets[o].owned.push(i as u32);
+            for (r, set) in sets.iter_mut().enumerate() {
+                if r != o && self.distance(zi, r) < self.halo {
+                    set.ghosts.push(i as u32);
+                }
+            }
+        }
+        sets
+    }
+
+    /// The ghost fraction of each rank, ghosts / owned: the communication per step
+    /// relative to the work (for uniform slabs of a uniform density, 2 halo R / L).
+    pub fn ghost_fractions(sets: &[RankSet]) -> Vec<f64> {
+        sets.iter()
+            .map(|s| s.ghosts.len() as f64 / s.owned.len().max(1) as f64)
+            .collect()
+    }
+}
+
+fn check_ranks(ranks: usize) -> Result<(), SceneError> {
+    if ranks == 0 {
+        return Err(SceneError::invalid("ranks", ranks, "at least 1"));
+    }
+    Ok(())
+}

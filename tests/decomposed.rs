@@ -1,0 +1,182 @@
+//! One run split into slabs along z (`sph/decomposed.rs`) against the undecomposed
+//! engine: R = 1 bit for bit, R = 2 and 3 to round-off in every particle's ρ, a, x
+//! and v (the pair sums add in another order), with particles migrating between
+//! domains at the rebuilds; momentum conserved to round-off.
+
+mod common;
+
+use sphturb::sph::decomposed::Decomposed;
+use sphturb::sph::engine::Simulation;
+use sphturb::sph::state::Particles;
+
+/// A forced, viscous 16³ scene with the switch-controlled artificial viscosity,
+/// started from a Taylor–Green field so that particles cross the cuts within a few
+/// dozen steps (adaptive Δt).
+fn scene() -> String {
+    common::forced(16)
+        .replace("target_mach = 1.0", "cs = 3.0")
+        .replace("fr = 0.01", "fr = 0.05")
+        + r#"
+[init]
+kind = "taylor-green"
+amplitude = 1.0
+[artificial_viscosity]
+switch = "cullen-dehnen"
+alpha_min = 0.0
+alpha_max = 1.0
+beta = 2.0
+"#
+}
+
+/// (ρ, a = a^p + a^v, x, v) by particle id.
+fn by_id(p: &Particles) -> Vec<[f64; 10]> {
+    let mut out = vec![[0.0; 10]; p.n];
+    for i in 0..p.n {
+        let mut row = [0.0; 10];
+        row[0] = p.rho[i];
+        for c in 0..3 {
+            row[1 + c] = p.acc_p[c][i] + p.acc_v[c][i];
+            row[4 + c] = p.x[c][i];
+            row[7 + c] = p.v[c][i];
+        }
+        out[p.id[i] as usize] = row;
+    }
+    out
+}
+
+/// Largest difference of each quantity (ρ; a; x as a periodic distance; v) over
+/// the particles, relative to that quantity's rms over the run.
+fn worst(a: &[[f64; 10]], b: &[[f64; 10]], l: f64) -> [f64; 4] {
+    let groups = [(0..1), (1..4), (4..7), (7..10)];
+    let mut out = [0.0; 4];
+    for (g, r) in groups.iter().enumerate() {
+        let rms = (a
+            .iter()
+            .map(|row| r.clone().map(|k| row[k] * row[k]).sum::<f64>())
+            .sum::<f64>()
+            / a.len() as f64)
+            .sqrt();
+        let mut m: f64 = 0.0;
+        for (ra, rb) in a.iter().zip(b) {
+            for k in r.clone() {
+                let mut d = ra[k] - rb[k];
+                if g == 2 {
+                    d -= l * (d / l).round();
+                }
+                m = m.max(d.abs());
+            }
+        }
+        out[g] = m / rms;
+    }
+    out
+}
+
+fn owners(d: &Decomposed) -> Vec<usize> {
+    let mut o = vec![0; d.n];
+    let whole = d.gather();
+    let mut k = 0;
+    for (r, part) in d.parts.iter().enumerate() {
+        let owned = part.p.n - d.ghost_counts()[r];
+        for _ in 0..owned {
+            o[whole.id[k] as usize] = r;
+            k += 1;
+        }
+    }
+    o
+}
+
+#[test]
+fn one_domain_is_the_engine_bit_for_bit() {
+    let cfg = common::resolved(&scene(), &[]);
+    let mut sim = Simulation::new(&cfg);
+    let mut d = Decomposed::new(&sim, 1).unwrap();
+    for _ in 0..30 {
+        sim.step().unwrap();
+        d.step().unwrap();
+    }
+    assert!(d.resplits > 0, "the run must rebuild its list");
+    assert_eq!(d.exchanged_values, 0, "one domain has no ghosts");
+    let (a, b) = (by_id(&sim.p), by_id(&d.gather()));
+    for (ra, rb) in a.iter().zip(&b) {
+        for (x, y) in ra.iter().zip(rb) {
+            assert_eq!(x.to_bits(), y.to_bits());
+        }
+    }
+    assert_eq!(sim.t.to_bits(), d.t.to_bits());
+    assert_eq!(sim.budget.injected.to_bits(), d.injected.to_bits());
+    assert_eq!(sim.budget.viscous_work.to_bits(), d.viscous_work.to_bits());
+}
+
+#[test]
+fn two_and_three_domains_equal_one_to_round_off_with_migration() {
+    let cfg = common::resolved(&scene(), &[]);
+    for ranks in [2, 3] {
+        let mut sim = Simulation::new(&cfg);
+        let mut d = Decomposed::new(&sim, ranks).unwrap();
+        let start = owners(&d);
+        let p0 = d.momentum();
+        sim.step().unwrap();
+        d.step().unwrap();
+        let w = worst(&by_id(&sim.p), &by_id(&d.gather()), cfg.l);
+        assert!(
+            w.iter().all(|&e| e < 1e-12),
+            "R = {ranks}, after one step: {w:?}"
+        );
+        for _ in 0..59 {
+            sim.step().unwrap();
+            d.step().unwrap();
+        }
+        let w = worst(&by_id(&sim.p), &by_id(&d.gather()), cfg.l);
+        assert!(
+            w.iter().all(|&e| e < 1e-10),
+            "R = {ranks}, after 60 steps: {w:?}"
+        );
+        assert!((sim.t - d.t).abs() < 1e-12 * sim.t);
+        let rel = |x: f64, y: f64| (x - y).abs() / y.abs();
+        assert!(rel(d.injected, sim.budget.injected) < 1e-10);
+        assert!(rel(d.viscous_work, sim.budget.viscous_work) < 1e-10);
+        let moved = owners(&d)
+            .iter()
+            .zip(&start)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert!(
+            moved > 0 && d.resplits > 0,
+            "R = {ranks}: particles must migrate"
+        );
+        assert!(d.exchanged_values > 0);
+        // Momentum: the forcing's mean is removed over all domains, the pair terms
+        // are antisymmetric, so Σ m v stays at its start to round-off.
+        let (p1, scale): ([f64; 3], f64) = (
+            d.momentum(),
+            d.gather().v.iter().flatten().map(|v| v.abs()).sum::<f64>() * d.parts[0].p.mass,
+        );
+        for c in 0..3 {
+            assert!(
+                (p1[c] - p0[c]).abs() < 1e-12 * scale,
+                "R = {ranks}: P {p1:?} from {p0:?}"
+            );
+        }
+        eprintln!(
+            "R = {ranks}: ghosts {:?}, resplits {}, migrated {moved}, worst {w:?}",
+            d.ghost_counts(),
+            d.resplits
+        );
+    }
+}
+
+#[test]
+fn what_a_decomposed_run_cannot_do_yet_is_refused_by_name() {
+    let cfg = common::resolved(&common::forced_mach_control(8, 10, 1), &[]);
+    let e = Decomposed::new(&Simulation::new(&cfg), 2)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("eos.mach_control_until"), "{e}");
+    let cfg = common::resolved(&scene(), &[]);
+    let e = Decomposed::new(&Simulation::new(&cfg), 8)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("`ranks`") && e.contains("halo"), "{e}");
+}
