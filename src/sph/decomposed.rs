@@ -232,18 +232,25 @@ impl Decomposed {
         self.links.iter().map(|l| l.len()).collect()
     }
 
-    /// Copies the arrays `pick` selects from each ghost's owner into the ghost.
+    /// Copies the arrays `pick` selects from each ghost's owner into the ghost,
+    /// through one buffer per receiving domain (what an MPI run would send).
     fn exchange(&mut self, pick: fn(&mut Particles) -> Vec<&mut Vec<f64>>) {
-        for b in 0..self.parts.len() {
+        let ranks = self.parts.len();
+        for b in 0..ranks {
+            let k = pick(&mut self.parts[b].p).len();
             self.buffer.clear();
-            for &(_, a, ia) in &self.links[b] {
-                for arr in pick(&mut self.parts[a as usize].p) {
-                    self.buffer.push(arr[ia as usize]);
+            self.buffer.resize(self.links[b].len() * k, 0.0);
+            for a in (0..ranks).filter(|&a| a != b) {
+                let src = pick(&mut self.parts[a].p);
+                for (g, &(_, owner, ia)) in self.links[b].iter().enumerate() {
+                    if owner as usize == a {
+                        for (c, arr) in src.iter().enumerate() {
+                            self.buffer[g * k + c] = arr[ia as usize];
+                        }
+                    }
                 }
             }
-            let dst = pick(&mut self.parts[b].p);
-            let k = dst.len();
-            let mut dst = dst;
+            let mut dst = pick(&mut self.parts[b].p);
             for (g, &(ig, _, _)) in self.links[b].iter().enumerate() {
                 for (c, arr) in dst.iter_mut().enumerate() {
                     arr[ig as usize] = self.buffer[g * k + c];
