@@ -137,7 +137,12 @@ impl Decomposed {
     /// before each domain's list sorts them), rebuilds every list and the maps.
     fn split(&mut self, whole: &Particles, ranks: usize) {
         let sets = self.slabs.split(&whole.x[2]);
-        let template = self.parts[0].clone();
+        // The engine state every domain shares (configuration, EOS, forcing, budget),
+        // without the old domain's particles and list, which each new domain replaces.
+        let mut template = self.parts.pop().expect("a domain");
+        self.parts.clear();
+        template.p = Particles::concat(&[(whole, &[])]);
+        template.nl = NeighbourList::with_width(0, template.cfg.l, template.cfg.h, 0.0, 8);
         let mut owner_of_id = vec![u32::MAX; self.n];
         let mut parts = Vec::with_capacity(ranks);
         for (r, set) in sets.iter().enumerate() {
