@@ -72,17 +72,20 @@ fn worst(a: &[[f64; 10]], b: &[[f64; 10]], l: f64) -> [f64; 4] {
 }
 
 fn owners(d: &Decomposed) -> Vec<usize> {
-    let mut o = vec![0; d.n];
-    let whole = d.gather();
-    let mut k = 0;
-    for (r, part) in d.parts.iter().enumerate() {
-        let owned = part.p.n - d.ghost_counts()[r];
-        for _ in 0..owned {
-            o[whole.id[k] as usize] = r;
-            k += 1;
+    let mut o = vec![usize::MAX; d.n];
+    for (r, ids) in d.owned_ids().iter().enumerate() {
+        for &id in ids {
+            assert_eq!(o[id as usize], usize::MAX, "particle {id} owned twice");
+            o[id as usize] = r;
         }
     }
+    assert!(o.iter().all(|&r| r != usize::MAX), "every particle owned");
     o
+}
+
+/// The whole run's particles, in id order.
+fn whole(d: &mut Decomposed) -> Particles {
+    d.gather().expect("one process holds every domain")
 }
 
 #[test]
@@ -96,15 +99,16 @@ fn one_domain_is_the_engine_bit_for_bit() {
     }
     assert!(d.resplits > 0, "the run must rebuild its list");
     assert_eq!(d.exchanged_values, 0, "one domain has no ghosts");
-    let (a, b) = (by_id(&sim.p), by_id(&d.gather()));
+    assert_eq!(d.migrated_values, 0, "one domain sends to no other");
+    let (a, b) = (by_id(&sim.p), by_id(&whole(&mut d)));
     for (ra, rb) in a.iter().zip(&b) {
         for (x, y) in ra.iter().zip(rb) {
             assert_eq!(x.to_bits(), y.to_bits());
         }
     }
     assert_eq!(sim.t.to_bits(), d.t.to_bits());
-    assert_eq!(sim.budget.injected.to_bits(), d.injected.to_bits());
-    assert_eq!(sim.budget.viscous_work.to_bits(), d.viscous_work.to_bits());
+    assert_eq!(sim.budget, d.budget, "energy budget, bit for bit");
+    assert!(sim.budget.av_dissipated > 0.0);
 }
 
 #[test]
@@ -117,7 +121,7 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
         let p0 = d.momentum();
         sim.step().unwrap();
         d.step().unwrap();
-        let w = worst(&by_id(&sim.p), &by_id(&d.gather()), cfg.l);
+        let w = worst(&by_id(&sim.p), &by_id(&whole(&mut d)), cfg.l);
         assert!(
             w.iter().all(|&e| e < 1e-12),
             "R = {ranks}, after one step: {w:?}"
@@ -126,15 +130,19 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
             sim.step().unwrap();
             d.step().unwrap();
         }
-        let w = worst(&by_id(&sim.p), &by_id(&d.gather()), cfg.l);
+        let w = worst(&by_id(&sim.p), &by_id(&whole(&mut d)), cfg.l);
         assert!(
             w.iter().all(|&e| e < 1e-10),
             "R = {ranks}, after 60 steps: {w:?}"
         );
         assert!((sim.t - d.t).abs() < 1e-12 * sim.t);
         let rel = |x: f64, y: f64| (x - y).abs() / y.abs();
-        assert!(rel(d.injected, sim.budget.injected) < 1e-10);
-        assert!(rel(d.viscous_work, sim.budget.viscous_work) < 1e-10);
+        let (a, b) = (&d.budget, &sim.budget);
+        assert!(rel(a.injected, b.injected) < 1e-10, "{a:?} {b:?}");
+        assert!(rel(a.viscous_work, b.viscous_work) < 1e-10, "{a:?} {b:?}");
+        // The artificial viscosity's pair power: each owned particle's share.
+        assert!(rel(a.av_dissipated, b.av_dissipated) < 1e-10, "{a:?} {b:?}");
+        assert!(rel(a.av_power, b.av_power) < 1e-10, "{a:?} {b:?}");
         let moved = owners(&d)
             .iter()
             .zip(&start)
@@ -144,12 +152,18 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
             moved > 0 && d.resplits > 0,
             "R = {ranks}: particles must migrate"
         );
-        assert!(d.exchanged_values > 0);
+        assert!(d.exchanged_values > 0 && d.migrated_values > 0);
         // Momentum: the forcing's mean is removed over all domains, the pair terms
         // are antisymmetric, so Σ m v stays at its start to round-off.
         let (p1, scale): ([f64; 3], f64) = (
             d.momentum(),
-            d.gather().v.iter().flatten().map(|v| v.abs()).sum::<f64>() * d.parts[0].p.mass,
+            whole(&mut d)
+                .v
+                .iter()
+                .flatten()
+                .map(|v| v.abs())
+                .sum::<f64>()
+                * cfg.mass,
         );
         for c in 0..3 {
             assert!(

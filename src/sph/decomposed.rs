@@ -1,25 +1,30 @@
 //! One run split into R domains (slabs along z, `domain.rs`), stepped in lock step
-//! with ghost exchanges: the algorithm of a domain-decomposed run (issue 16, item 2),
-//! here with the R domains in one process and the exchanges as copies. An MPI
-//! transport would replace the copies by messages of the same buffers; it is not
-//! built yet (docs/ensembles.md, "Domain decomposition").
+//! with ghost exchanges: a domain-decomposed run (issue 16, item 2). The domains
+//! talk through a [`Transport`] (`transport.rs`): all R held by one process
+//! ([`InProcess`], the messages moved between mailboxes) or one per MPI rank
+//! (`drivers/domain_mpi.rs`). The algorithm below is the same for both, and every
+//! value that several domains contribute to is combined in domain order, so a run
+//! with R domains gives the same bits in one process and over R ranks.
 //!
 //! Each domain is a [`Simulation`] of its owned particles and its ghosts (owned by
-//! another domain, within r_list = h + skin of the slab at the last rebuild), in the
+//! another domain, within r_list = h + skin of the slab at the last split), in the
 //! whole periodic box. One step, as `Simulation::step` with the exchanges between
 //! its phases:
 //!
 //! 1. Δt: the adaptive bound from the extremes of every domain's owned particles
 //!    (joined exactly: maxima), so the whole run's;
 //! 2. the forcing (eq 10) at every particle, its mean removed over the owned
-//!    particles of all domains (one sum in domain order), ghosts' force zero;
+//!    particles of all domains (one sum in domain order), ghosts' force zero; every
+//!    domain holds a copy of the forcing's generator and draws A, B in lock step,
+//!    so all apply the same field without a broadcast;
 //! 3. kick ½Δt; ghosts' v ← their owners' (the exchange of v_{n+½}); drift — the
 //!    ghosts' x then equal their owners' bit for bit, with no exchange of x;
-//! 4. when any particle has moved more than half the skin, every domain's owned
-//!    particles are gathered and split again by position (migration), and each
+//! 4. when any particle has moved more than half the skin, the particles migrate:
+//!    every domain sends each other domain the owned particles that are now its
+//!    own or its ghosts by position (id, x, v and the switch's state), and each
 //!    domain rebuilds its list; otherwise the ghost sets stand (the skin's
 //!    guarantee: a partner within h of an owned particle now was within r_list of
-//!    the slab at the rebuild);
+//!    the slab at the split);
 //! 5. density (eq 6) in each domain; ghosts' ρ and α ← their owners';
 //! 6. pressure and pair forces (eqs 8, 9, the artificial viscosity), α's switch
 //!    update; ghosts' accelerations zeroed (they are incomplete);
@@ -28,48 +33,125 @@
 //! Every owned particle then sees the same partners as in the undecomposed run, so
 //! ρ and a agree with it to round-off (the pair sums add in another order):
 //! `tests/decomposed.rs` checks R = 2, 3 against R = 1 to 1e-12 relative, and R = 1
-//! against `Simulation::step` bit for bit. The work sums of the budget run over
-//! owned particles only (ghosts carry no force). Not yet decomposed, and refused:
-//! the Mach control (its v′² would be a sum over domains) and mixed precision; the
-//! artificial viscosity's pair power (its pairs across a cut are evaluated in both
-//! domains), so the decomposed run keeps no `av_dissipated`.
+//! against `Simulation::step` bit for bit. The energy budget sums over owned
+//! particles only: the kicks' work (ghosts carry no force) and the artificial
+//! viscosity's pair power (each particle's share of its pairs, complete for an owned
+//! particle). Exchange lists pair the two sides without sending indices: domain a
+//! sends domain b the values of its owned particles that are b's ghosts, sorted
+//! by id, and b reads them into its ghosts from a, sorted by id. Not yet
+//! decomposed, and refused: the Mach control (its v′² would be a sum over domains)
+//! and mixed precision.
 
 use super::domain::Slabs;
-use super::engine::Simulation;
+use super::engine::{Budget, Simulation};
 use super::forcing::kida_orszag::subtract_mean;
 use super::integrator::{drift, kick, Extremes, KickWork};
 use super::neighbours::NeighbourList;
+use super::par::det_sum;
 use super::state::Particles;
+use super::transport::{InProcess, Mailbox, Transport};
 use crate::error::{SceneError, Unstable};
 use crate::scene::Precision;
 
-/// R domains of one run.
-pub struct Decomposed {
-    /// Domain r's particles: owned and ghosts, in its list's cell order.
-    pub parts: Vec<Simulation>,
+/// One domain: its engine state and how its particles pair with other domains'.
+struct Domain {
+    sim: Simulation,
+    /// Per local particle: whether it is a ghost.
+    ghost: Vec<bool>,
+    /// Per domain b: the local indices of owned particles that are b's ghosts,
+    /// sorted by id.
+    send: Vec<Vec<u32>>,
+    /// Per domain a: the local indices of the ghosts a owns, sorted by id.
+    recv: Vec<Vec<u32>>,
+}
+
+/// R domains of one run, those of them this process holds.
+pub struct Decomposed<T: Transport = InProcess> {
+    domains: Vec<Domain>,
+    /// The global index of the first held domain.
+    first: usize,
     slabs: Slabs,
-    /// Per domain, per local particle: whether it is a ghost.
-    ghost: Vec<Vec<bool>>,
-    /// Per domain: (local index of a ghost, owner domain, owner's local index).
-    links: Vec<Vec<(u32, u32, u32)>>,
+    /// Which per-particle arrays the run's particles carry ([`Particles::layout`]).
+    layout: Vec<bool>,
+    boxes: Vec<Mailbox>,
+    transport: T,
     /// Particles in the run.
     pub n: usize,
     pub t: f64,
     pub step: u64,
-    /// Work of the forcing and of the viscous force over all owned particles.
-    pub injected: f64,
-    pub viscous_work: f64,
+    /// The energy budget over all owned particles (the same on every process).
+    pub budget: Budget,
     /// Re-splits so far (each one a migration and a list rebuild in every domain).
     pub resplits: u64,
-    /// f64 values copied into ghosts so far (the messages an MPI run would send).
+    /// f64 values of ghost fields the held domains sent to other domains.
     pub exchanged_values: u64,
+    /// f64 values of migrating particles the held domains sent to other domains.
+    pub migrated_values: u64,
     kick_scratch: Vec<KickWork>,
-    buffer: Vec<f64>,
+    mine: Vec<f64>,
+    all: Vec<f64>,
 }
 
-impl Decomposed {
-    /// `sim`'s state split into `ranks` slabs of equal height.
-    pub fn new(sim: &Simulation, ranks: usize) -> Result<Decomposed, SceneError> {
+/// Values per particle in a migration message: id, x, v, then α and the previous
+/// ∇·v where the artificial viscosity carries them (the state a list rebuild
+/// moves; everything else is recomputed before it is read).
+fn state_width(p: &Particles) -> usize {
+    7 + p.av() as usize + p.av_curl() as usize
+}
+
+fn push_state(out: &mut Vec<f64>, p: &Particles, i: usize) {
+    out.push(p.id[i] as f64);
+    out.extend((0..3).map(|c| p.x[c][i]));
+    out.extend((0..3).map(|c| p.v[c][i]));
+    if p.av() {
+        out.push(p.alpha[i]);
+    }
+    if p.av_curl() {
+        out.push(p.div_v_prev[i]);
+    }
+}
+
+/// A domain's particles in the order its list is built from: grouped by owner
+/// domain, in domain order, and within an owner in the order `items` gives (the
+/// senders in domain order, each in its local order). Every domain that holds two
+/// particles then holds them in the same relative order, within a cell too, so the
+/// half list gives their pair the same owner everywhere (`neighbours.rs`): the
+/// artificial viscosity's pair power, added to the pair's owner alone, is then
+/// counted once over the domains' owned particles.
+fn arrival_order<I: Copy>(items: impl Iterator<Item = I>, owner: impl Fn(I) -> usize) -> Vec<I> {
+    let mut v: Vec<I> = items.collect();
+    // A stable sort: ties keep the order of `items`.
+    v.sort_by_key(|&x| owner(x));
+    v
+}
+
+fn set_state(p: &mut Particles, i: usize, rec: &[f64]) {
+    p.id[i] = rec[0] as u32;
+    for c in 0..3 {
+        p.x[c][i] = rec[1 + c];
+        p.v[c][i] = rec[4 + c];
+    }
+    let mut k = 7;
+    if p.av() {
+        p.alpha[i] = rec[k];
+        k += 1;
+    }
+    if p.av_curl() {
+        p.div_v_prev[i] = rec[k];
+    }
+}
+
+impl Decomposed<InProcess> {
+    /// `sim`'s state split into `ranks` slabs of equal height, all in this process.
+    pub fn new(sim: &Simulation, ranks: usize) -> Result<Self, SceneError> {
+        Decomposed::with_transport(sim, InProcess { ranks })
+    }
+}
+
+impl<T: Transport> Decomposed<T> {
+    /// `sim`'s state split into the transport's domains (slabs of equal height);
+    /// this process keeps the domains it holds. Every process passes the same `sim`.
+    pub fn with_transport(sim: &Simulation, transport: T) -> Result<Self, SceneError> {
         if sim.mach.is_some() {
             return Err(SceneError::invalid(
                 "eos.mach_control_until",
@@ -84,294 +166,476 @@ impl Decomposed {
                 "\"f64\" in a decomposed run",
             ));
         }
+        let ranks = transport.domains();
         let halo = sim.cfg.h + sim.cfg.scene.time.skin * sim.cfg.dx;
         let slabs = Slabs::uniform(sim.cfg.l, ranks, halo)?;
+        let held = transport.held();
+        let mut template = sim.clone();
+        template.p = Particles::with_layout(&[], sim.p.mass, 0);
+        template.nl = NeighbourList::with_width(0, sim.cfg.l, sim.cfg.h, 0.0, 8);
+        let sets = slabs.split(&sim.p.x[2]);
+        let domains = held
+            .clone()
+            .map(|a| {
+                let set = &sets[a];
+                let idx = arrival_order(set.owned.iter().chain(&set.ghosts).copied(), |i| {
+                    slabs.owner(sim.p.x[2][i as usize])
+                });
+                Domain::build(&template, Particles::concat(&[(&sim.p, &idx)]), &slabs, a)
+            })
+            .collect();
         let mut d = Decomposed {
-            parts: vec![sim.clone()],
+            domains,
+            first: held.start,
             slabs,
-            ghost: Vec::new(),
-            links: Vec::new(),
+            layout: sim.p.layout(),
+            boxes: vec![Mailbox::new(ranks); held.len()],
+            transport,
             n: sim.p.n,
             t: sim.t,
             step: sim.step,
-            injected: sim.budget.injected,
-            viscous_work: sim.budget.viscous_work,
+            budget: sim.budget,
             resplits: 0,
             exchanged_values: 0,
+            migrated_values: 0,
             kick_scratch: Vec::new(),
-            buffer: Vec::new(),
+            mine: Vec::new(),
+            all: Vec::new(),
         };
-        d.split(&sim.p, ranks);
         // The list rebuild of the split reorders the state but not the
         // accelerations (a step recomputes them right after its rebuild): the
         // initial state's forces are evaluated again in every domain.
-        d.forces();
+        let power = d.forces();
+        if sim.cfg.av.is_some() {
+            d.budget.av_power = power;
+        }
         Ok(d)
     }
 
-    /// Density, the ghosts' ρ and α, pressure and pair forces in every domain;
-    /// the ghosts' accelerations zeroed.
-    fn forces(&mut self) {
-        for part in &mut self.parts {
-            part.density_pass();
-        }
-        if self.parts[0].p.av() {
-            self.exchange(|p| vec![&mut p.rho, &mut p.alpha]);
-        } else {
-            self.exchange(|p| vec![&mut p.rho]);
-        }
-        for (part, ghost) in self.parts.iter_mut().zip(&self.ghost) {
-            part.force_pass();
-            zero_where(&mut part.p.acc_p, ghost);
-            if part.p.viscous() {
-                zero_where(&mut part.p.acc_v, ghost);
-            }
-        }
-    }
-
+    /// R, the domains of the run.
     pub fn ranks(&self) -> usize {
         self.slabs.ranks()
     }
 
-    /// Splits the particles `whole` into the domains (owned first, then ghosts,
-    /// before each domain's list sorts them), rebuilds every list and the maps.
-    fn split(&mut self, whole: &Particles, ranks: usize) {
-        let sets = self.slabs.split(&whole.x[2]);
-        // The engine state every domain shares (configuration, EOS, forcing, budget),
-        // without the old domain's particles and list, which each new domain replaces.
-        let mut template = self.parts.pop().expect("a domain");
-        self.parts.clear();
-        template.p = Particles::concat(&[(whole, &[])]);
-        template.nl = NeighbourList::with_width(0, template.cfg.l, template.cfg.h, 0.0, 8);
-        let mut owner_of_id = vec![u32::MAX; self.n];
-        let mut parts = Vec::with_capacity(ranks);
-        for (r, set) in sets.iter().enumerate() {
-            for &i in &set.owned {
-                owner_of_id[whole.id[i as usize] as usize] = r as u32;
-            }
-            let idx: Vec<u32> = set.owned.iter().chain(&set.ghosts).copied().collect();
-            let mut part = template.clone();
-            part.p = Particles::concat(&[(whole, &idx)]);
-            let cfg = &part.cfg;
-            part.nl = NeighbourList::with_width(
-                part.p.n,
-                cfg.l,
-                cfg.h,
-                cfg.scene.time.skin * cfg.dx,
-                cfg.scene.particles.precision.block_width(),
-            );
-            part.nl.rebuild(&mut part.p);
-            if let Some(f) = part.forcing.as_mut() {
-                f.locate(&part.p.x);
-            }
-            parts.push(part);
-        }
-        // Where each owned particle now sits, then every ghost's source.
-        let mut local_of_id = vec![u32::MAX; self.n];
-        self.ghost = parts
-            .iter()
-            .enumerate()
-            .map(|(r, part)| {
-                part.p
-                    .id
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &id)| {
-                        let own = owner_of_id[id as usize] == r as u32;
-                        if own {
-                            local_of_id[id as usize] = i as u32;
-                        }
-                        !own
-                    })
-                    .collect()
-            })
-            .collect();
-        self.links = parts
-            .iter()
-            .zip(&self.ghost)
-            .map(|(part, ghost)| {
-                part.p
-                    .id
-                    .iter()
-                    .zip(ghost)
-                    .enumerate()
-                    .filter(|(_, (_, &g))| g)
-                    .map(|(i, (&id, _))| {
-                        (i as u32, owner_of_id[id as usize], local_of_id[id as usize])
-                    })
-                    .collect()
-            })
-            .collect();
-        // Ghost accelerations and forces are incomplete or copies: zero, so that
-        // they add no work to the budget's sums.
-        for (part, ghost) in parts.iter_mut().zip(&self.ghost) {
-            zero_where(&mut part.p.acc_p, ghost);
-            if part.p.viscous() {
-                zero_where(&mut part.p.acc_v, ghost);
-            }
-            if part.p.forced() {
-                zero_where(&mut part.p.force, ghost);
-            }
-        }
-        self.parts = parts;
+    /// The held domains' engine states, in order (owned and ghost particles).
+    pub fn parts(&self) -> impl Iterator<Item = &Simulation> {
+        self.domains.iter().map(|d| &d.sim)
     }
 
-    /// Every domain's owned particles, in domain order (ids in any order).
-    pub fn gather(&self) -> Particles {
-        let owned: Vec<Vec<u32>> = self
-            .ghost
-            .iter()
-            .map(|g| (0..g.len() as u32).filter(|&i| !g[i as usize]).collect())
-            .collect();
-        let sources: Vec<(&Particles, &[u32])> = self
-            .parts
-            .iter()
-            .zip(&owned)
-            .map(|(part, idx)| (&part.p, &idx[..]))
-            .collect();
-        Particles::concat(&sources)
+    /// The global index of the first held domain.
+    pub fn first(&self) -> usize {
+        self.first
     }
 
-    /// Ghosts per domain (the halo's size).
+    /// Ghosts per held domain (the halo's size).
     pub fn ghost_counts(&self) -> Vec<usize> {
-        self.links.iter().map(|l| l.len()).collect()
+        self.domains
+            .iter()
+            .map(|d| d.ghost.iter().filter(|&&g| g).count())
+            .collect()
     }
 
-    /// Copies the arrays `pick` selects from each ghost's owner into the ghost,
-    /// through one buffer per receiving domain (what an MPI run would send).
+    /// The ids of each held domain's owned particles, in its local order.
+    pub fn owned_ids(&self) -> Vec<Vec<u32>> {
+        self.domains
+            .iter()
+            .map(|d| {
+                let p = &d.sim.p;
+                (0..p.n).filter(|&i| !d.ghost[i]).map(|i| p.id[i]).collect()
+            })
+            .collect()
+    }
+
+    /// Every domain's `K` values (`f` of each held domain), gathered on every
+    /// process into `self.all`, in domain order.
+    fn all_values<const K: usize>(&mut self, mut f: impl FnMut(&mut Domain) -> [f64; K]) {
+        let mut mine = std::mem::take(&mut self.mine);
+        mine.clear();
+        for d in &mut self.domains {
+            mine.extend(f(d));
+        }
+        self.transport.all_gather(&mine, K, &mut self.all);
+        self.mine = mine;
+    }
+
+    /// The sum over domains, in domain order, of every domain's `K` values.
+    fn sum_over_domains<const K: usize>(
+        &mut self,
+        f: impl FnMut(&mut Domain) -> [f64; K],
+    ) -> [f64; K] {
+        self.all_values(f);
+        let mut s = [0.0; K];
+        for v in self.all.chunks_exact(K) {
+            for k in 0..K {
+                s[k] += v[k];
+            }
+        }
+        s
+    }
+
+    /// Density, the ghosts' ρ and α, pressure and pair forces in every domain;
+    /// the ghosts' accelerations zeroed. Returns the artificial viscosity's pair
+    /// power over all owned particles (0 without it).
+    fn forces(&mut self) -> f64 {
+        for d in &mut self.domains {
+            d.sim.density_pass();
+        }
+        if self.domains[0].sim.p.av() {
+            self.exchange(|p| vec![&mut p.rho, &mut p.alpha]);
+        } else {
+            self.exchange(|p| vec![&mut p.rho]);
+        }
+        for d in &mut self.domains {
+            d.sim.force_pass();
+            zero_where(&mut d.sim.p.acc_p, &d.ghost);
+            if d.sim.p.viscous() {
+                zero_where(&mut d.sim.p.acc_v, &d.ghost);
+            }
+        }
+        if !self.domains[0].sim.p.av() {
+            return 0.0;
+        }
+        let [power] = self.sum_over_domains(|d| {
+            let (pw, ghost) = (&d.sim.p.av_power, &d.ghost);
+            let [s] = det_sum(pw.len(), |i| [if ghost[i] { 0.0 } else { pw[i] }]);
+            [d.sim.p.mass * s]
+        });
+        power
+    }
+
+    /// Copies the arrays `pick` selects from each ghost's owner into the ghost:
+    /// every domain sends each other its owned particles' values in the order of
+    /// its send list, and reads what it receives in the order of its receive list.
     fn exchange(&mut self, pick: fn(&mut Particles) -> Vec<&mut Vec<f64>>) {
-        let ranks = self.parts.len();
-        for b in 0..ranks {
-            let k = pick(&mut self.parts[b].p).len();
-            self.buffer.clear();
-            self.buffer.resize(self.links[b].len() * k, 0.0);
-            for a in (0..ranks).filter(|&a| a != b) {
-                let src = pick(&mut self.parts[a].p);
-                for (g, &(_, owner, ia)) in self.links[b].iter().enumerate() {
-                    if owner as usize == a {
-                        for (c, arr) in src.iter().enumerate() {
-                            self.buffer[g * k + c] = arr[ia as usize];
-                        }
+        for (l, d) in self.domains.iter_mut().enumerate() {
+            let src = pick(&mut d.sim.p);
+            for (b, list) in d.send.iter().enumerate() {
+                let out = &mut self.boxes[l].out[b];
+                out.clear();
+                for &i in list {
+                    out.extend(src.iter().map(|a| a[i as usize]));
+                }
+                self.exchanged_values += out.len() as u64;
+            }
+        }
+        self.transport.exchange(&mut self.boxes);
+        for (l, d) in self.domains.iter_mut().enumerate() {
+            let mut dst = pick(&mut d.sim.p);
+            let k = dst.len();
+            for (a, list) in d.recv.iter().enumerate() {
+                let msg = &self.boxes[l].inbox[a];
+                assert_eq!(msg.len(), list.len() * k, "ghost message from domain {a}");
+                for (rec, &i) in msg.chunks_exact(k).zip(list) {
+                    for (arr, &v) in dst.iter_mut().zip(rec) {
+                        arr[i as usize] = v;
                     }
                 }
             }
-            let mut dst = pick(&mut self.parts[b].p);
-            for (g, &(ig, _, _)) in self.links[b].iter().enumerate() {
-                for (c, arr) in dst.iter_mut().enumerate() {
-                    arr[ig as usize] = self.buffer[g * k + c];
+        }
+    }
+
+    /// Migration: each domain's owned particles go, in its local order, to the
+    /// domains that own them or hold them as ghosts by their current position;
+    /// every domain is built anew from what it receives, in [`arrival_order`], and
+    /// rebuilds its list.
+    fn migrate(&mut self) {
+        let w = state_width(&self.domains[0].sim.p);
+        for (l, d) in self.domains.iter().enumerate() {
+            let (p, boxes) = (&d.sim.p, &mut self.boxes[l]);
+            boxes.out.iter_mut().for_each(Vec::clear);
+            for i in (0..p.n).filter(|&i| !d.ghost[i]) {
+                let z = p.x[2][i];
+                for (b, out) in boxes.out.iter_mut().enumerate() {
+                    if self.slabs.owner(z) == b || self.slabs.ghost_of(z, b) {
+                        push_state(out, p, i);
+                    }
                 }
             }
-            self.exchanged_values += self.buffer.len() as u64;
+            for (b, out) in boxes.out.iter().enumerate() {
+                if b != self.first + l {
+                    self.migrated_values += out.len() as u64;
+                }
+            }
+        }
+        self.transport.exchange(&mut self.boxes);
+        // The engine state every domain shares (configuration, EOS, forcing, budget),
+        // without the old domain's particles and list, which each new domain replaces.
+        let mut template = self.domains.swap_remove(0).sim;
+        template.p = Particles::with_layout(&[], template.p.mass, 0);
+        template.nl = NeighbourList::with_width(0, template.cfg.l, template.cfg.h, 0.0, 8);
+        self.domains.clear();
+        for (l, boxes) in self.boxes.iter().enumerate() {
+            let recs = arrival_order(boxes.inbox.iter().flat_map(|m| m.chunks_exact(w)), |rec| {
+                self.slabs.owner(rec[3])
+            });
+            let mut p = Particles::with_layout(&self.layout, template.p.mass, recs.len());
+            for (k, rec) in recs.iter().enumerate() {
+                set_state(&mut p, k, rec);
+            }
+            self.domains
+                .push(Domain::build(&template, p, &self.slabs, self.first + l));
         }
     }
 
     /// The forcing's mean over every owned particle removed in each domain (ghosts'
     /// force zeroed first, so that the domains' sums hold owned particles only).
     fn balance_forcing(&mut self) {
-        let mut sum = [0.0; 3];
-        for (part, ghost) in self.parts.iter_mut().zip(&self.ghost) {
-            zero_where(&mut part.p.force, ghost);
-            let f = part.forcing.as_mut().expect("forced");
-            let s = f.sum(&part.p.force);
-            for c in 0..3 {
-                sum[c] += s[c];
-            }
-        }
+        let sum = self.sum_over_domains(|d| {
+            zero_where(&mut d.sim.p.force, &d.ghost);
+            let f = d.sim.forcing.as_mut().expect("forced");
+            f.sum(&d.sim.p.force)
+        });
         let mean = sum.map(|s| s / self.n as f64);
-        for (part, ghost) in self.parts.iter_mut().zip(&self.ghost) {
-            subtract_mean(&mut part.p.force, mean);
-            zero_where(&mut part.p.force, ghost);
+        for d in &mut self.domains {
+            subtract_mean(&mut d.sim.p.force, mean);
+            zero_where(&mut d.sim.p.force, &d.ghost);
         }
     }
 
     /// Kicks every domain by `h`; the work over owned particles.
     fn kick_all(&mut self, h: f64) -> KickWork {
-        let mut w = KickWork::default();
-        for part in &mut self.parts {
-            let k = kick(&mut part.p, h, &mut self.kick_scratch);
-            w.forcing += k.forcing;
-            w.viscous += k.viscous;
+        let mut scratch = std::mem::take(&mut self.kick_scratch);
+        let [forcing, viscous] = self.sum_over_domains(|d| {
+            let k = kick(&mut d.sim.p, h, &mut scratch);
+            [k.forcing, k.viscous]
+        });
+        self.kick_scratch = scratch;
+        KickWork { forcing, viscous }
+    }
+
+    /// The forcing field at every particle's current position, mean removed.
+    fn force_field(&mut self, locate: bool) {
+        for d in &mut self.domains {
+            let f = d.sim.forcing.as_mut().expect("forced");
+            if locate {
+                f.locate(&d.sim.p.x);
+            }
+            f.field_located(&mut d.sim.p.force);
         }
-        w
+        self.balance_forcing();
     }
 
     /// Advances the run one step (the module header's seven phases).
     pub fn step(&mut self) -> Result<(), Unstable> {
-        let mut e = Extremes::default();
-        for (part, ghost) in self.parts.iter_mut().zip(&self.ghost) {
-            e = e.join(part.extremes_where(|i| !ghost[i])?);
-        }
-        let (bound, lim) = self.parts[0].dt_bound_of(&e);
-        let (dt, lim) = self.parts[0].choose_dt(bound, lim)?;
-        let forced = self.parts[0].forcing.is_some();
+        self.all_values(|d| {
+            let ghost = &d.ghost;
+            let e = d.sim.raw_extremes_where(|i| !ghost[i]);
+            [e.max_signal, e.max_acc, e.non_finite as u8 as f64]
+        });
+        let e = self.all.chunks_exact(3).fold(Extremes::default(), |e, v| {
+            e.join(Extremes {
+                max_signal: v[0],
+                max_acc: v[1],
+                non_finite: v[2] != 0.0,
+            })
+        });
+        let lead = &self.domains[0].sim;
+        lead.refuse_non_finite(&e)?;
+        let (bound, lim) = lead.dt_bound_of(&e);
+        let (dt, lim) = lead.choose_dt(bound, lim)?;
+        let forced = lead.forcing.is_some();
         if forced {
-            for part in &mut self.parts {
-                let f = part.forcing.as_mut().expect("forced");
-                f.draw(dt);
-                f.field_located(&mut part.p.force);
+            for d in &mut self.domains {
+                d.sim.forcing.as_mut().expect("forced").draw(dt);
             }
-            self.balance_forcing();
+            self.force_field(false);
         }
         let w1 = self.kick_all(0.5 * dt);
         self.exchange(|p| p.v.iter_mut().collect());
-        let l = self.parts[0].cfg.l;
-        for part in &mut self.parts {
-            drift(&mut part.p, dt, l);
+        let l = self.domains[0].sim.cfg.l;
+        for d in &mut self.domains {
+            drift(&mut d.sim.p, dt, l);
         }
-        if self.parts.iter().any(|part| part.nl.needs_rebuild(&part.p)) {
-            let whole = self.gather();
-            self.split(&whole, self.ranks());
+        let [rebuild] = self.sum_over_domains(|d| [d.sim.nl.needs_rebuild(&d.sim.p) as u8 as f64]);
+        if rebuild > 0.0 {
+            self.migrate();
             self.resplits += 1;
         }
-        self.forces();
-        for part in &mut self.parts {
-            part.update_alpha(dt);
+        let power = self.forces();
+        if self.domains[0].sim.cfg.av.is_some() {
+            let b = &mut self.budget;
+            b.av_dissipated -= 0.5 * (b.av_power + power) * dt;
+            b.av_power = power;
+        }
+        for d in &mut self.domains {
+            d.sim.update_alpha(dt);
         }
         if forced {
-            for part in &mut self.parts {
-                let f = part.forcing.as_mut().expect("forced");
-                f.locate(&part.p.x);
-                f.field_located(&mut part.p.force);
-            }
-            self.balance_forcing();
+            self.force_field(true);
         }
         let w2 = self.kick_all(0.5 * dt);
-        self.injected += w1.forcing + w2.forcing;
-        self.viscous_work += w1.viscous + w2.viscous;
+        self.budget.injected += w1.forcing + w2.forcing;
+        self.budget.viscous_work += w1.viscous + w2.viscous;
         self.t += dt;
         self.step += 1;
-        for part in &mut self.parts {
-            part.t = self.t;
-            part.step = self.step;
-            part.last_dt = dt;
-            part.last_limiter = lim;
+        for d in &mut self.domains {
+            let s = &mut d.sim;
+            (s.t, s.step, s.last_dt, s.last_limiter) = (self.t, self.step, dt, lim);
+            s.budget = self.budget;
         }
         self.check_health()
     }
 
     /// The stability rules over every owned particle.
-    fn check_health(&self) -> Result<(), Unstable> {
-        let (mut iso, mut min_r2, mut bad) = (0, f64::INFINITY, false);
-        for (part, ghost) in self.parts.iter().zip(&self.ghost) {
-            let (i, m, b) = part.health_where(|k| !ghost[k]);
-            iso += i;
-            min_r2 = min_r2.min(m);
-            bad |= b;
+    fn check_health(&mut self) -> Result<(), Unstable> {
+        self.all_values(|d| {
+            let ghost = &d.ghost;
+            let (i, m, b) = d.sim.health_where(|k| !ghost[k]);
+            [i as f64, m, b as u8 as f64]
+        });
+        let (mut iso, mut min_r2, mut bad) = (0usize, f64::INFINITY, false);
+        for v in self.all.chunks_exact(3) {
+            iso += v[0] as usize;
+            min_r2 = min_r2.min(v[1]);
+            bad |= v[2] != 0.0;
         }
-        self.parts[0].judge_health(iso, min_r2, bad, self.n)
+        self.domains[0].sim.judge_health(iso, min_r2, bad, self.n)
     }
 
-    /// Σ m v over every owned particle.
-    pub fn momentum(&self) -> [f64; 3] {
-        let mut s = [0.0; 3];
-        for (part, ghost) in self.parts.iter().zip(&self.ghost) {
-            for (i, _) in ghost.iter().enumerate().filter(|(_, &g)| !g) {
+    /// Σ m v over every owned particle (collective).
+    pub fn momentum(&mut self) -> [f64; 3] {
+        self.sum_over_domains(|d| {
+            let (p, ghost) = (&d.sim.p, &d.ghost);
+            let mut s = [0.0; 3];
+            for i in (0..p.n).filter(|&i| !ghost[i]) {
                 for (c, sc) in s.iter_mut().enumerate() {
-                    *sc += part.p.mass * part.p.v[c][i];
+                    *sc += p.mass * p.v[c][i];
+                }
+            }
+            s
+        })
+    }
+
+    /// Every domain's owned particles, every array, in id order, on process 0
+    /// (`None` elsewhere; collective).
+    pub fn gather(&mut self) -> Option<Particles> {
+        let mine: Vec<Vec<f64>> = self
+            .domains
+            .iter()
+            .map(|d| {
+                let p = &d.sim.p;
+                let arrays: Vec<&Vec<f64>> =
+                    p.arrays().into_iter().filter(|a| !a.is_empty()).collect();
+                let mut out = Vec::with_capacity((arrays.len() + 1) * p.n);
+                for i in (0..p.n).filter(|&i| !d.ghost[i]) {
+                    out.push(p.id[i] as f64);
+                    out.extend(arrays.iter().map(|a| a[i]));
+                }
+                out
+            })
+            .collect();
+        let parts = self.transport.gather(mine)?;
+        let mut whole = Particles::with_layout(&self.layout, self.domains[0].sim.p.mass, self.n);
+        let mut arrays: Vec<&mut Vec<f64>> = whole
+            .arrays_mut()
+            .into_iter()
+            .filter(|a| !a.is_empty())
+            .collect();
+        let w = arrays.len() + 1;
+        let mut ids = vec![0u32; self.n];
+        for rec in parts.iter().flat_map(|m| m.chunks_exact(w)) {
+            let id = rec[0] as usize;
+            ids[id] = id as u32;
+            for (a, &v) in arrays.iter_mut().zip(&rec[1..]) {
+                a[id] = v;
+            }
+        }
+        whole.id = ids;
+        Some(whole)
+    }
+
+    /// The whole run as one [`Simulation`] on process 0 (`None` elsewhere;
+    /// collective), for the diagnostics and the summary: the gathered particles in
+    /// a list of their own, the first domain's engine state, the run's budget.
+    pub fn whole(&mut self) -> Option<Simulation> {
+        let by_id = self.gather()?;
+        let mut sim = self.domains[0].sim.clone();
+        let cfg = &sim.cfg;
+        sim.nl = NeighbourList::with_width(
+            by_id.n,
+            cfg.l,
+            cfg.h,
+            cfg.scene.time.skin * cfg.dx,
+            cfg.scene.particles.precision.block_width(),
+        );
+        sim.p = by_id.clone();
+        sim.nl.rebuild(&mut sim.p);
+        // The rebuild moved the state arrays only; the derived ones follow by id.
+        let id = sim.p.id.clone();
+        for (dst, src) in sim.p.arrays_mut().into_iter().zip(by_id.arrays()) {
+            if !src.is_empty() {
+                for (d, &i) in dst.iter_mut().zip(&id) {
+                    *d = src[i as usize];
                 }
             }
         }
-        s
+        for c in 0..3 {
+            sim.p.x_ref[c].copy_from_slice(&sim.p.x[c]);
+            sim.p.x_list[c].copy_from_slice(&sim.p.x[c]);
+        }
+        if let Some(f) = sim.forcing.as_mut() {
+            f.locate(&sim.p.x);
+        }
+        sim.nl.rebuilds = 1 + self.resplits;
+        sim.budget = self.budget;
+        Some(sim)
+    }
+}
+
+impl Domain {
+    /// Domain `a` of `slabs` from its particles `p` (owned and ghosts, any order)
+    /// and the shared engine state `template`: list built (which sorts `p`),
+    /// ownership read from the positions, exchange lists made.
+    fn build(template: &Simulation, p: Particles, slabs: &Slabs, a: usize) -> Domain {
+        let mut sim = template.clone();
+        sim.p = p;
+        let cfg = &sim.cfg;
+        sim.nl = NeighbourList::with_width(
+            sim.p.n,
+            cfg.l,
+            cfg.h,
+            cfg.scene.time.skin * cfg.dx,
+            cfg.scene.particles.precision.block_width(),
+        );
+        sim.nl.rebuild(&mut sim.p);
+        if let Some(f) = sim.forcing.as_mut() {
+            f.locate(&sim.p.x);
+        }
+        let p = &sim.p;
+        let ranks = slabs.ranks();
+        let ghost: Vec<bool> = p.x[2].iter().map(|&z| slabs.owner(z) != a).collect();
+        let mut send = vec![Vec::new(); ranks];
+        let mut recv = vec![Vec::new(); ranks];
+        for i in 0..p.n {
+            let z = p.x[2][i];
+            if ghost[i] {
+                recv[slabs.owner(z)].push(i as u32);
+            } else {
+                for (b, list) in send.iter_mut().enumerate() {
+                    if slabs.ghost_of(z, b) {
+                        list.push(i as u32);
+                    }
+                }
+            }
+        }
+        for list in send.iter_mut().chain(recv.iter_mut()) {
+            list.sort_by_key(|&i| p.id[i as usize]);
+        }
+        // Ghost accelerations and forces are incomplete or copies: zero, so that
+        // they add no work to the budget's sums.
+        zero_where(&mut sim.p.acc_p, &ghost);
+        if sim.p.viscous() {
+            zero_where(&mut sim.p.acc_v, &ghost);
+        }
+        if sim.p.forced() {
+            zero_where(&mut sim.p.force, &ghost);
+        }
+        Domain {
+            sim,
+            ghost,
+            send,
+            recv,
+        }
     }
 }
 

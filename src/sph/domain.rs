@@ -110,14 +110,19 @@ impl Slabs {
         below.min(above)
     }
 
+    /// Whether a particle at height `z` is a ghost of slab r: owned by another slab
+    /// and within the halo of r.
+    pub fn ghost_of(&self, z: f64, r: usize) -> bool {
+        r != self.owner(z) && self.distance(z, r) < self.halo
+    }
+
     /// Every rank's owned particles and ghosts, from the heights `z`.
     pub fn split(&self, z: &[f64]) -> Vec<RankSet> {
         let mut sets = vec![RankSet::default(); self.ranks()];
         for (i, &zi) in z.iter().enumerate() {
-            let o = self.owner(zi);
-            sets[o].owned.push(i as u32);
+            sets[self.owner(zi)].owned.push(i as u32);
             for (r, set) in sets.iter_mut().enumerate() {
-                if r != o && self.distance(zi, r) < self.halo {
+                if self.ghost_of(zi, r) {
                     set.ghosts.push(i as u32);
                 }
             }

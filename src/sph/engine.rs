@@ -363,13 +363,25 @@ impl Simulation {
         &mut self,
         keep: impl Fn(usize) -> bool + Sync,
     ) -> Result<Extremes, Unstable> {
-        let e = extremes_where(&self.eos, &self.p, &mut self.scratch_ext, keep);
+        let e = self.raw_extremes_where(keep);
+        self.refuse_non_finite(&e)?;
+        Ok(e)
+    }
+
+    /// [`Self::extremes_where`] without the refusal: a decomposed run joins every
+    /// domain's extremes first, so that all domains stop together.
+    pub fn raw_extremes_where(&mut self, keep: impl Fn(usize) -> bool + Sync) -> Extremes {
+        extremes_where(&self.eos, &self.p, &mut self.scratch_ext, keep)
+    }
+
+    /// Refuses extremes that saw a non-finite value.
+    pub fn refuse_non_finite(&self, e: &Extremes) -> Result<(), Unstable> {
         if e.non_finite {
             return Err(
                 self.unstable("non-finite position, velocity, density or acceleration".into())
             );
         }
-        Ok(e)
+        Ok(())
     }
 
     /// The adaptive Δt bound from extremes, and what sets it.

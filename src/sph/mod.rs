@@ -3,7 +3,8 @@
 //! and artificial viscous forces), the EOS, the forcing, the integrator and the
 //! engine that composes them (`engine.rs`), and the global diagnostics of a state
 //! (`diagnostics.rs`); the slab decomposition of one run into domains stepped with
-//! ghost exchanges (`domain.rs`, `decomposed.rs`). It imports nothing of the crate but `scene` (what to
+//! ghost exchanges through a transport (`domain.rs`, `decomposed.rs`,
+//! `transport.rs`; the MPI transport lives at the crate's MPI edge). It imports nothing of the crate but `scene` (what to
 //! simulate) and `error`; the drivers above it decide who reads its states.
 
 pub mod artificial_viscosity;
@@ -32,5 +33,6 @@ pub mod schedule;
 pub mod simd;
 pub mod simd32;
 pub mod state;
+pub mod transport;
 pub mod trig;
 pub mod viscosity;

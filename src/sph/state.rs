@@ -113,7 +113,7 @@ impl Particles {
 
     /// Every per-particle f64 array (the empty ones of switched-off effects too), in
     /// one fixed order.
-    fn arrays(&self) -> Vec<&Vec<f64>> {
+    pub fn arrays(&self) -> Vec<&Vec<f64>> {
         let mut out: Vec<&Vec<f64>> = Vec::with_capacity(35);
         for a in [
             &self.x,
@@ -143,7 +143,7 @@ impl Particles {
         out
     }
 
-    fn arrays_mut(&mut self) -> Vec<&mut Vec<f64>> {
+    pub fn arrays_mut(&mut self) -> Vec<&mut Vec<f64>> {
         let mut out: Vec<&mut Vec<f64>> = Vec::with_capacity(35);
         for a in [
             &mut self.x,
@@ -201,6 +201,31 @@ impl Particles {
                 }
             }
             out.id.extend(idx.iter().map(|&i| src.id[i as usize]));
+        }
+        out
+    }
+
+    /// Which of the per-particle arrays ([`Self::arrays`]) are allocated: the
+    /// effects this state carries (meaningful for n > 0 only).
+    pub fn layout(&self) -> Vec<bool> {
+        self.arrays().iter().map(|a| !a.is_empty()).collect()
+    }
+
+    /// `n` particles of mass `mass` with the arrays of `layout` allocated, every
+    /// value and id zero: a domain's particles before a migration fills them in
+    /// (`sph/decomposed.rs`).
+    pub fn with_layout(layout: &[bool], mass: f64, n: usize) -> Particles {
+        let mut out = Particles {
+            n,
+            mass,
+            mirror: Mirror32::default(),
+            id: vec![0; n],
+            ..Particles::new(0, mass, false, false)
+        };
+        for (dst, &on) in out.arrays_mut().into_iter().zip(layout) {
+            if on {
+                dst.resize(n, 0.0);
+            }
         }
         out
     }
