@@ -180,17 +180,93 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
 }
 
 #[test]
-fn what_a_decomposed_run_cannot_do_yet_is_refused_by_name() {
-    let cfg = common::resolved(&common::forced_mach_control(8, 10, 1), &[]);
+fn the_mach_control_follows_the_whole_run_bit_for_bit_in_one_domain_and_to_round_off_in_two() {
+    // c_s controlled to Ma = 1 over the first 0.6 T_D, in intervals of 0.1 T_D.
+    let cfg = common::resolved(&common::forced_mach_control(12, 200, 3), &[]);
+    let mut sim = Simulation::new(&cfg);
+    let (mut one, mut two) = (
+        Decomposed::new(&sim, 1).unwrap(),
+        Decomposed::new(&sim, 2).unwrap(),
+    );
+    let mut changes = 0;
+    let mut cs = sim.eos.cs;
+    while sim.mach_control_active() && sim.step < 2000 {
+        sim.step().unwrap();
+        one.step().unwrap();
+        two.step().unwrap();
+        if sim.eos.cs != cs {
+            changes += 1;
+            cs = sim.eos.cs;
+        }
+    }
+    assert!(!sim.mach_control_active(), "the control must freeze");
+    assert!(changes >= 3, "c_s must change at the intervals: {changes}");
+    let (c1, c2) = (
+        one.parts().next().unwrap().eos.cs,
+        two.parts().next().unwrap().eos.cs,
+    );
+    assert_eq!(c1.to_bits(), sim.eos.cs.to_bits(), "R = 1");
+    assert!(
+        (c2 - sim.eos.cs).abs() < 1e-10 * sim.eos.cs,
+        "R = 2: {c2} vs {}",
+        sim.eos.cs
+    );
+    assert!(
+        two.parts().all(|p| p.eos.cs == c2),
+        "one c_s in every domain"
+    );
+}
+
+#[test]
+fn what_a_decomposed_run_cannot_do_is_refused_by_name() {
+    let cfg = common::resolved(&common::forced(16), &["particles.precision=\"mixed\""]);
     let e = Decomposed::new(&Simulation::new(&cfg), 2)
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("eos.mach_control_until"), "{e}");
+    assert!(e.contains("particles.precision"), "{e}");
     let cfg = common::resolved(&scene(), &[]);
     let e = Decomposed::new(&Simulation::new(&cfg), 8)
         .err()
         .unwrap()
         .to_string();
     assert!(e.contains("`ranks`") && e.contains("halo"), "{e}");
+}
+
+#[test]
+fn run_with_domains_writes_the_undecomposed_diagnostics_to_round_off() {
+    let dir = std::env::temp_dir().join(format!("sphturb-domains-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scene.toml");
+    let text = scene().replace("end = 100.0", "end = 100.0\nmax_steps = 40")
+        + "[output]\nevery_steps = 20\n";
+    std::fs::write(&sc, text).unwrap();
+    let sc = sc.display().to_string();
+    let run = |args: &[&str]| {
+        let (code, lines, err) = common::sphturb_json(args);
+        assert_eq!(code, Some(0), "{err}");
+        lines
+            .into_iter()
+            .filter(|l| l["record"] == "diag")
+            .collect::<Vec<_>>()
+    };
+    let (one, three) = (run(&["run", &sc]), run(&["run", &sc, "--domains", "3"]));
+    assert_eq!(one.len(), 3);
+    for (a, b) in one.iter().zip(&three) {
+        for (k, x) in a.as_object().unwrap() {
+            if let (Some(x), Some(y)) = (x.as_f64(), b[k].as_f64()) {
+                let scale = x.abs().max(y.abs());
+                assert!(
+                    scale < 1e-9 || (x - y).abs() < 1e-9 * scale,
+                    "{k} at step {}: {x} against {y}",
+                    a["step"]
+                );
+            }
+        }
+    }
+    for (bad, what) in [("0", "must be ≥ 1"), ("8", "`ranks`")] {
+        let (code, _, err) = common::sphturb_json(&["run", &sc, "--domains", bad]);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains(what), "--domains {bad}: {err}");
+    }
 }

@@ -11,29 +11,9 @@ mod common;
 use serde_json::Value;
 use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_sphturb");
+use common::mpirun;
 
-fn mpirun(n: usize, args: &[&str]) -> (Option<i32>, Vec<Value>, String) {
-    let mut c = Command::new("mpirun");
-    c.args(["-n", &n.to_string(), "--oversubscribe"]);
-    // Open MPI refuses root without this (CI runs as root).
-    c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
-    let o = c
-        .arg(BIN)
-        .args(args)
-        .output()
-        .expect("mpirun (openmpi-bin) is needed for the mpi feature's tests");
-    let lines = String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
-    (
-        o.status.code(),
-        lines,
-        String::from_utf8_lossy(&o.stderr).to_string(),
-    )
-}
+const BIN: &str = env!("CARGO_BIN_EXE_sphturb");
 
 fn finals(lines: &[Value]) -> Vec<(String, Value)> {
     common::final_reports(lines)

@@ -39,6 +39,11 @@ pub enum Command {
         /// Write the JSON lines to this file instead of stdout.
         #[arg(long, short)]
         output: Option<String>,
+        /// Split the box into this many slabs stepped in one process with ghost
+        /// exchanges (the algorithm of `mpirun -n R sphturb run`, which splits
+        /// over its ranks without this option; docs/ensembles.md).
+        #[arg(long, value_name = "R")]
+        domains: Option<usize>,
     },
     /// Run a scene and compute online statistics from its frames (JSON lines).
     Stream(StreamArgs),

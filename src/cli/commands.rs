@@ -4,9 +4,9 @@
 //! unstable), 130 stopped on request. [`dispatch`] picks the function.
 
 use super::args::{Cli, Command, LongRunArgs, SceneArgs, StreamArgs};
-use super::support::{stop_flag, stream_exit, with_output, write_dir_report};
+use super::support::{run_exit, stop_flag, stream_exit, with_output, write_dir_report};
 use crate::drivers::longrun::Prepared;
-use crate::drivers::run::{run, RunEnd, RunOptions};
+use crate::drivers::run::{run_with, RunEnd, RunOptions};
 use crate::drivers::rundir::CheckpointPlan;
 use crate::drivers::stream::{
     build_stages, parse_lag_times, parse_lags, stream_recorded, stream_with, Control, LagTimes,
@@ -14,6 +14,8 @@ use crate::drivers::stream::{
 };
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
+use crate::sph::decomposed::Decomposed;
+use crate::sph::engine::Simulation;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
@@ -28,7 +30,8 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
             threads,
             timing,
             output,
-        } => run_scene(&scene, threads, timing, &output),
+            domains,
+        } => run_scene(&scene, threads, timing, &output, domains),
         Command::Stream(a) => stream(a),
         Command::Resume {
             dir,
@@ -73,20 +76,41 @@ pub fn run_scene(
     threads: Option<usize>,
     timing: bool,
     output: &Option<String>,
+    domains: Option<usize>,
 ) -> Result<ExitCode> {
     let cfg = load(scene)?;
-    let (pool, threads) = pool(threads)?;
-    let cfg = pool.install(|| calibrated(cfg))?;
-    let opts = RunOptions { threads, timing };
-    let end = pool.install(|| with_output(output, |w| run(&cfg, &opts, w)))?;
-    match end {
-        RunEnd::Completed | RunEnd::OutputClosed => Ok(ExitCode::SUCCESS),
-        RunEnd::Unstable(u) => {
-            eprintln!("sphturb: {u}");
-            Ok(ExitCode::from(3))
+    #[cfg(feature = "mpi")]
+    {
+        if let Some(world) = super::mpi::world()? {
+            if domains.is_some() {
+                anyhow::bail!("invalid option `--domains` under mpirun: the run is split over the {} ranks; leave it out", world.size());
+            }
+            return super::mpi::run_split(world, cfg, threads, timing, output, &calibrated);
         }
     }
+    if domains == Some(0) {
+        anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
+    }
+    let (pool, threads) = pool(threads)?;
+    let cfg = pool.install(|| calibrated(cfg))?;
+    let domains = domains.unwrap_or(1);
+    let opts = RunOptions {
+        threads,
+        timing,
+        domains,
+    };
+    let end = pool.install(|| -> Result<RunEnd> {
+        let sim = Simulation::new(&cfg);
+        if domains == 1 {
+            return with_output(output, |w| run_with(&cfg, &opts, sim, w));
+        }
+        let d = Decomposed::new(&sim, domains)?;
+        drop(sim);
+        with_output(output, |w| run_with(&cfg, &opts, d, w))
+    })?;
+    Ok(run_exit(end))
 }
+
 /// `sphturb stream`: the options checked, then recorded frames (`--from DIR`) or a
 /// scene (into a run directory with `--out DIR`).
 pub fn stream(a: StreamArgs) -> Result<ExitCode> {
@@ -534,7 +558,7 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
 }
 
 /// The scene to run: after its pilot run, if it asks for one.
-fn calibrated(cfg: Resolved) -> Result<Resolved> {
+pub(super) fn calibrated(cfg: Resolved) -> Result<Resolved> {
     crate::drivers::pilot::calibrate(&cfg).map_err(|u| anyhow::anyhow!("{u}"))
 }
 

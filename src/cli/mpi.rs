@@ -1,5 +1,11 @@
 //! The command line's MPI edge (feature `mpi`): an ensemble's members spread over
-//! the ranks of `mpirun -n R`, K/R members each (docs/ensembles.md).
+//! the ranks of `mpirun -n R`, K/R members each, or one run's box split over them,
+//! one slab each (docs/ensembles.md).
+//!
+//! `mpirun -n R sphturb run SCENE`: every rank resolves the scene (and its pilot)
+//! alike and builds the initial state, keeps its slab (`sph/decomposed.rs` over
+//! [`MpiTransport`]); rank 0 alone writes the JSON lines, those of `sphturb run
+//! SCENE --domains R` bit for bit (the wall times and thread count aside).
 //!
 //! `mpirun -n R sphturb stream SCENE --ensemble K [--out DIR]` and, for a run
 //! directory, `mpirun -n R sphturb resume DIR`. Every rank resolves the scene (and
@@ -9,10 +15,14 @@
 //! for the ranks sharing a node (cores / `OMPI_COMM_WORLD_LOCAL_SIZE`).
 
 use super::args::StreamArgs;
-use super::support::{stop_flag, stream_exit, with_output, write_dir_report};
+use super::support::{run_exit, stop_flag, stream_exit, with_output, write_dir_report};
+use crate::drivers::domain_mpi::MpiTransport;
 use crate::drivers::longrun::Prepared;
+use crate::drivers::run::{run_with, RunEnd, RunOptions};
 use crate::drivers::stream::{stream_member, Control, Link, MpiLink, Sink, StreamOptions};
 use crate::scene::Resolved;
+use crate::sph::decomposed::Decomposed;
+use crate::sph::engine::Simulation;
 use anyhow::{Context, Result};
 use mpi::traits::Communicator;
 use std::path::Path;
@@ -30,6 +40,10 @@ pub struct World {
 impl World {
     pub fn rank(&self) -> usize {
         self.link.rank()
+    }
+
+    pub fn size(&self) -> usize {
+        self.link.size()
     }
 }
 
@@ -63,6 +77,41 @@ fn start_threads(threads: Option<usize>) -> Result<usize> {
         .build_global()
         .context("cannot start the worker threads")?;
     Ok(threads)
+}
+
+/// `run SCENE` with the box split over the ranks; `calibrate` resolves the
+/// scene's pilot run (on every rank alike).
+pub fn run_split(
+    mut w: World,
+    cfg: Resolved,
+    threads: Option<usize>,
+    timing: bool,
+    output: &Option<String>,
+    calibrate: &dyn Fn(Resolved) -> Result<Resolved>,
+) -> Result<ExitCode> {
+    let threads = start_threads(threads)?;
+    let ready = calibrate(cfg).and_then(|cfg| {
+        let d = Decomposed::with_transport(
+            &Simulation::new(&cfg),
+            MpiTransport::new(&w._universe.world()),
+        )?;
+        Ok((cfg, d))
+    });
+    let (cfg, d) = agree(&mut w, ready)?;
+    let opts = RunOptions {
+        threads,
+        timing,
+        domains: w.size(),
+    };
+    let end = if w.rank() == 0 {
+        with_output(output, |out| run_with(&cfg, &opts, d, out))?
+    } else {
+        run_with(&cfg, &opts, d, &mut std::io::sink())?
+    };
+    Ok(match end {
+        RunEnd::Unstable(_) if w.rank() != 0 => ExitCode::from(3),
+        end => run_exit(end),
+    })
 }
 
 /// K members over R ranks: K must be a multiple of R.

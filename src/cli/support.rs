@@ -1,7 +1,8 @@
 //! What every subcommand's edge shares: the output (stdout or a new file), the
-//! stop flag that SIGINT/SIGTERM set, a stream's exit code, and the report a run
+//! stop flag that SIGINT/SIGTERM set, a run's and a stream's exit codes, and the report a run
 //! directory gets when its stream ends. Used by `commands.rs` and `mpi.rs`.
 
+use crate::drivers::run::RunEnd;
 use crate::drivers::stream::StreamEnd;
 use anyhow::{Context, Result};
 use std::io::Write;
@@ -75,5 +76,16 @@ pub fn write_dir_report(end: &StreamEnd, root: &Path, quiet: bool) {
             }
         }
         Err(e) => eprintln!("sphturb: cannot write the report: {e}"),
+    }
+}
+
+/// The exit code of a finished `run`.
+pub fn run_exit(end: RunEnd) -> ExitCode {
+    match end {
+        RunEnd::Completed | RunEnd::OutputClosed => ExitCode::SUCCESS,
+        RunEnd::Unstable(u) => {
+            eprintln!("sphturb: {u}");
+            ExitCode::from(3)
+        }
     }
 }

@@ -6,12 +6,15 @@
 //! * `pilot.rs` — the pilot run that calibrates c_s for a target Mach number;
 //! * `dt_probe.rs` — the probe that fixes Δt for a stream of an adaptive scene;
 //! * `rundir.rs`, `longrun.rs` — the run directory of `stream --out DIR` and `resume`;
-//! * `progress.rs` — the progress bar on stderr.
+//! * `progress.rs` — the progress bar on stderr;
+//! * `domain_mpi.rs` (feature `mpi`) — the decomposed run's transport over MPI ranks.
 //!
 //! Drivers use the engine (`sph`), the stages (`stats`, `pipeline`), the file
 //! formats (`io`) and the scene; the analyses (`analysis`) and the commands (`cli`)
 //! use the drivers, never the reverse.
 
+#[cfg(feature = "mpi")]
+pub mod domain_mpi;
 pub mod dt_probe;
 pub mod longrun;
 pub mod pilot;

@@ -6,9 +6,12 @@
 use crate::buildinfo::build_info;
 use crate::error::Unstable;
 use crate::scene::Resolved;
+use crate::sph::decomposed::Decomposed;
 use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
+use crate::sph::transport::Transport;
 use serde_json::json;
+use std::borrow::Cow;
 use std::io::{self, Write};
 use std::time::Instant;
 
@@ -18,6 +21,67 @@ pub struct RunOptions {
     pub threads: usize,
     /// Add a wall-time split by phase to the summary.
     pub timing: bool,
+    /// Domains the run is split into (`sph/decomposed.rs`; 0 or 1: none), recorded
+    /// in the header when more than one.
+    pub domains: usize,
+}
+
+/// What the driver steps: one engine, or the domains of a decomposed run (one
+/// process's share of them under MPI; then every method is collective and only
+/// process 0 sees the whole state).
+pub trait Stepper {
+    fn step(&mut self) -> Result<(), Unstable>;
+    /// (t, steps so far).
+    fn clock(&self) -> (f64, u64);
+    /// The whole run's state, on the process that writes (`None` elsewhere).
+    fn whole(&mut self) -> Option<Cow<'_, Simulation>>;
+    /// Whether any process says `stop` (its output closed).
+    fn any(&mut self, stop: bool) -> bool;
+    /// Extra summary fields (the decomposition's communication).
+    fn summary(&self) -> Option<serde_json::Value> {
+        None
+    }
+}
+
+impl Stepper for Simulation {
+    fn step(&mut self) -> Result<(), Unstable> {
+        Simulation::step(self)
+    }
+    fn clock(&self) -> (f64, u64) {
+        (self.t, self.step)
+    }
+    fn whole(&mut self) -> Option<Cow<'_, Simulation>> {
+        Some(Cow::Borrowed(self))
+    }
+    fn any(&mut self, stop: bool) -> bool {
+        stop
+    }
+}
+
+impl<T: Transport> Stepper for Decomposed<T> {
+    fn step(&mut self) -> Result<(), Unstable> {
+        Decomposed::step(self)
+    }
+    fn clock(&self) -> (f64, u64) {
+        (self.t, self.step)
+    }
+    fn whole(&mut self) -> Option<Cow<'_, Simulation>> {
+        Decomposed::whole(self).map(Cow::Owned)
+    }
+    fn any(&mut self, stop: bool) -> bool {
+        Decomposed::any(self, stop)
+    }
+    fn summary(&self) -> Option<serde_json::Value> {
+        Some(json!({
+            "domains": self.ranks(),
+            "resplits": self.resplits,
+            "ghosts": self.ghost_counts(),
+            "exchanged_values": self.exchanged_values,
+            "migrated_values": self.migrated_values,
+            "communication_s": self.comm_time.as_secs_f64(),
+            "what": "per process: ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
+        }))
+    }
 }
 
 /// How a run ended.
@@ -76,16 +140,58 @@ pub fn header(cfg: &Resolved, opts: &RunOptions) -> serde_json::Value {
 
 /// Runs `cfg` to its end, writing JSON lines to `out`.
 pub fn run(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Result<RunEnd> {
-    match run_inner(cfg, opts, out) {
-        Err(e) if closed(&e) => Ok(RunEnd::OutputClosed),
-        r => r,
+    run_with(cfg, opts, Simulation::new(cfg), out)
+}
+
+/// Runs `stepper` (started from `cfg`'s initial state) to `cfg`'s end, writing
+/// JSON lines to `out` on the process that sees the whole state.
+pub fn run_with<S: Stepper>(
+    cfg: &Resolved,
+    opts: &RunOptions,
+    mut stepper: S,
+    out: &mut dyn Write,
+) -> io::Result<RunEnd> {
+    let mut out = Guarded { out, failed: None };
+    let end = run_inner(cfg, opts, &mut stepper, &mut out);
+    match (out.failed, end) {
+        (Some(e), _) if closed(&e) => Ok(RunEnd::OutputClosed),
+        (Some(e), _) => Err(e),
+        (None, end) => Ok(end),
     }
 }
 
-fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Result<RunEnd> {
+/// The output, remembering its first failure (the run then stops at the next
+/// record, together with every process).
+struct Guarded<'a> {
+    out: &'a mut dyn Write,
+    failed: Option<io::Error>,
+}
+
+impl Guarded<'_> {
+    fn emit(&mut self, v: &serde_json::Value) {
+        if self.failed.is_none() {
+            if let Err(e) = emit(self.out, v) {
+                self.failed = Some(e);
+            }
+        }
+    }
+}
+
+fn run_inner<S: Stepper>(
+    cfg: &Resolved,
+    opts: &RunOptions,
+    stepper: &mut S,
+    out: &mut Guarded,
+) -> RunEnd {
     let wall = Instant::now();
-    emit(out, &header(cfg, opts))?;
-    let mut sim = Simulation::new(cfg);
+    let mut head = header(cfg, opts);
+    if opts.domains > 1 {
+        head["domains"] = json!(opts.domains);
+    }
+    if let Some(w) = stepper.whole() {
+        out.emit(&head);
+        out.emit(&serde_json::to_value(Diagnostics::of(&w)).expect("serialise"));
+    }
     let every_steps = cfg.scene.output.every_steps;
     let every_time = cfg.scene.output.every_time.or(if every_steps.is_none() {
         Some(cfg.t_end / 50.0)
@@ -94,53 +200,63 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
     });
     let mut next_t = every_time.unwrap_or(f64::INFINITY);
     let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
-    emit(
-        out,
-        &serde_json::to_value(Diagnostics::of(&sim)).expect("serialise"),
-    )?;
     let mut diag_time = std::time::Duration::ZERO;
     let mut end = RunEnd::Completed;
     let mut last_diag_step = 0;
-    while sim.t < cfg.t_end && sim.step < max_steps {
-        if let Err(u) = sim.step() {
+    loop {
+        let (t, step) = stepper.clock();
+        if !(t < cfg.t_end && step < max_steps) {
+            break;
+        }
+        if let Err(u) = stepper.step() {
             end = RunEnd::Unstable(u);
             break;
         }
-        let due_steps = every_steps.is_some_and(|k| sim.step.is_multiple_of(k));
-        let due_time = sim.t >= next_t;
+        let (t, step) = stepper.clock();
+        let due_steps = every_steps.is_some_and(|k| step.is_multiple_of(k));
+        let due_time = t >= next_t;
         if due_steps || due_time {
             if due_time {
                 let dt_out = every_time.expect("due_time implies every_time");
-                while next_t <= sim.t {
+                while next_t <= t {
                     next_t += dt_out;
                 }
             }
-            let t = Instant::now();
-            let d = Diagnostics::of(&sim);
-            diag_time += t.elapsed();
-            emit(out, &serde_json::to_value(d).expect("serialise"))?;
-            last_diag_step = sim.step;
+            let t0 = Instant::now();
+            if let Some(w) = stepper.whole() {
+                let d = Diagnostics::of(&w);
+                diag_time += t0.elapsed();
+                out.emit(&serde_json::to_value(d).expect("serialise"));
+            }
+            last_diag_step = step;
+            if stepper.any(out.failed.is_some()) {
+                return RunEnd::OutputClosed;
+            }
         }
     }
+    let (_, steps) = stepper.clock();
+    let extra = stepper.summary();
+    let Some(sim) = stepper.whole() else {
+        return end;
+    };
     let final_diag = Diagnostics::of(&sim);
     if last_diag_step != sim.step {
-        emit(out, &serde_json::to_value(&final_diag).expect("serialise"))?;
+        out.emit(&serde_json::to_value(&final_diag).expect("serialise"));
     }
     if let RunEnd::Unstable(u) = &end {
-        emit(
-            out,
+        out.emit(
             &json!({"record": "error", "step": u.step, "t": u.time, "message": u.to_string()}),
-        )?;
+        );
     }
     let secs = wall.elapsed().as_secs_f64();
     let mut summary = json!({
         "record": "summary",
         "status": match end { RunEnd::Completed => "completed", _ => "unstable" },
-        "steps": sim.step,
+        "steps": steps,
         "t": sim.t,
         "t_end": cfg.t_end,
         "wall_s": secs,
-        "particle_steps_per_s": (sim.step as f64 * cfg.n_particles as f64) / secs,
+        "particle_steps_per_s": (steps as f64 * cfg.n_particles as f64) / secs,
         "final": final_diag,
         "cs_final": sim.eos.cs,
         "mach_control": sim.mach,
@@ -148,7 +264,11 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
         // state (`sph/large_scale_fit.rs`; outside wall_s).
         "residual_beyond_k3": crate::sph::large_scale_fit::residual_share(&sim.p.x, &sim.p.v, cfg.l, 3),
     });
+    if let Some(x) = extra {
+        summary["decomposition"] = x;
+    }
     if opts.timing {
+        // A decomposed run's phases are process 0's, over the domains it holds.
         let tm = &sim.timers;
         summary["timing_s"] = json!({
             "neighbours": tm.neighbours.as_secs_f64(),
@@ -160,6 +280,6 @@ fn run_inner(cfg: &Resolved, opts: &RunOptions, out: &mut dyn Write) -> io::Resu
             "total": secs,
         });
     }
-    emit(out, &summary)?;
-    Ok(end)
+    out.emit(&summary);
+    end
 }

@@ -35,15 +35,17 @@
 //! `tests/decomposed.rs` checks R = 2, 3 against R = 1 to 1e-12 relative, and R = 1
 //! against `Simulation::step` bit for bit. The energy budget sums over owned
 //! particles only: the kicks' work (ghosts carry no force) and the artificial
-//! viscosity's pair power (each particle's share of its pairs, complete for an owned
-//! particle). Exchange lists pair the two sides without sending indices: domain a
-//! sends domain b the values of its owned particles that are b's ghosts, sorted
-//! by id, and b reads them into its ghosts from a, sorted by id. Not yet
-//! decomposed, and refused: the Mach control (its v′² would be a sum over domains)
-//! and mixed precision.
+//! viscosity's pair power, which the force pass adds to the pair's owner in the
+//! half list; every domain orders the particles it holds alike ([`arrival_order`]),
+//! so a pair across a cut has the same owner in both domains and is counted once.
+//! Exchange lists pair the two sides without sending indices: domain a sends domain
+//! b the values of its owned particles that are b's ghosts, sorted by id, and b
+//! reads them into its ghosts from a, sorted by id. The Mach control feeds on the
+//! whole run's v′² (sums over owned particles), every domain applying the one c_s.
+//! Not decomposed, and refused: mixed precision.
 
 use super::domain::Slabs;
-use super::engine::{Budget, Simulation};
+use super::engine::{Budget, Simulation, Timers};
 use super::forcing::kida_orszag::subtract_mean;
 use super::integrator::{drift, kick, Extremes, KickWork};
 use super::neighbours::NeighbourList;
@@ -52,6 +54,7 @@ use super::state::Particles;
 use super::transport::{InProcess, Mailbox, Transport};
 use crate::error::{SceneError, Unstable};
 use crate::scene::Precision;
+use std::time::{Duration, Instant};
 
 /// One domain: its engine state and how its particles pair with other domains'.
 struct Domain {
@@ -87,6 +90,12 @@ pub struct Decomposed<T: Transport = InProcess> {
     pub exchanged_values: u64,
     /// f64 values of migrating particles the held domains sent to other domains.
     pub migrated_values: u64,
+    /// Wall time in the transport's collectives (messages and the waits for them).
+    pub comm_time: Duration,
+    /// Wall time by phase over the held domains: migration and list rebuilds,
+    /// forcing, integration here; the pair passes' of domains replaced at a
+    /// migration (the current domains keep their own, [`Self::whole`] adds them).
+    timers: Timers,
     kick_scratch: Vec<KickWork>,
     mine: Vec<f64>,
     all: Vec<f64>,
@@ -152,13 +161,6 @@ impl<T: Transport> Decomposed<T> {
     /// `sim`'s state split into the transport's domains (slabs of equal height);
     /// this process keeps the domains it holds. Every process passes the same `sim`.
     pub fn with_transport(sim: &Simulation, transport: T) -> Result<Self, SceneError> {
-        if sim.mach.is_some() {
-            return Err(SceneError::invalid(
-                "eos.mach_control_until",
-                sim.cfg.scene.eos.mach_control_until.unwrap_or(0.0),
-                "no Mach control in a decomposed run yet (its v′² is a sum over domains)",
-            ));
-        }
         if sim.cfg.scene.particles.precision != Precision::F64 {
             return Err(SceneError::invalid(
                 "particles.precision",
@@ -171,6 +173,7 @@ impl<T: Transport> Decomposed<T> {
         let slabs = Slabs::uniform(sim.cfg.l, ranks, halo)?;
         let held = transport.held();
         let mut template = sim.clone();
+        template.timers = Timers::default();
         template.p = Particles::with_layout(&[], sim.p.mass, 0);
         template.nl = NeighbourList::with_width(0, sim.cfg.l, sim.cfg.h, 0.0, 8);
         let sets = slabs.split(&sim.p.x[2]);
@@ -198,6 +201,8 @@ impl<T: Transport> Decomposed<T> {
             resplits: 0,
             exchanged_values: 0,
             migrated_values: 0,
+            comm_time: Duration::ZERO,
+            timers: Timers::default(),
             kick_scratch: Vec::new(),
             mine: Vec::new(),
             all: Vec::new(),
@@ -254,7 +259,9 @@ impl<T: Transport> Decomposed<T> {
         for d in &mut self.domains {
             mine.extend(f(d));
         }
+        let t = Instant::now();
         self.transport.all_gather(&mine, K, &mut self.all);
+        self.comm_time += t.elapsed();
         self.mine = mine;
     }
 
@@ -318,7 +325,9 @@ impl<T: Transport> Decomposed<T> {
                 self.exchanged_values += out.len() as u64;
             }
         }
+        let t = Instant::now();
         self.transport.exchange(&mut self.boxes);
+        self.comm_time += t.elapsed();
         for (l, d) in self.domains.iter_mut().enumerate() {
             let mut dst = pick(&mut d.sim.p);
             let k = dst.len();
@@ -357,10 +366,17 @@ impl<T: Transport> Decomposed<T> {
                 }
             }
         }
+        let t = Instant::now();
         self.transport.exchange(&mut self.boxes);
+        self.comm_time += t.elapsed();
         // The engine state every domain shares (configuration, EOS, forcing, budget),
         // without the old domain's particles and list, which each new domain replaces.
+        for d in &self.domains {
+            self.timers.density += d.sim.timers.density;
+            self.timers.forces += d.sim.timers.forces;
+        }
         let mut template = self.domains.swap_remove(0).sim;
+        template.timers = Timers::default();
         template.p = Particles::with_layout(&[], template.p.mass, 0);
         template.nl = NeighbourList::with_width(0, template.cfg.l, template.cfg.h, 0.0, 8);
         self.domains.clear();
@@ -435,22 +451,28 @@ impl<T: Transport> Decomposed<T> {
         let (dt, lim) = lead.choose_dt(bound, lim)?;
         let forced = lead.forcing.is_some();
         if forced {
+            let t = Instant::now();
             for d in &mut self.domains {
                 d.sim.forcing.as_mut().expect("forced").draw(dt);
             }
             self.force_field(false);
+            self.timers.forcing += t.elapsed();
         }
+        let t = Instant::now();
         let w1 = self.kick_all(0.5 * dt);
         self.exchange(|p| p.v.iter_mut().collect());
         let l = self.domains[0].sim.cfg.l;
         for d in &mut self.domains {
             drift(&mut d.sim.p, dt, l);
         }
+        self.timers.integrate += t.elapsed();
+        let t = Instant::now();
         let [rebuild] = self.sum_over_domains(|d| [d.sim.nl.needs_rebuild(&d.sim.p) as u8 as f64]);
         if rebuild > 0.0 {
             self.migrate();
             self.resplits += 1;
         }
+        self.timers.neighbours += t.elapsed();
         let power = self.forces();
         if self.domains[0].sim.cfg.av.is_some() {
             let b = &mut self.budget;
@@ -461,9 +483,13 @@ impl<T: Transport> Decomposed<T> {
             d.sim.update_alpha(dt);
         }
         if forced {
+            let t = Instant::now();
             self.force_field(true);
+            self.timers.forcing += t.elapsed();
         }
+        let t = Instant::now();
         let w2 = self.kick_all(0.5 * dt);
+        self.timers.integrate += t.elapsed();
         self.budget.injected += w1.forcing + w2.forcing;
         self.budget.viscous_work += w1.viscous + w2.viscous;
         self.t += dt;
@@ -473,7 +499,38 @@ impl<T: Transport> Decomposed<T> {
             (s.t, s.step, s.last_dt, s.last_limiter) = (self.t, self.step, dt, lim);
             s.budget = self.budget;
         }
-        self.check_health()
+        let health = self.check_health();
+        self.control_mach();
+        health
+    }
+
+    /// The Mach control fed the whole run's mean-removed ⟨|v|²⟩ (sums over every
+    /// domain's owned particles, in domain order), so that every domain applies the
+    /// same c_s (`Simulation::apply_shared_mach`).
+    fn control_mach(&mut self) {
+        if !self.domains[0].sim.mach_control_active() {
+            return;
+        }
+        let s = self.sum_over_domains(|d| {
+            let (v, ghost) = (&d.sim.p.v, &d.ghost);
+            det_sum(v[0].len(), |i| {
+                if ghost[i] {
+                    [0.0; 4]
+                } else {
+                    [
+                        v[0][i],
+                        v[1][i],
+                        v[2][i],
+                        v[0][i] * v[0][i] + v[1][i] * v[1][i] + v[2][i] * v[2][i],
+                    ]
+                }
+            })
+        });
+        let nf = self.n as f64;
+        let v2 = (s[3] / nf - (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]) / (nf * nf)).max(0.0);
+        for d in &mut self.domains {
+            d.sim.apply_shared_mach(v2);
+        }
     }
 
     /// The stability rules over every owned particle.
@@ -490,6 +547,12 @@ impl<T: Transport> Decomposed<T> {
             bad |= v[2] != 0.0;
         }
         self.domains[0].sim.judge_health(iso, min_r2, bad, self.n)
+    }
+
+    /// Whether any process says `flag` (collective).
+    pub fn any(&mut self, flag: bool) -> bool {
+        let [n] = self.sum_over_domains(|_| [flag as u8 as f64]);
+        n > 0.0
     }
 
     /// Σ m v over every owned particle (collective).
@@ -524,7 +587,10 @@ impl<T: Transport> Decomposed<T> {
                 out
             })
             .collect();
-        let parts = self.transport.gather(mine)?;
+        let t = Instant::now();
+        let parts = self.transport.gather(mine);
+        self.comm_time += t.elapsed();
+        let parts = parts?;
         let mut whole = Particles::with_layout(&self.layout, self.domains[0].sim.p.mass, self.n);
         let mut arrays: Vec<&mut Vec<f64>> = whole
             .arrays_mut()
@@ -578,6 +644,12 @@ impl<T: Transport> Decomposed<T> {
         }
         sim.nl.rebuilds = 1 + self.resplits;
         sim.budget = self.budget;
+        let mut tm = self.timers.clone();
+        for d in &self.domains {
+            tm.density += d.sim.timers.density;
+            tm.forces += d.sim.timers.forces;
+        }
+        sim.timers = tm;
         Some(sim)
     }
 }

@@ -75,7 +75,7 @@ impl Slabs {
                 "ranks",
                 cuts.len() - 1,
                 &format!(
-                    "slabs at least as wide as the halo {halo:.4} (one is {w:.4}): fewer ranks, \
+                    "slabs at least as wide as the halo {halo:.4} (one is {w:.4}): fewer ranks (`mpirun -n`, `--domains`), \
                      or a finer resolution"
                 ),
             ));

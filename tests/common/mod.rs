@@ -4,6 +4,7 @@
 
 use sphturb::scene::{Resolved, Scene};
 use sphturb::sph::engine::Simulation;
+use std::process::Command;
 
 /// A scene from TOML text plus overrides; panics on error (tests only).
 pub fn resolved(toml: &str, sets: &[&str]) -> Resolved {
@@ -151,4 +152,28 @@ pub fn final_reports(lines: &[serde_json::Value]) -> Vec<(String, serde_json::Va
             )
         })
         .collect()
+}
+
+/// `mpirun -n N --oversubscribe sphturb ARGS`: (exit code, the JSON lines of stdout,
+/// stderr). Needs Open MPI's `mpirun` (the `mpi` feature's tests).
+pub fn mpirun(n: usize, args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, String) {
+    let mut c = Command::new("mpirun");
+    c.args(["-n", &n.to_string(), "--oversubscribe"]);
+    // Open MPI refuses root without this (CI runs as root).
+    c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
+    let o = c
+        .arg(env!("CARGO_BIN_EXE_sphturb"))
+        .args(args)
+        .output()
+        .expect("mpirun (openmpi-bin) is needed for the mpi feature's tests");
+    let lines = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    (
+        o.status.code(),
+        lines,
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
 }

@@ -7,23 +7,12 @@
 //! then `MPI_Scatterv`.
 
 use super::ensemble::Link;
+use crate::drivers::domain_mpi::displacements;
 use mpi::collective::SystemOperation;
 use mpi::datatype::PartitionMut;
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
 use mpi::Count;
-
-/// Where each part starts in the concatenation of parts of `counts` bytes.
-fn displacements(counts: &[Count]) -> Vec<Count> {
-    counts
-        .iter()
-        .scan(0 as Count, |acc, &c| {
-            let d = *acc;
-            *acc += c;
-            Some(d)
-        })
-        .collect()
-}
 
 /// The world communicator of an initialised MPI universe.
 pub struct MpiLink {

@@ -199,7 +199,7 @@ pub(super) fn stream_header(cfg: &Resolved, opts: &StreamOptions) -> Value {
         cfg,
         &crate::drivers::run::RunOptions {
             threads: opts.threads,
-            timing: false,
+            ..Default::default()
         },
     );
     let extra = json!({

@@ -1,0 +1,124 @@
+//! One run's box split over MPI ranks (feature `mpi`; `.ci/run` runs this file):
+//! `mpirun -n 2 sphturb run SCENE` writes the diagnostics of `sphturb run SCENE
+//! --domains 2` (the same algorithm in one process) bit for bit, and those of the
+//! undecomposed run to round-off; what it cannot do is refused on every rank.
+#![cfg(feature = "mpi")]
+
+mod common;
+
+use common::mpirun;
+use serde_json::Value;
+
+/// A forced, viscous 16³ scene with the Cullen–Dehnen artificial viscosity, from a
+/// Taylor–Green start (particles cross the cut within a few dozen steps), 60
+/// adaptive steps with a diagnostics record every 10.
+fn scene() -> String {
+    common::forced(16)
+        .replace("target_mach = 1.0", "cs = 3.0")
+        .replace("fr = 0.01", "fr = 0.05")
+        .replace("end = 100.0", "end = 100.0\nmax_steps = 60")
+        + r#"
+[init]
+kind = "taylor-green"
+amplitude = 1.0
+[artificial_viscosity]
+switch = "cullen-dehnen"
+alpha_min = 0.0
+alpha_max = 1.0
+beta = 2.0
+[output]
+every_steps = 10
+"#
+}
+
+fn scene_file(name: &str, text: &str) -> String {
+    let dir = std::env::temp_dir().join(format!("sphturb-dd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+fn records<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
+    lines.iter().filter(|l| l["record"] == kind).collect()
+}
+
+/// The largest relative difference over the numbers of two diag records.
+fn worst(a: &Value, b: &Value) -> f64 {
+    let (a, b) = (a.as_object().unwrap(), b.as_object().unwrap());
+    let mut m: f64 = 0.0;
+    for (k, x) in a {
+        if let (Some(x), Some(y)) = (x.as_f64(), b[k].as_f64()) {
+            let scale = x.abs().max(y.abs());
+            if scale > 1e-9 {
+                m = m.max((x - y).abs() / scale);
+            }
+        }
+    }
+    m
+}
+
+#[test]
+fn two_ranks_write_the_in_process_decomposition_bit_for_bit() {
+    let sc = scene_file("dd.toml", &scene());
+    let (code, mpi, err) = mpirun(2, &["run", &sc, "--threads", "1"]);
+    assert_eq!(code, Some(0), "{err}");
+    let run = |args: &[&str]| {
+        let (code, lines, err) = common::sphturb_json(args);
+        assert_eq!(code, Some(0), "{err}");
+        lines
+    };
+    let local = run(&["run", &sc, "--domains", "2", "--threads", "1"]);
+    let whole = run(&["run", &sc, "--threads", "1"]);
+    let (dm, dl, dw) = (
+        records(&mpi, "diag"),
+        records(&local, "diag"),
+        records(&whole, "diag"),
+    );
+    assert_eq!(dm.len(), 7, "diag records at steps 0, 10, …, 60");
+    assert_eq!(dm, dl, "mpirun -n 2 against --domains 2");
+    assert_eq!(records(&mpi, "header")[0]["domains"], 2);
+    let sm = records(&mpi, "summary")[0];
+    let sl = records(&local, "summary")[0];
+    assert_eq!(sm["final"], sl["final"]);
+    assert_eq!(sm["steps"], 60);
+    // Rank 0's share of the communication: its own domain's ghosts and messages.
+    let (xm, xl) = (&sm["decomposition"], &sl["decomposition"]);
+    assert_eq!(xm["ghosts"].as_array().unwrap().len(), 1);
+    assert_eq!(xm["ghosts"][0], xl["ghosts"][0]);
+    assert!(xm["exchanged_values"].as_u64().unwrap() > 0);
+    assert!(xm["resplits"].as_u64().unwrap() > 0);
+    // Against the undecomposed run: the same physics to round-off (the pair sums
+    // add in another order), the artificial viscosity's budget included.
+    for (a, b) in dw.iter().zip(&dm) {
+        let w = worst(a, b);
+        assert!(w < 1e-9, "step {}: {w:e}", a["step"]);
+    }
+    assert!(dm[6]["av_dissipated"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn a_mach_controlled_run_follows_one_c_s_over_the_ranks() {
+    let sc = scene_file("dd-mach.toml", &common::forced_mach_control(12, 120, 3));
+    let (code, mpi, err) = mpirun(2, &["run", &sc, "--threads", "1"]);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, local, err) = common::sphturb_json(&["run", &sc, "--domains", "2"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(records(&mpi, "diag"), records(&local, "diag"));
+    let (sm, sl) = (records(&mpi, "summary")[0], records(&local, "summary")[0]);
+    assert_eq!(sm["cs_final"], sl["cs_final"]);
+    assert_ne!(sm["cs_final"], 5.0, "the control must change c_s");
+}
+
+#[test]
+fn what_the_ranks_cannot_split_is_refused_on_every_rank() {
+    let sc = scene_file("dd-ok.toml", &scene());
+    let (code, _, err) = mpirun(2, &["run", &sc, "--domains", "2"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`--domains`"), "{err}");
+    // 8³ in three slabs: each narrower than the halo h + skin.
+    let small = scene_file("dd-small.toml", &common::forced_fixed_dt(8, 10, 1));
+    let (code, _, err) = mpirun(3, &["run", &small]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`ranks`") && err.contains("halo"), "{err}");
+}
