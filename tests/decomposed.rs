@@ -270,3 +270,97 @@ fn run_with_domains_writes_the_undecomposed_diagnostics_to_round_off() {
         assert!(err.contains(what), "--domains {bad}: {err}");
     }
 }
+
+/// Every stats record of `a` against `b`: integers (histogram counts, frames) and
+/// strings equal, numbers within `tol` relative; returns the worst relative
+/// difference.
+fn compare_stats(a: &[serde_json::Value], b: &[serde_json::Value], tol: f64) -> f64 {
+    fn walk(x: &serde_json::Value, y: &serde_json::Value, path: &str, tol: f64, worst: &mut f64) {
+        use serde_json::Value::*;
+        match (x, y) {
+            (Object(p), Object(q)) => {
+                assert_eq!(p.len(), q.len(), "{path}: keys");
+                for (k, v) in p {
+                    walk(v, &q[k], &format!("{path}.{k}"), tol, worst);
+                }
+            }
+            (Array(p), Array(q)) => {
+                assert_eq!(p.len(), q.len(), "{path}: length");
+                for (i, (u, v)) in p.iter().zip(q).enumerate() {
+                    walk(u, v, &format!("{path}[{i}]"), tol, worst);
+                }
+            }
+            (Number(p), Number(q)) if p.is_f64() || q.is_f64() => {
+                let (u, v) = (p.as_f64().unwrap(), q.as_f64().unwrap());
+                let scale = u.abs().max(v.abs());
+                if scale > 1e-12 {
+                    let r = (u - v).abs() / scale;
+                    assert!(r < tol, "{path}: {u} against {v}");
+                    *worst = worst.max(r);
+                }
+            }
+            _ => assert_eq!(x, y, "{path}"),
+        }
+    }
+    let stats = |l: &[serde_json::Value]| -> Vec<serde_json::Value> {
+        l.iter()
+            .filter(|r| r["record"] == "stats")
+            .cloned()
+            .collect()
+    };
+    let (a, b) = (stats(a), stats(b));
+    assert!(!a.is_empty());
+    assert_eq!(a.len(), b.len());
+    let mut worst: f64 = 0.0;
+    for (x, y) in a.iter().zip(&b) {
+        walk(x, y, x["stage"].as_str().unwrap_or("?"), tol, &mut worst);
+    }
+    worst
+}
+
+#[test]
+fn stream_with_domains_gives_the_undecomposed_statistics_to_round_off() {
+    let dir = std::env::temp_dir().join(format!("sphturb-stream-domains-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scene.toml");
+    std::fs::write(&sc, common::forced_fixed_dt(16, 200, 7)).unwrap();
+    let sc = sc.display().to_string();
+    let args = [
+        "stream",
+        sc.as_str(),
+        "--stages",
+        "global,structure,structure-unforced,acceleration,density,spectrum",
+        "--lags",
+        "1,2,4",
+        "--every",
+        "50",
+        "--batch",
+        "5",
+    ];
+    let run = |extra: &[&str]| {
+        let all: Vec<&str> = args.iter().chain(extra).copied().collect();
+        let (code, lines, err) = common::sphturb_json(&all);
+        assert_eq!(code, Some(0), "{err}");
+        lines
+    };
+    let (one, two) = (run(&[]), run(&["--domains", "2"]));
+    // The same frames to round-off: every histogram count and frame number equal,
+    // every estimate within 1e-7 (measured: 3e-9, a spectrum slope's error).
+    let worst = compare_stats(&one, &two, 1e-7);
+    eprintln!("worst relative difference {worst:e}");
+    assert_eq!(two[0]["domains"], 2);
+    let s = two.last().unwrap();
+    assert_eq!(s["record"], "summary");
+    assert_eq!(s["frames"], 200);
+    assert_eq!(s["decomposition"]["owned"].as_array().unwrap().len(), 2);
+    for (extra, what) in [
+        (vec!["--domains", "2", "--out", "x"], "`--out`"),
+        (vec!["--domains", "2", "--ensemble", "2"], "`--ensemble`"),
+        (vec!["--domains", "0"], "must be ≥ 1"),
+    ] {
+        let all: Vec<&str> = args.iter().chain(&extra).copied().collect();
+        let (code, _, err) = common::sphturb_json(&all);
+        assert_eq!(code, Some(2), "{extra:?}: {err}");
+        assert!(err.contains(what), "{extra:?}: {err}");
+    }
+}

@@ -122,3 +122,52 @@ fn what_the_ranks_cannot_split_is_refused_on_every_rank() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`ranks`") && err.contains("halo"), "{err}");
 }
+
+#[test]
+fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
+    let sc = scene_file("dd-stream.toml", &common::forced_fixed_dt(12, 120, 5));
+    let args = [
+        "stream",
+        sc.as_str(),
+        "--stages",
+        "global,structure,acceleration,density,spectrum",
+        "--lags",
+        "1,2,4",
+        "--every",
+        "40",
+        "--batch",
+        "5",
+        "--threads",
+        "1",
+    ];
+    let (code, mpi, err) = mpirun(2, &args);
+    assert_eq!(code, Some(0), "{err}");
+    let local_args: Vec<&str> = args.iter().copied().chain(["--domains", "2"]).collect();
+    let (code, local, err) = common::sphturb_json(&local_args);
+    assert_eq!(code, Some(0), "{err}");
+    let body = |l: &[Value]| -> Vec<Value> {
+        l.iter()
+            .filter(|r| r["record"] == "stats" || r["record"] == "diag")
+            .cloned()
+            .collect()
+    };
+    // Reports at frames 40, 80, 120 (five stages and a diag each) and the final ones.
+    assert_eq!(body(&mpi).len(), 3 * 6 + 5);
+    assert_eq!(body(&mpi), body(&local));
+    let s = mpi.last().unwrap();
+    assert_eq!(
+        (s["status"].as_str(), s["frames"].as_u64()),
+        (Some("completed"), Some(120))
+    );
+    assert_eq!(mpi[0]["domains"], 2);
+    // Refused on every rank: the split stream has no run directory yet.
+    let dir = std::env::temp_dir().join(format!("sphturb-dd-out-{}", std::process::id()));
+    let with_out: Vec<&str> = args
+        .iter()
+        .copied()
+        .chain(["--out", dir.to_str().unwrap()])
+        .collect();
+    let (code, _, err) = mpirun(2, &with_out);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`--out`"), "{err}");
+}

@@ -245,6 +245,12 @@ pub struct StreamArgs {
     /// (docs/ensembles.md). In this process: K member threads.
     #[arg(long, value_name = "K")]
     pub ensemble: Option<usize>,
+    /// Split the run's box into this many slabs stepped in one process with ghost
+    /// exchanges, the stages on frames gathered by id (the algorithm of `mpirun -n
+    /// R sphturb stream SCENE`, which splits over its ranks without this option;
+    /// docs/ensembles.md). No run directory (`--out`) yet.
+    #[arg(long, value_name = "R")]
+    pub domains: Option<usize>,
     /// Worker threads of the simulation (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

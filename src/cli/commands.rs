@@ -9,8 +9,8 @@ use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run_with, RunEnd, RunOptions};
 use crate::drivers::rundir::CheckpointPlan;
 use crate::drivers::stream::{
-    build_stages, parse_lag_times, parse_lags, stream_recorded, stream_with, Control, LagTimes,
-    LagUnit, Sink, StreamOptions,
+    build_stages, parse_lag_times, parse_lags, stream_recorded, stream_split, stream_with, Control,
+    LagTimes, LagUnit, Sink, StreamEnd, StreamOptions,
 };
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
@@ -116,10 +116,39 @@ pub fn run_scene(
 pub fn stream(a: StreamArgs) -> Result<ExitCode> {
     let (pool, threads) = pool(a.threads)?;
     let opts = stream_options(&a, threads)?;
+    if a.from.is_some() && a.domains.is_some() {
+        anyhow::bail!(
+            "invalid option `--domains` with `--from`: recorded frames are not simulated"
+        );
+    }
     match &a.from {
         Some(dir) => stream_recording(&a, dir, &pool, &opts),
         None => stream_scene(&a, &pool, opts),
     }
+}
+
+/// `stream --domains R`: the run split into R domains in this process.
+fn stream_domains(
+    a: &StreamArgs,
+    pool: &rayon::ThreadPool,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    r: usize,
+) -> Result<ExitCode> {
+    let mut ctl = Control {
+        stop: Some(stop_flag()?),
+        dir: None,
+        progress: !a.long_run.quiet && a.output.is_some(),
+    };
+    let end = pool.install(|| -> Result<StreamEnd> {
+        let sim = Simulation::new(cfg);
+        let mut d = Decomposed::new(&sim, r)?;
+        with_output(&a.output, |w| {
+            let mut sink = Sink::new(w);
+            stream_split(cfg, opts, &mut d, sim, true, &mut ctl, &mut sink)
+        })
+    })?;
+    Ok(stream_exit(end, None))
 }
 
 /// `--spectrum-fit KMIN:KMAX`.
@@ -275,6 +304,30 @@ fn stream_scene(
     let long_run = &a.long_run;
     let cfg = load(&a.scene)?;
     let ensemble = ensemble_size(a)?;
+    // Under mpirun, a stream without --ensemble splits the run over the ranks.
+    #[cfg(feature = "mpi")]
+    let split_world = match ensemble {
+        None => super::mpi::world()?,
+        Some(_) => None,
+    };
+    #[cfg(feature = "mpi")]
+    if let (Some(w), Some(_)) = (&split_world, a.domains) {
+        anyhow::bail!("invalid option `--domains` under mpirun: the run is split over the {} ranks; leave it out", w.size());
+    }
+    #[cfg(feature = "mpi")]
+    let over_ranks = split_world.is_some();
+    #[cfg(not(feature = "mpi"))]
+    let over_ranks = false;
+    if a.domains == Some(0) {
+        anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
+    }
+    let split = over_ranks || a.domains.is_some_and(|r| r > 1);
+    if split && ensemble.is_some() {
+        anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
+    }
+    if split && (long_run.out.is_some() || long_run.snapshot_every.is_some()) {
+        anyhow::bail!("a stream split into domains writes no run directory or snapshots yet (checkpoints per domain are not built): leave out `--out` and `--snapshot-every`, or split with `sphturb run`");
+    }
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
@@ -327,6 +380,13 @@ fn stream_scene(
         if let Some(list) = &a.lags_tau_eta {
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
+    }
+    #[cfg(feature = "mpi")]
+    if let Some(world) = split_world {
+        return super::mpi::stream_split(world, a, &cfg, &opts);
+    }
+    if let Some(r) = a.domains.filter(|&r| r > 1) {
+        return stream_domains(a, pool, &cfg, &opts, r);
     }
     #[cfg(feature = "mpi")]
     if let Some(k) = ensemble {

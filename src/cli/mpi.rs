@@ -114,6 +114,41 @@ pub fn run_split(
     })
 }
 
+/// `stream SCENE` (no `--ensemble`) with the box split over the ranks: every rank
+/// steps its slab, rank 0 runs the stages on gathered frames and writes the JSON
+/// lines (`drivers/stream/split.rs`).
+pub fn stream_split(
+    mut w: World,
+    a: &StreamArgs,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+) -> Result<ExitCode> {
+    let mut opts = opts.clone();
+    opts.threads = start_threads(a.threads)?;
+    let ready = (|| -> Result<(Simulation, Decomposed<MpiTransport>)> {
+        let sim = Simulation::new(cfg);
+        let d = Decomposed::with_transport(&sim, MpiTransport::new(&w._universe.world()))?;
+        Ok((sim, d))
+    })();
+    let (sim, mut d) = agree(&mut w, ready)?;
+    let mut ctl = Control {
+        stop: Some(stop_flag()?),
+        dir: None,
+        progress: false,
+    };
+    if w.rank() == 0 {
+        let end = with_output(&a.output, |out| {
+            let mut sink = Sink::new(out);
+            crate::drivers::stream::stream_split(cfg, &opts, &mut d, sim, true, &mut ctl, &mut sink)
+        })?;
+        return Ok(stream_exit(end, None));
+    }
+    let mut quiet_out = std::io::sink();
+    let mut sink = Sink::new(&mut quiet_out);
+    crate::drivers::stream::stream_split(cfg, &opts, &mut d, sim, false, &mut ctl, &mut sink)?;
+    Ok(ExitCode::SUCCESS)
+}
+
 /// K members over R ranks: K must be a multiple of R.
 fn check_split(k: usize, ranks: usize) -> Result<()> {
     if !k.is_multiple_of(ranks) {

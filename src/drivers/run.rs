@@ -75,11 +75,12 @@ impl<T: Transport> Stepper for Decomposed<T> {
         Some(json!({
             "domains": self.ranks(),
             "resplits": self.resplits,
+            "owned": self.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
             "ghosts": self.ghost_counts(),
             "exchanged_values": self.exchanged_values,
             "migrated_values": self.migrated_values,
             "communication_s": self.comm_time.as_secs_f64(),
-            "what": "per process: ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
+            "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
         }))
     }
 }
@@ -188,10 +189,15 @@ fn run_inner<S: Stepper>(
     if opts.domains > 1 {
         head["domains"] = json!(opts.domains);
     }
+    // Time in the diagnostics records (with a decomposed run's gathers), the first
+    // and the last included.
+    let mut diag_time = std::time::Duration::ZERO;
+    let t0 = Instant::now();
     if let Some(w) = stepper.whole() {
         out.emit(&head);
         out.emit(&serde_json::to_value(Diagnostics::of(&w)).expect("serialise"));
     }
+    diag_time += t0.elapsed();
     let every_steps = cfg.scene.output.every_steps;
     let every_time = cfg.scene.output.every_time.or(if every_steps.is_none() {
         Some(cfg.t_end / 50.0)
@@ -200,7 +206,6 @@ fn run_inner<S: Stepper>(
     });
     let mut next_t = every_time.unwrap_or(f64::INFINITY);
     let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
-    let mut diag_time = std::time::Duration::ZERO;
     let mut end = RunEnd::Completed;
     let mut last_diag_step = 0;
     loop {
@@ -236,10 +241,12 @@ fn run_inner<S: Stepper>(
     }
     let (_, steps) = stepper.clock();
     let extra = stepper.summary();
+    let t0 = Instant::now();
     let Some(sim) = stepper.whole() else {
         return end;
     };
     let final_diag = Diagnostics::of(&sim);
+    diag_time += t0.elapsed();
     if last_diag_step != sim.step {
         out.emit(&serde_json::to_value(&final_diag).expect("serialise"));
     }

@@ -93,8 +93,8 @@ pub struct Decomposed<T: Transport = InProcess> {
     /// Wall time in the transport's collectives (messages and the waits for them).
     pub comm_time: Duration,
     /// Wall time by phase over the held domains: migration and list rebuilds,
-    /// forcing, integration here; the pair passes' of domains replaced at a
-    /// migration (the current domains keep their own, [`Self::whole`] adds them).
+    /// forcing, integration (the pair passes' are in each domain's own timers;
+    /// [`Self::whole`] adds them).
     timers: Timers,
     kick_scratch: Vec<KickWork>,
     mine: Vec<f64>,
@@ -184,7 +184,12 @@ impl<T: Transport> Decomposed<T> {
                 let idx = arrival_order(set.owned.iter().chain(&set.ghosts).copied(), |i| {
                     slabs.owner(sim.p.x[2][i as usize])
                 });
-                Domain::build(&template, Particles::concat(&[(&sim.p, &idx)]), &slabs, a)
+                Domain::build(
+                    template.clone(),
+                    Particles::concat(&[(&sim.p, &idx)]),
+                    &slabs,
+                    a,
+                )
             })
             .collect();
         let mut d = Decomposed {
@@ -369,27 +374,19 @@ impl<T: Transport> Decomposed<T> {
         let t = Instant::now();
         self.transport.exchange(&mut self.boxes);
         self.comm_time += t.elapsed();
-        // The engine state every domain shares (configuration, EOS, forcing, budget),
-        // without the old domain's particles and list, which each new domain replaces.
-        for d in &self.domains {
-            self.timers.density += d.sim.timers.density;
-            self.timers.forces += d.sim.timers.forces;
-        }
-        let mut template = self.domains.swap_remove(0).sim;
-        template.timers = Timers::default();
-        template.p = Particles::with_layout(&[], template.p.mass, 0);
-        template.nl = NeighbourList::with_width(0, template.cfg.l, template.cfg.h, 0.0, 8);
-        self.domains.clear();
-        for (l, boxes) in self.boxes.iter().enumerate() {
+        // Each domain keeps its engine state (configuration, EOS, forcing, budget,
+        // timers: the same in every domain but the timers) and takes its new particles.
+        let old = std::mem::take(&mut self.domains);
+        for (l, (d, boxes)) in old.into_iter().zip(&self.boxes).enumerate() {
             let recs = arrival_order(boxes.inbox.iter().flat_map(|m| m.chunks_exact(w)), |rec| {
                 self.slabs.owner(rec[3])
             });
-            let mut p = Particles::with_layout(&self.layout, template.p.mass, recs.len());
+            let mut p = Particles::with_layout(&self.layout, d.sim.p.mass, recs.len());
             for (k, rec) in recs.iter().enumerate() {
                 set_state(&mut p, k, rec);
             }
             self.domains
-                .push(Domain::build(&template, p, &self.slabs, self.first + l));
+                .push(Domain::build(d.sim, p, &self.slabs, self.first + l));
         }
     }
 
@@ -614,52 +611,82 @@ impl<T: Transport> Decomposed<T> {
     /// collective), for the diagnostics and the summary: the gathered particles in
     /// a list of their own, the first domain's engine state, the run's budget.
     pub fn whole(&mut self) -> Option<Simulation> {
-        let by_id = self.gather()?;
-        let mut sim = self.domains[0].sim.clone();
-        let cfg = &sim.cfg;
-        sim.nl = NeighbourList::with_width(
-            by_id.n,
-            cfg.l,
-            cfg.h,
-            cfg.scene.time.skin * cfg.dx,
-            cfg.scene.particles.precision.block_width(),
-        );
-        sim.p = by_id.clone();
-        sim.nl.rebuild(&mut sim.p);
-        // The rebuild moved the state arrays only; the derived ones follow by id.
-        let id = sim.p.id.clone();
-        for (dst, src) in sim.p.arrays_mut().into_iter().zip(by_id.arrays()) {
-            if !src.is_empty() {
-                for (d, &i) in dst.iter_mut().zip(&id) {
-                    *d = src[i as usize];
-                }
-            }
+        let mut view = self.domains[0].sim.clone();
+        if !self.gather_into(&mut view) {
+            return None;
         }
-        for c in 0..3 {
-            sim.p.x_ref[c].copy_from_slice(&sim.p.x[c]);
-            sim.p.x_list[c].copy_from_slice(&sim.p.x[c]);
-        }
-        if let Some(f) = sim.forcing.as_mut() {
-            f.locate(&sim.p.x);
-        }
-        sim.nl.rebuilds = 1 + self.resplits;
-        sim.budget = self.budget;
+        rebuild_view_list(&mut view);
+        Some(view)
+    }
+
+    /// The whole state into `view` on process 0 (collective; elsewhere `view` is
+    /// left alone and the result is false): every particle in id order with every
+    /// array, the clock, EOS (c_s), Mach control and budget of the run, the list
+    /// left empty (`rebuild_view_list` builds it when the neighbour counts or the
+    /// particle noise are wanted).
+    pub fn gather_into(&mut self, view: &mut Simulation) -> bool {
+        let Some(by_id) = self.gather() else {
+            return false;
+        };
+        let lead = &self.domains[0].sim;
+        view.p = by_id;
+        view.nl = NeighbourList::with_width(0, lead.cfg.l, lead.cfg.h, 0.0, 8);
+        view.nl.rebuilds = 1 + self.resplits;
+        (view.t, view.step, view.last_dt, view.last_limiter) =
+            (lead.t, lead.step, lead.last_dt, lead.last_limiter);
+        view.eos = lead.eos;
+        view.cfg.cs = lead.cfg.cs;
+        view.mach = lead.mach.clone();
+        view.budget = self.budget;
         let mut tm = self.timers.clone();
         for d in &self.domains {
             tm.density += d.sim.timers.density;
             tm.forces += d.sim.timers.forces;
         }
-        sim.timers = tm;
-        Some(sim)
+        view.timers = tm;
+        true
+    }
+}
+
+/// Builds the neighbour list of a gathered state ([`Decomposed::gather_into`]): the
+/// list's sort moves the state arrays, the derived ones (ρ, accelerations, …) follow
+/// by id. The list's rebuild count is kept.
+pub fn rebuild_view_list(view: &mut Simulation) {
+    let by_id = view.p.clone();
+    let rebuilds = view.nl.rebuilds;
+    let cfg = &view.cfg;
+    view.nl = NeighbourList::with_width(
+        by_id.n,
+        cfg.l,
+        cfg.h,
+        cfg.scene.time.skin * cfg.dx,
+        cfg.scene.particles.precision.block_width(),
+    );
+    view.nl.rebuild(&mut view.p);
+    view.nl.rebuilds = rebuilds;
+    let id = view.p.id.clone();
+    for (dst, src) in view.p.arrays_mut().into_iter().zip(by_id.arrays()) {
+        if !src.is_empty() {
+            for (d, &i) in dst.iter_mut().zip(&id) {
+                *d = src[i as usize];
+            }
+        }
+    }
+    for c in 0..3 {
+        view.p.x_ref[c].copy_from_slice(&view.p.x[c]);
+        view.p.x_list[c].copy_from_slice(&view.p.x[c]);
+    }
+    if let Some(f) = view.forcing.as_mut() {
+        f.locate(&view.p.x);
     }
 }
 
 impl Domain {
-    /// Domain `a` of `slabs` from its particles `p` (owned and ghosts, any order)
-    /// and the shared engine state `template`: list built (which sorts `p`),
+    /// Domain `a` of `slabs` from its particles `p` (owned and ghosts, in
+    /// [`arrival_order`]) and the engine state `sim` (its old particles and list
+    /// replaced): list built (which sorts `p`),
     /// ownership read from the positions, exchange lists made.
-    fn build(template: &Simulation, p: Particles, slabs: &Slabs, a: usize) -> Domain {
-        let mut sim = template.clone();
+    fn build(mut sim: Simulation, p: Particles, slabs: &Slabs, a: usize) -> Domain {
         sim.p = p;
         let cfg = &sim.cfg;
         sim.nl = NeighbourList::with_width(

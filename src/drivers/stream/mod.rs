@@ -12,6 +12,7 @@ mod options;
 mod recorded;
 mod records;
 mod schedule;
+mod split;
 mod stages;
 
 pub use control::{Control, DirControl};
@@ -25,6 +26,7 @@ pub use options::{
 };
 pub use recorded::stream_recorded;
 pub use records::Sink;
+pub use split::{stream_split, Split};
 pub use stages::{build_stage, build_stages, StageContext};
 
 use control::write_checkpoint;
@@ -39,6 +41,7 @@ use crate::io::checkpoint::DriverState;
 use crate::pipeline::restore_stages;
 use crate::pipeline::{Needs, Pipeline};
 use crate::scene::Resolved;
+use crate::sph::decomposed::rebuild_view_list;
 use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
 use serde_json::json;
@@ -105,6 +108,12 @@ struct SceneStream<'a> {
     resumed_at: Option<u64>,
     /// Time spent building frames (gathers into id order, the global diagnostics).
     frame_build: Duration,
+    /// A run split into domains (`split.rs`): `sim` is then the whole state gathered
+    /// at the frame steps, its list built only when a measure needs one.
+    split: Option<&'a mut dyn Split>,
+    list_fresh: bool,
+    /// Time in the gathers of a split run's state.
+    gather: Duration,
 }
 
 /// Why the step loop stopped early.
@@ -123,6 +132,7 @@ impl<'a> SceneStream<'a> {
         opts: &'a StreamOptions,
         ctl: &mut Control,
         out: &mut Sink,
+        split: Option<(&'a mut dyn Split, Simulation)>,
     ) -> io::Result<Result<Self, StreamEnd>> {
         let wall = Instant::now();
         let mut stages = match build_stages(cfg, opts) {
@@ -150,12 +160,25 @@ impl<'a> SceneStream<'a> {
                     out,
                     &json!({"record": "notice", "message": msg, "step": sim.step, "t": sim.t}),
                 )?;
-                (sim, p.driver)
+                (Some(sim), p.driver)
             }
             None => {
-                emit(out, &stream_header(cfg, opts))?;
-                (Simulation::new(cfg), DriverState::default())
+                let mut head = stream_header(cfg, opts);
+                if let Some((sp, _)) = &split {
+                    head["domains"] = json!(sp.ranks());
+                }
+                emit(out, &head)?;
+                let sim = match &split {
+                    Some(_) => None,
+                    None => Some(Simulation::new(cfg)),
+                };
+                (sim, DriverState::default())
             }
+        };
+        let (split, sim) = match (split, sim) {
+            (Some((sp, initial)), _) => (Some(sp), initial),
+            (None, Some(sim)) => (None, sim),
+            (None, None) => unreachable!("a new or resumed engine"),
         };
         let mut pipe = Pipeline::new(stages, opts.mode);
         pipe.set_frames(driver.frames);
@@ -178,6 +201,9 @@ impl<'a> SceneStream<'a> {
             prior_wall_s: driver.wall_s,
             wall,
             frame_build: Duration::ZERO,
+            split,
+            list_fresh: true,
+            gather: Duration::ZERO,
         }))
     }
 
@@ -194,11 +220,43 @@ impl<'a> SceneStream<'a> {
         }
     }
 
+    /// A split run's gathered state with its neighbour list (the neighbour counts and
+    /// the particle noise read it); built once per gathered state.
+    fn ensure_list(&mut self) {
+        if self.split.is_some() && !self.list_fresh {
+            let t = Instant::now();
+            rebuild_view_list(&mut self.sim);
+            self.gather += t.elapsed();
+            self.list_fresh = true;
+        }
+    }
+
+    /// A split run's whole state into `sim` (collective).
+    fn gather_split(&mut self) {
+        if let Some(sp) = self.split.as_mut() {
+            let t = Instant::now();
+            sp.gather_into(&mut self.sim);
+            self.gather += t.elapsed();
+            self.list_fresh = false;
+        }
+    }
+
+    /// (t, steps so far) of the run (a split run's, not its last gathered state's).
+    fn clock(&self) -> (f64, u64) {
+        match &self.split {
+            Some(sp) => sp.clock(),
+            None => (self.sim.t, self.sim.step),
+        }
+    }
+
     /// Turns the current step into a frame for the stages and writes their reports
     /// (with the diagnostics) when due. Returns a stage's failure.
     fn publish(&mut self, out: &mut dyn Write) -> io::Result<Option<String>> {
         let due = self.rep.due(self.pipe.frames() + 1, self.sim.t, self.opts);
         let (step, t) = (self.sim.step, self.sim.t);
+        if self.needs.globals && step.is_multiple_of(crate::pipeline::NOISE_EVERY) {
+            self.ensure_list();
+        }
         let tb = Instant::now();
         let mut frame = self.pipe.take_frame();
         frame.fill_from_sim(&self.sim, self.needs);
@@ -207,6 +265,7 @@ impl<'a> SceneStream<'a> {
             return Ok(Some(e));
         }
         if due {
+            self.ensure_list();
             match self.pipe.reports() {
                 Ok(r) => {
                     emit(
@@ -261,7 +320,9 @@ impl<'a> SceneStream<'a> {
         Ok(())
     }
 
-    /// Steps to the end (or a stop request, an instability, a stage failure).
+    /// Steps to the end (or a stop request, an instability, a stage failure). A
+    /// split run agrees on a stop at the top of every step and gathers its state at
+    /// the frame steps and once at the end (`split.rs`: the other processes follow).
     fn step_loop(&mut self, ctl: &Control, out: &mut Sink) -> io::Result<Stop> {
         let mut stop = Stop::default();
         let max_steps = self.cfg.scene.time.max_steps.unwrap_or(u64::MAX);
@@ -271,14 +332,32 @@ impl<'a> SceneStream<'a> {
             self.sim.t,
             self.cfg.scene.time.max_steps,
         );
-        while self.sim.t < self.cfg.t_end && self.sim.step < max_steps {
-            if ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
-                stop.interrupted = true;
+        loop {
+            let (t, step) = self.clock();
+            if !(t < self.cfg.t_end && step < max_steps) {
                 break;
             }
-            if let Err(u) = self.sim.step() {
+            let requested = ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+            let agreed = match self.split.as_mut() {
+                Some(sp) => sp.any(requested || stop.failure.is_some()),
+                None => requested || stop.failure.is_some(),
+            };
+            if agreed {
+                stop.interrupted = stop.failure.is_none();
+                break;
+            }
+            let stepped = match self.split.as_mut() {
+                Some(sp) => sp.step(),
+                None => self.sim.step(),
+            };
+            if let Err(u) = stepped {
                 stop.failure = Some(u.to_string());
                 break;
+            }
+            let step = self.clock().1;
+            let frame_step = step.is_multiple_of(self.opts.stride);
+            if frame_step {
+                self.gather_split();
             }
             progress.update(
                 self.sim.step,
@@ -288,20 +367,20 @@ impl<'a> SceneStream<'a> {
                     .waited_total()
                     .map(|w| w / self.wall.elapsed().as_secs_f64().max(1e-9)),
             );
-            if self.sim.step.is_multiple_of(self.opts.stride)
-                && self.gate.admit(&self.sim, self.cfg, out)?
-            {
+            if frame_step && self.gate.admit(&self.sim, self.cfg, out)? {
                 if let Some(e) = self.publish(out)? {
+                    // Stops at the next step's top (with the other processes, if split).
                     stop.failure = Some(e);
-                    break;
+                    continue;
                 }
             }
             if let Some(d) = &ctl.dir {
                 self.dir_duties(d, &progress, &mut stop, out)?;
-                if stop.failure.is_some() {
-                    break;
-                }
             }
+        }
+        if self.split.is_some() {
+            self.gather_split();
+            self.ensure_list();
         }
         progress.finish();
         Ok(stop)
@@ -338,6 +417,8 @@ impl<'a> SceneStream<'a> {
             wall,
             resumed_at,
             frame_build,
+            split,
+            gather,
             ..
         } = self;
         let mut failure = stop.failure;
@@ -373,6 +454,13 @@ impl<'a> SceneStream<'a> {
         if let Some(s) = resumed_at {
             summary["resumed_from_step"] = json!(s);
         }
+        if let Some(sp) = &split {
+            let mut d = sp.summary();
+            // Process 0's time gathering the whole state for the frames (and building
+            // its list where a measure needs one), outside the stages' cost.
+            d["gather_s"] = json!(gather.as_secs_f64());
+            summary["decomposition"] = d;
+        }
         if interrupted {
             if let Some(d) = &ctl.dir {
                 summary["resume"] = json!(format!("sphturb resume {}", d.dir.root.display()));
@@ -402,7 +490,19 @@ fn stream_inner(
     ctl: &mut Control,
     out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    let mut s = match SceneStream::open(cfg, opts, ctl, out)? {
+    stream_scene_with(cfg, opts, ctl, out, None)
+}
+
+/// [`stream_inner`], of a run split into domains when `split` holds it (and the
+/// run's initial state: process 0's view of it until the first gather).
+fn stream_scene_with<'a>(
+    cfg: &'a Resolved,
+    opts: &'a StreamOptions,
+    ctl: &mut Control,
+    out: &mut Sink,
+    split: Option<(&'a mut dyn Split, Simulation)>,
+) -> io::Result<StreamEnd> {
+    let mut s = match SceneStream::open(cfg, opts, ctl, out, split)? {
         Ok(s) => s,
         Err(end) => return Ok(end),
     };

@@ -1,0 +1,108 @@
+//! A stream of one run split into domains (`sph/decomposed.rs`): `stream --domains R`
+//! in one process, or `mpirun -n R sphturb stream SCENE` with one slab per rank.
+//!
+//! The stages run on process 0 alone, on frames of the whole state gathered there by
+//! id at every `stride`-th step (`Decomposed::gather_into`): the alternative — the
+//! structure stage's history rows travelling with their particles at each migration —
+//! would move the stages' state (up to 0.7 GiB at 64³) between ranks and make every
+//! stage a distributed one; the gather costs O(N) values a frame on process 0, which
+//! the stages read anyway (measured in docs/ensembles.md).
+//!
+//! Every process runs the same sequence of collectives: at the top of each step the
+//! processes agree on a stop (process 0's stop flag, a stage's failure), then step
+//! (an instability is found collectively, so all break together), then gather at the
+//! frame steps; after the loop a last gather gives process 0 the final state. Process 0
+//! runs the stream driver's loop with the gathered state as its `Simulation`
+//! ([`Split`]); the others run [`follow`].
+
+use super::{Control, Sink, StreamEnd, StreamOptions};
+use crate::error::Unstable;
+use crate::scene::Resolved;
+use crate::sph::decomposed::Decomposed;
+use crate::sph::engine::Simulation;
+use crate::sph::transport::Transport;
+use serde_json::json;
+use std::io;
+
+/// A decomposed run as the stream driver steps it; every method is collective.
+pub trait Split {
+    fn step(&mut self) -> Result<(), Unstable>;
+    /// (t, steps so far).
+    fn clock(&self) -> (f64, u64);
+    /// Whether any process says `flag`.
+    fn any(&mut self, flag: bool) -> bool;
+    /// The whole state into `view` on process 0 (true there).
+    fn gather_into(&mut self, view: &mut Simulation) -> bool;
+    fn ranks(&self) -> usize;
+    /// The summary's `decomposition` record.
+    fn summary(&self) -> serde_json::Value;
+}
+
+impl<T: Transport> Split for Decomposed<T> {
+    fn step(&mut self) -> Result<(), Unstable> {
+        Decomposed::step(self)
+    }
+    fn clock(&self) -> (f64, u64) {
+        (self.t, self.step)
+    }
+    fn any(&mut self, flag: bool) -> bool {
+        Decomposed::any(self, flag)
+    }
+    fn gather_into(&mut self, view: &mut Simulation) -> bool {
+        Decomposed::gather_into(self, view)
+    }
+    fn ranks(&self) -> usize {
+        Decomposed::ranks(self)
+    }
+    fn summary(&self) -> serde_json::Value {
+        json!({
+            "domains": self.ranks(),
+            "resplits": self.resplits,
+            "owned": self.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
+            "ghosts": self.ghost_counts(),
+            "exchanged_values": self.exchanged_values,
+            "migrated_values": self.migrated_values,
+            "communication_s": self.comm_time.as_secs_f64(),
+        })
+    }
+}
+
+/// The steps of a process other than 0: the same collectives as process 0's loop.
+pub fn follow(split: &mut dyn Split, cfg: &Resolved, opts: &StreamOptions, idle: &mut Simulation) {
+    let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
+    loop {
+        let (t, step) = split.clock();
+        if !(t < cfg.t_end && step < max_steps) || split.any(false) {
+            break;
+        }
+        if split.step().is_err() {
+            break;
+        }
+        if split.clock().1.is_multiple_of(opts.stride) {
+            split.gather_into(idle);
+        }
+    }
+    split.gather_into(idle);
+}
+
+/// A split stream on this process: process 0 streams to `out`, the others follow.
+/// `sim` is the run's initial state (every process builds it alike).
+pub fn stream_split(
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    split: &mut dyn Split,
+    mut sim: Simulation,
+    root: bool,
+    ctl: &mut Control,
+    out: &mut Sink,
+) -> io::Result<StreamEnd> {
+    assert!(
+        ctl.dir.is_none(),
+        "the command line refuses a run directory for a split stream"
+    );
+    if !root {
+        follow(split, cfg, opts, &mut sim);
+        return Ok(StreamEnd::Completed);
+    }
+    super::stream_scene_with(cfg, opts, ctl, out, Some((split, sim)))
+}
