@@ -569,17 +569,28 @@ impl<T: Transport> Decomposed<T> {
     /// Every domain's owned particles, every array, in id order, on process 0
     /// (`None` elsewhere; collective).
     pub fn gather(&mut self) -> Option<Particles> {
+        let all = self.layout.clone();
+        let mut whole = Particles::with_layout(&self.layout, self.domains[0].sim.p.mass, 0);
+        self.gather_arrays(&all, &mut whole).then_some(whole)
+    }
+
+    /// The arrays `select` marks ([`Particles::arrays`] order) of every domain's owned
+    /// particles into `into`, in id order, on process 0 (collective; true there).
+    /// Column by column: each domain sends its owned particles' ids, then each array's
+    /// values; process 0 scatters them by id. `into` keeps its other arrays (resized
+    /// to the run's layout when it does not hold it).
+    fn gather_arrays(&mut self, select: &[bool], into: &mut Particles) -> bool {
+        let k = select.iter().filter(|&&b| b).count();
         let mine: Vec<Vec<f64>> = self
             .domains
             .iter()
             .map(|d| {
                 let p = &d.sim.p;
-                let arrays: Vec<&Vec<f64>> =
-                    p.arrays().into_iter().filter(|a| !a.is_empty()).collect();
-                let mut out = Vec::with_capacity((arrays.len() + 1) * p.n);
-                for i in (0..p.n).filter(|&i| !d.ghost[i]) {
-                    out.push(p.id[i] as f64);
-                    out.extend(arrays.iter().map(|a| a[i]));
+                let owned: Vec<usize> = (0..p.n).filter(|&i| !d.ghost[i]).collect();
+                let mut out = Vec::with_capacity((k + 1) * owned.len());
+                out.extend(owned.iter().map(|&i| p.id[i] as f64));
+                for (a, _) in p.arrays().iter().zip(select).filter(|(_, &on)| on) {
+                    out.extend(owned.iter().map(|&i| a[i]));
                 }
                 out
             })
@@ -587,24 +598,31 @@ impl<T: Transport> Decomposed<T> {
         let t = Instant::now();
         let parts = self.transport.gather(mine);
         self.comm_time += t.elapsed();
-        let parts = parts?;
-        let mut whole = Particles::with_layout(&self.layout, self.domains[0].sim.p.mass, self.n);
-        let mut arrays: Vec<&mut Vec<f64>> = whole
+        let Some(parts) = parts else {
+            return false;
+        };
+        if into.n != self.n || into.layout() != self.layout {
+            *into = Particles::with_layout(&self.layout, self.domains[0].sim.p.mass, self.n);
+        }
+        into.id.clear();
+        into.id.extend(0..self.n as u32);
+        let mut arrays: Vec<&mut Vec<f64>> = into
             .arrays_mut()
             .into_iter()
-            .filter(|a| !a.is_empty())
+            .zip(select)
+            .filter(|(_, &on)| on)
+            .map(|(a, _)| a)
             .collect();
-        let w = arrays.len() + 1;
-        let mut ids = vec![0u32; self.n];
-        for rec in parts.iter().flat_map(|m| m.chunks_exact(w)) {
-            let id = rec[0] as usize;
-            ids[id] = id as u32;
-            for (a, &v) in arrays.iter_mut().zip(&rec[1..]) {
-                a[id] = v;
+        for m in &parts {
+            let n = m.len() / (k + 1);
+            let (ids, cols) = m.split_at(n);
+            for (a, col) in arrays.iter_mut().zip(cols.chunks_exact(n.max(1))) {
+                for (&id, &v) in ids.iter().zip(col) {
+                    a[id as usize] = v;
+                }
             }
         }
-        whole.id = ids;
-        Some(whole)
+        true
     }
 
     /// The whole run as one [`Simulation`] on process 0 (`None` elsewhere;
@@ -612,7 +630,8 @@ impl<T: Transport> Decomposed<T> {
     /// a list of their own, the first domain's engine state, the run's budget.
     pub fn whole(&mut self) -> Option<Simulation> {
         let mut view = self.domains[0].sim.clone();
-        if !self.gather_into(&mut view) {
+        let all = self.layout.clone();
+        if !self.view_with(&all, &mut view) {
             return None;
         }
         rebuild_view_list(&mut view);
@@ -620,16 +639,21 @@ impl<T: Transport> Decomposed<T> {
     }
 
     /// The whole state into `view` on process 0 (collective; elsewhere `view` is
-    /// left alone and the result is false): every particle in id order with every
-    /// array, the clock, EOS (c_s), Mach control and budget of the run, the list
+    /// left alone and the result is false): every particle in id order with the
+    /// arrays the frames and the diagnostics read ([`frame_arrays`]), the clock, EOS (c_s), Mach control and budget of the run, the list
     /// left empty (`rebuild_view_list` builds it when the neighbour counts or the
     /// particle noise are wanted).
     pub fn gather_into(&mut self, view: &mut Simulation) -> bool {
-        let Some(by_id) = self.gather() else {
+        let select = frame_arrays(&self.domains[0].sim.p);
+        self.view_with(&select, view)
+    }
+
+    /// [`Self::gather_into`] with the arrays `select` marks.
+    fn view_with(&mut self, select: &[bool], view: &mut Simulation) -> bool {
+        if !self.gather_arrays(select, &mut view.p) {
             return false;
-        };
+        }
         let lead = &self.domains[0].sim;
-        view.p = by_id;
         view.nl = NeighbourList::with_width(0, lead.cfg.l, lead.cfg.h, 0.0, 8);
         view.nl.rebuilds = 1 + self.resplits;
         (view.t, view.step, view.last_dt, view.last_limiter) =
@@ -646,6 +670,22 @@ impl<T: Transport> Decomposed<T> {
         view.timers = tm;
         true
     }
+}
+
+/// The arrays a frame and the diagnostics read of a gathered state: x, v, the
+/// accelerations and forcing, ρ, 1/ρ, α and the nearest-partner distance (the others
+/// are the pair passes' own and are not gathered for the stream's frames).
+fn frame_arrays(p: &Particles) -> Vec<bool> {
+    let wanted: Vec<*const Vec<f64>> = [&p.x, &p.v, &p.acc_p, &p.acc_v, &p.force]
+        .into_iter()
+        .flatten()
+        .chain([&p.rho, &p.inv_rho, &p.alpha, &p.min_r2])
+        .map(|a| a as *const Vec<f64>)
+        .collect();
+    p.arrays()
+        .into_iter()
+        .map(|a| !a.is_empty() && wanted.contains(&(a as *const Vec<f64>)))
+        .collect()
 }
 
 /// Builds the neighbour list of a gathered state ([`Decomposed::gather_into`]): the
