@@ -218,13 +218,40 @@ fn the_mach_control_follows_the_whole_run_bit_for_bit_in_one_domain_and_to_round
 }
 
 #[test]
+fn mixed_precision_one_domain_bit_for_bit_two_to_f32_round_off() {
+    // The f32 passes narrow the f64 state at each pass, ghosts included (their ρ is
+    // exchanged before the pressure is formed), so the decomposition needs nothing
+    // of its own for them.
+    let scene = common::forced(16).replace("fr = 0.01", "fr = 0.05")
+        + "[init]\nkind = \"taylor-green\"\namplitude = 1.0\n";
+    let cfg = common::resolved(&scene, &["particles.precision=\"mixed\""]);
+    let mut sim = Simulation::new(&cfg);
+    let (mut one, mut two) = (
+        Decomposed::new(&sim, 1).unwrap(),
+        Decomposed::new(&sim, 2).unwrap(),
+    );
+    sim.step().unwrap();
+    one.step().unwrap();
+    two.step().unwrap();
+    let w = worst(&by_id(&sim.p), &by_id(&whole(&mut two)), cfg.l);
+    // f32 pair sums, possibly in another order: within 1e-5 of each quantity's rms
+    // (measured: ρ and a equal, x and v to 2e-16).
+    assert!(w.iter().all(|&e| e < 1e-5), "R = 2 after one step: {w:?}");
+    for _ in 0..29 {
+        sim.step().unwrap();
+        one.step().unwrap();
+    }
+    assert!(one.resplits > 0);
+    for (ra, rb) in by_id(&sim.p).iter().zip(&by_id(&whole(&mut one))) {
+        for (x, y) in ra.iter().zip(rb) {
+            assert_eq!(x.to_bits(), y.to_bits(), "R = 1, mixed precision");
+        }
+    }
+    eprintln!("mixed, R = 2 after one step: {w:?}");
+}
+
+#[test]
 fn what_a_decomposed_run_cannot_do_is_refused_by_name() {
-    let cfg = common::resolved(&common::forced(16), &["particles.precision=\"mixed\""]);
-    let e = Decomposed::new(&Simulation::new(&cfg), 2)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(e.contains("particles.precision"), "{e}");
     let cfg = common::resolved(&scene(), &[]);
     let e = Decomposed::new(&Simulation::new(&cfg), 8)
         .err()

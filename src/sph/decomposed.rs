@@ -42,7 +42,8 @@
 //! b the values of its owned particles that are b's ghosts, sorted by id, and b
 //! reads them into its ghosts from a, sorted by id. The Mach control feeds on the
 //! whole run's v′² (sums over owned particles), every domain applying the one c_s.
-//! Not decomposed, and refused: mixed precision.
+//! Mixed precision needs nothing of its own: the f32 passes narrow the f64 state,
+//! ghosts' included, at each pass.
 
 use super::domain::Slabs;
 use super::engine::{Budget, Simulation, Timers};
@@ -53,7 +54,6 @@ use super::par::det_sum;
 use super::state::Particles;
 use super::transport::{InProcess, Mailbox, Transport};
 use crate::error::{SceneError, Unstable};
-use crate::scene::Precision;
 use std::time::{Duration, Instant};
 
 /// One domain: its engine state and how its particles pair with other domains'.
@@ -161,13 +161,6 @@ impl<T: Transport> Decomposed<T> {
     /// `sim`'s state split into the transport's domains (slabs of equal height);
     /// this process keeps the domains it holds. Every process passes the same `sim`.
     pub fn with_transport(sim: &Simulation, transport: T) -> Result<Self, SceneError> {
-        if sim.cfg.scene.particles.precision != Precision::F64 {
-            return Err(SceneError::invalid(
-                "particles.precision",
-                "mixed",
-                "\"f64\" in a decomposed run",
-            ));
-        }
         let ranks = transport.domains();
         let halo = sim.cfg.h + sim.cfg.scene.time.skin * sim.cfg.dx;
         let slabs = Slabs::uniform(sim.cfg.l, ranks, halo)?;
