@@ -171,3 +171,50 @@ fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`--out`"), "{err}");
 }
+
+#[test]
+fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_rank_0_writes_the_summary() {
+    let sc = scene_file("dd-long.toml", &common::forced_fixed_dt(12, 1_000_000, 5));
+    let dir = std::env::temp_dir().join(format!("sphturb-dd-term-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("stats.jsonl");
+    let mut c = std::process::Command::new("mpirun");
+    c.args(["-n", "2", "--oversubscribe"])
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .arg(env!("CARGO_BIN_EXE_sphturb"))
+        .args([
+            "stream",
+            &sc,
+            "--lags",
+            "1,2,4",
+            "--every",
+            "20",
+            "--threads",
+            "1",
+            "-o",
+        ])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    let mut child = c.spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    // Wait for the first reports (the ranks are stepping), then stop mpirun.
+    while std::fs::read_to_string(&out).map_or(0, |s| s.lines().count()) < 10 {
+        assert!(t0.elapsed().as_secs() < 60, "no reports");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let st = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    child.wait().unwrap();
+    // Rank 0 writes the file itself (mpirun's forwarding of stdout may be cut as it
+    // tears the job down): the last line is the summary of the agreed stop.
+    let text = std::fs::read_to_string(&out).unwrap();
+    let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(last["record"], "summary", "{last}");
+    assert_eq!(last["status"], "interrupted");
+    assert!(last["frames"].as_u64().unwrap() > 20);
+}
