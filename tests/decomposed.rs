@@ -391,3 +391,35 @@ fn stream_with_domains_gives_the_undecomposed_statistics_to_round_off() {
         assert!(err.contains(what), "{extra:?}: {err}");
     }
 }
+
+#[test]
+fn balanced_slabs_move_the_cuts_and_keep_the_undecomposed_run() {
+    let cfg = common::resolved(&scene(), &[]);
+    let mut sim = Simulation::new(&cfg);
+    let mut d = Decomposed::new(&sim, 3).unwrap();
+    d.set_balance(true);
+    for _ in 0..60 {
+        sim.step().unwrap();
+        d.step().unwrap();
+    }
+    assert!(d.rebalances > 0 && d.rebalances_refused == 0);
+    let uniform: Vec<f64> = (0..=3).map(|r| cfg.l * r as f64 / 3.0).collect();
+    assert!(
+        d.cuts()
+            .iter()
+            .zip(&uniform)
+            .any(|(a, b)| (a - b).abs() > 1e-3),
+        "{:?}",
+        d.cuts()
+    );
+    let w = worst(&by_id(&sim.p), &by_id(&whole(&mut d)), cfg.l);
+    assert!(
+        w.iter().all(|&e| e < 1e-10),
+        "balanced R = 3 after 60 steps: {w:?}"
+    );
+    // Balanced to the histogram's resolution (bins of Δx/8; at 16³ a lattice
+    // plane holds 256 particles, and a bin at most that).
+    let owned: Vec<usize> = d.owned_ids().iter().map(Vec::len).collect();
+    let mean = d.n / 3;
+    assert!(owned.iter().all(|&o| o.abs_diff(mean) <= 256), "{owned:?}");
+}

@@ -127,3 +127,50 @@ fn too_many_ranks_for_the_halo_are_refused_by_name() {
     let e = Slabs::uniform(TAU, 0, 0.1).unwrap_err().to_string();
     assert!(e.contains("at least 1"), "{e}");
 }
+
+proptest! {
+    /// Cuts from a histogram of the heights: every slab holds N/R particles to within
+    /// the fullest bin (the cut's resolution), the cuts increase, and the halo
+    /// completeness holds for them as for any cuts.
+    #[test]
+    fn histogram_cuts_balance_to_one_bin(
+        zs in proptest::collection::vec(0.0f64..1.0, 400..1200),
+        ranks in 2usize..5,
+        squeeze in 0.2f64..1.0,
+    ) {
+        // Clustered heights: a fraction of the box holds most particles.
+        let z: Vec<f64> = zs.iter().map(|&u| (u * u * squeeze * TAU).min(TAU - 1e-9)).collect();
+        let bins = 256;
+        let mut counts = vec![0.0; bins];
+        for &zi in &z {
+            counts[((zi / TAU * bins as f64) as usize).min(bins - 1)] += 1.0;
+        }
+        let slabs = match Slabs::balanced_from_histogram(TAU, ranks, 0.01, &counts) {
+            Ok(s) => s,
+            // Refused (a slab narrower than the halo), by name.
+            Err(e) => {
+                prop_assert!(e.to_string().contains("`ranks`"), "{}", e);
+                return Ok(());
+            }
+        };
+        let fullest = counts.iter().cloned().fold(0.0, f64::max) as usize;
+        let sets = slabs.split(&z);
+        for s in &sets {
+            let target = z.len() / ranks;
+            prop_assert!(s.owned.len() + fullest + 1 >= target && s.owned.len() <= target + fullest + 1,
+                "{} owned against {} (fullest bin {})", s.owned.len(), target, fullest);
+        }
+        prop_assert!(slabs.cuts().windows(2).all(|c| c[1] > c[0]));
+    }
+}
+
+#[test]
+fn histogram_cuts_narrower_than_the_halo_are_refused() {
+    // Everything in one bin: the cuts would coincide.
+    let mut counts = vec![0.0; 64];
+    counts[10] = 1000.0;
+    let e = Slabs::balanced_from_histogram(TAU, 3, 0.5, &counts)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`ranks`"), "{e}");
+}

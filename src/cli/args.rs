@@ -44,6 +44,10 @@ pub enum Command {
         /// over its ranks without this option; docs/ensembles.md).
         #[arg(long, value_name = "R")]
         domains: Option<usize>,
+        /// With the run split (`--domains` or mpirun): move the slabs' cuts at every
+        /// migration so that they hold equal particle counts (docs/ensembles.md).
+        #[arg(long)]
+        balance: bool,
     },
     /// Run a scene and compute online statistics from its frames (JSON lines).
     Stream(StreamArgs),
@@ -251,6 +255,10 @@ pub struct StreamArgs {
     /// docs/ensembles.md). No run directory (`--out`) yet.
     #[arg(long, value_name = "R")]
     pub domains: Option<usize>,
+    /// With the run split (`--domains` or mpirun): move the slabs' cuts at every
+    /// migration so that they hold equal particle counts (docs/ensembles.md).
+    #[arg(long)]
+    pub balance: bool,
     /// Worker threads of the simulation (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

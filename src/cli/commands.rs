@@ -31,7 +31,8 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
             timing,
             output,
             domains,
-        } => run_scene(&scene, threads, timing, &output, domains),
+            balance,
+        } => run_scene(&scene, threads, timing, &output, domains, balance),
         Command::Stream(a) => stream(a),
         Command::Resume {
             dir,
@@ -77,6 +78,7 @@ pub fn run_scene(
     timing: bool,
     output: &Option<String>,
     domains: Option<usize>,
+    balance: bool,
 ) -> Result<ExitCode> {
     let cfg = load(scene)?;
     #[cfg(feature = "mpi")]
@@ -85,11 +87,22 @@ pub fn run_scene(
             if domains.is_some() {
                 anyhow::bail!("invalid option `--domains` under mpirun: the run is split over the {} ranks; leave it out", world.size());
             }
-            return super::mpi::run_split(world, cfg, threads, timing, output, &calibrated);
+            return super::mpi::run_split(
+                world,
+                cfg,
+                threads,
+                timing,
+                output,
+                balance,
+                &calibrated,
+            );
         }
     }
     if domains == Some(0) {
         anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
+    }
+    if balance && domains.unwrap_or(1) < 2 {
+        anyhow::bail!("invalid option `--balance`: it balances the slabs of a split run; give `--domains R` (R ≥ 2) or run under mpirun");
     }
     let (pool, threads) = pool(threads)?;
     let cfg = pool.install(|| calibrated(cfg))?;
@@ -104,7 +117,8 @@ pub fn run_scene(
         if domains == 1 {
             return with_output(output, |w| run_with(&cfg, &opts, sim, w));
         }
-        let d = Decomposed::new(&sim, domains)?;
+        let mut d = Decomposed::new(&sim, domains)?;
+        d.set_balance(balance);
         drop(sim);
         with_output(output, |w| run_with(&cfg, &opts, d, w))
     })?;
@@ -143,6 +157,7 @@ fn stream_domains(
     let end = pool.install(|| -> Result<StreamEnd> {
         let sim = Simulation::new(cfg);
         let mut d = Decomposed::new(&sim, r)?;
+        d.set_balance(a.balance);
         with_output(&a.output, |w| {
             let mut sink = Sink::new(w);
             stream_split(cfg, opts, &mut d, sim, true, &mut ctl, &mut sink)
@@ -322,6 +337,9 @@ fn stream_scene(
         anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
     }
     let split = over_ranks || a.domains.is_some_and(|r| r > 1);
+    if a.balance && !split {
+        anyhow::bail!("invalid option `--balance`: it balances the slabs of a split run; give `--domains R` (R ≥ 2) or run under mpirun");
+    }
     if split && ensemble.is_some() {
         anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
     }

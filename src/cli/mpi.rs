@@ -87,14 +87,16 @@ pub fn run_split(
     threads: Option<usize>,
     timing: bool,
     output: &Option<String>,
+    balance: bool,
     calibrate: &dyn Fn(Resolved) -> Result<Resolved>,
 ) -> Result<ExitCode> {
     let threads = start_threads(threads)?;
     let ready = calibrate(cfg).and_then(|cfg| {
-        let d = Decomposed::with_transport(
+        let mut d = Decomposed::with_transport(
             &Simulation::new(&cfg),
             MpiTransport::new(&w._universe.world()),
         )?;
+        d.set_balance(balance);
         Ok((cfg, d))
     });
     let (cfg, d) = agree(&mut w, ready)?;
@@ -127,7 +129,8 @@ pub fn stream_split(
     opts.threads = start_threads(a.threads)?;
     let ready = (|| -> Result<(Simulation, Decomposed<MpiTransport>)> {
         let sim = Simulation::new(cfg);
-        let d = Decomposed::with_transport(&sim, MpiTransport::new(&w._universe.world()))?;
+        let mut d = Decomposed::with_transport(&sim, MpiTransport::new(&w._universe.world()))?;
+        d.set_balance(a.balance);
         Ok((sim, d))
     })();
     let (sim, mut d) = agree(&mut w, ready)?;

@@ -92,6 +92,12 @@ pub struct Decomposed<T: Transport = InProcess> {
     pub migrated_values: u64,
     /// Wall time in the transport's collectives (messages and the waits for them).
     pub comm_time: Duration,
+    /// Whether each migration moves the cuts to balance the particle counts
+    /// ([`Self::set_balance`]); how many migrations did, and how many kept the old
+    /// cuts because balanced ones would have made a slab narrower than the halo.
+    balance: bool,
+    pub rebalances: u64,
+    pub rebalances_refused: u64,
     /// Wall time by phase over the held domains: migration and list rebuilds,
     /// forcing, integration (the pair passes' are in each domain's own timers;
     /// [`Self::whole`] adds them).
@@ -200,6 +206,9 @@ impl<T: Transport> Decomposed<T> {
             exchanged_values: 0,
             migrated_values: 0,
             comm_time: Duration::ZERO,
+            balance: false,
+            rebalances: 0,
+            rebalances_refused: 0,
             timers: Timers::default(),
             kick_scratch: Vec::new(),
             mine: Vec::new(),
@@ -213,6 +222,55 @@ impl<T: Transport> Decomposed<T> {
             d.budget.av_power = power;
         }
         Ok(d)
+    }
+
+    /// Balance the slabs by particle count at every migration: the cuts move to the
+    /// z-quantiles r/R of the owned particles (a histogram of bins Δx/8 summed over
+    /// the domains in domain order, so every process computes the same cuts); with
+    /// it off the slabs stay of equal height. Ma = 10's density contrasts load
+    /// uniform slabs unevenly (docs/ensembles.md).
+    pub fn set_balance(&mut self, on: bool) {
+        self.balance = on;
+    }
+
+    /// The cuts of the slabs now.
+    pub fn cuts(&self) -> &[f64] {
+        self.slabs.cuts()
+    }
+
+    /// New cuts from the owned particles' heights (collective), when balancing.
+    fn rebalance(&mut self) {
+        let lead = &self.domains[0].sim.cfg;
+        let (l, dx, halo) = (lead.l, lead.dx, self.slabs.halo());
+        let bins = 8 * (l / dx).round().max(1.0) as usize;
+        let mut mine = std::mem::take(&mut self.mine);
+        mine.clear();
+        for d in &self.domains {
+            let start = mine.len();
+            mine.resize(start + bins, 0.0);
+            let p = &d.sim.p;
+            for i in (0..p.n).filter(|&i| !d.ghost[i]) {
+                let b = ((p.x[2][i] / l * bins as f64) as usize).min(bins - 1);
+                mine[start + b] += 1.0;
+            }
+        }
+        let t = Instant::now();
+        self.transport.all_gather(&mine, bins, &mut self.all);
+        self.comm_time += t.elapsed();
+        self.mine = mine;
+        let mut counts = vec![0.0; bins];
+        for part in self.all.chunks_exact(bins) {
+            for (c, &v) in counts.iter_mut().zip(part) {
+                *c += v;
+            }
+        }
+        match Slabs::balanced_from_histogram(l, self.ranks(), halo, &counts) {
+            Ok(s) => {
+                self.slabs = s;
+                self.rebalances += 1;
+            }
+            Err(_) => self.rebalances_refused += 1,
+        }
     }
 
     /// R, the domains of the run.
@@ -346,6 +404,9 @@ impl<T: Transport> Decomposed<T> {
     /// every domain is built anew from what it receives, in [`arrival_order`], and
     /// rebuilds its list.
     fn migrate(&mut self) {
+        if self.balance {
+            self.rebalance();
+        }
         let w = state_width(&self.domains[0].sim.p);
         for (l, d) in self.domains.iter().enumerate() {
             let (p, boxes) = (&d.sim.p, &mut self.boxes[l]);

@@ -66,6 +66,43 @@ impl Slabs {
         Slabs::from_cuts(l, halo, cuts)
     }
 
+    /// R slabs holding equal numbers of particles to within one bin, from a histogram
+    /// `counts` of their heights over [0, L) in equal bins: each cut at the upper edge
+    /// of the bin where the running count reaches r N / R. Refused like any cuts when
+    /// a slab comes out narrower than the halo.
+    pub fn balanced_from_histogram(
+        l: f64,
+        ranks: usize,
+        halo: f64,
+        counts: &[f64],
+    ) -> Result<Slabs, SceneError> {
+        check_ranks(ranks)?;
+        let total: f64 = counts.iter().sum();
+        let w = l / counts.len() as f64;
+        let mut cuts = vec![0.0];
+        let mut run = 0.0;
+        let mut bins = counts.iter().enumerate();
+        for r in 1..ranks {
+            let target = total * r as f64 / ranks as f64;
+            for (b, &c) in bins.by_ref() {
+                run += c;
+                if run >= target {
+                    cuts.push((b + 1) as f64 * w);
+                    break;
+                }
+            }
+        }
+        cuts.push(l);
+        if cuts.len() != ranks + 1 || cuts.windows(2).any(|c| c[1] <= c[0]) {
+            return Err(SceneError::invalid(
+                "ranks",
+                ranks,
+                "slabs of positive height: fewer ranks than occupied bins",
+            ));
+        }
+        Slabs::from_cuts(l, halo, cuts)
+    }
+
     fn from_cuts(l: f64, halo: f64, cuts: Vec<f64>) -> Result<Slabs, SceneError> {
         if !(halo.is_finite() && halo >= 0.0) {
             return Err(SceneError::invalid("halo", halo, "a width ≥ 0"));
@@ -85,6 +122,11 @@ impl Slabs {
 
     pub fn ranks(&self) -> usize {
         self.cuts.len() - 1
+    }
+
+    /// The halo width.
+    pub fn halo(&self) -> f64 {
+        self.halo
     }
 
     /// The cuts b_0 = 0, …, b_R = L.

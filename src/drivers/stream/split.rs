@@ -58,6 +58,9 @@ impl<T: Transport> Split for Decomposed<T> {
         json!({
             "domains": self.ranks(),
             "resplits": self.resplits,
+            "cuts": self.cuts(),
+            "rebalances": self.rebalances,
+            "rebalances_refused": self.rebalances_refused,
             "owned": self.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
             "ghosts": self.ghost_counts(),
             "exchanged_values": self.exchanged_values,
