@@ -9,23 +9,8 @@ use sphturb::sph::decomposed::Decomposed;
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::state::Particles;
 
-/// A forced, viscous 16³ scene with the switch-controlled artificial viscosity,
-/// started from a Taylor–Green field so that particles cross the cuts within a few
-/// dozen steps (adaptive Δt).
 fn scene() -> String {
-    common::forced(16)
-        .replace("target_mach = 1.0", "cs = 3.0")
-        .replace("fr = 0.01", "fr = 0.05")
-        + r#"
-[init]
-kind = "taylor-green"
-amplitude = 1.0
-[artificial_viscosity]
-switch = "cullen-dehnen"
-alpha_min = 0.0
-alpha_max = 1.0
-beta = 2.0
-"#
+    common::decomposition_scene()
 }
 
 /// (ρ, a = a^p + a^v, x, v) by particle id.

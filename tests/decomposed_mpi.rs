@@ -9,26 +9,11 @@ mod common;
 use common::mpirun;
 use serde_json::Value;
 
-/// A forced, viscous 16³ scene with the Cullen–Dehnen artificial viscosity, from a
-/// Taylor–Green start (particles cross the cut within a few dozen steps), 60
-/// adaptive steps with a diagnostics record every 10.
+/// `common::decomposition_scene` (16³, forced, viscous, Cullen–Dehnen AV, from a
+/// Taylor–Green start), 60 adaptive steps with a diagnostics record every 10.
 fn scene() -> String {
-    common::forced(16)
-        .replace("target_mach = 1.0", "cs = 3.0")
-        .replace("fr = 0.01", "fr = 0.05")
-        .replace("end = 100.0", "end = 100.0\nmax_steps = 60")
-        + r#"
-[init]
-kind = "taylor-green"
-amplitude = 1.0
-[artificial_viscosity]
-switch = "cullen-dehnen"
-alpha_min = 0.0
-alpha_max = 1.0
-beta = 2.0
-[output]
-every_steps = 10
-"#
+    common::decomposition_scene().replace("end = 100.0", "end = 100.0\nmax_steps = 60")
+        + "[output]\nevery_steps = 10\n"
 }
 
 fn scene_file(name: &str, text: &str) -> String {

@@ -72,20 +72,25 @@ impl<T: Transport> Stepper for Decomposed<T> {
         Decomposed::any(self, stop)
     }
     fn summary(&self) -> Option<serde_json::Value> {
-        Some(json!({
-            "domains": self.ranks(),
-            "resplits": self.resplits,
-            "cuts": self.cuts(),
-            "rebalances": self.rebalances,
-            "rebalances_refused": self.rebalances_refused,
-            "owned": self.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
-            "ghosts": self.ghost_counts(),
-            "exchanged_values": self.exchanged_values,
-            "migrated_values": self.migrated_values,
-            "communication_s": self.comm_time.as_secs_f64(),
-            "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
-        }))
+        Some(decomposition_record(self))
     }
+}
+
+/// The summary's `decomposition` record of a split run (`run` and `stream`).
+pub fn decomposition_record<T: Transport>(d: &Decomposed<T>) -> serde_json::Value {
+    json!({
+        "domains": d.ranks(),
+        "resplits": d.resplits,
+        "cuts": d.cuts(),
+        "rebalances": d.rebalances,
+        "rebalances_refused": d.rebalances_refused,
+        "owned": d.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
+        "ghosts": d.ghost_counts(),
+        "exchanged_values": d.exchanged_values,
+        "migrated_values": d.migrated_values,
+        "communication_s": d.comm_time.as_secs_f64(),
+        "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
+    })
 }
 
 /// How a run ended.

@@ -177,3 +177,22 @@ pub fn mpirun(n: usize, args: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, 
         String::from_utf8_lossy(&o.stderr).to_string(),
     )
 }
+
+/// A forced, viscous 16³ scene with the switch-controlled artificial viscosity,
+/// started from a Taylor–Green field so that particles cross a decomposition's cuts
+/// within a few dozen steps (adaptive Δt).
+pub fn decomposition_scene() -> String {
+    forced(16)
+        .replace("target_mach = 1.0", "cs = 3.0")
+        .replace("fr = 0.01", "fr = 0.05")
+        + r#"
+[init]
+kind = "taylor-green"
+amplitude = 1.0
+[artificial_viscosity]
+switch = "cullen-dehnen"
+alpha_min = 0.0
+alpha_max = 1.0
+beta = 2.0
+"#
+}

@@ -21,7 +21,6 @@ use crate::scene::Resolved;
 use crate::sph::decomposed::Decomposed;
 use crate::sph::engine::Simulation;
 use crate::sph::transport::Transport;
-use serde_json::json;
 use std::io;
 
 /// A decomposed run as the stream driver steps it; every method is collective.
@@ -55,18 +54,7 @@ impl<T: Transport> Split for Decomposed<T> {
         Decomposed::ranks(self)
     }
     fn summary(&self) -> serde_json::Value {
-        json!({
-            "domains": self.ranks(),
-            "resplits": self.resplits,
-            "cuts": self.cuts(),
-            "rebalances": self.rebalances,
-            "rebalances_refused": self.rebalances_refused,
-            "owned": self.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
-            "ghosts": self.ghost_counts(),
-            "exchanged_values": self.exchanged_values,
-            "migrated_values": self.migrated_values,
-            "communication_s": self.comm_time.as_secs_f64(),
-        })
+        crate::drivers::run::decomposition_record(self)
     }
 }
 
