@@ -366,7 +366,10 @@ fn stream_with_domains_gives_the_undecomposed_statistics_to_round_off() {
     assert_eq!(s["frames"], 200);
     assert_eq!(s["decomposition"]["owned"].as_array().unwrap().len(), 2);
     for (extra, what) in [
-        (vec!["--domains", "2", "--out", "x"], "`--out`"),
+        (
+            vec!["--domains", "2", "--out", "x", "--snapshot-every", "10"],
+            "`--snapshot-every`",
+        ),
         (vec!["--domains", "2", "--ensemble", "2"], "`--ensemble`"),
         (vec!["--domains", "0"], "must be ≥ 1"),
     ] {
@@ -407,4 +410,138 @@ fn balanced_slabs_move_the_cuts_and_keep_the_undecomposed_run() {
     let owned: Vec<usize> = d.owned_ids().iter().map(Vec::len).collect();
     let mean = d.n / 3;
     assert!(owned.iter().all(|&o| o.abs_diff(mean) <= 256), "{owned:?}");
+}
+
+/// Every array of every particle, by id, as bits.
+fn bits_by_id(p: &Particles) -> Vec<Vec<u64>> {
+    p.arrays()
+        .iter()
+        .filter(|a| !a.is_empty())
+        .map(|a| a.iter().map(|v| v.to_bits()).collect())
+        .collect()
+}
+
+#[test]
+fn a_saved_decomposed_run_restored_continues_bit_for_bit() {
+    let cfg = common::resolved(&scene(), &[]);
+    let sim = Simulation::new(&cfg);
+    let mut a = Decomposed::new(&sim, 3).unwrap();
+    a.set_balance(true);
+    for _ in 0..25 {
+        a.step().unwrap();
+    }
+    let bytes = a.save().expect("one process holds every domain");
+    let mut b = Decomposed::restore(
+        &cfg,
+        Some(&bytes),
+        sphturb::sph::transport::InProcess { ranks: 3 },
+    )
+    .unwrap();
+    assert_eq!((b.t, b.step, b.cuts()), (a.t, a.step, a.cuts()));
+    for _ in 0..35 {
+        a.step().unwrap();
+        b.step().unwrap();
+    }
+    assert!(a.resplits > 0 && a.rebalances > 0);
+    assert_eq!(
+        (b.resplits, b.rebalances, b.cuts()),
+        (a.resplits, a.rebalances, a.cuts())
+    );
+    assert_eq!(b.budget, a.budget, "energy budget");
+    assert_eq!(b.owned_ids(), a.owned_ids(), "owned particles, local order");
+    assert!(
+        bits_by_id(&whole(&mut a)) == bits_by_id(&whole(&mut b)),
+        "every particle's state after 35 steps from the restored run"
+    );
+    // Another R, or another scene's particle count, is refused by name.
+    let e = Decomposed::restore(
+        &cfg,
+        Some(&bytes),
+        sphturb::sph::transport::InProcess { ranks: 2 },
+    )
+    .err()
+    .unwrap();
+    assert!(e.contains("split into 3 domains, this run has 2"), "{e}");
+    let other = common::resolved(&scene(), &["particles.n=12"]);
+    let e = Decomposed::restore(
+        &other,
+        Some(&bytes),
+        sphturb::sph::transport::InProcess { ranks: 3 },
+    )
+    .err()
+    .unwrap();
+    assert!(e.contains("particles"), "{e}");
+}
+
+#[test]
+fn a_split_stream_stopped_and_resumed_writes_the_uninterrupted_run_directory() {
+    let dir = std::env::temp_dir().join(format!("sphturb-split-dir-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scene.toml");
+    std::fs::write(&sc, common::split_resume_scene()).unwrap();
+    let sc = sc.display().to_string();
+    let path = |n: &str| dir.join(n).display().to_string();
+    let with_domains = |out: &str| -> Vec<String> {
+        let mut a: Vec<String> = common::split_dir_args(&sc, out)
+            .into_iter()
+            .map(String::from)
+            .collect();
+        a.extend(["--domains".to_string(), "2".to_string()]);
+        a
+    };
+    let reference = path("reference");
+    let args = with_domains(&reference);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, err) = common::sphturb_json(&args);
+    assert_eq!(code, Some(0), "{err}");
+    let expected = common::dir_stats(std::path::Path::new(&reference));
+    assert!(expected.len() > 40, "{} stats records", expected.len());
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("reference/run.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        run["spec"]["split"],
+        serde_json::json!({"domains": 2, "balance": true})
+    );
+    // SIGINT after the first checkpoint: the run checkpoints its domains and stops.
+    let cut = path("cut");
+    let args = with_domains(&cut);
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"));
+    cmd.args(&args);
+    let mut child = common::until_checkpoint(&mut cmd, std::path::Path::new(&cut));
+    let st = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_eq!(
+        child.wait().unwrap().code(),
+        Some(130),
+        "stopped on request"
+    );
+    let stopped = common::dir_stats(std::path::Path::new(&cut));
+    assert!(
+        stopped.len() < expected.len(),
+        "the run ended before it was stopped: make it longer"
+    );
+    // Resumed with another thread count: the uninterrupted run's records, byte for byte.
+    let (code, _, err) = common::sphturb_json(&["resume", "--quiet", "--threads", "2", &cut]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        common::dir_stats(std::path::Path::new(&cut)) == expected,
+        "the resumed split run's stats differ from the uninterrupted run's"
+    );
+    let last = |d: &str| -> serde_json::Value {
+        let text = std::fs::read_to_string(std::path::Path::new(d).join("stats.jsonl")).unwrap();
+        serde_json::from_str(text.lines().last().unwrap()).unwrap()
+    };
+    let (a, b) = (last(&reference), last(&cut));
+    assert_eq!(b["status"], "completed");
+    assert_eq!(a["final"], b["final"], "final diagnostics");
+    assert_eq!(
+        a["decomposition"]["cuts"], b["decomposition"]["cuts"],
+        "the balanced cuts"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

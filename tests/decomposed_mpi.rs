@@ -1,7 +1,9 @@
 //! One run's box split over MPI ranks (feature `mpi`; `.ci/run` runs this file):
 //! `mpirun -n 2 sphturb run SCENE` writes the diagnostics of `sphturb run SCENE
 //! --domains 2` (the same algorithm in one process) bit for bit, and those of the
-//! undecomposed run to round-off; what it cannot do is refused on every rank.
+//! undecomposed run to round-off; `stream` likewise, into a run directory whose
+//! checkpoints resume bit for bit over two ranks or in one process; what it cannot
+//! do is refused on every rank.
 #![cfg(feature = "mpi")]
 
 mod common;
@@ -145,16 +147,16 @@ fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
         (Some("completed"), Some(120))
     );
     assert_eq!(mpi[0]["domains"], 2);
-    // Refused on every rank: the split stream has no run directory yet.
+    // Refused on every rank: a split stream writes no snapshots.
     let dir = std::env::temp_dir().join(format!("sphturb-dd-out-{}", std::process::id()));
     let with_out: Vec<&str> = args
         .iter()
         .copied()
-        .chain(["--out", dir.to_str().unwrap()])
+        .chain(["--out", dir.to_str().unwrap(), "--snapshot-every", "10"])
         .collect();
     let (code, _, err) = mpirun(2, &with_out);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("`--out`"), "{err}");
+    assert!(err.contains("`--snapshot-every`"), "{err}");
 }
 
 #[test]
@@ -202,4 +204,70 @@ fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_rank_0_writes_the_summary(
     assert_eq!(last["record"], "summary", "{last}");
     assert_eq!(last["status"], "interrupted");
     assert!(last["frames"].as_u64().unwrap() > 20);
+}
+
+#[test]
+fn a_split_run_directory_killed_and_resumed_over_two_ranks_or_in_one_process_is_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("sphturb-dd-dir-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scene.toml");
+    std::fs::write(&sc, common::split_resume_scene()).unwrap();
+    let sc = sc.display().to_string();
+    let path = |n: &str| dir.join(n).display().to_string();
+    let p = |s: &String| std::path::PathBuf::from(s);
+    // The in-process reference (`--domains 2`) and the same run over two ranks.
+    let reference = path("reference");
+    let mut args = common::split_dir_args(&sc, &reference);
+    args.extend(["--domains", "2"]);
+    let (code, _, err) = common::sphturb_json(&args);
+    assert_eq!(code, Some(0), "{err}");
+    let expected = common::dir_stats(&p(&reference));
+    let ranks = path("ranks");
+    let (code, _, err) = mpirun(2, &common::split_dir_args(&sc, &ranks));
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        common::dir_stats(&p(&ranks)) == expected,
+        "mpirun -n 2 --out: stats differ from --domains 2's"
+    );
+    // kill -9 to mpirun after the first checkpoint: nothing is written on the way out.
+    let cut = path("cut");
+    let mut cmd = std::process::Command::new("mpirun");
+    cmd.args(["-n", "2", "--oversubscribe"])
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .arg(env!("CARGO_BIN_EXE_sphturb"))
+        .args(common::split_dir_args(&sc, &cut));
+    let mut child = common::until_checkpoint(&mut cmd, &p(&cut));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let text = std::fs::read_to_string(p(&cut).join("stats.jsonl")).unwrap();
+    assert!(
+        !text.contains(r#""record":"summary""#),
+        "the run ended before it was killed: make it longer"
+    );
+    // Another R is refused by name; the same R resumes, over two ranks and (a copy)
+    // in one process holding both domains.
+    let copy = path("cut-copy");
+    let st = std::process::Command::new("cp")
+        .args(["-r", &cut, &copy])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let (code, _, err) = mpirun(3, &["resume", "--quiet", &cut]);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("split into 2 domains"), "{err}");
+    let (code, _, err) = mpirun(2, &["resume", "--quiet", "--threads", "1", &cut]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        common::dir_stats(&p(&cut)) == expected,
+        "resumed under mpirun -n 2: stats differ from the uninterrupted run's"
+    );
+    let (code, _, err) = common::sphturb_json(&["resume", "--quiet", "--threads", "2", &copy]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        common::dir_stats(&p(&copy)) == expected,
+        "resumed in one process: stats differ from the uninterrupted run's"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

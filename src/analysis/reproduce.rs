@@ -24,7 +24,7 @@
 use crate::analysis::plots::{write_svg, Curve, Panel};
 use crate::analysis::report::{read, RunRecords};
 use crate::drivers::longrun;
-use crate::drivers::rundir::CheckpointPlan;
+use crate::drivers::rundir::{CheckpointPlan, DirPlan};
 use crate::drivers::stream::{stream_with, Control, Sink, StreamEnd, StreamOptions};
 use crate::scene::{Resolved, Scene};
 use serde_json::{json, Value};
@@ -324,8 +324,10 @@ fn run_entry(
             true,
             &cfg,
             &opts,
-            plan,
-            (None, None),
+            DirPlan {
+                checkpoint: plan,
+                ..Default::default()
+            },
             &[format!("sphturb reproduce ({})", e.id)],
         )
         .map_err(|x| err(x.to_string()))?

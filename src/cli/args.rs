@@ -252,7 +252,8 @@ pub struct StreamArgs {
     /// Split the run's box into this many slabs stepped in one process with ghost
     /// exchanges, the stages on frames gathered by id (the algorithm of `mpirun -n
     /// R sphturb stream SCENE`, which splits over its ranks without this option;
-    /// docs/ensembles.md). No run directory (`--out`) yet.
+    /// docs/ensembles.md). With `--out`, each checkpoint holds every domain and
+    /// `resume` continues with the same R (no snapshots yet).
     #[arg(long, value_name = "R")]
     pub domains: Option<usize>,
     /// With the run split (`--domains` or mpirun): move the slabs' cuts at every

@@ -4,18 +4,19 @@
 //! unstable), 130 stopped on request. [`dispatch`] picks the function.
 
 use super::args::{Cli, Command, LongRunArgs, SceneArgs, StreamArgs};
-use super::support::{run_exit, stop_flag, stream_exit, with_output, write_dir_report};
+use super::support::{into_dir, run_exit, stop_flag, stream_exit, with_output, StartDir};
 use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run_with, RunEnd, RunOptions};
-use crate::drivers::rundir::CheckpointPlan;
+use crate::drivers::rundir::{CheckpointPlan, DirPlan, SplitSpec};
 use crate::drivers::stream::{
     build_stages, parse_lag_times, parse_lags, stream_recorded, stream_split, stream_with, Control,
-    LagTimes, LagUnit, Sink, StreamEnd, StreamOptions,
+    LagTimes, LagUnit, Sink, StreamOptions,
 };
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
 use crate::sph::decomposed::Decomposed;
 use crate::sph::engine::Simulation;
+use crate::sph::transport::InProcess;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
@@ -141,29 +142,59 @@ pub fn stream(a: StreamArgs) -> Result<ExitCode> {
     }
 }
 
-/// `stream --domains R`: the run split into R domains in this process.
+/// A stream of a run split into `spec.domains` domains in this process, to `output`
+/// or into the run directory `prepared` (new, or resumed from its checkpoint's
+/// domain states).
 fn stream_domains(
-    a: &StreamArgs,
     pool: &rayon::ThreadPool,
     cfg: &Resolved,
     opts: &StreamOptions,
-    r: usize,
+    spec: SplitSpec,
+    output: &Option<String>,
+    quiet: bool,
+    prepared: Option<Prepared>,
 ) -> Result<ExitCode> {
-    let mut ctl = Control {
-        stop: Some(stop_flag()?),
-        dir: None,
-        progress: !a.long_run.quiet && a.output.is_some(),
+    let start = |resume: Option<&[u8]>| -> Result<(Decomposed, Simulation)> {
+        match resume {
+            Some(bytes) => {
+                let ranks = InProcess {
+                    ranks: spec.domains,
+                };
+                let mut d = Decomposed::restore(cfg, Some(bytes), ranks)
+                    .map_err(|e| anyhow::anyhow!("cannot resume: {e}"))?;
+                let view = d.whole().expect("one process holds every domain");
+                Ok((d, view))
+            }
+            None => {
+                let sim = Simulation::new(cfg);
+                let mut d = Decomposed::new(&sim, spec.domains)?;
+                d.set_balance(spec.balance);
+                Ok((d, sim))
+            }
+        }
     };
-    let end = pool.install(|| -> Result<StreamEnd> {
-        let sim = Simulation::new(cfg);
-        let mut d = Decomposed::new(&sim, r)?;
-        d.set_balance(a.balance);
-        with_output(&a.output, |w| {
-            let mut sink = Sink::new(w);
-            stream_split(cfg, opts, &mut d, sim, true, &mut ctl, &mut sink)
-        })
-    })?;
-    Ok(stream_exit(end, None))
+    pool.install(|| match prepared {
+        Some(p) => {
+            let resume = p.dir.resume.as_ref().map(|r| r.engine.as_slice());
+            let (mut d, view) = start(resume)?;
+            into_dir(p, quiet, |cfg, opts, ctl, sink| {
+                stream_split(cfg, opts, &mut d, view, true, ctl, sink)
+            })
+        }
+        None => {
+            let (mut d, view) = start(None)?;
+            let mut ctl = Control {
+                stop: Some(stop_flag()?),
+                dir: None,
+                progress: !quiet && output.is_some(),
+            };
+            let end = with_output(output, |w| {
+                let mut sink = Sink::new(w);
+                stream_split(cfg, opts, &mut d, view, true, &mut ctl, &mut sink)
+            })?;
+            Ok(stream_exit(end, None))
+        }
+    })
 }
 
 /// `--spectrum-fit KMIN:KMAX`.
@@ -343,9 +374,17 @@ fn stream_scene(
     if split && ensemble.is_some() {
         anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
     }
-    if split && (long_run.out.is_some() || long_run.snapshot_every.is_some()) {
-        anyhow::bail!("a stream split into domains writes no run directory or snapshots yet (checkpoints per domain are not built): leave out `--out` and `--snapshot-every`, or split with `sphturb run`");
+    if split && long_run.snapshot_every.is_some() {
+        anyhow::bail!("invalid option `--snapshot-every` for a stream split into domains: it writes no snapshots yet (its checkpoints hold every domain's state); leave it out");
     }
+    #[cfg(feature = "mpi")]
+    let domains = split_world.as_ref().map(|w| w.size()).or(a.domains);
+    #[cfg(not(feature = "mpi"))]
+    let domains = a.domains;
+    let split_spec = split.then(|| SplitSpec {
+        domains: domains.expect("a split run has domains"),
+        balance: a.balance,
+    });
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
@@ -374,7 +413,12 @@ fn stream_scene(
         build_stages(&check, &opts).map_err(anyhow::Error::msg)?;
     }
     let plan = match &long_run.out {
-        Some(_) => Some(checkpoint_plan(long_run)?),
+        Some(_) => Some(DirPlan {
+            checkpoint: checkpoint_plan(long_run)?,
+            snapshot_every: long_run.snapshot_every,
+            snapshot_formats: snapshot_formats(long_run)?,
+            split: split_spec,
+        }),
         None => None,
     };
     // Refuse a non-empty directory before the pilot runs.
@@ -399,50 +443,39 @@ fn stream_scene(
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
+    // The run directory (`--out`), created on the process that writes.
+    let start = |opts: &StreamOptions| -> Result<Prepared> {
+        let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
+            unreachable!("called with --out only")
+        };
+        let argv: Vec<String> = std::env::args().collect();
+        Ok(crate::drivers::longrun::start(
+            Path::new(out),
+            long_run.force,
+            &cfg,
+            opts,
+            plan.clone(),
+            &argv,
+        )?)
+    };
+    let prepare: Option<StartDir> = long_run.out.as_ref().map(|_| &start as _);
     #[cfg(feature = "mpi")]
     if let Some(world) = split_world {
-        return super::mpi::stream_split(world, a, &cfg, &opts);
+        return super::mpi::stream_split(world, a, &cfg, &opts, prepare);
     }
-    if let Some(r) = a.domains.filter(|&r| r > 1) {
-        return stream_domains(a, pool, &cfg, &opts, r);
+    if let Some(spec) = split_spec {
+        let prepared = prepare.map(|f| f(&opts)).transpose()?;
+        return stream_domains(pool, &cfg, &opts, spec, &a.output, long_run.quiet, prepared);
     }
     #[cfg(feature = "mpi")]
     if let Some(k) = ensemble {
         if let Some(world) = super::mpi::world()? {
-            let start = |opts: &StreamOptions| -> Result<Prepared> {
-                let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
-                    unreachable!("called with --out only")
-                };
-                let argv: Vec<String> = std::env::args().collect();
-                Ok(crate::drivers::longrun::start(
-                    Path::new(out),
-                    long_run.force,
-                    &cfg,
-                    opts,
-                    plan.clone(),
-                    (long_run.snapshot_every, snapshot_formats(long_run)?),
-                    &argv,
-                )?)
-            };
-            let prepare: Option<super::mpi::StartDir> = long_run.out.as_ref().map(|_| &start as _);
             return super::mpi::stream(world, a, &cfg, &opts, k, prepare);
         }
     }
-    match (&long_run.out, plan) {
-        (Some(out), Some(plan)) => {
-            let argv: Vec<String> = std::env::args().collect();
-            let prepared = crate::drivers::longrun::start(
-                Path::new(out),
-                long_run.force,
-                &cfg,
-                &opts,
-                plan,
-                (long_run.snapshot_every, snapshot_formats(long_run)?),
-                &argv,
-            )?;
-            stream_dir(prepared, pool, long_run.quiet)
-        }
-        _ => {
+    match prepare {
+        Some(f) => stream_dir(f(&opts)?, pool, long_run.quiet),
+        None => {
             let mut ctl = Control {
                 stop: Some(stop_flag()?),
                 dir: None,
@@ -496,7 +529,7 @@ pub fn resume(
     allow_build_change: bool,
 ) -> Result<ExitCode> {
     #[cfg(feature = "mpi")]
-    if is_ensemble_dir(dir) {
+    if let Some(spec) = spec_of(dir).filter(|s| s.options.ensemble.is_some() || s.split.is_some()) {
         if let Some(world) = super::mpi::world()? {
             let prepare = |t: usize| -> Result<Prepared> {
                 Ok(crate::drivers::longrun::resume(
@@ -506,7 +539,12 @@ pub fn resume(
                     t,
                 )?)
             };
-            return super::mpi::resume(world, dir, threads, quiet, &prepare);
+            return match spec.split {
+                Some(split) => {
+                    super::mpi::resume_split(world, dir, split, threads, quiet, &prepare)
+                }
+                None => super::mpi::resume(world, dir, threads, quiet, &prepare),
+            };
         }
     }
     let (pool, threads) = pool(threads)?;
@@ -517,16 +555,21 @@ pub fn resume(
             eprintln!("sphturb: {n}");
         }
     }
+    if let Some(spec) = prepared.dir.spec.split {
+        let (cfg, opts) = (prepared.cfg.clone(), prepared.opts.clone());
+        return stream_domains(&pool, &cfg, &opts, spec, &None, quiet, Some(prepared));
+    }
     stream_dir(prepared, &pool, quiet)
 }
 
-/// Whether `dir` is the run directory of an ensemble (false when it is unreadable:
-/// the resume itself then says why).
+/// The run directory's definition (None when it is unreadable: the resume itself
+/// then says why).
 #[cfg(feature = "mpi")]
-fn is_ensemble_dir(dir: &str) -> bool {
+fn spec_of(dir: &str) -> Option<crate::drivers::rundir::RunSpec> {
     crate::drivers::rundir::RunDir::open(Path::new(dir))
         .and_then(|d| d.read_definition())
-        .is_ok_and(|(_, spec)| spec.options.ensemble.is_some())
+        .ok()
+        .map(|(_, spec)| spec)
 }
 
 /// `sphturb study FILE`.
@@ -684,26 +727,7 @@ fn lags_from_tau_eta(cfg: &Resolved, list: &str, stride: u64) -> Result<Vec<usiz
 
 /// Streams into a prepared run directory, then writes its report.
 fn stream_dir(p: Prepared, pool: &rayon::ThreadPool, quiet: bool) -> Result<ExitCode> {
-    let Prepared {
-        cfg,
-        opts,
-        dir,
-        stats,
-        offset,
-    } = p;
-    let root = dir.dir.root.clone();
-    let mut ctl = Control {
-        stop: Some(stop_flag()?),
-        dir: Some(dir),
-        progress: !quiet,
-    };
-    let mut file = stats.try_clone().context("cannot reopen stats.jsonl")?;
-    let end = pool.install(|| {
-        let mut sink = Sink::for_file(&mut file, offset, stats);
-        stream_with(&cfg, &opts, &mut ctl, &mut sink)
-    })?;
-    write_dir_report(&end, &root, quiet);
-    Ok(stream_exit(end, Some(&root)))
+    pool.install(|| into_dir(p, quiet, stream_with))
 }
 
 /// The `--snapshot-format` list (None: the default npy,vtk).

@@ -15,10 +15,13 @@
 //! for the ranks sharing a node (cores / `OMPI_COMM_WORLD_LOCAL_SIZE`).
 
 use super::args::StreamArgs;
-use super::support::{run_exit, stop_flag, stream_exit, with_output, write_dir_report};
+use super::support::{
+    into_dir, run_exit, stop_flag, stream_exit, with_output, write_dir_report, StartDir,
+};
 use crate::drivers::domain_mpi::MpiTransport;
 use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run_with, RunEnd, RunOptions};
+use crate::drivers::rundir::SplitSpec;
 use crate::drivers::stream::{stream_member, Control, Link, MpiLink, Sink, StreamOptions};
 use crate::scene::Resolved;
 use crate::sph::decomposed::Decomposed;
@@ -27,9 +30,6 @@ use anyhow::{Context, Result};
 use mpi::traits::Communicator;
 use std::path::Path;
 use std::process::ExitCode;
-
-/// Creates a new run directory for the stream's options (`stream --out`).
-pub type StartDir<'a> = &'a dyn Fn(&StreamOptions) -> Result<Prepared>;
 
 /// An initialised MPI world of more than one process (finalised on drop).
 pub struct World {
@@ -118,38 +118,140 @@ pub fn run_split(
 
 /// `stream SCENE` (no `--ensemble`) with the box split over the ranks: every rank
 /// steps its slab, rank 0 runs the stages on gathered frames and writes the JSON
-/// lines (`drivers/stream/split.rs`).
+/// lines (`drivers/stream/split.rs`), or into the run directory `prepare` creates
+/// (called on rank 0 only).
 pub fn stream_split(
     mut w: World,
     a: &StreamArgs,
     cfg: &Resolved,
     opts: &StreamOptions,
+    prepare: Option<StartDir>,
 ) -> Result<ExitCode> {
     let mut opts = opts.clone();
     opts.threads = start_threads(a.threads)?;
+    let prepared = match (w.rank(), prepare) {
+        (0, Some(f)) => Some(agree(&mut w, f(&opts))?),
+        (_, Some(_)) => {
+            agree::<()>(&mut w, Ok(()))?;
+            None
+        }
+        _ => None,
+    };
+    let origin = Origin::New { balance: a.balance };
+    let out = (&a.output, a.long_run.quiet);
+    split_stream(w, cfg, &opts, origin, prepared, out)
+}
+
+/// `resume DIR` of a run split into `spec.domains` domains, one per rank: rank 0
+/// prepares the directory (checks, truncation) and sends every rank its domain's
+/// state from the checkpoint.
+pub fn resume_split(
+    mut w: World,
+    dir: &str,
+    spec: SplitSpec,
+    threads: Option<usize>,
+    quiet: bool,
+    prepare: &dyn Fn(usize) -> Result<Prepared>,
+) -> Result<ExitCode> {
+    if spec.domains != w.size() {
+        anyhow::bail!(
+            "{dir} holds a run split into {} domains: resume it under `mpirun -n {}`, or without mpirun (one process then holds every domain); this is mpirun -n {}",
+            spec.domains,
+            spec.domains,
+            w.size()
+        );
+    }
+    let threads = start_threads(threads)?;
+    let (cfg, opts, prepared) = if w.rank() == 0 {
+        let p = agree(&mut w, prepare(threads))?;
+        if let Some(n) = &p.dir.resume_notice {
+            if !quiet {
+                eprintln!("sphturb: {n}");
+            }
+        }
+        (p.cfg.clone(), p.opts.clone(), Some(p))
+    } else {
+        let (cfg, opts) = agree(&mut w, read_definition(dir, threads))?;
+        (cfg, opts, None)
+    };
+    split_stream(w, &cfg, &opts, Origin::Resumed, prepared, (&None, quiet))
+}
+
+/// How a split stream's domains start.
+enum Origin {
+    /// Split from the scene's initial state (slabs of equal height).
+    New { balance: bool },
+    /// Restored from the checkpoint of rank 0's run directory.
+    Resumed,
+}
+
+/// A split stream on this rank; rank 0 writes into `prepared` (its run directory)
+/// or to `out.0` (stdout when `None`), `out.1` silencing the progress.
+fn split_stream(
+    mut w: World,
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    origin: Origin,
+    prepared: Option<Prepared>,
+    out: (&Option<String>, bool),
+) -> Result<ExitCode> {
+    let transport = MpiTransport::new(&w._universe.world());
     let ready = (|| -> Result<(Simulation, Decomposed<MpiTransport>)> {
-        let sim = Simulation::new(cfg);
-        let mut d = Decomposed::with_transport(&sim, MpiTransport::new(&w._universe.world()))?;
-        d.set_balance(a.balance);
-        Ok((sim, d))
+        match origin {
+            Origin::New { balance } => {
+                let sim = Simulation::new(cfg);
+                let mut d = Decomposed::with_transport(&sim, transport)?;
+                d.set_balance(balance);
+                Ok((sim, d))
+            }
+            Origin::Resumed => {
+                let bytes = prepared
+                    .as_ref()
+                    .and_then(|p| p.dir.resume.as_ref())
+                    .map(|p| p.engine.as_slice());
+                let mut d = Decomposed::restore(cfg, bytes, transport)
+                    .map_err(|e| anyhow::anyhow!("cannot resume: {e}"))?;
+                // Rank 0's view of the run until its first gather; elsewhere unread.
+                let view = match d.whole() {
+                    Some(v) => v,
+                    None => d.parts().next().expect("a rank holds a domain").clone(),
+                };
+                Ok((view, d))
+            }
+        }
     })();
     let (sim, mut d) = agree(&mut w, ready)?;
+    let root = w.rank() == 0;
+    if let Some(p) = prepared {
+        return into_dir(p, out.1, |cfg, opts, ctl, sink| {
+            crate::drivers::stream::stream_split(cfg, opts, &mut d, sim, true, ctl, sink)
+        });
+    }
     let mut ctl = Control {
         stop: Some(stop_flag()?),
         dir: None,
         progress: false,
     };
-    if w.rank() == 0 {
-        let end = with_output(&a.output, |out| {
-            let mut sink = Sink::new(out);
-            crate::drivers::stream::stream_split(cfg, &opts, &mut d, sim, true, &mut ctl, &mut sink)
+    if root {
+        let end = with_output(out.0, |o| {
+            let mut sink = Sink::new(o);
+            crate::drivers::stream::stream_split(cfg, opts, &mut d, sim, true, &mut ctl, &mut sink)
         })?;
         return Ok(stream_exit(end, None));
     }
     let mut quiet_out = std::io::sink();
     let mut sink = Sink::new(&mut quiet_out);
-    crate::drivers::stream::stream_split(cfg, &opts, &mut d, sim, false, &mut ctl, &mut sink)?;
+    crate::drivers::stream::stream_split(cfg, opts, &mut d, sim, false, &mut ctl, &mut sink)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// A run directory's scene and options, as a rank other than 0 reads them.
+fn read_definition(dir: &str, threads: usize) -> Result<(Resolved, StreamOptions)> {
+    let d = crate::drivers::rundir::RunDir::open(Path::new(dir))?;
+    let (cfg, spec, _) = crate::drivers::longrun::resolve(&d)?;
+    let mut opts = spec.options;
+    opts.threads = threads;
+    Ok((cfg, opts))
 }
 
 /// K members over R ranks: K must be a multiple of R.
@@ -204,14 +306,7 @@ pub fn resume(
         }
         (p.cfg.clone(), p.opts.clone(), Some(p))
     } else {
-        let read = || -> Result<(Resolved, StreamOptions)> {
-            let d = crate::drivers::rundir::RunDir::open(Path::new(dir))?;
-            let (cfg, spec, _) = crate::drivers::longrun::resolve(&d)?;
-            let mut opts = spec.options;
-            opts.threads = threads;
-            Ok((cfg, opts))
-        };
-        let (cfg, opts) = agree(&mut w, read())?;
+        let (cfg, opts) = agree(&mut w, read_definition(dir, threads))?;
         (cfg, opts, None)
     };
     let Some(k) = opts.ensemble else {

@@ -1,9 +1,12 @@
 //! What every subcommand's edge shares: the output (stdout or a new file), the
-//! stop flag that SIGINT/SIGTERM set, a run's and a stream's exit codes, and the report a run
-//! directory gets when its stream ends. Used by `commands.rs` and `mpi.rs`.
+//! stop flag that SIGINT/SIGTERM set, a run's and a stream's exit codes, a stream
+//! into a run directory and the report the directory gets when its stream ends.
+//! Used by `commands.rs` and `mpi.rs`.
 
+use crate::drivers::longrun::Prepared;
 use crate::drivers::run::RunEnd;
-use crate::drivers::stream::StreamEnd;
+use crate::drivers::stream::{Control, Sink, StreamEnd, StreamOptions};
+use crate::scene::Resolved;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
@@ -88,4 +91,40 @@ pub fn run_exit(end: RunEnd) -> ExitCode {
             ExitCode::from(3)
         }
     }
+}
+
+/// Creates a new run directory for the stream's options (`stream --out`).
+pub type StartDir<'a> = &'a dyn Fn(&StreamOptions) -> Result<Prepared>;
+
+/// A stream into the run directory `p` (new or resumed): `stream` runs with the
+/// directory's scene, options and control, writing into its stats file; the report
+/// follows.
+pub fn into_dir(
+    p: Prepared,
+    quiet: bool,
+    stream: impl FnOnce(
+        &Resolved,
+        &StreamOptions,
+        &mut Control,
+        &mut Sink,
+    ) -> std::io::Result<StreamEnd>,
+) -> Result<ExitCode> {
+    let Prepared {
+        cfg,
+        opts,
+        dir,
+        stats,
+        offset,
+    } = p;
+    let root = dir.dir.root.clone();
+    let mut ctl = Control {
+        stop: Some(stop_flag()?),
+        dir: Some(dir),
+        progress: !quiet,
+    };
+    let mut file = stats.try_clone().context("cannot reopen stats.jsonl")?;
+    let mut sink = Sink::for_file(&mut file, offset, stats);
+    let end = stream(&cfg, &opts, &mut ctl, &mut sink)?;
+    write_dir_report(&end, &root, quiet);
+    Ok(stream_exit(end, Some(&root)))
 }

@@ -8,8 +8,9 @@
 //!   two neighbours only, but one collective keeps the step's order fixed and the
 //!   code short; a neighbour-only exchange is the change to make at large R,
 //!   docs/ensembles.md);
-//! * `gather`: the lengths to rank 0 (`MPI_Gather`), then the values
-//!   (`MPI_Gatherv`).
+//! * `gather`, `gather_bytes`: the lengths to rank 0 (`MPI_Gather`), then the
+//!   values (`MPI_Gatherv`); `scatter_bytes` the reverse (`MPI_Scatter` of the
+//!   lengths, then `MPI_Scatterv`).
 //!
 //! Message sizes are counted in f64 values; MPI counts them in `i32`, so one message
 //! holds at most 2³¹ − 1 values (16 GiB), far beyond a rank's share at 512³.
@@ -103,28 +104,65 @@ impl Transport for MpiTransport {
         let [mine] = &mine[..] else {
             panic!("one domain per rank")
         };
-        let root = self.comm.process_at_rank(0);
-        let n = count(mine.len());
-        if self.comm.rank() != 0 {
-            root.gather_into(&n);
-            root.gather_varcount_into(&mine[..]);
-            return None;
-        }
-        let mut counts = vec![0 as Count; self.domains()];
-        root.gather_into_root(&n, &mut counts[..]);
-        let displs = displacements(&counts);
-        let total: usize = counts.iter().map(|&c| c as usize).sum();
-        let mut buf = vec![0.0f64; total];
-        {
-            let mut part = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
-            root.gather_varcount_into_root(&mine[..], &mut part);
-        }
-        Some(
-            counts
-                .iter()
-                .zip(&displs)
-                .map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec())
-                .collect(),
-        )
+        gather_parts(&self.comm, mine)
     }
+
+    fn gather_bytes(&mut self, mine: Vec<Vec<u8>>) -> Option<Vec<Vec<u8>>> {
+        let [mine] = &mine[..] else {
+            panic!("one domain per rank")
+        };
+        gather_parts(&self.comm, mine)
+    }
+
+    fn scatter_bytes(&mut self, parts: Option<Vec<Vec<u8>>>) -> Vec<Vec<u8>> {
+        let root = self.comm.process_at_rank(0);
+        let mut n: Count = 0;
+        if self.comm.rank() != 0 {
+            root.scatter_into(&mut n);
+            let mut buf = vec![0u8; n as usize];
+            root.scatter_varcount_into(&mut buf[..]);
+            return vec![buf];
+        }
+        let parts = parts.expect("rank 0 scatters the parts");
+        assert_eq!(parts.len(), self.domains(), "one part per rank");
+        let counts: Vec<Count> = parts.iter().map(|p| count(p.len())).collect();
+        let displs = displacements(&counts);
+        let flat: Vec<u8> = parts.concat();
+        root.scatter_into_root(&counts[..], &mut n);
+        let mut buf = vec![0u8; n as usize];
+        let part = Partition::new(&flat[..], &counts[..], &displs[..]);
+        root.scatter_varcount_into_root(&part, &mut buf[..]);
+        vec![buf]
+    }
+}
+
+/// Every rank's `mine` to rank 0 (`Some(one per rank)` there): the lengths by
+/// `MPI_Gather`, then the values by `MPI_Gatherv`.
+fn gather_parts<V: Equivalence + Copy + Default>(
+    comm: &SimpleCommunicator,
+    mine: &[V],
+) -> Option<Vec<Vec<V>>> {
+    let root = comm.process_at_rank(0);
+    let n = count(mine.len());
+    if comm.rank() != 0 {
+        root.gather_into(&n);
+        root.gather_varcount_into(mine);
+        return None;
+    }
+    let mut counts = vec![0 as Count; comm.size() as usize];
+    root.gather_into_root(&n, &mut counts[..]);
+    let displs = displacements(&counts);
+    let total: usize = counts.iter().map(|&c| c as usize).sum();
+    let mut buf = vec![V::default(); total];
+    {
+        let mut part = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
+        root.gather_varcount_into_root(mine, &mut part);
+    }
+    Some(
+        counts
+            .iter()
+            .zip(&displs)
+            .map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec())
+            .collect(),
+    )
 }

@@ -10,7 +10,7 @@
 //! checkpoint. The continuation then gives the same bytes of statistics as a run that
 //! was never stopped.
 
-use crate::drivers::rundir::{scene_text, CheckpointPlan, RunDir, RunDirError, RunSpec};
+use crate::drivers::rundir::{scene_text, DirPlan, RunDir, RunDirError, RunSpec};
 use crate::drivers::stream::{DirControl, StreamOptions};
 use crate::error::SceneError;
 use crate::io::checkpoint::{self, CheckpointError, Payload};
@@ -60,17 +60,17 @@ pub fn start(
     force: bool,
     cfg: &Resolved,
     opts: &StreamOptions,
-    checkpoint: CheckpointPlan,
-    snapshots: (Option<u64>, Option<Vec<crate::io::snapshot::Format>>),
+    plan: DirPlan,
     command: &[String],
 ) -> Result<Prepared, LongRunError> {
     let dir = RunDir::create(root, force)?;
     let spec = RunSpec {
         options: opts.clone(),
-        checkpoint,
-        snapshot_every: snapshots.0,
-        snapshot_formats: snapshots.1,
+        checkpoint: plan.checkpoint,
+        snapshot_every: plan.snapshot_every,
+        snapshot_formats: plan.snapshot_formats,
         pilot: cfg.pilot.clone(),
+        split: plan.split,
     };
     let text = scene_text(&cfg.scene);
     dir.write_definition(&text, &spec, command)?;

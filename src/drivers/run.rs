@@ -89,7 +89,7 @@ pub fn decomposition_record<T: Transport>(d: &Decomposed<T>) -> serde_json::Valu
         "exchanged_values": d.exchanged_values,
         "migrated_values": d.migrated_values,
         "communication_s": d.comm_time.as_secs_f64(),
-        "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, over the run",
+        "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, since this process started (a resumed run: this leg)",
     })
 }
 

@@ -57,6 +57,25 @@ pub struct CheckpointPlan {
     pub every_wall_s: Option<f64>,
 }
 
+/// A run split into domains (`--domains R`, or `mpirun -n R` without `--ensemble`):
+/// how many, and whether the cuts follow the particles (`--balance`). A checkpoint
+/// then holds every domain's state, and the run resumes over the same R, in one
+/// process or over R ranks.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SplitSpec {
+    pub domains: usize,
+    pub balance: bool,
+}
+
+/// What a new run directory is to hold besides the scene and the stream's options.
+#[derive(Clone, Debug, Default)]
+pub struct DirPlan {
+    pub checkpoint: CheckpointPlan,
+    pub snapshot_every: Option<u64>,
+    pub snapshot_formats: Option<Vec<crate::io::snapshot::Format>>,
+    pub split: Option<SplitSpec>,
+}
+
 /// What the run is: everything that decides its results besides the scene.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunSpec {
@@ -69,6 +88,10 @@ pub struct RunSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub snapshot_formats: Option<Vec<crate::io::snapshot::Format>>,
     pub pilot: Option<PilotReport>,
+    /// The run's split into domains; absent for one domain, so that runs made before
+    /// it keep their fingerprint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<SplitSpec>,
 }
 
 impl RunSpec {

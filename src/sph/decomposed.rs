@@ -54,6 +54,7 @@ use super::par::det_sum;
 use super::state::Particles;
 use super::transport::{InProcess, Mailbox, Transport};
 use crate::error::{SceneError, Unstable};
+use crate::scene::Resolved;
 use std::time::{Duration, Instant};
 
 /// One domain: its engine state and how its particles pair with other domains'.
@@ -66,6 +67,39 @@ struct Domain {
     send: Vec<Vec<u32>>,
     /// Per domain a: the local indices of the ghosts a owns, sorted by id.
     recv: Vec<Vec<u32>>,
+}
+
+/// One domain as a checkpoint holds it: the engine state ([`Simulation::save`]) and
+/// the ghost mask and exchange lists of the last split (which the positions, having
+/// drifted since, no longer give).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SavedDomain {
+    /// The global index of the domain.
+    index: usize,
+    /// Particles it holds (owned and ghosts).
+    held: usize,
+    engine: Vec<u8>,
+    ghost: Vec<bool>,
+    send: Vec<Vec<u32>>,
+    recv: Vec<Vec<u32>>,
+}
+
+/// A decomposed run as a checkpoint holds it: what every process shares, and each
+/// domain's [`SavedDomain`] bytes in domain order. The counters of values sent and
+/// the time in the collectives are not kept (they count one process's leg).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SavedSplit {
+    n: usize,
+    t: f64,
+    step: u64,
+    budget: Budget,
+    slabs: Slabs,
+    layout: Vec<bool>,
+    balance: bool,
+    resplits: u64,
+    rebalances: u64,
+    rebalances_refused: u64,
+    domains: Vec<Vec<u8>>,
 }
 
 /// R domains of one run, those of them this process holds.
@@ -222,6 +256,152 @@ impl<T: Transport> Decomposed<T> {
             d.budget.av_power = power;
         }
         Ok(d)
+    }
+
+    /// The run's state as bytes on process 0 (`None` elsewhere; collective): every
+    /// domain's engine, ghost mask and exchange lists, gathered in domain order, with
+    /// the slabs, clock, budget and counters. [`Self::restore`] continues from them
+    /// bit for bit, over the same R in one process or over R ranks.
+    pub fn save(&mut self) -> Option<Vec<u8>> {
+        let mine: Vec<Vec<u8>> = self
+            .domains
+            .iter()
+            .enumerate()
+            .map(|(l, d)| {
+                let s = SavedDomain {
+                    index: self.first + l,
+                    held: d.sim.p.n,
+                    engine: d.sim.save(),
+                    ghost: d.ghost.clone(),
+                    send: d.send.clone(),
+                    recv: d.recv.clone(),
+                };
+                postcard::to_stdvec(&s).expect("a domain's state serialises")
+            })
+            .collect();
+        let t = Instant::now();
+        let parts = self.transport.gather_bytes(mine);
+        self.comm_time += t.elapsed();
+        let domains = parts?;
+        let s = SavedSplit {
+            n: self.n,
+            t: self.t,
+            step: self.step,
+            budget: self.budget,
+            slabs: self.slabs.clone(),
+            layout: self.layout.clone(),
+            balance: self.balance,
+            resplits: self.resplits,
+            rebalances: self.rebalances,
+            rebalances_refused: self.rebalances_refused,
+            domains,
+        };
+        Some(postcard::to_stdvec(&s).expect("the decomposed state serialises"))
+    }
+
+    /// The run [`Self::save`] wrote, continued over `transport`, which must have the
+    /// same R (collective: `bytes` is process 0's; the others pass `None`). Refuses,
+    /// on every process, state that does not decode or fit the scene `cfg`.
+    pub fn restore(cfg: &Resolved, bytes: Option<&[u8]>, mut transport: T) -> Result<Self, String> {
+        let ranks = transport.domains();
+        // Process 0 decodes and checks; every domain's part goes out with a verdict.
+        let parts = bytes.map(|b| {
+            let verdict = postcard::from_bytes::<SavedSplit>(b)
+                .map_err(|e| format!("the decomposed state does not decode: {e}"))
+                .and_then(|s| {
+                    if s.domains.len() != ranks || s.slabs.ranks() != ranks {
+                        Err(format!(
+                            "the checkpoint holds a run split into {} domains, this run has {ranks}",
+                            s.domains.len()
+                        ))
+                    } else if s.n != cfg.n_particles {
+                        Err(format!(
+                            "the checkpoint's run has {} particles, the scene {}",
+                            s.n, cfg.n_particles
+                        ))
+                    } else {
+                        Ok(s)
+                    }
+                });
+            match verdict {
+                Ok(mut s) => {
+                    let domains = std::mem::take(&mut s.domains);
+                    let shared = postcard::to_stdvec(&s).expect("serialises");
+                    domains
+                        .into_iter()
+                        .map(|d| {
+                            postcard::to_stdvec(&Ok::<_, String>((shared.clone(), d)))
+                                .expect("serialises")
+                        })
+                        .collect()
+                }
+                Err(e) => {
+                    let e: Result<(Vec<u8>, Vec<u8>), String> = Err(e);
+                    vec![postcard::to_stdvec(&e).expect("serialises"); ranks]
+                }
+            }
+        });
+        let mine = transport.scatter_bytes(parts);
+        let held = transport.held();
+        let mut shared: Option<SavedSplit> = None;
+        let mut domains = Vec::new();
+        for (l, part) in mine.iter().enumerate() {
+            let (s, d) = postcard::from_bytes::<Result<(Vec<u8>, Vec<u8>), String>>(part)
+                .map_err(|e| format!("a domain's part does not decode: {e}"))??;
+            let s: SavedSplit = postcard::from_bytes(&s)
+                .map_err(|e| format!("the decomposed state does not decode: {e}"))?;
+            let d: SavedDomain = postcard::from_bytes(&d)
+                .map_err(|e| format!("domain {}'s state does not decode: {e}", held.start + l))?;
+            if d.index != held.start + l
+                || d.ghost.len() != d.held
+                || d.send.len() != ranks
+                || d.recv.len() != ranks
+                || d.send
+                    .iter()
+                    .chain(&d.recv)
+                    .flatten()
+                    .any(|&i| i as usize >= d.held)
+            {
+                return Err(format!(
+                    "domain {}'s state does not fit the run (its index, mask or lists)",
+                    held.start + l
+                ));
+            }
+            let mut sim = Simulation::restore_holding(cfg, &d.engine, d.held)
+                .map_err(|e| format!("domain {}: {e}", held.start + l))?;
+            sim.timers = Timers::default();
+            domains.push(Domain {
+                sim,
+                ghost: d.ghost,
+                send: d.send,
+                recv: d.recv,
+            });
+            shared = Some(s);
+        }
+        let s = shared.ok_or("this process holds no domain")?;
+        Ok(Decomposed {
+            domains,
+            first: held.start,
+            slabs: s.slabs,
+            layout: s.layout,
+            boxes: vec![Mailbox::new(ranks); held.len()],
+            transport,
+            n: s.n,
+            t: s.t,
+            step: s.step,
+            budget: s.budget,
+            resplits: s.resplits,
+            exchanged_values: 0,
+            migrated_values: 0,
+            comm_time: Duration::ZERO,
+            balance: s.balance,
+            rebalances: s.rebalances,
+            rebalances_refused: s.rebalances_refused,
+            timers: Timers::default(),
+            kick_scratch: Vec::new(),
+            mine: Vec::new(),
+            all: Vec::new(),
+        })
     }
 
     /// Balance the slabs by particle count at every migration: the cuts move to the
@@ -602,8 +782,13 @@ impl<T: Transport> Decomposed<T> {
 
     /// Whether any process says `flag` (collective).
     pub fn any(&mut self, flag: bool) -> bool {
-        let [n] = self.sum_over_domains(|_| [flag as u8 as f64]);
-        n > 0.0
+        self.or_all(flag as u8) != 0
+    }
+
+    /// The bitwise OR of every process's `bits` (collective).
+    pub fn or_all(&mut self, bits: u8) -> u8 {
+        self.all_values(|_| [bits as f64]);
+        self.all.iter().fold(0, |acc, &v| acc | v as u8)
     }
 
     /// Σ m v over every owned particle (collective).

@@ -20,7 +20,7 @@
 use crate::error::SceneError;
 
 /// The slabs of one decomposition: R ranks, cuts b_0 = 0 < b_1 < … < b_R = L.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Slabs {
     l: f64,
     halo: f64,

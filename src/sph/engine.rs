@@ -214,12 +214,17 @@ impl Simulation {
     /// Rebuilds the engine from `save`'s bytes for the scene `cfg`; refuses state
     /// whose sizes or effects do not match the scene.
     pub fn restore(cfg: &Resolved, bytes: &[u8]) -> Result<Simulation, String> {
+        Simulation::restore_holding(cfg, bytes, cfg.n_particles)
+    }
+
+    /// [`Self::restore`] of an engine that holds `n` particles, not the scene's
+    /// count (a domain of a decomposed run: its owned particles and ghosts).
+    pub fn restore_holding(cfg: &Resolved, bytes: &[u8], n: usize) -> Result<Simulation, String> {
         let s: SavedState = postcard::from_bytes(bytes)
             .map_err(|e| format!("the engine state does not decode: {e}"))?;
         let p = s.p.into_owned();
         let mut nl = s.nl.into_owned();
         let forcing = s.forcing.into_owned();
-        let n = cfg.n_particles;
         let lens_ok = p.n == n
             && p.id.len() == n
             && (0..3).all(|c| {

@@ -13,7 +13,9 @@
 //!   forcing sums, work, health, a rebuild flag);
 //! * `exchange`: one message from every domain to every domain (ghost fields,
 //!   migrating particles), empty messages allowed;
-//! * `gather`: every domain's message to process 0 alone (the diagnostics' state).
+//! * `gather`: every domain's message to process 0 alone (the diagnostics' state);
+//!   `gather_bytes` the same for bytes (a checkpoint's domain states), and
+//!   `scatter_bytes` its reverse (a resume's).
 
 use std::ops::Range;
 
@@ -50,6 +52,11 @@ pub trait Transport {
     /// Every held domain's `mine` to process 0: `Some(one per domain, in domain
     /// order)` there, `None` elsewhere.
     fn gather(&mut self, mine: Vec<Vec<f64>>) -> Option<Vec<Vec<f64>>>;
+    /// [`Self::gather`] of bytes.
+    fn gather_bytes(&mut self, mine: Vec<Vec<u8>>) -> Option<Vec<Vec<u8>>>;
+    /// From process 0's `parts` (one per domain, in domain order; `None` elsewhere),
+    /// each held domain's part, in order.
+    fn scatter_bytes(&mut self, parts: Option<Vec<Vec<u8>>>) -> Vec<Vec<u8>>;
 }
 
 /// All R domains in one process: messages move between mailboxes, nothing is sent.
@@ -86,5 +93,15 @@ impl Transport for InProcess {
 
     fn gather(&mut self, mine: Vec<Vec<f64>>) -> Option<Vec<Vec<f64>>> {
         Some(mine)
+    }
+
+    fn gather_bytes(&mut self, mine: Vec<Vec<u8>>) -> Option<Vec<Vec<u8>>> {
+        Some(mine)
+    }
+
+    fn scatter_bytes(&mut self, parts: Option<Vec<Vec<u8>>>) -> Vec<Vec<u8>> {
+        let parts = parts.expect("one process holds every domain's part");
+        assert_eq!(parts.len(), self.ranks, "one part per domain");
+        parts
     }
 }

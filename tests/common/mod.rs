@@ -196,3 +196,65 @@ alpha_max = 1.0
 beta = 2.0
 "#
 }
+
+/// `forced_mach_control` at 16³ with the Cullen–Dehnen artificial viscosity, 200
+/// fixed steps: a split stream's checkpoint then carries the Mach control, the
+/// switch's α and the balanced cuts.
+pub fn split_resume_scene() -> String {
+    forced_mach_control(16, 200, 3)
+        + r#"
+[artificial_viscosity]
+switch = "cullen-dehnen"
+alpha_min = 0.0
+alpha_max = 1.0
+beta = 2.0
+"#
+}
+
+/// `stream SCENE --out OUT` arguments for a split run's checkpoint tests: every
+/// stage, a checkpoint every 40 steps, balanced slabs, one thread.
+pub fn split_dir_args<'a>(scene: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        "stream",
+        scene,
+        "--out",
+        out,
+        "--balance",
+        "--stages",
+        "global,structure,acceleration,density,spectrum",
+        "--lags",
+        "1,2,4,8",
+        "--every",
+        "20",
+        "--checkpoint-every",
+        "40",
+        "--quiet",
+        "--threads",
+        "1",
+    ]
+}
+
+/// The `stats` records of a run directory's stats file, as written.
+pub fn dir_stats(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("stats.jsonl"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains(r#""record":"stats""#))
+        .map(String::from)
+        .collect()
+}
+
+/// Spawns `cmd` and returns once `dir` holds its first checkpoint.
+pub fn until_checkpoint(cmd: &mut Command, dir: &std::path::Path) -> std::process::Child {
+    let child = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while !dir.join("checkpoint.bin").exists() {
+        assert!(t0.elapsed().as_secs() < 120, "no checkpoint");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child
+}

@@ -30,10 +30,28 @@ pub struct Control {
     pub progress: bool,
 }
 
+/// The engine's part of a checkpoint: its bytes and the step and time they hold.
+pub(super) struct EngineState {
+    pub bytes: Vec<u8>,
+    pub step: u64,
+    pub t: f64,
+}
+
+impl EngineState {
+    /// One simulation's state ([`Simulation::save`]).
+    pub fn of(sim: &Simulation) -> EngineState {
+        EngineState {
+            bytes: sim.save(),
+            step: sim.step,
+            t: sim.t,
+        }
+    }
+}
+
 /// Saves the engine, the (drained) stages and the driver's state; the stats written
 /// so far are made durable first, so the offset the checkpoint records is on disk.
 pub(super) fn write_checkpoint(
-    sim: &Simulation,
+    engine: EngineState,
     pipe: &mut Pipeline,
     driver: DriverState,
     d: &DirControl,
@@ -41,12 +59,12 @@ pub(super) fn write_checkpoint(
     finished: bool,
 ) -> Result<(), String> {
     let stages = pipe.save()?;
-    write_checkpoint_with(sim, stages, driver, d, out, finished)
+    write_checkpoint_with(engine, stages, driver, d, out, finished)
 }
 
 /// As [`write_checkpoint`], with the stages' states already saved.
 pub(super) fn write_checkpoint_with(
-    sim: &Simulation,
+    engine: EngineState,
     stages: Vec<(&'static str, Vec<u8>)>,
     driver: DriverState,
     d: &DirControl,
@@ -54,7 +72,7 @@ pub(super) fn write_checkpoint_with(
     finished: bool,
 ) -> Result<(), String> {
     let payload = Payload {
-        engine: sim.save(),
+        engine: engine.bytes,
         stages: stages
             .into_iter()
             .map(|(n, b)| (n.to_string(), b))
@@ -62,7 +80,7 @@ pub(super) fn write_checkpoint_with(
         driver,
         members: Vec::new(),
     };
-    write_payload(sim.step, sim.t, payload, d, out, finished)
+    write_payload(engine.step, engine.t, payload, d, out, finished)
 }
 
 /// Writes a checkpoint of `payload` taken at (`step`, `t`), after making the stats

@@ -29,8 +29,7 @@ pub use records::Sink;
 pub use split::{stream_split, Split};
 pub use stages::{build_stage, build_stages, StageContext};
 
-use control::write_checkpoint;
-use control::write_checkpoint_with;
+use control::{write_checkpoint, write_checkpoint_with, EngineState};
 use gate::Gate;
 use records::stream_header;
 use records::{close_as, emit, stage_cost_json, stats_records, waits_json, Closed};
@@ -114,6 +113,11 @@ struct SceneStream<'a> {
     list_fresh: bool,
     /// Time in the gathers of a split run's state.
     gather: Duration,
+    /// A split run's checkpoint found due after a step, taken at the next step's top
+    /// (where every process agrees on it, `split.rs`).
+    save_due: bool,
+    /// A split run's state saved after the loop (for the last checkpoint).
+    saved: Option<EngineState>,
 }
 
 /// Why the step loop stopped early.
@@ -142,25 +146,31 @@ impl<'a> SceneStream<'a> {
         let resume = ctl.dir.as_mut().and_then(|d| d.resume.take());
         let (sim, driver) = match resume {
             Some(p) => {
-                let sim = match Simulation::restore(cfg, &p.engine) {
-                    Ok(s) => s,
-                    Err(e) => return Ok(Err(StreamEnd::Failed(format!("cannot resume: {e}")))),
+                // A split run's domains were restored by the caller (`split`'s view).
+                let sim = match &split {
+                    Some(_) => None,
+                    None => match Simulation::restore(cfg, &p.engine) {
+                        Ok(s) => Some(s),
+                        Err(e) => return Ok(Err(StreamEnd::Failed(format!("cannot resume: {e}")))),
+                    },
                 };
                 if let Err(e) = restore_stages(&mut stages, &p.stages) {
                     return Ok(Err(StreamEnd::Failed(format!("cannot resume: {e}"))));
                 }
-                let mut msg = format!(
-                    "resumed from the checkpoint at step {}, t = {}",
-                    sim.step, sim.t
-                );
+                let (step, t) = match (&sim, &split) {
+                    (Some(s), _) => (s.step, s.t),
+                    (None, Some((_, view))) => (view.step, view.t),
+                    (None, None) => unreachable!("a resumed engine"),
+                };
+                let mut msg = format!("resumed from the checkpoint at step {step}, t = {t}");
                 if let Some(n) = ctl.dir.as_ref().and_then(|d| d.resume_notice.as_ref()) {
                     msg.push_str(&format!("; {n}"));
                 }
                 emit(
                     out,
-                    &json!({"record": "notice", "message": msg, "step": sim.step, "t": sim.t}),
+                    &json!({"record": "notice", "message": msg, "step": step, "t": t}),
                 )?;
-                (Some(sim), p.driver)
+                (sim, p.driver)
             }
             None => {
                 let mut head = stream_header(cfg, opts);
@@ -204,7 +214,24 @@ impl<'a> SceneStream<'a> {
             split,
             list_fresh: true,
             gather: Duration::ZERO,
+            save_due: false,
+            saved: None,
         }))
+    }
+
+    /// The engine's state for the last checkpoint: a split run's saved after the
+    /// loop, or the simulation's.
+    fn engine_state(&mut self) -> EngineState {
+        match self.saved.take() {
+            Some(e) => e,
+            None => {
+                assert!(
+                    self.split.is_none(),
+                    "a split run saves its state after the loop"
+                );
+                EngineState::of(&self.sim)
+            }
+        }
     }
 
     /// The driver's state now, for a checkpoint.
@@ -303,21 +330,51 @@ impl<'a> SceneStream<'a> {
                 }
             }
         }
-        if self.ckpt.as_mut().is_some_and(|c| c.due(step, self.sim.t)) {
-            let st = self.driver_state();
-            match write_checkpoint(&self.sim, &mut self.pipe, st, d, out, false) {
-                Ok(()) => stop.checkpointed_at = Some(step),
-                Err(e) => {
-                    let msg = format!("{e}; the previous checkpoint is kept and the run goes on");
-                    progress.println(&format!("sphturb: {msg}"));
-                    emit(
-                        out,
-                        &json!({"record": "notice", "message": msg, "step": step}),
-                    )?;
-                }
+        let (t, step) = self.clock();
+        if self.ckpt.as_mut().is_some_and(|c| c.due(step, t)) {
+            if self.split.is_some() {
+                // Taken at the next step's top, with the other processes.
+                self.save_due = true;
+                return Ok(());
+            }
+            let engine = EngineState::of(&self.sim);
+            self.checkpoint(engine, d, progress, stop, out)?;
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint of `engine` (reported, and the run going on, when it
+    /// cannot be written: the previous one is intact).
+    fn checkpoint(
+        &mut self,
+        engine: EngineState,
+        d: &DirControl,
+        progress: &Progress,
+        stop: &mut Stop,
+        out: &mut Sink,
+    ) -> io::Result<()> {
+        let step = engine.step;
+        let st = self.driver_state();
+        match write_checkpoint(engine, &mut self.pipe, st, d, out, false) {
+            Ok(()) => stop.checkpointed_at = Some(step),
+            Err(e) => {
+                let msg = format!("{e}; the previous checkpoint is kept and the run goes on");
+                progress.println(&format!("sphturb: {msg}"));
+                emit(
+                    out,
+                    &json!({"record": "notice", "message": msg, "step": step}),
+                )?;
             }
         }
         Ok(())
+    }
+
+    /// A split run's state, saved by every process (collective); process 0's part.
+    fn save_split(&mut self) -> Option<EngineState> {
+        let sp = self.split.as_mut()?;
+        let bytes = sp.save()?;
+        let (t, step) = sp.clock();
+        Some(EngineState { bytes, step, t })
     }
 
     /// Steps to the end (or a stop request, an instability, a stage failure). A
@@ -338,9 +395,20 @@ impl<'a> SceneStream<'a> {
                 break;
             }
             let requested = ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+            let halt = requested || stop.failure.is_some();
             let agreed = match self.split.as_mut() {
-                Some(sp) => sp.any(requested || stop.failure.is_some()),
-                None => requested || stop.failure.is_some(),
+                Some(sp) => {
+                    let code = (halt as u8 * split::STOP) | (self.save_due as u8 * split::SAVE);
+                    let code = sp.agree(code);
+                    if code & split::SAVE != 0 {
+                        self.save_due = false;
+                        let engine = self.save_split().expect("process 0 holds the state");
+                        let d = ctl.dir.as_ref().expect("a run directory");
+                        self.checkpoint(engine, d, &progress, &mut stop, out)?;
+                    }
+                    code & split::STOP != 0
+                }
+                None => halt,
             };
             if agreed {
                 stop.interrupted = stop.failure.is_none();
@@ -381,6 +449,15 @@ impl<'a> SceneStream<'a> {
         if self.split.is_some() {
             self.gather_split();
             self.ensure_list();
+            // The last checkpoint's state (interrupted or finished), with the others.
+            let want = ctl.dir.is_some() as u8 * split::SAVE;
+            if self
+                .split
+                .as_mut()
+                .is_some_and(|sp| sp.agree(want) & split::SAVE != 0)
+            {
+                self.saved = self.save_split();
+            }
         }
         progress.finish();
         Ok(stop)
@@ -393,9 +470,10 @@ impl<'a> SceneStream<'a> {
         let interrupted = stop.interrupted;
         if interrupted && stop.failure.is_none() {
             if let Some(d) = &ctl.dir {
-                if stop.checkpointed_at != Some(self.sim.step) {
+                if stop.checkpointed_at != Some(self.clock().1) {
                     let st = self.driver_state();
-                    if let Err(e) = write_checkpoint(&self.sim, &mut self.pipe, st, d, out, false) {
+                    let engine = self.engine_state();
+                    if let Err(e) = write_checkpoint(engine, &mut self.pipe, st, d, out, false) {
                         stop.failure = Some(e);
                     }
                 }
@@ -403,8 +481,8 @@ impl<'a> SceneStream<'a> {
         }
         let st_end = self.driver_state();
         // The stages' states for the finished checkpoint (before `close_as` consumes them).
-        let finished_stages = if ctl.dir.is_some() && !interrupted {
-            self.pipe.save().ok()
+        let finished = if ctl.dir.is_some() && !interrupted {
+            self.pipe.save().ok().map(|st| (st, self.engine_state()))
         } else {
             None
         };
@@ -467,8 +545,8 @@ impl<'a> SceneStream<'a> {
             }
         }
         emit(out, &summary)?;
-        if let (Some(d), Some(stages)) = (&ctl.dir, finished_stages) {
-            if let Err(e) = write_checkpoint_with(&sim, stages, st_end, d, out, true) {
+        if let (Some(d), Some((stages, engine))) = (&ctl.dir, finished) {
+            if let Err(e) = write_checkpoint_with(engine, stages, st_end, d, out, true) {
                 eprintln!("sphturb: the final checkpoint: {e}");
             }
         }

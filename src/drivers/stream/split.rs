@@ -9,11 +9,16 @@
 //! the stages read anyway (measured in docs/ensembles.md).
 //!
 //! Every process runs the same sequence of collectives: at the top of each step the
-//! processes agree on a stop (process 0's stop flag, a stage's failure), then step
-//! (an instability is found collectively, so all break together), then gather at the
-//! frame steps; after the loop a last gather gives process 0 the final state. Process 0
-//! runs the stream driver's loop with the gathered state as its `Simulation`
-//! ([`Split`]); the others run [`follow`].
+//! processes agree ([`Split::agree`]) on a checkpoint of the state as it stands (one
+//! that process 0's clock found due after the step before) and on a stop (process
+//! 0's stop flag, a stage's failure), then step (an instability is found
+//! collectively, so all break together), then gather at the frame steps; after the
+//! loop a last gather gives process 0 the final state, and with a run directory
+//! every process saves its domains once more (the interrupted or finished run's
+//! checkpoint). A checkpoint holds every domain's engine state, ghost mask and
+//! exchange lists (`Decomposed::save`), so the run resumes bit for bit over the same
+//! R, in one process or over R ranks. Process 0 runs the stream driver's loop with
+//! the gathered state as its `Simulation` ([`Split`]); the others run [`follow`].
 
 use super::{Control, Sink, StreamEnd, StreamOptions};
 use crate::error::Unstable;
@@ -28,8 +33,10 @@ pub trait Split {
     fn step(&mut self) -> Result<(), Unstable>;
     /// (t, steps so far).
     fn clock(&self) -> (f64, u64);
-    /// Whether any process says `flag`.
-    fn any(&mut self, flag: bool) -> bool;
+    /// The bitwise OR of every process's `code` ([`STOP`], [`SAVE`]).
+    fn agree(&mut self, code: u8) -> u8;
+    /// The run's state as bytes on process 0 (`Decomposed::save`).
+    fn save(&mut self) -> Option<Vec<u8>>;
     /// The whole state into `view` on process 0 (true there).
     fn gather_into(&mut self, view: &mut Simulation) -> bool;
     fn ranks(&self) -> usize;
@@ -44,8 +51,11 @@ impl<T: Transport> Split for Decomposed<T> {
     fn clock(&self) -> (f64, u64) {
         (self.t, self.step)
     }
-    fn any(&mut self, flag: bool) -> bool {
-        Decomposed::any(self, flag)
+    fn agree(&mut self, code: u8) -> u8 {
+        Decomposed::or_all(self, code)
+    }
+    fn save(&mut self) -> Option<Vec<u8>> {
+        Decomposed::save(self)
     }
     fn gather_into(&mut self, view: &mut Simulation) -> bool {
         Decomposed::gather_into(self, view)
@@ -58,15 +68,23 @@ impl<T: Transport> Split for Decomposed<T> {
     }
 }
 
+/// [`Split::agree`]'s bits: stop before this step; save the state now.
+pub const STOP: u8 = 1;
+pub const SAVE: u8 = 2;
+
 /// The steps of a process other than 0: the same collectives as process 0's loop.
 pub fn follow(split: &mut dyn Split, cfg: &Resolved, opts: &StreamOptions, idle: &mut Simulation) {
     let max_steps = cfg.scene.time.max_steps.unwrap_or(u64::MAX);
     loop {
         let (t, step) = split.clock();
-        if !(t < cfg.t_end && step < max_steps) || split.any(false) {
+        if !(t < cfg.t_end && step < max_steps) {
             break;
         }
-        if split.step().is_err() {
+        let code = split.agree(0);
+        if code & SAVE != 0 {
+            split.save();
+        }
+        if code & STOP != 0 || split.step().is_err() {
             break;
         }
         if split.clock().1.is_multiple_of(opts.stride) {
@@ -74,10 +92,15 @@ pub fn follow(split: &mut dyn Split, cfg: &Resolved, opts: &StreamOptions, idle:
         }
     }
     split.gather_into(idle);
+    if split.agree(0) & SAVE != 0 {
+        split.save();
+    }
 }
 
-/// A split stream on this process: process 0 streams to `out`, the others follow.
-/// `sim` is the run's initial state (every process builds it alike).
+/// A split stream on this process: process 0 streams to `out` (into its run
+/// directory when `ctl` holds one), the others follow. `sim` is process 0's view of
+/// the run until the first gather: the initial state, or a resumed run's whole state
+/// (`Decomposed::whole`); elsewhere any state (it is not read).
 pub fn stream_split(
     cfg: &Resolved,
     opts: &StreamOptions,
@@ -87,10 +110,6 @@ pub fn stream_split(
     ctl: &mut Control,
     out: &mut Sink,
 ) -> io::Result<StreamEnd> {
-    assert!(
-        ctl.dir.is_none(),
-        "the command line refuses a run directory for a split stream"
-    );
     if !root {
         follow(split, cfg, opts, &mut sim);
         return Ok(StreamEnd::Completed);
