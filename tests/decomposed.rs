@@ -6,6 +6,7 @@
 mod common;
 
 use sphturb::sph::decomposed::Decomposed;
+use sphturb::sph::domain::Balance;
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::state::Particles;
 
@@ -94,6 +95,61 @@ fn one_domain_is_the_engine_bit_for_bit() {
     assert_eq!(sim.t.to_bits(), d.t.to_bits());
     assert_eq!(sim.budget, d.budget, "energy budget, bit for bit");
     assert!(sim.budget.av_dissipated > 0.0);
+}
+
+/// Each held domain's owned ids, sorted (a set to compare).
+fn owned_sets(d: &Decomposed) -> Vec<Vec<u32>> {
+    d.owned_ids()
+        .into_iter()
+        .map(|mut v| {
+            v.sort_unstable();
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn domains_built_from_the_scene_alone_equal_the_split_of_the_whole_state() {
+    let cfg = common::resolved(&scene(), &[]);
+    let in_process = |ranks| sphturb::sph::transport::InProcess { ranks };
+    // R = 1: `Simulation::new` bit for bit, and through 30 steps.
+    let mut sim = Simulation::new(&cfg);
+    let mut one = Decomposed::from_scene(&cfg, in_process(1)).unwrap();
+    assert_eq!(one.budget, sim.budget, "E0 and the initial AV power");
+    assert_eq!(one.parts().next().unwrap().dt0.to_bits(), sim.dt0.to_bits());
+    let start = sim.clone();
+    for _ in 0..30 {
+        sim.step().unwrap();
+        one.step().unwrap();
+    }
+    let bits =
+        |rows: Vec<[f64; 10]>| -> Vec<u64> { rows.iter().flatten().map(|v| v.to_bits()).collect() };
+    assert!(
+        bits(by_id(&sim.p)) == bits(by_id(&whole(&mut one))),
+        "R = 1 after 30 steps: ρ, a, x, v"
+    );
+    assert_eq!(sim.budget, one.budget);
+    // R = 3: the slabs hold the particles the split of the whole state gives them,
+    // and the run is the undecomposed one to round-off.
+    let mut sim = start;
+    let mut split = Decomposed::new(&sim, 3).unwrap();
+    let mut three = Decomposed::from_scene(&cfg, in_process(3)).unwrap();
+    assert_eq!(owned_sets(&three), owned_sets(&split));
+    assert_eq!(three.ghost_counts(), split.ghost_counts());
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(rel(three.budget.e0, sim.budget.e0) < 1e-13);
+    assert!((three.budget.av_power - sim.budget.av_power).abs() <= 1e-12 * sim.budget.e0);
+    assert_eq!(three.parts().nth(2).unwrap().dt0, sim.dt0);
+    for _ in 0..60 {
+        sim.step().unwrap();
+        split.step().unwrap();
+        three.step().unwrap();
+    }
+    let w = worst(&by_id(&sim.p), &by_id(&whole(&mut three)), cfg.l);
+    assert!(
+        w.iter().all(|&e| e < 1e-10),
+        "R = 3 from the scene after 60 steps: {w:?}"
+    );
 }
 
 #[test]
@@ -385,11 +441,21 @@ fn balanced_slabs_move_the_cuts_and_keep_the_undecomposed_run() {
     let cfg = common::resolved(&scene(), &[]);
     let mut sim = Simulation::new(&cfg);
     let mut d = Decomposed::new(&sim, 3).unwrap();
-    d.set_balance(true);
+    d.set_balance(Balance::Count);
+    let mut by_cost = Decomposed::new(&sim, 3).unwrap();
+    by_cost.set_balance(Balance::Cost);
     for _ in 0..60 {
         sim.step().unwrap();
         d.step().unwrap();
+        by_cost.step().unwrap();
     }
+    // Cuts by cost: the same physics to round-off.
+    assert!(by_cost.rebalances > 0);
+    let w = worst(&by_id(&sim.p), &by_id(&whole(&mut by_cost)), cfg.l);
+    assert!(
+        w.iter().all(|&e| e < 1e-10),
+        "cost-balanced R = 3 after 60 steps: {w:?}"
+    );
     assert!(d.rebalances > 0 && d.rebalances_refused == 0);
     let uniform: Vec<f64> = (0..=3).map(|r| cfg.l * r as f64 / 3.0).collect();
     assert!(
@@ -426,7 +492,7 @@ fn a_saved_decomposed_run_restored_continues_bit_for_bit() {
     let cfg = common::resolved(&scene(), &[]);
     let sim = Simulation::new(&cfg);
     let mut a = Decomposed::new(&sim, 3).unwrap();
-    a.set_balance(true);
+    a.set_balance(Balance::Count);
     for _ in 0..25 {
         a.step().unwrap();
     }
@@ -502,7 +568,7 @@ fn a_split_stream_stopped_and_resumed_writes_the_uninterrupted_run_directory() {
             .unwrap();
     assert_eq!(
         run["spec"]["split"],
-        serde_json::json!({"domains": 2, "balance": true})
+        serde_json::json!({"domains": 2, "balance": "count"})
     );
     // SIGINT after the first checkpoint: the run checkpoints its domains and stops.
     let cut = path("cut");

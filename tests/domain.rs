@@ -3,7 +3,7 @@
 //! its rank (owned or ghost), across the cuts and across the periodic boundary.
 
 use proptest::prelude::*;
-use sphturb::sph::domain::Slabs;
+use sphturb::sph::domain::{add_to_height_histogram, Balance, Slabs};
 use std::f64::consts::TAU;
 
 fn min_image(d: f64) -> f64 {
@@ -173,4 +173,48 @@ fn histogram_cuts_narrower_than_the_halo_are_refused() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("`ranks`"), "{e}");
+}
+
+#[test]
+fn cost_balanced_cuts_split_the_density_weighted_particles_evenly() {
+    // 3000 particles evenly spread in height; those in the upper half at ρ = 3ρ0.
+    // By count the cut of two slabs is at L/2; by cost (weights ρ/ρ0) the upper
+    // half weighs 3× the lower, so the cut sits where the weights above and below
+    // are equal: 1500 + 3·(z − L/2)/(L/2)·1500 = 3·(1 − (z − L/2)/(L/2))·1500, i.e.
+    // z = L/2 + L/6 = 2L/3.
+    let n = 3000;
+    let z: Vec<f64> = (0..n).map(|i| (i as f64 + 0.5) / n as f64 * TAU).collect();
+    let rho: Vec<f64> = z
+        .iter()
+        .map(|&zi| if zi < TAU / 2.0 { 1.0 } else { 3.0 })
+        .collect();
+    let cut = |by: Balance| {
+        let mut bins = vec![0.0; 600];
+        add_to_height_histogram(
+            TAU,
+            &mut bins,
+            z.iter().zip(&rho).map(|(&zi, &r)| (zi, by.weight(r, 1.0))),
+        );
+        Slabs::balanced_from_histogram(TAU, 2, 0.1, &bins)
+            .unwrap()
+            .cuts()[1]
+    };
+    let bin = TAU / 600.0;
+    assert!(
+        (cut(Balance::Count) - TAU / 2.0).abs() <= bin,
+        "{}",
+        cut(Balance::Count)
+    );
+    assert!(
+        (cut(Balance::Cost) - 2.0 * TAU / 3.0).abs() <= bin,
+        "{}",
+        cut(Balance::Cost)
+    );
+    // `--balance=BY` names what it accepts.
+    assert_eq!(Balance::parse("cost"), Ok(Balance::Cost));
+    let e = Balance::parse("pairs").unwrap_err();
+    assert!(
+        e.contains("`--balance`") && e.contains("`count`") && e.contains("`cost`"),
+        "{e}"
+    );
 }

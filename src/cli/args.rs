@@ -45,9 +45,11 @@ pub enum Command {
         #[arg(long, value_name = "R")]
         domains: Option<usize>,
         /// With the run split (`--domains` or mpirun): move the slabs' cuts at every
-        /// migration so that they hold equal particle counts (docs/ensembles.md).
-        #[arg(long)]
-        balance: bool,
+        /// migration so that they hold equal particle counts (`--balance`, or
+        /// `--balance=count`) or equal pair-pass cost (`--balance=cost`: particles
+        /// weighted by ρ/ρ0; docs/ensembles.md).
+        #[arg(long, value_name = "BY", num_args = 0..=1, require_equals = true, default_missing_value = "count")]
+        balance: Option<String>,
     },
     /// Run a scene and compute online statistics from its frames (JSON lines).
     Stream(StreamArgs),
@@ -257,9 +259,11 @@ pub struct StreamArgs {
     #[arg(long, value_name = "R")]
     pub domains: Option<usize>,
     /// With the run split (`--domains` or mpirun): move the slabs' cuts at every
-    /// migration so that they hold equal particle counts (docs/ensembles.md).
-    #[arg(long)]
-    pub balance: bool,
+    /// migration so that they hold equal particle counts (`--balance`, or
+    /// `--balance=count`) or equal pair-pass cost (`--balance=cost`: particles
+    /// weighted by ρ/ρ0; docs/ensembles.md).
+    #[arg(long, value_name = "BY", num_args = 0..=1, require_equals = true, default_missing_value = "count")]
+    pub balance: Option<String>,
     /// Worker threads of the simulation (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

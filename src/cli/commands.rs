@@ -4,7 +4,9 @@
 //! unstable), 130 stopped on request. [`dispatch`] picks the function.
 
 use super::args::{Cli, Command, LongRunArgs, SceneArgs, StreamArgs};
-use super::support::{into_dir, run_exit, stop_flag, stream_exit, with_output, StartDir};
+use super::support::{
+    balance_of, into_dir, run_exit, stop_flag, stream_exit, with_output, StartDir,
+};
 use crate::drivers::longrun::Prepared;
 use crate::drivers::run::{run_with, RunEnd, RunOptions};
 use crate::drivers::rundir::{CheckpointPlan, DirPlan, SplitSpec};
@@ -15,6 +17,7 @@ use crate::drivers::stream::{
 use crate::pipeline::Mode;
 use crate::scene::{Resolved, Scene};
 use crate::sph::decomposed::Decomposed;
+use crate::sph::domain::Balance;
 use crate::sph::engine::Simulation;
 use crate::sph::transport::InProcess;
 use anyhow::{Context, Result};
@@ -33,7 +36,14 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
             output,
             domains,
             balance,
-        } => run_scene(&scene, threads, timing, &output, domains, balance),
+        } => run_scene(
+            &scene,
+            threads,
+            timing,
+            &output,
+            domains,
+            balance_of(&balance)?,
+        ),
         Command::Stream(a) => stream(a),
         Command::Resume {
             dir,
@@ -79,7 +89,7 @@ pub fn run_scene(
     timing: bool,
     output: &Option<String>,
     domains: Option<usize>,
-    balance: bool,
+    balance: Balance,
 ) -> Result<ExitCode> {
     let cfg = load(scene)?;
     #[cfg(feature = "mpi")]
@@ -102,7 +112,7 @@ pub fn run_scene(
     if domains == Some(0) {
         anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
     }
-    if balance && domains.unwrap_or(1) < 2 {
+    if balance.is_on() && domains.unwrap_or(1) < 2 {
         anyhow::bail!("invalid option `--balance`: it balances the slabs of a split run; give `--domains R` (R ≥ 2) or run under mpirun");
     }
     let (pool, threads) = pool(threads)?;
@@ -114,13 +124,12 @@ pub fn run_scene(
         domains,
     };
     let end = pool.install(|| -> Result<RunEnd> {
-        let sim = Simulation::new(&cfg);
         if domains == 1 {
+            let sim = Simulation::new(&cfg);
             return with_output(output, |w| run_with(&cfg, &opts, sim, w));
         }
-        let mut d = Decomposed::new(&sim, domains)?;
+        let mut d = Decomposed::from_scene(&cfg, InProcess { ranks: domains })?;
         d.set_balance(balance);
-        drop(sim);
         with_output(output, |w| run_with(&cfg, &opts, d, w))
     })?;
     Ok(run_exit(end))
@@ -166,10 +175,13 @@ fn stream_domains(
                 Ok((d, view))
             }
             None => {
-                let sim = Simulation::new(cfg);
-                let mut d = Decomposed::new(&sim, spec.domains)?;
+                let ranks = InProcess {
+                    ranks: spec.domains,
+                };
+                let mut d = Decomposed::from_scene(cfg, ranks)?;
                 d.set_balance(spec.balance);
-                Ok((d, sim))
+                let view = d.whole().expect("one process holds every domain");
+                Ok((d, view))
             }
         }
     };
@@ -368,7 +380,8 @@ fn stream_scene(
         anyhow::bail!("invalid value for `--domains`: 0; must be ≥ 1");
     }
     let split = over_ranks || a.domains.is_some_and(|r| r > 1);
-    if a.balance && !split {
+    let balance = balance_of(&a.balance)?;
+    if balance.is_on() && !split {
         anyhow::bail!("invalid option `--balance`: it balances the slabs of a split run; give `--domains R` (R ≥ 2) or run under mpirun");
     }
     if split && ensemble.is_some() {
@@ -383,7 +396,7 @@ fn stream_scene(
     let domains = a.domains;
     let split_spec = split.then(|| SplitSpec {
         domains: domains.expect("a split run has domains"),
-        balance: a.balance,
+        balance,
     });
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked

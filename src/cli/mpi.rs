@@ -2,10 +2,12 @@
 //! the ranks of `mpirun -n R`, K/R members each, or one run's box split over them,
 //! one slab each (docs/ensembles.md).
 //!
-//! `mpirun -n R sphturb run SCENE`: every rank resolves the scene (and its pilot)
-//! alike and builds the initial state, keeps its slab (`sph/decomposed.rs` over
-//! [`MpiTransport`]); rank 0 alone writes the JSON lines, those of `sphturb run
-//! SCENE --domains R` bit for bit (the wall times and thread count aside).
+//! `mpirun -n R sphturb run|stream SCENE`: every rank resolves the scene (and its
+//! pilot) alike and builds its slab's initial particles and ghosts only
+//! (`Decomposed::from_scene` over [`MpiTransport`]); rank 0 alone writes the JSON
+//! lines, those of `sphturb run|stream SCENE --domains R` bit for bit (the wall
+//! times and thread count aside); `stream --out DIR` and `resume DIR` keep every
+//! rank's domain in the run directory's checkpoints.
 //!
 //! `mpirun -n R sphturb stream SCENE --ensemble K [--out DIR]` and, for a run
 //! directory, `mpirun -n R sphturb resume DIR`. Every rank resolves the scene (and
@@ -16,7 +18,7 @@
 
 use super::args::StreamArgs;
 use super::support::{
-    into_dir, run_exit, stop_flag, stream_exit, with_output, write_dir_report, StartDir,
+    balance_of, into_dir, run_exit, stop_flag, stream_exit, with_output, write_dir_report, StartDir,
 };
 use crate::drivers::domain_mpi::MpiTransport;
 use crate::drivers::longrun::Prepared;
@@ -25,6 +27,7 @@ use crate::drivers::rundir::SplitSpec;
 use crate::drivers::stream::{stream_member, Control, Link, MpiLink, Sink, StreamOptions};
 use crate::scene::Resolved;
 use crate::sph::decomposed::Decomposed;
+use crate::sph::domain::Balance;
 use crate::sph::engine::Simulation;
 use anyhow::{Context, Result};
 use mpi::traits::Communicator;
@@ -87,15 +90,12 @@ pub fn run_split(
     threads: Option<usize>,
     timing: bool,
     output: &Option<String>,
-    balance: bool,
+    balance: Balance,
     calibrate: &dyn Fn(Resolved) -> Result<Resolved>,
 ) -> Result<ExitCode> {
     let threads = start_threads(threads)?;
     let ready = calibrate(cfg).and_then(|cfg| {
-        let mut d = Decomposed::with_transport(
-            &Simulation::new(&cfg),
-            MpiTransport::new(&w._universe.world()),
-        )?;
+        let mut d = Decomposed::from_scene(&cfg, MpiTransport::new(&w._universe.world()))?;
         d.set_balance(balance);
         Ok((cfg, d))
     });
@@ -129,15 +129,10 @@ pub fn stream_split(
 ) -> Result<ExitCode> {
     let mut opts = opts.clone();
     opts.threads = start_threads(a.threads)?;
-    let prepared = match (w.rank(), prepare) {
-        (0, Some(f)) => Some(agree(&mut w, f(&opts))?),
-        (_, Some(_)) => {
-            agree::<()>(&mut w, Ok(()))?;
-            None
-        }
-        _ => None,
+    let prepared = prepare_dir(&mut w, &opts, prepare)?;
+    let origin = Origin::New {
+        balance: balance_of(&a.balance)?,
     };
-    let origin = Origin::New { balance: a.balance };
     let out = (&a.output, a.long_run.quiet);
     split_stream(w, cfg, &opts, origin, prepared, out)
 }
@@ -180,7 +175,7 @@ pub fn resume_split(
 /// How a split stream's domains start.
 enum Origin {
     /// Split from the scene's initial state (slabs of equal height).
-    New { balance: bool },
+    New { balance: Balance },
     /// Restored from the checkpoint of rank 0's run directory.
     Resumed,
 }
@@ -199,26 +194,27 @@ fn split_stream(
     let ready = (|| -> Result<(Simulation, Decomposed<MpiTransport>)> {
         match origin {
             Origin::New { balance } => {
-                let sim = Simulation::new(cfg);
-                let mut d = Decomposed::with_transport(&sim, transport)?;
+                let mut d = Decomposed::from_scene(cfg, transport)?;
                 d.set_balance(balance);
-                Ok((sim, d))
+                Ok(d)
             }
             Origin::Resumed => {
                 let bytes = prepared
                     .as_ref()
                     .and_then(|p| p.dir.resume.as_ref())
                     .map(|p| p.engine.as_slice());
-                let mut d = Decomposed::restore(cfg, bytes, transport)
-                    .map_err(|e| anyhow::anyhow!("cannot resume: {e}"))?;
-                // Rank 0's view of the run until its first gather; elsewhere unread.
-                let view = match d.whole() {
-                    Some(v) => v,
-                    None => d.parts().next().expect("a rank holds a domain").clone(),
-                };
-                Ok((view, d))
+                Decomposed::restore(cfg, bytes, transport)
+                    .map_err(|e| anyhow::anyhow!("cannot resume: {e}"))
             }
         }
+        .map(|mut d| {
+            // Rank 0's view of the run until its first gather; elsewhere unread.
+            let view = match d.whole() {
+                Some(v) => v,
+                None => d.parts().next().expect("a rank holds a domain").clone(),
+            };
+            (view, d)
+        })
     })();
     let (sim, mut d) = agree(&mut w, ready)?;
     let root = w.rank() == 0;
@@ -275,14 +271,7 @@ pub fn stream(
     check_split(k, w.link.size())?;
     let mut opts = opts.clone();
     opts.threads = start_threads(a.threads)?;
-    let prepared = match (w.rank(), prepare) {
-        (0, Some(f)) => Some(agree(&mut w, f(&opts))?),
-        (_, Some(_)) => {
-            agree::<()>(&mut w, Ok(()))?;
-            None
-        }
-        _ => None,
-    };
+    let prepared = prepare_dir(&mut w, &opts, prepare)?;
     run(w, cfg, &opts, k, prepared, &a.output, a.long_run.quiet)
 }
 
@@ -314,6 +303,26 @@ pub fn resume(
     };
     check_split(k, w.link.size())?;
     run(w, &cfg, &opts, k, prepared, &None, quiet)
+}
+
+/// The run directory `prepare` creates on rank 0 (`--out`), the refusal of a
+/// non-empty one agreed: every rank has looked at the directory (the command line's
+/// check before the pilot) before rank 0 creates it, so that none sees rank 0's files.
+fn prepare_dir(
+    w: &mut World,
+    opts: &StreamOptions,
+    prepare: Option<StartDir>,
+) -> Result<Option<Prepared>> {
+    let Some(f) = prepare else {
+        return Ok(None);
+    };
+    agree::<()>(w, Ok(()))?;
+    if w.rank() == 0 {
+        Ok(Some(agree(w, f(opts))?))
+    } else {
+        agree::<()>(w, Ok(()))?;
+        Ok(None)
+    }
 }
 
 /// Every rank learns whether every rank's `r` is Ok; each returns its own error,

@@ -7,6 +7,7 @@ use crate::drivers::longrun::Prepared;
 use crate::drivers::run::RunEnd;
 use crate::drivers::stream::{Control, Sink, StreamEnd, StreamOptions};
 use crate::scene::Resolved;
+use crate::sph::domain::Balance;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
@@ -90,6 +91,14 @@ pub fn run_exit(end: RunEnd) -> ExitCode {
             eprintln!("sphturb: {u}");
             ExitCode::from(3)
         }
+    }
+}
+
+/// `--balance[=BY]`: off when absent.
+pub fn balance_of(arg: &Option<String>) -> Result<Balance> {
+    match arg {
+        None => Ok(Balance::Off),
+        Some(s) => Balance::parse(s).map_err(anyhow::Error::msg),
     }
 }
 

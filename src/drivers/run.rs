@@ -86,10 +86,13 @@ pub fn decomposition_record<T: Transport>(d: &Decomposed<T>) -> serde_json::Valu
         "rebalances_refused": d.rebalances_refused,
         "owned": d.owned_ids().iter().map(Vec::len).collect::<Vec<_>>(),
         "ghosts": d.ghost_counts(),
+        "balance": d.balance(),
+        "pair_candidates": d.pair_candidates(),
+        "pair_passes_s": d.pair_time().iter().map(|t| t.as_secs_f64()).collect::<Vec<_>>(),
         "exchanged_values": d.exchanged_values,
         "migrated_values": d.migrated_values,
         "communication_s": d.comm_time.as_secs_f64(),
-        "what": "per process: owned particles and ghosts of its domains now; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, since this process started (a resumed run: this leg)",
+        "what": "per process: owned particles and ghosts of its domains now, the candidate pairs of their neighbour lists now and the wall time of their density and force passes; f64 values its domains sent to other domains (ghost fields, migrating particles) and wall time in the transport's collectives, since this process started (a resumed run: this leg)",
     })
 }
 

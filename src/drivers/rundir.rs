@@ -58,13 +58,13 @@ pub struct CheckpointPlan {
 }
 
 /// A run split into domains (`--domains R`, or `mpirun -n R` without `--ensemble`):
-/// how many, and whether the cuts follow the particles (`--balance`). A checkpoint
+/// how many, and how the cuts follow the particles (`--balance`). A checkpoint
 /// then holds every domain's state, and the run resumes over the same R, in one
 /// process or over R ranks.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 pub struct SplitSpec {
     pub domains: usize,
-    pub balance: bool,
+    pub balance: crate::sph::domain::Balance,
 }
 
 /// What a new run directory is to hold besides the scene and the stream's options.

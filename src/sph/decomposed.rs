@@ -44,10 +44,17 @@
 //! whole run's v′² (sums over owned particles), every domain applying the one c_s.
 //! Mixed precision needs nothing of its own: the f32 passes narrow the f64 state,
 //! ghosts' included, at each pass.
+//!
+//! A run starts from the split of a whole state ([`Decomposed::with_transport`]: the
+//! tests' reference) or from the scene alone ([`Decomposed::from_scene`]: each
+//! process builds only its domains' particles, as the command line does), and
+//! continues from a checkpoint's [`Decomposed::save`] bytes ([`Decomposed::restore`],
+//! bit for bit: every domain's engine state, ghost mask and exchange lists).
 
-use super::domain::Slabs;
+use super::domain::{add_to_height_histogram, Balance, Slabs};
 use super::engine::{Budget, Simulation, Timers};
 use super::forcing::kida_orszag::subtract_mean;
+use super::init::initial_of;
 use super::integrator::{drift, kick, Extremes, KickWork};
 use super::neighbours::NeighbourList;
 use super::par::det_sum;
@@ -95,7 +102,7 @@ struct SavedSplit {
     budget: Budget,
     slabs: Slabs,
     layout: Vec<bool>,
-    balance: bool,
+    balance: Balance,
     resplits: u64,
     rebalances: u64,
     rebalances_refused: u64,
@@ -126,10 +133,10 @@ pub struct Decomposed<T: Transport = InProcess> {
     pub migrated_values: u64,
     /// Wall time in the transport's collectives (messages and the waits for them).
     pub comm_time: Duration,
-    /// Whether each migration moves the cuts to balance the particle counts
-    /// ([`Self::set_balance`]); how many migrations did, and how many kept the old
-    /// cuts because balanced ones would have made a slab narrower than the halo.
-    balance: bool,
+    /// Whether each migration moves the cuts to balance the particle counts or
+    /// their cost ([`Self::set_balance`]); how many migrations did, and how many kept
+    /// the old cuts because balanced ones would have made a slab narrower than the halo.
+    balance: Balance,
     pub rebalances: u64,
     pub rebalances_refused: u64,
     /// Wall time by phase over the held domains: migration and list rebuilds,
@@ -225,29 +232,8 @@ impl<T: Transport> Decomposed<T> {
                 )
             })
             .collect();
-        let mut d = Decomposed {
-            domains,
-            first: held.start,
-            slabs,
-            layout: sim.p.layout(),
-            boxes: vec![Mailbox::new(ranks); held.len()],
-            transport,
-            n: sim.p.n,
-            t: sim.t,
-            step: sim.step,
-            budget: sim.budget,
-            resplits: 0,
-            exchanged_values: 0,
-            migrated_values: 0,
-            comm_time: Duration::ZERO,
-            balance: false,
-            rebalances: 0,
-            rebalances_refused: 0,
-            timers: Timers::default(),
-            kick_scratch: Vec::new(),
-            mine: Vec::new(),
-            all: Vec::new(),
-        };
+        let mut d = Decomposed::with_domains(domains, slabs, transport, sim.p.n);
+        (d.t, d.step, d.budget) = (sim.t, sim.step, sim.budget);
         // The list rebuild of the split reorders the state but not the
         // accelerations (a step recomputes them right after its rebuild): the
         // initial state's forces are evaluated again in every domain.
@@ -256,6 +242,114 @@ impl<T: Transport> Decomposed<T> {
             d.budget.av_power = power;
         }
         Ok(d)
+    }
+
+    /// The scene's initial state split into the transport's domains (slabs of equal
+    /// height), each process building only the particles of its held domains — its
+    /// own and its ghosts, by id from the lattice or the file (`init.rs`) — never
+    /// the whole run's, then what `Simulation::new` completes for the whole run:
+    /// the pair forces (with the ghost exchanges), a file's viscous acceleration, the
+    /// switch's first ∇·v, Δt₀ from every owned particle's extremes and E₀ summed
+    /// over them in domain order. Every process passes the same `cfg`; R = 1 gives
+    /// `Simulation::new` bit for bit.
+    pub fn from_scene(cfg: &Resolved, transport: T) -> Result<Self, SceneError> {
+        let halo = cfg.h + cfg.scene.time.skin * cfg.dx;
+        let slabs = Slabs::uniform(cfg.l, transport.domains(), halo)?;
+        let z = |id: u32| initial_of(cfg, id as usize).0[2];
+        let domains = transport
+            .held()
+            .map(|a| {
+                let mine = (0..cfg.n_particles as u32).filter(|&id| {
+                    let z = z(id);
+                    slabs.owner(z) == a || slabs.ghost_of(z, a)
+                });
+                let ids = arrival_order(mine, |id| slabs.owner(z(id)));
+                let mut sim = Simulation::holding(cfg, Some(&ids));
+                let p = std::mem::replace(&mut sim.p, Particles::with_layout(&[], cfg.mass, 0));
+                Domain::build(sim, p, &slabs, a)
+            })
+            .collect();
+        let mut d = Decomposed::with_domains(domains, slabs, transport, cfg.n_particles);
+        let power = d.forces();
+        for dom in &mut d.domains {
+            let s = &mut dom.sim;
+            s.take_initial_viscous_acceleration();
+            if s.p.viscous() {
+                zero_where(&mut s.p.acc_v, &dom.ghost);
+            }
+            if s.p.av_curl() {
+                s.p.div_v_prev.copy_from_slice(&s.p.div_v);
+            }
+        }
+        if cfg.av.is_some() {
+            d.budget.av_power = power;
+        }
+        let e = d.joined_extremes();
+        let (dt0, _) = d.domains[0].sim.dt_bound_of(&e);
+        let [sv, su] = d.sum_over_domains(|dom| {
+            let (p, ghost, eos) = (&dom.sim.p, &dom.ghost, dom.sim.eos);
+            let v = &p.v;
+            det_sum(p.n, |i| {
+                if ghost[i] {
+                    [0.0; 2]
+                } else {
+                    let v2 = v[0][i] * v[0][i] + v[1][i] * v[1][i] + v[2][i] * v[2][i];
+                    [v2, eos.internal_energy(p.rho[i])]
+                }
+            })
+        });
+        let m = cfg.mass;
+        d.budget.e0 = 0.5 * m * sv + m * su;
+        for dom in &mut d.domains {
+            dom.sim.dt0 = dt0;
+            dom.sim.budget = d.budget;
+        }
+        Ok(d)
+    }
+
+    /// A run of the built `domains` (this process's, consecutive) at t = 0.
+    fn with_domains(domains: Vec<Domain>, slabs: Slabs, transport: T, n: usize) -> Self {
+        let held = transport.held();
+        let ranks = transport.domains();
+        Decomposed {
+            layout: domains[0].sim.p.layout(),
+            domains,
+            first: held.start,
+            slabs,
+            boxes: vec![Mailbox::new(ranks); held.len()],
+            transport,
+            n,
+            t: 0.0,
+            step: 0,
+            budget: Budget::default(),
+            resplits: 0,
+            exchanged_values: 0,
+            migrated_values: 0,
+            comm_time: Duration::ZERO,
+            balance: Balance::Off,
+            rebalances: 0,
+            rebalances_refused: 0,
+            timers: Timers::default(),
+            kick_scratch: Vec::new(),
+            mine: Vec::new(),
+            all: Vec::new(),
+        }
+    }
+
+    /// The extremes of every domain's owned particles, joined (maxima: exact).
+    fn joined_extremes(&mut self) -> Extremes {
+        self.all_values(|d| {
+            let ghost = &d.ghost;
+            let e = d.sim.raw_extremes_where(|i| !ghost[i]);
+            [e.max_signal, e.max_acc, e.non_finite as u8 as f64]
+        });
+        self.all.chunks_exact(3).fold(Extremes::default(), |e, v| {
+            e.join(Extremes {
+                max_signal: v[0],
+                max_acc: v[1],
+                non_finite: v[2] != 0.0,
+            })
+        })
     }
 
     /// The run's state as bytes on process 0 (`None` elsewhere; collective): every
@@ -379,38 +473,40 @@ impl<T: Transport> Decomposed<T> {
             shared = Some(s);
         }
         let s = shared.ok_or("this process holds no domain")?;
-        Ok(Decomposed {
-            domains,
-            first: held.start,
-            slabs: s.slabs,
-            layout: s.layout,
-            boxes: vec![Mailbox::new(ranks); held.len()],
-            transport,
-            n: s.n,
-            t: s.t,
-            step: s.step,
-            budget: s.budget,
-            resplits: s.resplits,
-            exchanged_values: 0,
-            migrated_values: 0,
-            comm_time: Duration::ZERO,
-            balance: s.balance,
-            rebalances: s.rebalances,
-            rebalances_refused: s.rebalances_refused,
-            timers: Timers::default(),
-            kick_scratch: Vec::new(),
-            mine: Vec::new(),
-            all: Vec::new(),
-        })
+        let mut d = Decomposed::with_domains(domains, s.slabs, transport, s.n);
+        (d.t, d.step, d.budget, d.balance) = (s.t, s.step, s.budget, s.balance);
+        (d.resplits, d.rebalances, d.rebalances_refused) =
+            (s.resplits, s.rebalances, s.rebalances_refused);
+        Ok(d)
     }
 
-    /// Balance the slabs by particle count at every migration: the cuts move to the
-    /// z-quantiles r/R of the owned particles (a histogram of bins Δx/8 summed over
-    /// the domains in domain order, so every process computes the same cuts); with
-    /// it off the slabs stay of equal height. Ma = 10's density contrasts load
-    /// uniform slabs unevenly (docs/ensembles.md).
-    pub fn set_balance(&mut self, on: bool) {
-        self.balance = on;
+    /// Balance the slabs at every migration: the cuts move to the quantiles r/R of
+    /// the owned particles' weights by height ([`Balance`]: 1, or ρ_i/ρ0 for the
+    /// pair passes' cost; a histogram of bins Δx/8 summed over the domains in domain
+    /// order, so every process computes the same cuts); with it off the slabs stay
+    /// of equal height. Ma = 10's density contrasts load uniform slabs unevenly
+    /// (docs/ensembles.md).
+    pub fn set_balance(&mut self, by: Balance) {
+        self.balance = by;
+    }
+
+    /// How the cuts follow the particles.
+    pub fn balance(&self) -> Balance {
+        self.balance
+    }
+
+    /// Candidate pairs in each held domain's neighbour list (owned and ghosts): the
+    /// pair passes' work, which a balanced split should even out.
+    pub fn pair_candidates(&self) -> Vec<usize> {
+        self.domains.iter().map(|d| d.sim.nl.candidates()).collect()
+    }
+
+    /// Wall time of each held domain's pair passes (density and forces) so far.
+    pub fn pair_time(&self) -> Vec<Duration> {
+        self.domains
+            .iter()
+            .map(|d| d.sim.timers.density + d.sim.timers.forces)
+            .collect()
     }
 
     /// The cuts of the slabs now.
@@ -421,18 +517,18 @@ impl<T: Transport> Decomposed<T> {
     /// New cuts from the owned particles' heights (collective), when balancing.
     fn rebalance(&mut self) {
         let lead = &self.domains[0].sim.cfg;
-        let (l, dx, halo) = (lead.l, lead.dx, self.slabs.halo());
+        let (l, dx, halo, rho0) = (lead.l, lead.dx, self.slabs.halo(), lead.rho0);
         let bins = 8 * (l / dx).round().max(1.0) as usize;
+        let by = self.balance;
         let mut mine = std::mem::take(&mut self.mine);
         mine.clear();
         for d in &self.domains {
             let start = mine.len();
             mine.resize(start + bins, 0.0);
             let p = &d.sim.p;
-            for i in (0..p.n).filter(|&i| !d.ghost[i]) {
-                let b = ((p.x[2][i] / l * bins as f64) as usize).min(bins - 1);
-                mine[start + b] += 1.0;
-            }
+            let owned = (0..p.n).filter(|&i| !d.ghost[i]);
+            let items = owned.map(|i| (p.x[2][i], by.weight(p.rho[i], rho0)));
+            add_to_height_histogram(l, &mut mine[start..], items);
         }
         let t = Instant::now();
         self.transport.all_gather(&mine, bins, &mut self.all);
@@ -584,7 +680,7 @@ impl<T: Transport> Decomposed<T> {
     /// every domain is built anew from what it receives, in [`arrival_order`], and
     /// rebuilds its list.
     fn migrate(&mut self) {
-        if self.balance {
+        if self.balance.is_on() {
             self.rebalance();
         }
         let w = state_width(&self.domains[0].sim.p);
@@ -664,18 +760,7 @@ impl<T: Transport> Decomposed<T> {
 
     /// Advances the run one step (the module header's seven phases).
     pub fn step(&mut self) -> Result<(), Unstable> {
-        self.all_values(|d| {
-            let ghost = &d.ghost;
-            let e = d.sim.raw_extremes_where(|i| !ghost[i]);
-            [e.max_signal, e.max_acc, e.non_finite as u8 as f64]
-        });
-        let e = self.all.chunks_exact(3).fold(Extremes::default(), |e, v| {
-            e.join(Extremes {
-                max_signal: v[0],
-                max_acc: v[1],
-                non_finite: v[2] != 0.0,
-            })
-        });
+        let e = self.joined_extremes();
         let lead = &self.domains[0].sim;
         lead.refuse_non_finite(&e)?;
         let (bound, lim) = lead.dt_bound_of(&e);

@@ -19,6 +19,58 @@
 
 use crate::error::SceneError;
 
+/// How a decomposed run's cuts follow its particles (`--balance[=BY]`): at every
+/// migration the cuts move to the quantiles r/R of a weight summed over the owned
+/// particles by height.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Balance {
+    /// Slabs of equal height throughout.
+    #[default]
+    Off,
+    /// Equal particle counts (weight 1).
+    Count,
+    /// Equal pair-pass cost: each particle weighted by ρ_i/ρ0, since the partners
+    /// within h of a particle, and so its share of the density and force passes,
+    /// grow as its density (a dense slab holds more pairs per particle).
+    Cost,
+}
+
+impl Balance {
+    /// `count` or `cost` (the command line's `--balance=BY`).
+    pub fn parse(s: &str) -> Result<Balance, String> {
+        match s {
+            "count" => Ok(Balance::Count),
+            "cost" => Ok(Balance::Cost),
+            _ => Err(format!(
+                "invalid value for `--balance`: {s}; expected `count` (equal particle counts) or `cost` (particles weighted by ρ/ρ0, the pair passes' cost)"
+            )),
+        }
+    }
+
+    pub fn is_on(self) -> bool {
+        self != Balance::Off
+    }
+
+    /// A particle's weight in the balance: 1 by count, ρ/ρ0 by cost.
+    pub fn weight(self, rho: f64, rho0: f64) -> f64 {
+        match self {
+            Balance::Cost => rho / rho0,
+            Balance::Count | Balance::Off => 1.0,
+        }
+    }
+}
+
+/// Adds each (z, weight) to `bins`, equal bins of heights over [0, L) (the
+/// histogram [`Slabs::balanced_from_histogram`] cuts).
+pub fn add_to_height_histogram(l: f64, bins: &mut [f64], items: impl Iterator<Item = (f64, f64)>) {
+    let n = bins.len();
+    for (z, w) in items {
+        let b = ((z / l * n as f64) as usize).min(n - 1);
+        bins[b] += w;
+    }
+}
+
 /// The slabs of one decomposition: R ranks, cuts b_0 = 0 < b_1 < … < b_R = L.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Slabs {

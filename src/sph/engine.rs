@@ -10,7 +10,7 @@ use super::density::summation_density;
 use super::eos::Tait;
 use super::forces::{pair_forces_with, update_pressure};
 use super::forcing::kida_orszag::KidaOrszag;
-use super::init::initialise;
+use super::init::{initialise, initialise_ids};
 use super::integrator::{
     adaptive_dt, drift, extremes, extremes_where, kick, DtBounds, Extremes, Limiter,
 };
@@ -107,7 +107,29 @@ pub struct Simulation {
 
 impl Simulation {
     pub fn new(cfg: &Resolved) -> Simulation {
-        let n = cfg.n_particles;
+        let mut sim = Simulation::holding(cfg, None);
+        sim.nl.rebuild(&mut sim.p);
+        if let Some(f) = sim.forcing.as_mut() {
+            f.locate(&sim.p.x);
+        }
+        sim.budget.av_power = sim.compute_sph_forces();
+        sim.take_initial_viscous_acceleration();
+        if sim.p.av_curl() {
+            // d(∇·v)/dt starts from the initial state's ∇·v.
+            sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
+        }
+        let (dt0, _) = sim.next_dt_bound();
+        sim.dt0 = dt0;
+        sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
+        sim
+    }
+
+    /// An engine holding the initial state's particles `ids` (every particle when
+    /// `None`), in that order: no list built, no forces evaluated, Δt₀ and E₀ unset.
+    /// A domain of a decomposed run starts from it (`decomposed.rs`), building only
+    /// its own particles and ghosts; [`Self::new`] completes the whole run's.
+    pub fn holding(cfg: &Resolved, ids: Option<&[u32]>) -> Simulation {
+        let n = ids.map_or(cfg.n_particles, <[u32]>::len);
         let mut p = Particles::new(n, cfg.mass, cfg.nu.is_some(), cfg.forcing.is_some());
         if let Some(av) = &cfg.av {
             p.enable_av(
@@ -116,7 +138,10 @@ impl Simulation {
                 av.switch.needs_curl(),
             );
         }
-        initialise(cfg, &mut p);
+        match ids {
+            Some(ids) => initialise_ids(cfg, &mut p, ids),
+            None => initialise(cfg, &mut p),
+        }
         let skin = cfg.scene.time.skin * cfg.dx;
         let width = cfg.scene.particles.precision.block_width();
         let nl = NeighbourList::with_width(n, cfg.l, cfg.h, skin, width);
@@ -135,7 +160,7 @@ impl Simulation {
         let forcing = cfg
             .forcing
             .map(|(fc, fr)| KidaOrszag::new(fc, fr, cfg.scene.seed));
-        let mut sim = Simulation {
+        Simulation {
             cfg: cfg.clone(),
             p,
             nl,
@@ -155,26 +180,12 @@ impl Simulation {
             scratch_kick: Vec::new(),
             scratch_pw: Vec::new(),
             scratch_v: Vec::new(),
-        };
-        sim.nl.rebuild(&mut sim.p);
-        if let Some(f) = sim.forcing.as_mut() {
-            f.locate(&sim.p.x);
         }
-        sim.budget.av_power = sim.compute_sph_forces();
-        sim.take_initial_viscous_acceleration();
-        if sim.p.av_curl() {
-            // d(∇·v)/dt starts from the initial state's ∇·v.
-            sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
-        }
-        let (dt0, _) = sim.next_dt_bound();
-        sim.dt0 = dt0;
-        sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
-        sim
     }
 
     /// A file's initial state may carry the viscous acceleration of its last kick
     /// (`InitialState::viscous_acc`): it replaces a^v(x, v) of the first step.
-    fn take_initial_viscous_acceleration(&mut self) {
+    pub fn take_initial_viscous_acceleration(&mut self) {
         let Some(av) = self
             .cfg
             .initial

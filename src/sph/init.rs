@@ -9,41 +9,45 @@
 use super::state::Particles;
 use crate::scene::{InitCfg, Resolved};
 
-/// Lattice positions and the initial velocity field.
+/// Lattice positions and the initial velocity field, every particle in id order.
 pub fn initialise(cfg: &Resolved, p: &mut Particles) {
+    for id in 0..p.n {
+        set_initial(cfg, p, id, id as u32);
+    }
+}
+
+/// The particles `ids` of the initial state into `p`'s slots 0, 1, … in that order
+/// (a domain of a decomposed run builds only its own and its ghosts).
+pub fn initialise_ids(cfg: &Resolved, p: &mut Particles, ids: &[u32]) {
+    for (slot, &id) in ids.iter().enumerate() {
+        set_initial(cfg, p, slot, id);
+    }
+}
+
+fn set_initial(cfg: &Resolved, p: &mut Particles, slot: usize, id: u32) {
+    let (x, v) = initial_of(cfg, id as usize);
+    for c in 0..3 {
+        p.x[c][slot] = x[c];
+        p.v[c][slot] = v[c];
+    }
+    p.id[slot] = id;
+}
+
+/// The initial position and velocity of particle `id`: lattice site
+/// i + n(j + n k), displaced and set moving as the scene says, or a file's row.
+pub fn initial_of(cfg: &Resolved, id: usize) -> ([f64; 3], [f64; 3]) {
     if let Some(s) = &cfg.initial {
-        for (k, (x, v)) in s.x.iter().zip(&s.v).enumerate() {
-            for c in 0..3 {
-                p.x[c][k] = x[c];
-                p.v[c][k] = v[c];
-            }
-            p.id[k] = k as u32;
-        }
-        return;
+        return (s.x[id], s.v[id]);
     }
-    let n = cfg.n;
-    let dx = cfg.dx;
-    for k in 0..n {
-        for j in 0..n {
-            for i in 0..n {
-                let id = i + n * (j + n * k);
-                let mut x = [
-                    (i as f64 + 0.5) * dx,
-                    (j as f64 + 0.5) * dx,
-                    (k as f64 + 0.5) * dx,
-                ];
-                displace(&cfg.scene.init, cfg.cs, &mut x);
-                for c in 0..3 {
-                    p.x[c][id] = x[c];
-                }
-                let v = velocity(&cfg.scene.init, cfg.cs, x);
-                for c in 0..3 {
-                    p.v[c][id] = v[c];
-                }
-                p.id[id] = id as u32;
-            }
-        }
-    }
+    let (n, dx) = (cfg.n, cfg.dx);
+    let (i, j, k) = (id % n, (id / n) % n, id / (n * n));
+    let mut x = [
+        (i as f64 + 0.5) * dx,
+        (j as f64 + 0.5) * dx,
+        (k as f64 + 0.5) * dx,
+    ];
+    displace(&cfg.scene.init, cfg.cs, &mut x);
+    (x, velocity(&cfg.scene.init, cfg.cs, x))
 }
 
 /// Lattice displacement that gives the Taylor–Green vortex its pressure field to
