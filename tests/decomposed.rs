@@ -422,10 +422,6 @@ fn stream_with_domains_gives_the_undecomposed_statistics_to_round_off() {
     assert_eq!(s["frames"], 200);
     assert_eq!(s["decomposition"]["owned"].as_array().unwrap().len(), 2);
     for (extra, what) in [
-        (
-            vec!["--domains", "2", "--out", "x", "--snapshot-every", "10"],
-            "`--snapshot-every`",
-        ),
         (vec!["--domains", "2", "--ensemble", "2"], "`--ensemble`"),
         (vec!["--domains", "0"], "must be ≥ 1"),
     ] {
@@ -608,6 +604,15 @@ fn a_split_stream_stopped_and_resumed_writes_the_uninterrupted_run_directory() {
     assert_eq!(
         a["decomposition"]["cuts"], b["decomposition"]["cuts"],
         "the balanced cuts"
+    );
+    // Snapshots of the gathered state: every file of every format, byte for byte
+    // (6 snapshots: steps 30 … 180; 4 .npy files and their meta.json, a .vtk and an
+    // .hdf5 each).
+    let snaps = common::dir_snapshots(std::path::Path::new(&reference));
+    assert_eq!(snaps.len(), 6 * 7);
+    assert!(
+        common::dir_snapshots(std::path::Path::new(&cut)) == snaps,
+        "the resumed split run's snapshots differ from the uninterrupted run's"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -147,16 +147,6 @@ fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
         (Some("completed"), Some(120))
     );
     assert_eq!(mpi[0]["domains"], 2);
-    // Refused on every rank: a split stream writes no snapshots.
-    let dir = std::env::temp_dir().join(format!("sphturb-dd-out-{}", std::process::id()));
-    let with_out: Vec<&str> = args
-        .iter()
-        .copied()
-        .chain(["--out", dir.to_str().unwrap(), "--snapshot-every", "10"])
-        .collect();
-    let (code, _, err) = mpirun(2, &with_out);
-    assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("`--snapshot-every`"), "{err}");
 }
 
 #[test]
@@ -262,6 +252,18 @@ fn a_split_run_directory_killed_and_resumed_over_two_ranks_or_in_one_process_is_
     assert!(
         common::dir_stats(&p(&cut)) == expected,
         "resumed under mpirun -n 2: stats differ from the uninterrupted run's"
+    );
+    // Snapshots after the checkpoint were deleted and written again: every byte the
+    // in-process run's.
+    let snaps = common::dir_snapshots(&p(&reference));
+    assert_eq!(snaps.len(), 6 * 7);
+    assert!(
+        common::dir_snapshots(&p(&ranks)) == snaps,
+        "mpirun -n 2 snapshots"
+    );
+    assert!(
+        common::dir_snapshots(&p(&cut)) == snaps,
+        "resumed snapshots"
     );
     let (code, _, err) = common::sphturb_json(&["resume", "--quiet", "--threads", "2", &copy]);
     assert_eq!(code, Some(0), "{err}");

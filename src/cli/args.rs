@@ -255,7 +255,7 @@ pub struct StreamArgs {
     /// exchanges, the stages on frames gathered by id (the algorithm of `mpirun -n
     /// R sphturb stream SCENE`, which splits over its ranks without this option;
     /// docs/ensembles.md). With `--out`, each checkpoint holds every domain and
-    /// `resume` continues with the same R (no snapshots yet).
+    /// `resume` continues with the same R.
     #[arg(long, value_name = "R")]
     pub domains: Option<usize>,
     /// With the run split (`--domains` or mpirun): move the slabs' cuts at every

@@ -387,9 +387,6 @@ fn stream_scene(
     if split && ensemble.is_some() {
         anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
     }
-    if split && long_run.snapshot_every.is_some() {
-        anyhow::bail!("invalid option `--snapshot-every` for a stream split into domains: it writes no snapshots yet (its checkpoints hold every domain's state); leave it out");
-    }
     #[cfg(feature = "mpi")]
     let domains = split_world.as_ref().map(|w| w.size()).or(a.domains);
     #[cfg(not(feature = "mpi"))]

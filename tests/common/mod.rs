@@ -212,7 +212,8 @@ beta = 2.0
 }
 
 /// `stream SCENE --out OUT` arguments for a split run's checkpoint tests: every
-/// stage, a checkpoint every 40 steps, balanced slabs, one thread.
+/// stage, a checkpoint every 40 steps, a snapshot (every format) every 30, balanced
+/// slabs, one thread.
 pub fn split_dir_args<'a>(scene: &'a str, out: &'a str) -> Vec<&'a str> {
     vec![
         "stream",
@@ -228,6 +229,10 @@ pub fn split_dir_args<'a>(scene: &'a str, out: &'a str) -> Vec<&'a str> {
         "20",
         "--checkpoint-every",
         "40",
+        "--snapshot-every",
+        "30",
+        "--snapshot-format",
+        "npy,vtk,hdf5",
         "--quiet",
         "--threads",
         "1",
@@ -242,6 +247,25 @@ pub fn dir_stats(dir: &std::path::Path) -> Vec<String> {
         .filter(|l| l.contains(r#""record":"stats""#))
         .map(String::from)
         .collect()
+}
+
+/// Every file under a run directory's `snapshots/`, (relative path, bytes), sorted.
+pub fn dir_snapshots(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    fn walk(base: &std::path::Path, at: &std::path::Path, out: &mut Vec<(String, Vec<u8>)>) {
+        for e in std::fs::read_dir(at).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(base, &p, out);
+            } else {
+                let rel = p.strip_prefix(base).unwrap().display().to_string();
+                out.push((rel, std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, &dir.join("snapshots"), &mut out);
+    out.sort();
+    out
 }
 
 /// Spawns `cmd` and returns once `dir` holds its first checkpoint.

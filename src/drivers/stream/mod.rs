@@ -113,9 +113,10 @@ struct SceneStream<'a> {
     list_fresh: bool,
     /// Time in the gathers of a split run's state.
     gather: Duration,
-    /// A split run's checkpoint found due after a step, taken at the next step's top
-    /// (where every process agrees on it, `split.rs`).
+    /// A split run's checkpoint and snapshot found due after a step, taken at the
+    /// next step's top (where every process agrees on them, `split.rs`).
     save_due: bool,
+    snapshot_due: bool,
     /// A split run's state saved after the loop (for the last checkpoint).
     saved: Option<EngineState>,
 }
@@ -215,6 +216,7 @@ impl<'a> SceneStream<'a> {
             list_fresh: true,
             gather: Duration::ZERO,
             save_due: false,
+            snapshot_due: false,
             saved: None,
         }))
     }
@@ -319,18 +321,18 @@ impl<'a> SceneStream<'a> {
         stop: &mut Stop,
         out: &mut Sink,
     ) -> io::Result<()> {
-        let step = self.sim.step;
-        let snapshot_every = d.spec.snapshot_every;
-        if snapshot_every.is_some_and(|k| step.is_multiple_of(k)) {
-            match crate::io::snapshot::write(&self.sim, &d.dir.snapshots(), d.spec.formats()) {
-                Ok(_) => self.snapshots += 1,
-                Err(e) => {
-                    stop.failure = Some(format!("cannot write the snapshot of step {step}: {e}"));
-                    return Ok(());
-                }
+        let (t, step) = self.clock();
+        if d.spec
+            .snapshot_every
+            .is_some_and(|k| step.is_multiple_of(k))
+        {
+            if self.split.is_some() {
+                // Gathered and written at the next step's top, with the other processes.
+                self.snapshot_due = true;
+            } else if !self.snapshot(d, stop) {
+                return Ok(());
             }
         }
-        let (t, step) = self.clock();
         if self.ckpt.as_mut().is_some_and(|c| c.due(step, t)) {
             if self.split.is_some() {
                 // Taken at the next step's top, with the other processes.
@@ -339,6 +341,47 @@ impl<'a> SceneStream<'a> {
             }
             let engine = EngineState::of(&self.sim);
             self.checkpoint(engine, d, progress, stop, out)?;
+        }
+        Ok(())
+    }
+
+    /// Writes a snapshot of the (gathered) state; false, with the run's failure set,
+    /// when it cannot be written.
+    fn snapshot(&mut self, d: &DirControl, stop: &mut Stop) -> bool {
+        match crate::io::snapshot::write(&self.sim, &d.dir.snapshots(), d.spec.formats()) {
+            Ok(_) => {
+                self.snapshots += 1;
+                true
+            }
+            Err(e) => {
+                let step = self.sim.step;
+                stop.failure = Some(format!("cannot write the snapshot of step {step}: {e}"));
+                false
+            }
+        }
+    }
+
+    /// A split run's duties agreed at a step's top (`code`, [`split::SNAPSHOT`] and
+    /// [`split::SAVE`]): the state as it stands gathered for a snapshot, saved for a
+    /// checkpoint (collective).
+    fn agreed_duties(
+        &mut self,
+        code: u8,
+        ctl: &Control,
+        progress: &Progress,
+        stop: &mut Stop,
+        out: &mut Sink,
+    ) -> io::Result<()> {
+        let dir = ctl.dir.as_ref();
+        if code & split::SNAPSHOT != 0 {
+            self.snapshot_due = false;
+            self.gather_split();
+            self.snapshot(dir.expect("a run directory"), stop);
+        }
+        if code & split::SAVE != 0 {
+            self.save_due = false;
+            let engine = self.save_split().expect("process 0 holds the state");
+            self.checkpoint(engine, dir.expect("a run directory"), progress, stop, out)?;
         }
         Ok(())
     }
@@ -396,16 +439,12 @@ impl<'a> SceneStream<'a> {
             }
             let requested = ctl.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
             let halt = requested || stop.failure.is_some();
-            let agreed = match self.split.as_mut() {
-                Some(sp) => {
-                    let code = (halt as u8 * split::STOP) | (self.save_due as u8 * split::SAVE);
-                    let code = sp.agree(code);
-                    if code & split::SAVE != 0 {
-                        self.save_due = false;
-                        let engine = self.save_split().expect("process 0 holds the state");
-                        let d = ctl.dir.as_ref().expect("a run directory");
-                        self.checkpoint(engine, d, &progress, &mut stop, out)?;
-                    }
+            let code = (halt as u8 * split::STOP)
+                | (self.save_due as u8 * split::SAVE)
+                | (self.snapshot_due as u8 * split::SNAPSHOT);
+            let agreed = match self.split.as_mut().map(|sp| sp.agree(code)) {
+                Some(code) => {
+                    self.agreed_duties(code, ctl, &progress, &mut stop, out)?;
                     code & split::STOP != 0
                 }
                 None => halt,
@@ -448,6 +487,11 @@ impl<'a> SceneStream<'a> {
         }
         if self.split.is_some() {
             self.gather_split();
+            if self.snapshot_due && stop.failure.is_none() {
+                // Due after the last step (the loop ended before another top).
+                let d = ctl.dir.as_ref().expect("a run directory");
+                self.snapshot(d, &mut stop);
+            }
             self.ensure_list();
             // The last checkpoint's state (interrupted or finished), with the others.
             let want = ctl.dir.is_some() as u8 * split::SAVE;

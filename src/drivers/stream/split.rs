@@ -9,8 +9,9 @@
 //! the stages read anyway (measured in docs/ensembles.md).
 //!
 //! Every process runs the same sequence of collectives: at the top of each step the
-//! processes agree ([`Split::agree`]) on a checkpoint of the state as it stands (one
-//! that process 0's clock found due after the step before) and on a stop (process
+//! processes agree ([`Split::agree`]) on a snapshot and a checkpoint of the state as
+//! it stands (ones that process 0's schedule found due after the step before: a
+//! gather, a save) and on a stop (process
 //! 0's stop flag, a stage's failure), then step (an instability is found
 //! collectively, so all break together), then gather at the frame steps; after the
 //! loop a last gather gives process 0 the final state, and with a run directory
@@ -68,9 +69,11 @@ impl<T: Transport> Split for Decomposed<T> {
     }
 }
 
-/// [`Split::agree`]'s bits: stop before this step; save the state now.
+/// [`Split::agree`]'s bits: stop before this step; save the state now; gather it
+/// now for a snapshot.
 pub const STOP: u8 = 1;
 pub const SAVE: u8 = 2;
+pub const SNAPSHOT: u8 = 4;
 
 /// The steps of a process other than 0: the same collectives as process 0's loop.
 pub fn follow(split: &mut dyn Split, cfg: &Resolved, opts: &StreamOptions, idle: &mut Simulation) {
@@ -81,6 +84,9 @@ pub fn follow(split: &mut dyn Split, cfg: &Resolved, opts: &StreamOptions, idle:
             break;
         }
         let code = split.agree(0);
+        if code & SNAPSHOT != 0 {
+            split.gather_into(idle);
+        }
         if code & SAVE != 0 {
             split.save();
         }
