@@ -620,9 +620,9 @@ impl<T: Transport> Decomposed<T> {
             d.sim.density_pass();
         }
         if self.domains[0].sim.p.av() {
-            self.exchange(|p| vec![&mut p.rho, &mut p.alpha]);
+            self.exchange(|p| [&mut p.rho, &mut p.alpha]);
         } else {
-            self.exchange(|p| vec![&mut p.rho]);
+            self.exchange(|p| [&mut p.rho]);
         }
         for d in &mut self.domains {
             d.sim.force_pass();
@@ -645,7 +645,7 @@ impl<T: Transport> Decomposed<T> {
     /// Copies the arrays `pick` selects from each ghost's owner into the ghost:
     /// every domain sends each other its owned particles' values in the order of
     /// its send list, and reads what it receives in the order of its receive list.
-    fn exchange(&mut self, pick: fn(&mut Particles) -> Vec<&mut Vec<f64>>) {
+    fn exchange<const K: usize>(&mut self, pick: fn(&mut Particles) -> [&mut Vec<f64>; K]) {
         for (l, d) in self.domains.iter_mut().enumerate() {
             let src = pick(&mut d.sim.p);
             for (b, list) in d.send.iter().enumerate() {
@@ -776,7 +776,10 @@ impl<T: Transport> Decomposed<T> {
         }
         let t = Instant::now();
         let w1 = self.kick_all(0.5 * dt);
-        self.exchange(|p| p.v.iter_mut().collect());
+        self.exchange(|p| {
+            let [a, b, c] = &mut p.v;
+            [a, b, c]
+        });
         let l = self.domains[0].sim.cfg.l;
         for d in &mut self.domains {
             drift(&mut d.sim.p, dt, l);
