@@ -537,12 +537,7 @@ fn a_saved_decomposed_run_restored_continues_bit_for_bit() {
 
 #[test]
 fn a_split_stream_stopped_and_resumed_writes_the_uninterrupted_run_directory() {
-    let dir = std::env::temp_dir().join(format!("sphturb-split-dir-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let sc = dir.join("scene.toml");
-    std::fs::write(&sc, common::split_resume_scene()).unwrap();
-    let sc = sc.display().to_string();
+    let (dir, sc) = common::split_resume_dir("split-dir");
     let path = |n: &str| dir.join(n).display().to_string();
     let with_domains = |out: &str| -> Vec<String> {
         let mut a: Vec<String> = common::split_dir_args(&sc, out)

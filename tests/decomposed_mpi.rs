@@ -198,12 +198,7 @@ fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_rank_0_writes_the_summary(
 
 #[test]
 fn a_split_run_directory_killed_and_resumed_over_two_ranks_or_in_one_process_is_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("sphturb-dd-dir-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let sc = dir.join("scene.toml");
-    std::fs::write(&sc, common::split_resume_scene()).unwrap();
-    let sc = sc.display().to_string();
+    let (dir, sc) = common::split_resume_dir("dd-dir");
     let path = |n: &str| dir.join(n).display().to_string();
     let p = |s: &String| std::path::PathBuf::from(s);
     // The in-process reference (`--domains 2`) and the same run over two ranks.

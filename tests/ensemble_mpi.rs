@@ -109,15 +109,6 @@ fn dir_args<'a>(scene: &'a str, out: &'a str) -> Vec<&'a str> {
     ]
 }
 
-fn stats_records(dir: &std::path::Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("stats.jsonl"))
-        .unwrap()
-        .lines()
-        .filter(|l| l.contains(r#""record":"stats""#))
-        .map(String::from)
-        .collect()
-}
-
 #[test]
 fn four_members_on_two_ranks_write_stop_and_resume_the_run_directory_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("sphturb-mpi-dir-{}", std::process::id()));
@@ -131,14 +122,14 @@ fn four_members_on_two_ranks_write_stop_and_resume_the_run_directory_bit_for_bit
     let reference = path("reference");
     let (code, _, err) = common::sphturb_json(&dir_args(&sc, &reference));
     assert_eq!(code, Some(0), "{err}");
-    let expected = stats_records(std::path::Path::new(&reference));
+    let expected = common::dir_stats(std::path::Path::new(&reference));
     assert!(expected.len() > 10, "{} stats records", expected.len());
     // Two members per rank, to the end.
     let whole = path("whole");
     let (code, _, err) = mpirun(2, &dir_args(&sc, &whole));
     assert_eq!(code, Some(0), "{err}");
     assert!(
-        stats_records(std::path::Path::new(&whole)) == expected,
+        common::dir_stats(std::path::Path::new(&whole)) == expected,
         "the MPI run directory's stats differ from the in-process one's"
     );
     // SIGTERM to mpirun (which passes it to the ranks) after the first checkpoint.
@@ -163,7 +154,7 @@ fn four_members_on_two_ranks_write_stop_and_resume_the_run_directory_bit_for_bit
         .unwrap();
     assert!(st.success());
     child.wait().unwrap();
-    let cut_stats = stats_records(std::path::Path::new(&cut));
+    let cut_stats = common::dir_stats(std::path::Path::new(&cut));
     assert!(
         cut_stats.len() < expected.len(),
         "the run ended before it was stopped: make it longer"
@@ -178,13 +169,13 @@ fn four_members_on_two_ranks_write_stop_and_resume_the_run_directory_bit_for_bit
     let (code, _, err) = common::sphturb_json(&["resume", "--quiet", "--threads", "1", &cut]);
     assert_eq!(code, Some(0), "{err}");
     assert!(
-        stats_records(std::path::Path::new(&cut)) == expected,
+        common::dir_stats(std::path::Path::new(&cut)) == expected,
         "resumed in one process: stats differ from the uninterrupted run's"
     );
     let (code, _, err) = mpirun(2, &["resume", "--quiet", "--threads", "1", &copy]);
     assert_eq!(code, Some(0), "{err}");
     assert!(
-        stats_records(std::path::Path::new(&copy)) == expected,
+        common::dir_stats(std::path::Path::new(&copy)) == expected,
         "resumed under mpirun: stats differ from the uninterrupted run's"
     );
     let _ = std::fs::remove_dir_all(&dir);

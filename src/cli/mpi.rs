@@ -156,19 +156,7 @@ pub fn resume_split(
             w.size()
         );
     }
-    let threads = start_threads(threads)?;
-    let (cfg, opts, prepared) = if w.rank() == 0 {
-        let p = agree(&mut w, prepare(threads))?;
-        if let Some(n) = &p.dir.resume_notice {
-            if !quiet {
-                eprintln!("sphturb: {n}");
-            }
-        }
-        (p.cfg.clone(), p.opts.clone(), Some(p))
-    } else {
-        let (cfg, opts) = agree(&mut w, read_definition(dir, threads))?;
-        (cfg, opts, None)
-    };
+    let (cfg, opts, prepared) = resumed(&mut w, dir, threads, quiet, prepare)?;
     split_stream(w, &cfg, &opts, Origin::Resumed, prepared, (&None, quiet))
 }
 
@@ -241,6 +229,29 @@ fn split_stream(
     Ok(ExitCode::SUCCESS)
 }
 
+/// `resume DIR` on this rank: rank 0 prepares the directory (checks, truncation,
+/// its notice on stderr), the others read its scene and options.
+fn resumed(
+    w: &mut World,
+    dir: &str,
+    threads: Option<usize>,
+    quiet: bool,
+    prepare: &dyn Fn(usize) -> Result<Prepared>,
+) -> Result<(Resolved, StreamOptions, Option<Prepared>)> {
+    let threads = start_threads(threads)?;
+    if w.rank() != 0 {
+        let (cfg, opts) = agree(w, read_definition(dir, threads))?;
+        return Ok((cfg, opts, None));
+    }
+    let p = agree(w, prepare(threads))?;
+    if let Some(n) = &p.dir.resume_notice {
+        if !quiet {
+            eprintln!("sphturb: {n}");
+        }
+    }
+    Ok((p.cfg.clone(), p.opts.clone(), Some(p)))
+}
+
 /// A run directory's scene and options, as a rank other than 0 reads them.
 fn read_definition(dir: &str, threads: usize) -> Result<(Resolved, StreamOptions)> {
     let d = crate::drivers::rundir::RunDir::open(Path::new(dir))?;
@@ -285,19 +296,7 @@ pub fn resume(
     quiet: bool,
     prepare: &dyn Fn(usize) -> Result<Prepared>,
 ) -> Result<ExitCode> {
-    let threads = start_threads(threads)?;
-    let (cfg, opts, prepared) = if w.rank() == 0 {
-        let p = agree(&mut w, prepare(threads))?;
-        if let Some(n) = &p.dir.resume_notice {
-            if !quiet {
-                eprintln!("sphturb: {n}");
-            }
-        }
-        (p.cfg.clone(), p.opts.clone(), Some(p))
-    } else {
-        let (cfg, opts) = agree(&mut w, read_definition(dir, threads))?;
-        (cfg, opts, None)
-    };
+    let (cfg, opts, prepared) = resumed(&mut w, dir, threads, quiet, prepare)?;
     let Some(k) = opts.ensemble else {
         anyhow::bail!("{dir} holds a single run, not an ensemble: resume it without mpirun");
     };

@@ -211,6 +211,18 @@ beta = 2.0
 "#
 }
 
+/// A fresh temporary directory `sphturb-TAG-<pid>` holding `split_resume_scene` as
+/// scene.toml: (the directory, the scene file's path).
+pub fn split_resume_dir(tag: &str) -> (std::path::PathBuf, String) {
+    let dir = std::env::temp_dir().join(format!("sphturb-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scene.toml");
+    std::fs::write(&sc, split_resume_scene()).unwrap();
+    let sc = sc.display().to_string();
+    (dir, sc)
+}
+
 /// `stream SCENE --out OUT` arguments for a split run's checkpoint tests: every
 /// stage, a checkpoint every 40 steps, a snapshot (every format) every 30, balanced
 /// slabs, one thread.
