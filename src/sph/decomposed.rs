@@ -83,9 +83,8 @@ struct Domain {
 struct SavedDomain {
     /// The global index of the domain.
     index: usize,
-    /// Particles it holds (owned and ghosts).
-    held: usize,
     engine: Vec<u8>,
+    /// Per held particle (owned and ghosts, in the engine's order): whether a ghost.
     ghost: Vec<bool>,
     send: Vec<Vec<u32>>,
     recv: Vec<Vec<u32>>,
@@ -364,7 +363,6 @@ impl<T: Transport> Decomposed<T> {
             .map(|(l, d)| {
                 let s = SavedDomain {
                     index: self.first + l,
-                    held: d.sim.p.n,
                     engine: d.sim.save(),
                     ghost: d.ghost.clone(),
                     send: d.send.clone(),
@@ -446,22 +444,22 @@ impl<T: Transport> Decomposed<T> {
                 .map_err(|e| format!("the decomposed state does not decode: {e}"))?;
             let d: SavedDomain = postcard::from_bytes(&d)
                 .map_err(|e| format!("domain {}'s state does not decode: {e}", held.start + l))?;
+            let n = d.ghost.len();
             if d.index != held.start + l
-                || d.ghost.len() != d.held
                 || d.send.len() != ranks
                 || d.recv.len() != ranks
                 || d.send
                     .iter()
                     .chain(&d.recv)
                     .flatten()
-                    .any(|&i| i as usize >= d.held)
+                    .any(|&i| i as usize >= n)
             {
                 return Err(format!(
                     "domain {}'s state does not fit the run (its index, mask or lists)",
                     held.start + l
                 ));
             }
-            let mut sim = Simulation::restore_holding(cfg, &d.engine, d.held)
+            let mut sim = Simulation::restore_holding(cfg, &d.engine, n)
                 .map_err(|e| format!("domain {}: {e}", held.start + l))?;
             sim.timers = Timers::default();
             domains.push(Domain {
