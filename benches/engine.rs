@@ -1,7 +1,8 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
 //! term), the neighbour rebuild, the on-demand neighbour counts, and whole steps at 32³ and 64³, in f64 and in mixed
 //! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
-//! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`).
+//! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`, and in a
+//! developed state `-- av_developed/`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -121,10 +122,18 @@ fn steps(c: &mut Criterion) {
 
 /// What the artificial viscosity costs: whole steps at 32³, Ma 10, ν = 1e-4,
 /// fixed Δt = 0.02 (the same steps for each variant), without it (the paper's
-/// method), with constant α, and with each switch; and the density pass (which
-/// sums the switches' velocity gradients) and the force pass alone.
+/// method), with constant α, and with each switch; and the density pass and the
+/// force pass (which sums the switches' velocity gradients) alone. Group `av`: 40
+/// steps from the lattice (the particles still nearly ordered, the candidate
+/// blocks regular); `av_developed`: 600 steps (t = 12, the forced flow developed,
+/// the particles disordered and clustered, as in a run's statistics window).
 fn artificial_viscosity(c: &mut Criterion) {
-    let mut g = c.benchmark_group("av");
+    av_group(c, "av", 40);
+    av_group(c, "av_developed", 600);
+}
+
+fn av_group(c: &mut Criterion, name: &str, steps: usize) {
+    let mut g = c.benchmark_group(name);
     g.sample_size(10).measurement_time(Duration::from_secs(6));
     let base = [
         "eos.target_mach=10",
@@ -144,7 +153,7 @@ fn artificial_viscosity(c: &mut Criterion) {
         ),
     ] {
         let sets: Vec<&str> = base.iter().copied().chain(extra).collect();
-        let mut sim = developed(32, 40, &sets);
+        let mut sim = developed(32, steps, &sets);
         g.throughput(Throughput::Elements(sim.p.n as u64));
         g.bench_function(BenchmarkId::new("step", label), |b| {
             b.iter(|| sim.step().unwrap())
