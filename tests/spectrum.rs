@@ -134,4 +134,62 @@ fn power_law_slope_is_recovered() {
     s.analyse_grid();
     let slope = s.slope().unwrap();
     assert!((slope + 2.0).abs() < 1e-6, "slope {slope}");
+    // No resolved range asked for: none reported.
+    assert!(s.slope_resolved().is_none());
+}
+
+/// The second, resolved-range fit (2 ≤ k ≤ n/6 in the streams) sees its own shells:
+/// E ∝ k^−3 up to k = 5 and four times E(5) beyond gives −3 there while the wide fit
+/// over 2 ≤ k ≤ 10 is flatter; the shell sums fall monotonically up to k = 5 exactly
+/// (`E_shell_decreasing_to`); the stream's range is n/6 from n = 18 on.
+#[test]
+fn resolved_range_slope_and_monotone_range_follow_their_definitions() {
+    let ng = 32;
+    let amp = |k: f64| {
+        if k <= 5.0 {
+            k.powf(-1.5)
+        } else {
+            2.0 * 5f64.powf(-1.5)
+        }
+    };
+    let (x, v, vol) = lattice(ng, |p| {
+        let vy: f64 = (1..=12)
+            .map(|k| amp(k as f64) * (k as f64 * p[0] + 0.3 * k as f64).sin())
+            .sum();
+        [0.0, vy, 0.0]
+    });
+    let mut s = Spectrum::new(ng, TAU, 1, (2.0, 10.0))
+        .unwrap()
+        .with_resolved_fit(Some((2.0, 5.0)))
+        .unwrap();
+    s.deposit(&x, &v, &vol);
+    s.analyse_grid();
+    let resolved = s.slope_resolved().unwrap();
+    assert!((resolved + 3.0).abs() < 1e-6, "resolved slope {resolved}");
+    let wide = s.slope().unwrap();
+    assert!(wide > -2.5, "wide slope {wide}");
+    // E(6) = 4 E(5): the fall stops at 5.
+    assert_eq!(s.decreasing_to(), 5);
+    let rep = sphturb::pipeline::Stage::report(&s);
+    assert_eq!(rep["E_shell_decreasing_to"].as_u64(), Some(5));
+    assert_eq!(rep["slope_resolved_fit_k"][1].as_f64(), Some(5.0));
+    assert!(Spectrum::new(ng, TAU, 1, (2.0, 10.0))
+        .unwrap()
+        .with_resolved_fit(Some((3.0, 2.0)))
+        .is_err());
+    use sphturb::stats::spectrum::resolved_range;
+    assert_eq!(resolved_range(16), None);
+    assert_eq!(resolved_range(18), Some((2.0, 3.0)));
+    assert_eq!(resolved_range(64), Some((2.0, 64.0 / 6.0)));
+}
+
+#[test]
+fn decreasing_range_of_shell_sums() {
+    use sphturb::stats::spectrum::decreasing_to;
+    assert_eq!(decreasing_to(&[]), 0);
+    assert_eq!(decreasing_to(&[0.0, 0.0, 1.0]), 0);
+    assert_eq!(decreasing_to(&[0.0, 3.0]), 1);
+    assert_eq!(decreasing_to(&[9.0, 3.0, 2.0, 2.0, 1.0]), 2);
+    assert_eq!(decreasing_to(&[0.0, 3.0, 2.0, 1.0, 0.5]), 4);
+    assert_eq!(decreasing_to(&[0.0, 3.0, 4.0, 1.0]), 1);
 }

@@ -417,6 +417,16 @@ fn show(v: Option<f64>, se: Option<f64>) -> String {
     }
 }
 
+/// "K (n/4 = …)": where the shell sums stop falling, beside a quarter of the
+/// particles per side.
+fn falls_to(k: Option<f64>, n_side: Option<usize>) -> String {
+    match (k, n_side) {
+        (Some(k), Some(n)) => format!("{k} ({})", f3(n as f64 / 4.0)),
+        (Some(k), None) => format!("{k}"),
+        _ => "–".into(),
+    }
+}
+
 fn diff(ours: Option<f64>, paper: f64) -> String {
     match ours {
         Some(o) => {
@@ -485,6 +495,18 @@ fn write_report(
         diff(slope, -1.9),
         "ma10-hi",
     );
+    let resolved = g("ma10-hi", "spectrum", "slope_resolved");
+    if resolved.is_some() {
+        row(
+            &mut md,
+            "Fig. 2",
+            &format!("spectrum slope over 2 ≤ k ≤ n/6 (resolved), Ma = 10, {hi}³"),
+            "−1.9",
+            show(resolved, g("ma10-hi", "spectrum", "slope_resolved_se")),
+            diff(resolved, -1.9),
+            "ma10-hi",
+        );
+    }
     let slope_lo = g("ma10", "spectrum", "slope");
     row(
         &mut md,
@@ -700,22 +722,23 @@ fn write_report(
         md,
         "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
     );
-    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17).\n");
-    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | beyond k ≤ 3 | E_k drift | dissipated/injected | flatness | spectrum slope |");
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
+    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | beyond k ≤ 3 | E_k drift | dissipated/injected | flatness | spectrum slope, k ≤ n/3 | k ≤ n/6 | E falls to k (n/4) |");
     let _ = writeln!(
         md,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     for (plain, av) in METHOD_PAIRS {
         for (id, method) in [(*plain, "paper"), (*av, "AV (Cullen–Dehnen)")] {
-            let target = entries(tier)
+            let scene = entries(tier)
                 .iter()
                 .find(|e| e.id == id)
-                .and_then(|e| scene_of(e, tier).ok())
-                .and_then(|c| c.scene.eos.target_mach);
+                .and_then(|e| scene_of(e, tier).ok());
+            let target = scene.as_ref().and_then(|c| c.scene.eos.target_mach);
+            let n_side = scene.as_ref().map(|c| c.scene.particles.n);
             let _ = writeln!(
                 md,
-                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 target.map_or("–".into(), |t| format!("{t}")),
                 show(g(id, "global", "mach.mean"), g(id, "global", "mach.se")),
                 show(
@@ -736,6 +759,11 @@ fn write_report(
                     g(id, "acceleration", "flatness_se")
                 ),
                 show(g(id, "spectrum", "slope"), g(id, "spectrum", "slope_se")),
+                match g(id, "spectrum", "slope_resolved") {
+                    Some(v) => show(Some(v), g(id, "spectrum", "slope_resolved_se")),
+                    None => "–".into(),
+                },
+                falls_to(g(id, "spectrum", "E_shell_decreasing_to"), n_side),
             );
             rows.push(json!({
                 "figure": "method", "run": id, "method": method,
@@ -746,6 +774,8 @@ fn write_report(
                 "dissipated_over_injected": g(id, "global", "energy_balance.dissipated_over_injected"),
                 "flatness": g(id, "acceleration", "flatness"),
                 "spectrum_slope": g(id, "spectrum", "slope"),
+                "spectrum_slope_resolved": g(id, "spectrum", "slope_resolved"),
+                "e_shell_decreasing_to": g(id, "spectrum", "E_shell_decreasing_to"),
             }));
         }
     }

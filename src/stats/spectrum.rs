@@ -12,7 +12,11 @@
 //!
 //! Also the solenoidal and dilatational parts, V_d = k(k·V)/|k|², V_s = V − V_d, and the
 //! least-squares slope of ln E(k) against ln k over [k_min, k_max] (the paper fits up to
-//! k ≈ 10 at 32³; slope −1.9 at Ma = 10).
+//! k ≈ 10 at 32³; slope −1.9 at Ma = 10), with a second fit over the range the particles
+//! resolve (`with_resolved_fit`; the streams give 2 ≤ k ≤ n/6 for n³ particles: the
+//! paper's range reaches the kernel scale, h = 3Δx, where the M4′ deposit and the SPH
+//! smoothing attenuate E(k)), and the range over which the shell sums fall
+//! monotonically from k = 1 (`E_shell_decreasing_to`).
 //!
 //! The stage transforms only every `every`-th frame it receives.
 
@@ -63,6 +67,15 @@ pub struct Spectrum {
     slope_errors: BatchMeans,
     /// Per-shell errors from the single-frame shell sums.
     shell_errors: Vec<BatchMeans>,
+    /// The resolved range's fit and its single-frame slopes (none: not fitted).
+    #[serde(default)]
+    k_resolved: Option<(f64, f64)>,
+    #[serde(default = "one_batch")]
+    resolved_errors: BatchMeans,
+}
+
+fn one_batch() -> BatchMeans {
+    BatchMeans::new(1)
 }
 
 /// A plan of length 1, replaced by [`Spectrum::restore`]'s real one.
@@ -99,7 +112,25 @@ impl Spectrum {
             frame_shell: vec![0.0; kmax],
             slope_errors: BatchMeans::new(1),
             shell_errors: (0..kmax).map(|_| BatchMeans::new(1)).collect(),
+            k_resolved: None,
+            resolved_errors: BatchMeans::new(1),
         })
+    }
+
+    /// Adds a second slope fit over `range` (e.g. the range the particles resolve,
+    /// 2 ≤ k ≤ n/6), reported as `slope_resolved` with its error; `None` (a range
+    /// of fewer than two shells) leaves it out.
+    pub fn with_resolved_fit(mut self, range: Option<(f64, f64)>) -> Result<Self, String> {
+        if let Some(r) = range {
+            if !(r.0 >= 1.0 && r.1 > r.0) {
+                return Err(format!(
+                    "spectrum resolved fit range [{}, {}]: need 1 ≤ k_min < k_max",
+                    r.0, r.1
+                ));
+            }
+        }
+        self.k_resolved = range;
+        Ok(self)
     }
 
     /// The FFT plan and the grid buffers, for the current n_g (after a restore).
@@ -229,6 +260,12 @@ impl Spectrum {
         if let Some(sl) = one {
             self.slope_errors.push(sl);
         }
+        if let Some(sl) = self
+            .k_resolved
+            .and_then(|r| fit_slope(&self.frame_shell, r))
+        {
+            self.resolved_errors.push(sl);
+        }
         for (e, b) in self.frame_shell.iter().zip(self.shell_errors.iter_mut()) {
             b.push(*e);
         }
@@ -252,6 +289,38 @@ impl Spectrum {
     pub fn slope(&self) -> Option<f64> {
         fit_slope(&self.shell_sum(), self.k_fit)
     }
+
+    /// The same over the resolved range, if one was set.
+    pub fn slope_resolved(&self) -> Option<f64> {
+        self.k_resolved
+            .and_then(|r| fit_slope(&self.shell_sum(), r))
+    }
+
+    /// The largest K with E(1) > E(2) > … > E(K) (time-averaged shell sums);
+    /// 0 before any frame.
+    pub fn decreasing_to(&self) -> usize {
+        decreasing_to(&self.shell_sum())
+    }
+}
+
+/// The resolved fit range for n³ particles, 2 ≤ k ≤ n/6 (k = 2–5 at 32³, 2–10 at
+/// 64³): the scales the particles resolve, below the kernel's (h = 3Δx sits at
+/// k = n/6 … n/3); none below n = 18 (fewer than two shells).
+pub fn resolved_range(n_side: usize) -> Option<(f64, f64)> {
+    let k_max = n_side as f64 / 6.0;
+    (k_max >= 3.0).then_some((2.0, k_max))
+}
+
+/// The largest K ≥ 1 with e[1] > e[2] > … > e[K] (0 if e[1] is not positive).
+pub fn decreasing_to(e: &[f64]) -> usize {
+    if e.len() < 2 || e[1].is_nan() || e[1] <= 0.0 {
+        return 0;
+    }
+    let mut k = 1;
+    while k + 1 < e.len() && e[k + 1] < e[k] {
+        k += 1;
+    }
+    k
 }
 
 /// Least-squares slope of ln E(k) against ln k for k in `range`.
@@ -324,6 +393,7 @@ impl Stage for Spectrum {
             self.grid_energy,
             &self.slope_errors,
             &self.shell_errors,
+            (self.k_resolved, &self.resolved_errors),
         ))
     }
 
@@ -337,14 +407,25 @@ impl Stage for Spectrum {
             f64,
             BatchMeans,
             Vec<BatchMeans>,
+            (Option<(f64, f64)>, BatchMeans),
         );
-        let (config, seen, analysed, shell, modes, grid_energy, slope_errors, shell_errors): Share =
-            crate::pipeline::load_state(self.name(), share)?;
+        let (
+            config,
+            seen,
+            analysed,
+            shell,
+            modes,
+            grid_energy,
+            slope_errors,
+            shell_errors,
+            (k_resolved, resolved_errors),
+        ): Share = crate::pipeline::load_state(self.name(), share)?;
         same(
             "spectrum grid, box, frame interval and fit range",
             &(self.ng, self.l, self.every, self.k_fit),
             &config,
         )?;
+        same("spectrum resolved fit range", &self.k_resolved, &k_resolved)?;
         if analysed == 0 {
             return Ok(());
         }
@@ -359,6 +440,7 @@ impl Stage for Spectrum {
         self.shell.merge(&shell)?;
         self.grid_energy += grid_energy;
         self.slope_errors.merge(&slope_errors)?;
+        self.resolved_errors.merge(&resolved_errors)?;
         self.shell_errors.merge(&shell_errors)
     }
 
@@ -387,6 +469,12 @@ impl Stage for Spectrum {
             "slope_se": self.slope_errors.standard_error(),
             "slope_se_note": "spread of single-frame slopes / √frames (frames a spectrum stride apart)",
             "slope_fit_k": [self.k_fit.0, self.k_fit.1],
+            "slope_resolved": self.slope_resolved(),
+            "slope_resolved_se": self.k_resolved.and(self.resolved_errors.standard_error()),
+            "slope_resolved_fit_k": self.k_resolved.map(|r| [r.0, r.1]),
+            "slope_resolved_note": "the same fit over the range the particles resolve (2 ≤ k ≤ n/6 for n³ particles in the streams)",
+            "E_shell_decreasing_to": self.decreasing_to(),
+            "E_shell_decreasing_to_note": "largest K with E_shell(1) > E_shell(2) > … > E_shell(K)",
             "units": "E in (length/time)² per unit mass (shell sums); k in units of 2π/L",
         })
     }
