@@ -421,7 +421,7 @@ fn show(v: Option<f64>, se: Option<f64>) -> String {
 /// particles per side.
 fn falls_to(k: Option<f64>, n_side: Option<usize>) -> String {
     match (k, n_side) {
-        (Some(k), Some(n)) => format!("{k} ({})", f3(n as f64 / 4.0)),
+        (Some(k), Some(n)) => format!("{k} ({})", n as f64 / 4.0),
         (Some(k), None) => format!("{k}"),
         _ => "–".into(),
     }
@@ -485,38 +485,43 @@ fn write_report(
         "| figure | quantity | paper | ours | ours − paper | run |"
     );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
-    let slope = g("ma10-hi", "spectrum", "slope");
-    row(
-        &mut md,
-        "Fig. 2",
-        &format!("spectrum slope, Ma = 10, {hi}³"),
-        "−1.9",
-        show(slope, g("ma10-hi", "spectrum", "slope_se")),
-        diff(slope, -1.9),
-        "ma10-hi",
-    );
-    let resolved = g("ma10-hi", "spectrum", "slope_resolved");
-    if resolved.is_some() {
+    // Fig. 2: the slope over the paper's range at both resolutions, and over the
+    // resolved range (2 ≤ k ≤ n/6) where the run has one (not below 18³).
+    for (what, key, id, optional) in [
+        (
+            format!("spectrum slope, Ma = 10, {hi}³"),
+            "slope",
+            "ma10-hi",
+            false,
+        ),
+        (
+            format!("spectrum slope over 2 ≤ k ≤ n/6 (resolved), Ma = 10, {hi}³"),
+            "slope_resolved",
+            "ma10-hi",
+            true,
+        ),
+        (
+            format!("spectrum slope, Ma = 10, {lo}³"),
+            "slope",
+            "ma10",
+            false,
+        ),
+    ] {
+        let v = g(id, "spectrum", key);
+        if optional && v.is_none() {
+            continue;
+        }
+        let se = g(id, "spectrum", &format!("{key}_se"));
         row(
             &mut md,
             "Fig. 2",
-            &format!("spectrum slope over 2 ≤ k ≤ n/6 (resolved), Ma = 10, {hi}³"),
+            &what,
             "−1.9",
-            show(resolved, g("ma10-hi", "spectrum", "slope_resolved_se")),
-            diff(resolved, -1.9),
-            "ma10-hi",
+            show(v, se),
+            diff(v, -1.9),
+            id,
         );
     }
-    let slope_lo = g("ma10", "spectrum", "slope");
-    row(
-        &mut md,
-        "Fig. 2",
-        &format!("spectrum slope, Ma = 10, {lo}³"),
-        "−1.9",
-        show(slope_lo, g("ma10", "spectrum", "slope_se")),
-        diff(slope_lo, -1.9),
-        "ma10",
-    );
     for (id, n) in [("ma3", lo), ("ma3-hi", hi)] {
         let b = g(id, "density", "b");
         row(
@@ -758,7 +763,10 @@ fn write_report(
                     g(id, "acceleration", "flatness"),
                     g(id, "acceleration", "flatness_se")
                 ),
-                show(g(id, "spectrum", "slope"), g(id, "spectrum", "slope_se")),
+                match g(id, "spectrum", "slope") {
+                    Some(v) => show(Some(v), g(id, "spectrum", "slope_se")),
+                    None => "–".into(),
+                },
                 match g(id, "spectrum", "slope_resolved") {
                     Some(v) => show(Some(v), g(id, "spectrum", "slope_resolved_se")),
                     None => "–".into(),
