@@ -68,14 +68,8 @@ pub struct Spectrum {
     /// Per-shell errors from the single-frame shell sums.
     shell_errors: Vec<BatchMeans>,
     /// The resolved range's fit and its single-frame slopes (none: not fitted).
-    #[serde(default)]
     k_resolved: Option<(f64, f64)>,
-    #[serde(default = "one_batch")]
     resolved_errors: BatchMeans,
-}
-
-fn one_batch() -> BatchMeans {
-    BatchMeans::new(1)
 }
 
 /// A plan of length 1, replaced by [`Spectrum::restore`]'s real one.
