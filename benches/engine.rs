@@ -11,7 +11,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sphturb::scene::{Resolved, Scene};
-use sphturb::sph::density::summation_density;
+use sphturb::sph::density::{summation_density, summation_density_with, Gradients};
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::pair_forces;
 use sphturb::sph::kernel::Lucy;
@@ -160,8 +160,10 @@ fn av_group(c: &mut Criterion, name: &str, steps: usize) {
         });
         let h = sim.cfg.h;
         let av = sim.cfg.av;
+        // With the switch's velocity gradients, as the step sums them.
+        let grads = av.map_or(Gradients::None, |a| a.switch.gradients());
         g.bench_function(BenchmarkId::new("density", label), |b| {
-            b.iter(|| summation_density(Lucy::new(h), &sim.nl, &mut sim.p))
+            b.iter(|| summation_density_with(Lucy::new(h), &sim.nl, &mut sim.p, grads))
         });
         let mut partials = Vec::new();
         g.bench_function(BenchmarkId::new("forces", label), |b| {

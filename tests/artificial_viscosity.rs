@@ -9,7 +9,7 @@ mod common;
 use proptest::prelude::*;
 use sphturb::sph::artificial_viscosity::{cullen_dehnen2010, monaghan1997, morris_monaghan1997};
 use sphturb::sph::artificial_viscosity::{AvParams, Switch};
-use sphturb::sph::density::summation_density;
+use sphturb::sph::density::summation_density_with;
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::{pair_forces, pair_forces_with, update_pressure};
 use sphturb::sph::kernel::{Kernel, Lucy};
@@ -188,7 +188,8 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0f64, |e, (x, y)| e.max((x - y).abs() / scale))
 }
 
-/// The fused pass (pressure + AV, gradients) against all pairs, on a disordered
+/// The fused pass (pressure + AV) and the density pass's velocity gradients against
+/// all pairs, on a disordered
 /// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇×v
 /// (Cullen–Dehnen) and without (Morris–Monaghan).
 #[test]
@@ -209,7 +210,7 @@ fn force_pass_with_av_matches_brute_force() {
             sim.p.alpha[i] = ((sim.p.id[i] * 7919) % 101) as f64 / 100.0;
         }
         let k = Lucy::new(cfg.h);
-        summation_density(k, &sim.nl, &mut sim.p);
+        summation_density_with(k, &sim.nl, &mut sim.p, av.switch.gradients());
         update_pressure(&sim.eos, &mut sim.p);
         let power =
             pair_forces_with::<_, true>(k, 0.0, Some(&av), &sim.nl, &mut sim.p, &mut Vec::new());

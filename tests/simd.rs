@@ -184,3 +184,75 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    /// The owner sums (`Lanes::Acc`: on AVX2 each block's two halves folded into one
+    /// register) against the scalar sums over all blocks and lanes: Σ x and Σ x·a,
+    /// to the round-off of a sum in another order; and `none` is "no lane set".
+    #[test]
+    fn owner_accumulators_sum_every_lane_of_every_block(
+        x in prop::collection::vec(-1e3f64..1e3, 8..80),
+        a in prop::collection::vec(-1e3f64..1e3, 80),
+        bits in any::<u8>(),
+    ) {
+        use sphturb::sph::simd::Lanes;
+        let blocks = x.len() / LANES;
+        let (mut s, mut p) = (F64x8::acc_zero(), F64x8::acc_zero());
+        let (mut want_s, mut want_p, mut scale) = (0.0, 0.0, 0.0);
+        for b in 0..blocks {
+            let xb = F64x8::load(&x, b * LANES, LANES);
+            let ab = F64x8::load(&a, b * LANES, LANES);
+            s = xb.acc_add(s);
+            p = xb.acc_mul_add(ab, p);
+            for t in 0..LANES {
+                let (xi, ai) = (x[b * LANES + t], a[b * LANES + t]);
+                want_s += xi;
+                want_p += xi * ai;
+                scale += (xi * ai).abs() + xi.abs();
+            }
+        }
+        prop_assert!((F64x8::acc_sum(s) - want_s).abs() <= 1e-13 * scale);
+        prop_assert!((F64x8::acc_sum(p) - want_p).abs() <= 1e-13 * scale);
+        prop_assert_eq!(<F64x8 as Lanes>::none(M8::from_bits(bits)), bits == 0);
+        let m32 = <sphturb::sph::simd32::F32x16 as Lanes>::mask(bits as u16 * 257);
+        prop_assert_eq!(<sphturb::sph::simd32::F32x16 as Lanes>::none(m32), bits == 0);
+    }
+}
+
+proptest! {
+    /// The pair passes skip a block whose lanes all have r² ≥ `skip_cut2(h)`; that
+    /// is exact only if every such lane adds exactly zero: W and W′/r vanish there
+    /// for every kernel, evaluated in f64 and in f32 as the passes evaluate them.
+    #[test]
+    fn pairs_beyond_the_skip_cut_add_exactly_zero(h in 1e-3f64..10.0, u in 0.0f64..1e-4, k in 0usize..3) {
+        use sphturb::sph::density::skip_cut2;
+        use sphturb::sph::kernel::{Kernel, Lucy, WendlandC2, WendlandC4};
+        use sphturb::sph::simd32::F32x16;
+        let r2 = skip_cut2(h) * (1.0 + u);
+        let check = |w: f64, dw: f64, w32: f64, dw32: f64| (w, dw, w32, dw32) == (0.0, 0.0, 0.0, 0.0);
+        let ok = match k {
+            0 => {
+                let kern = Lucy::new(h);
+                let r = F64x8::splat(r2).sqrt();
+                let r32 = F32x16::splat(r2).sqrt();
+                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
+                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
+            }
+            1 => {
+                let kern = WendlandC2::new(h);
+                let r = F64x8::splat(r2).sqrt();
+                let r32 = F32x16::splat(r2).sqrt();
+                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
+                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
+            }
+            _ => {
+                let kern = WendlandC4::new(h);
+                let r = F64x8::splat(r2).sqrt();
+                let r32 = F32x16::splat(r2).sqrt();
+                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
+                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
+            }
+        };
+        prop_assert!(ok, "h = {h}, r² = {r2}: a pair beyond the cut adds something");
+    }
+}

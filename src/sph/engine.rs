@@ -6,7 +6,7 @@
 //! consumes its state: callers read it through the accessors (in permanent-id
 //! order) between steps.
 
-use super::density::summation_density;
+use super::density::{summation_density_with, Gradients};
 use super::eos::Tait;
 use super::forces::{pair_forces_with, update_pressure};
 use super::forcing::kida_orszag::KidaOrszag;
@@ -308,12 +308,22 @@ impl Simulation {
         self.force_pass()
     }
 
-    /// The summation density (eq 6) at the current positions.
+    /// The summation density (eq 6) at the current positions, and the velocity
+    /// gradients the artificial viscosity's α switch reads.
     pub fn density_pass(&mut self) {
         let t0 = Instant::now();
         let kind = self.cfg.scene.particles.kernel;
         let h = self.cfg.h;
-        with_kernel!(kind, h, |k| summation_density(k, &self.nl, &mut self.p));
+        let g = self
+            .cfg
+            .av
+            .map_or(Gradients::None, |a| a.switch.gradients());
+        with_kernel!(kind, h, |k| summation_density_with(
+            k,
+            &self.nl,
+            &mut self.p,
+            g
+        ));
         self.timers.density += t0.elapsed();
     }
 

@@ -12,12 +12,13 @@
 //! The artificial viscosity (`artificial_viscosity/monaghan1997.rs`), when the scene
 //! has it, is a pair term along r_ij like the pressure term: its factor is folded
 //! into the pressure factor, so it adds no read-modify-write of the accelerations
-//! (`acc_p` then holds a^p + a^AV). With an α switch the same pass sums ∇·v and ∇×v
-//! (symmetric pair sums, added to both particles). f64 lanes only (the scene refuses
-//! mixed precision with it).
+//! (`acc_p` then holds a^p + a^AV). The velocity gradients its α switches read are
+//! summed by the density pass (`density.rs`), which has the registers to spare. f64
+//! lanes only (the scene refuses mixed precision with it).
 
 use super::artificial_viscosity::{monaghan1997, AvParams};
 use super::block::{for_each_block, Periodic};
+use super::density::skip_cut2;
 use super::eos::Tait;
 use super::kernel::Kernel;
 use super::neighbours::{NeighbourList, CHUNK};
@@ -57,10 +58,10 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
 }
 
 /// `pair_forces` with the artificial viscosity `av` when it is `Some` (f64 lists
-/// only). Afterwards, with a switch, `p.div_v` holds ∇·v_i and `p.curl2` |∇×v_i|²;
-/// the return value is the pair power of the artificial viscosity Σ m_i v_i·a_i^AV
-/// (≤ 0; 0 without it), summed with the per-chunk partials in `partials` (reused
-/// across steps: no allocation per step).
+/// only); its α/ρ and sound speeds come from `update_pressure`. The return value is
+/// the pair power of the artificial viscosity Σ m_i v_i·a_i^AV (≤ 0; 0 without it),
+/// summed with the per-chunk partials in `partials` (reused across calls: no
+/// allocation per step).
 pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     k: K,
     eta: f64,
@@ -78,15 +79,9 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
         "the artificial viscosity runs on f64 lists with its arrays allocated"
     );
     let n = p.n;
-    let grads = av.switch.needs_gradients();
-    let curl = av.switch.needs_curl();
-    assert!(!grads || p.av_gradients());
-    assert!(!curl || p.av_curl());
     {
         let ap = disjoint3(&mut p.acc_p);
         let avv = disjoint3(&mut p.acc_v);
-        let cu = disjoint3(&mut p.curl);
-        let dv = DisjointMut::new(&mut p.div_v);
         let pw = DisjointMut::new(&mut p.av_power);
         // SAFETY: each chunk writes its own indices.
         for_each_chunk(n, |r| unsafe {
@@ -96,12 +91,6 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
                 if VISCOUS {
                     avv[c].slice_mut(r.clone()).fill(0.0);
                 }
-                if curl {
-                    cu[c].slice_mut(r.clone()).fill(0.0);
-                }
-            }
-            if grads {
-                dv.slice_mut(r.clone()).fill(0.0);
             }
         });
     }
@@ -121,51 +110,15 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
         beta: av.beta,
         sound: &p.sound,
         av_a: &p.av_a,
-        div: &mut p.div_v,
-        curl: p.curl.each_mut().map(|a| &mut a[..]),
         power: &mut p.av_power,
     };
-    let level = grads as u8 + curl as u8;
-    match (level, nl.mixed_images()) {
-        (0, false) => force_pass::<K, F64x8, VISCOUS, false, 1>(k, c, nl, io, aio),
-        (0, true) => force_pass::<K, F64x8, VISCOUS, true, 1>(k, c, nl, io, aio),
-        (1, false) => force_pass::<K, F64x8, VISCOUS, false, 2>(k, c, nl, io, aio),
-        (1, true) => force_pass::<K, F64x8, VISCOUS, true, 2>(k, c, nl, io, aio),
-        (_, false) => force_pass::<K, F64x8, VISCOUS, false, 3>(k, c, nl, io, aio),
-        (_, true) => force_pass::<K, F64x8, VISCOUS, true, 3>(k, c, nl, io, aio),
-    }
-    if grads {
-        finish_gradients(p);
+    if nl.mixed_images() {
+        force_pass::<K, F64x8, VISCOUS, true, true>(k, c, nl, io, aio)
+    } else {
+        force_pass::<K, F64x8, VISCOUS, false, true>(k, c, nl, io, aio)
     }
     let pw = &p.av_power;
     p.mass * det_sum_with(n, partials, |i| [pw[i]])[0]
-}
-
-/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums (the
-/// SPH estimates ∇·v_i = −(1/ρ_i) Σ_j m_j v_ij·∇_i W_ij and likewise for ∇×v).
-fn finish_gradients(p: &mut Particles) {
-    let inv = &p.inv_rho;
-    p.div_v
-        .par_chunks_mut(CHUNK)
-        .zip(inv.par_chunks(CHUNK))
-        .for_each(|(d, inv)| {
-            for (d, &ir) in d.iter_mut().zip(inv) {
-                *d *= -ir;
-            }
-        });
-    if p.av_curl() {
-        let curl = &p.curl;
-        p.curl2
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(ch, w2)| {
-                for (k, w2) in w2.iter_mut().enumerate() {
-                    let i = ch * CHUNK + k;
-                    let w = [curl[0][i], curl[1][i], curl[2][i]];
-                    *w2 = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv[i] * inv[i];
-                }
-            });
-    }
 }
 
 /// Fills `p.acc_p` (and `p.acc_v` when `VISCOUS`), with η the dynamic viscosity,
@@ -284,10 +237,6 @@ struct AvIo<'a, E> {
     sound: &'a [E],
     /// α/ρ per particle.
     av_a: &'a [E],
-    /// Σ m (W′/r) v_ij·r_ij (with a switch).
-    div: &'a mut [E],
-    /// Σ m (W′/r) v_ij × r_ij (with a switch).
-    curl: [&'a mut [E]; 3],
     /// Per owner: Σ s_ij v_ij·r_ij.
     power: &'a mut [E],
 }
@@ -298,8 +247,6 @@ impl<E> AvIo<'static, E> {
             beta: 0.0,
             sound: &[],
             av_a: &[],
-            div: &mut [],
-            curl: [&mut [], &mut [], &mut []],
             power: &mut [],
         }
     }
@@ -312,15 +259,14 @@ fn dispatch<K: Kernel, V: Lanes, const VISCOUS: bool>(
     io: Io<'_, V::Elem>,
 ) {
     if nl.mixed_images() {
-        force_pass::<K, V, VISCOUS, true, 0>(k, c, nl, io, AvIo::none())
+        force_pass::<K, V, VISCOUS, true, false>(k, c, nl, io, AvIo::none())
     } else {
-        force_pass::<K, V, VISCOUS, false, 0>(k, c, nl, io, AvIo::none())
+        force_pass::<K, V, VISCOUS, false, false>(k, c, nl, io, AvIo::none())
     }
 }
 
-/// `AV`: 0 off, 1 the artificial viscosity with constant α, 2 with ∇·v (Morris–
-/// Monaghan), 3 with ∇·v and ∇×v (Cullen–Dehnen). With `AV > 0` the element type is f64.
-fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const AV: u8>(
+/// `AV`: with the artificial viscosity (per-particle α; the element type is then f64).
+fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const AV: bool>(
     k: K,
     consts: Consts,
     nl: &NeighbourList,
@@ -364,38 +310,24 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
         beta,
         sound,
         av_a,
-        div,
-        curl,
         power,
     } = aio;
-    if AV > 0 {
+    if AV {
         // The unchecked loads and writes below rely on these lengths.
         assert!(v.iter().all(|c| c.len() == n));
         assert!(sound.len() == n && av_a.len() == n && power.len() == n);
-        if AV > 1 {
-            assert!(div.len() == n);
-        }
-        if AV > 2 {
-            assert!(curl.iter().all(|c| c.len() == n));
-        }
     }
     let av_beta = V::splat(beta);
-    let div_out = DisjointMut::new(div);
-    let [cx, cy, cz] = curl;
-    let curl_out = [
-        DisjointMut::new(cx),
-        DisjointMut::new(cy),
-        DisjointMut::new(cz),
-    ];
     let power_out = DisjointMut::new(power);
     let geo = Periodic::new(nl.l);
     let to64 = V::to_f64;
+    let cut2 = V::splat(skip_cut2(k.h()));
     for_each_owner(nl, |i, blocks| {
-        // A local copy, kept in registers through the block loop (see density.rs).
-        let kern = k;
+        // Local copies, kept in registers through the block loop (see density.rs).
+        let (kern, cut2) = (k, cut2);
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
         let pri = splat(to64(pr[i]));
-        let vi = if VISCOUS || AV > 0 {
+        let vi = if VISCOUS || AV {
             [0, 1, 2].map(|c| splat(to64(v[c][i])))
         } else {
             [V::zero(); 3]
@@ -405,19 +337,22 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
         } else {
             V::zero()
         };
-        let (c_i, a_i) = if AV > 0 {
+        let (c_i, a_i) = if AV {
             (splat(to64(sound[i])), splat(to64(av_a[i])))
         } else {
             (V::zero(), V::zero())
         };
         // Per-lane partial sums of i: a = minus the pressure (and artificial
-        // viscous) term, b = viscous; pw the AV pair power, dv and cu the gradients.
-        let mut a = [V::zero(); 3];
-        let mut b = [V::zero(); 3];
-        let mut pw = V::zero();
-        let mut dv = V::zero();
-        let mut cu = [V::zero(); 3];
+        // viscous) term, b = viscous; pw the AV pair power.
+        // In as few registers as the build allows (`Lanes::Acc`).
+        let mut a = [V::acc_zero(); 3];
+        let mut b = [V::acc_zero(); 3];
+        let mut pw = V::acc_zero();
         for_each_block::<V, MIXED>(xi, blocks, x, n, &geo, |rij, r2, s, valid| {
+            // A block with no partner inside h adds exactly zero (`skip_cut2`).
+            if V::none(r2.lt(cut2) & valid) {
+                return;
+            }
             // W′(r ≥ h) = 0 exactly, so candidates beyond h add nothing; lanes
             // past the end of the block are zero.
             let r = r2.sqrt();
@@ -432,7 +367,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             #[allow(unused_mut)]
             let mut sp = pressure::factor(pri, prj, f);
             // SAFETY: as for p/ρ² above.
-            let vij = if VISCOUS || AV > 0 {
+            let vij = if VISCOUS || AV {
                 [0, 1, 2].map(|c| vi[c] - unsafe { V::load_masked(v[c], s, valid) })
             } else {
                 [V::zero(); 3]
@@ -440,7 +375,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             // v_ij·r_ij, read by the artificial and the physical viscosity, and
             // the viscous term's projection dot/r², whose division the artificial
             // viscosity's approach speed shares (w = min(proj, 0) r).
-            let (dot, proj) = if VISCOUS || AV > 0 {
+            let (dot, proj) = if VISCOUS || AV {
                 let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
                 let proj = if VISCOUS {
                     espanol_revenga::projection(dot, r2)
@@ -451,7 +386,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             } else {
                 (V::zero(), V::zero())
             };
-            if AV > 0 {
+            if AV {
                 // SAFETY: as for p/ρ² above.
                 let (cj, aj) = unsafe {
                     (
@@ -467,31 +402,10 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
                 let sa = monaghan1997::factor_from_w(f, w, av_beta, c_i, cj, a_i, aj);
                 // a_i = −sp r_ij + sa r_ij: one factor for both terms.
                 sp = sp - sa;
-                pw = sa.mul_add(dot, pw);
-                if AV > 1 {
-                    // Symmetric sums f (v_ij·r_ij): the same value for i and j.
-                    dv = f.mul_add(dot, dv);
-                    // SAFETY: the partners in `blocks` are this task's (pairs.rs).
-                    unsafe { f.add_product_into(dot, &div_out, s, valid) };
-                }
-                if AV > 2 {
-                    // f (r_ij × v_ij), symmetric too.
-                    let cr = [
-                        rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
-                        rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
-                        rij[1].mul_add(vij[0], -(rij[0] * vij[1])),
-                    ];
-                    // SAFETY: as above.
-                    unsafe {
-                        for c in 0..3 {
-                            cu[c] = f.mul_add(cr[c], cu[c]);
-                            f.add_product_into(cr[c], &curl_out[c], s, valid);
-                        }
-                    }
-                }
+                pw = sa.acc_mul_add(dot, pw);
             }
             for c in 0..3 {
-                a[c] = sp.mul_add(rij[c], a[c]);
+                a[c] = sp.acc_mul_add(rij[c], a[c]);
             }
             // SAFETY: the partners in `blocks` are this task's (pairs.rs).
             unsafe {
@@ -503,7 +417,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
                 let coef = ci_v * unsafe { V::load_masked(inv_rho, s, valid) };
                 let av = espanol_revenga::pair_with_projection(coef, f, rij, vij, proj);
                 for c in 0..3 {
-                    b[c] = b[c] + av[c];
+                    b[c] = av[c].acc_add(b[c]);
                 }
                 // SAFETY: as above.
                 unsafe {
@@ -516,22 +430,14 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
         // SAFETY: particle i is this task's (pairs.rs).
         unsafe {
             for c in 0..3 {
-                ap_out[c].add(i, V::elem(-a[c].sum()));
+                ap_out[c].add(i, V::elem(-V::acc_sum(a[c])));
                 if VISCOUS {
-                    av_out[c].add(i, V::elem(b[c].sum()));
+                    av_out[c].add(i, V::elem(V::acc_sum(b[c])));
                 }
             }
-            if AV > 0 {
+            if AV {
                 // Owned by i alone: a plain write.
-                power_out.set(i, V::elem(pw.sum()));
-            }
-            if AV > 1 {
-                div_out.add(i, V::elem(dv.sum()));
-            }
-            if AV > 2 {
-                for c in 0..3 {
-                    curl_out[c].add(i, V::elem(cu[c].sum()));
-                }
+                power_out.set(i, V::elem(V::acc_sum(pw)));
             }
         }
     });

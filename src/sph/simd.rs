@@ -209,6 +209,23 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
     /// Lane sum in f64, in a fixed order.
     fn sum(self) -> f64;
     fn min_lane(self) -> f64;
+    /// Whether no lane of `m` is set.
+    fn none(m: Self::Mask) -> bool;
+    /// An owner's running sum over its blocks, in as few registers as the build
+    /// allows: where a block is two registers (AVX2) each block's two halves are
+    /// added into one four-lane register, elsewhere the accumulator is a block.
+    /// The pair loops hold up to eleven such sums; as blocks on AVX2 they took 22 of
+    /// the 16 ymm registers and spilled (docs/performance.md).
+    type Acc: Copy;
+    fn acc_zero() -> Self::Acc;
+    /// acc + self, every lane.
+    #[must_use]
+    fn acc_add(self, acc: Self::Acc) -> Self::Acc;
+    /// acc + self · a, every lane, by fused multiply–adds where the CPU has FMA.
+    #[must_use]
+    fn acc_mul_add(self, a: Self, acc: Self::Acc) -> Self::Acc;
+    /// The accumulator's lanes summed in f64, in a fixed order.
+    fn acc_sum(acc: Self::Acc) -> f64;
 }
 
 macro_rules! lanes_f64x8 {
@@ -258,6 +275,52 @@ macro_rules! lanes_f64x8 {
             fn min_lane(self) -> f64 {
                 F64x8::min_lane(self)
             }
+            #[inline(always)]
+            fn none(m: M8) -> bool {
+                m.count() == 0
+            }
+            type Acc = Acc;
+            #[inline(always)]
+            fn acc_zero() -> Acc {
+                acc_zero()
+            }
+            #[inline(always)]
+            fn acc_add(self, acc: Acc) -> Acc {
+                acc_add(self, acc)
+            }
+            #[inline(always)]
+            fn acc_mul_add(self, a: F64x8, acc: Acc) -> Acc {
+                acc_mul_add(self, a, acc)
+            }
+            #[inline(always)]
+            fn acc_sum(acc: Acc) -> f64 {
+                acc_sum(acc)
+            }
+        }
+    };
+}
+
+/// The owner sums of the builds whose block is one register (AVX-512) or an array
+/// (no AVX2): the block itself.
+#[allow(unused_macros)]
+macro_rules! block_accumulator {
+    () => {
+        pub type Acc = F64x8;
+        #[inline(always)]
+        fn acc_zero() -> Acc {
+            F64x8::zero()
+        }
+        #[inline(always)]
+        fn acc_add(x: F64x8, acc: Acc) -> Acc {
+            acc + x
+        }
+        #[inline(always)]
+        fn acc_mul_add(x: F64x8, a: F64x8, acc: Acc) -> Acc {
+            x.mul_add(a, acc)
+        }
+        #[inline(always)]
+        fn acc_sum(acc: Acc) -> f64 {
+            acc.sum()
         }
     };
 }
@@ -446,6 +509,7 @@ mod imp {
     }
 
     lanes_f64x8!();
+    block_accumulator!();
 
     impl Real for F64x8 {
         type Mask = M8;
@@ -754,6 +818,40 @@ mod imp {
 
     lanes_f64x8!();
 
+    /// Four f64 lanes in one AVX2 register: an owner sum (`Lanes::Acc`).
+    #[derive(Clone, Copy)]
+    pub struct Acc(__m256d);
+
+    #[inline(always)]
+    fn acc_zero() -> Acc {
+        // SAFETY: avx2 is enabled for this build.
+        unsafe { Acc(_mm256_setzero_pd()) }
+    }
+    /// (acc + lanes 0–3) + lanes 4–7.
+    #[inline(always)]
+    fn acc_add(x: F64x8, acc: Acc) -> Acc {
+        // SAFETY: avx2 is enabled for this build.
+        unsafe { Acc(_mm256_add_pd(_mm256_add_pd(acc.0, x.0), x.1)) }
+    }
+    /// acc + x a over lanes 0–3, then over lanes 4–7: two fused multiply–adds.
+    #[inline(always)]
+    fn acc_mul_add(x: F64x8, a: F64x8, acc: Acc) -> Acc {
+        // SAFETY: avx2 and fma are enabled for this build.
+        unsafe { Acc(_mm256_fmadd_pd(x.1, a.1, _mm256_fmadd_pd(x.0, a.0, acc.0))) }
+    }
+    /// (0 + 2) + (1 + 3).
+    #[inline(always)]
+    fn acc_sum(acc: Acc) -> f64 {
+        // SAFETY: avx2 is enabled for this build.
+        unsafe {
+            let b = _mm_add_pd(
+                _mm256_castpd256_pd128(acc.0),
+                _mm256_extractf128_pd::<1>(acc.0),
+            );
+            _mm_cvtsd_f64(_mm_add_sd(b, _mm_unpackhi_pd(b, b)))
+        }
+    }
+
     impl Real for F64x8 {
         type Mask = M8;
         #[inline(always)]
@@ -1029,6 +1127,7 @@ mod imp {
     }
 
     lanes_f64x8!();
+    block_accumulator!();
 
     impl Real for F64x8 {
         type Mask = M8;

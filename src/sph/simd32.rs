@@ -148,6 +148,28 @@ mod imp {
     }
 
     impl Lanes for F32x16 {
+        #[inline(always)]
+        fn none(m: M16) -> bool {
+            m.0 == 0
+        }
+        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
+        type Acc = F32x16;
+        #[inline(always)]
+        fn acc_zero() -> F32x16 {
+            <F32x16 as Lanes>::zero()
+        }
+        #[inline(always)]
+        fn acc_add(self, acc: F32x16) -> F32x16 {
+            acc + self
+        }
+        #[inline(always)]
+        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
+            <F32x16 as Real>::mul_add(self, a, acc)
+        }
+        #[inline(always)]
+        fn acc_sum(acc: F32x16) -> f64 {
+            <F32x16 as Lanes>::sum(acc)
+        }
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]
@@ -414,6 +436,28 @@ mod imp {
     }
 
     impl Lanes for F32x16 {
+        #[inline(always)]
+        fn none(m: M16) -> bool {
+            m.2 == 0
+        }
+        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
+        type Acc = F32x16;
+        #[inline(always)]
+        fn acc_zero() -> F32x16 {
+            <F32x16 as Lanes>::zero()
+        }
+        #[inline(always)]
+        fn acc_add(self, acc: F32x16) -> F32x16 {
+            acc + self
+        }
+        #[inline(always)]
+        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
+            <F32x16 as Real>::mul_add(self, a, acc)
+        }
+        #[inline(always)]
+        fn acc_sum(acc: F32x16) -> f64 {
+            <F32x16 as Lanes>::sum(acc)
+        }
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]
@@ -645,6 +689,28 @@ mod imp {
     }
 
     impl Lanes for F32x16 {
+        #[inline(always)]
+        fn none(m: M16) -> bool {
+            !m.0.iter().any(|&b| b)
+        }
+        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
+        type Acc = F32x16;
+        #[inline(always)]
+        fn acc_zero() -> F32x16 {
+            <F32x16 as Lanes>::zero()
+        }
+        #[inline(always)]
+        fn acc_add(self, acc: F32x16) -> F32x16 {
+            acc + self
+        }
+        #[inline(always)]
+        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
+            <F32x16 as Real>::mul_add(self, a, acc)
+        }
+        #[inline(always)]
+        fn acc_sum(acc: F32x16) -> f64 {
+            <F32x16 as Lanes>::sum(acc)
+        }
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]

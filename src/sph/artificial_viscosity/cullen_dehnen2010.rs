@@ -10,7 +10,7 @@
 //! σ_decay = 0.1 with its smoothing length, half the support). d(∇·v)/dt is the
 //! difference of ∇·v between consecutive force evaluations over Δt. The shear
 //! limiter ξ_i = (∇·v_i)² / ((∇·v_i)² + |∇×v_i|²) is Balsara's (1995) form, which
-//! reads the vorticity the force pass already sums; Cullen & Dehnen's own limiter
+//! reads the vorticity the density pass sums beside ∇·v; Cullen & Dehnen's own limiter
 //! weights ∇·v by 2(1 − R_i)⁴ and compares with the traceless shear tensor, which
 //! would need a full velocity-gradient tensor and a second kernel sum per pair.
 //! The signal speed of α_loc and τ is the particle's sound speed c_i.

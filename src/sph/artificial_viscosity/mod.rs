@@ -3,7 +3,8 @@
 //! turbulence, Bauer & Springel 2012). One file per published method:
 //!
 //! * `monaghan1997.rs` — the signal-velocity pair term (Monaghan 1997), evaluated
-//!   inside the fused force pass (`forces.rs`), with per-particle α;
+//!   inside the fused force pass (`forces.rs`), with per-particle α; the switches'
+//!   velocity gradients are summed by the density pass (`density.rs`);
 //! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997);
 //! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
 //!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses.
@@ -22,6 +23,7 @@ pub mod cullen_dehnen2010;
 pub mod monaghan1997;
 pub mod morris_monaghan1997;
 
+use crate::sph::density::Gradients;
 use serde::{Deserialize, Serialize};
 
 /// How α_i is set.
@@ -46,14 +48,23 @@ impl Switch {
         }
     }
 
-    /// Whether the force pass must accumulate ∇·v for this switch.
+    /// Whether the density pass must sum ∇·v for this switch.
     pub fn needs_gradients(self) -> bool {
         self != Switch::None
     }
 
-    /// Whether it must accumulate ∇×v too (the Cullen–Dehnen limiter).
+    /// Whether it must sum ∇×v too (the Cullen–Dehnen limiter).
     pub fn needs_curl(self) -> bool {
         self == Switch::CullenDehnen
+    }
+
+    /// The velocity gradients the density pass sums for this switch.
+    pub fn gradients(self) -> Gradients {
+        match self {
+            Switch::None => Gradients::None,
+            Switch::MorrisMonaghan => Gradients::Divergence,
+            Switch::CullenDehnen => Gradients::DivergenceCurl,
+        }
     }
 }
 
