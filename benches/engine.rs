@@ -122,14 +122,65 @@ fn steps(c: &mut Criterion) {
 
 /// What the artificial viscosity costs: whole steps at 32³, Ma 10, ν = 1e-4,
 /// fixed Δt = 0.02 (the same steps for each variant), without it (the paper's
-/// method), with constant α, and with each switch; and the density pass and the
-/// force pass (which sums the switches' velocity gradients) alone. Group `av`: 40
+/// method), with constant α, and with each switch; and the density pass (which sums
+/// the switches' velocity gradients) and the force pass alone. Group `av`: 40
 /// steps from the lattice (the particles still nearly ordered, the candidate
 /// blocks regular); `av_developed`: 600 steps (t = 12, the forced flow developed,
-/// the particles disordered and clustered, as in a run's statistics window).
+/// the particles disordered and clustered, as in a run's statistics window), each
+/// variant on the flow it develops; `av_same_state`: the pair passes of every
+/// variant on one state, the Cullen–Dehnen flow after 600 steps (the cost of each
+/// method on the flow the shipped AV scenes produce, apart from the flows' own
+/// differences in clustering).
 fn artificial_viscosity(c: &mut Criterion) {
     av_group(c, "av", 40);
     av_group(c, "av_developed", 600);
+    av_same_state(c);
+}
+
+fn av_same_state(c: &mut Criterion) {
+    use sphturb::sph::artificial_viscosity::Switch;
+    use sphturb::sph::forces::{pair_forces_with, update_pressure};
+    let mut g = c.benchmark_group("av_same_state");
+    g.sample_size(10).measurement_time(Duration::from_secs(6));
+    let sets = [
+        "eos.target_mach=10",
+        "viscosity.nu=1e-4",
+        "time.fixed_dt=0.02",
+        "artificial_viscosity.switch=cullen-dehnen",
+    ];
+    let mut sim = developed(32, 600, &sets);
+    g.throughput(Throughput::Elements(sim.p.n as u64));
+    let (h, eta) = (sim.cfg.h, 1e-4 * sim.cfg.rho0);
+    let cd = sim.cfg.av.expect("the scene has the AV");
+    update_pressure(&sim.eos, &mut sim.p);
+    let mut partials = Vec::new();
+    g.bench_function("passes/paper_method", |b| {
+        b.iter(|| {
+            summation_density(Lucy::new(h), &sim.nl, &mut sim.p);
+            pair_forces::<_, true>(Lucy::new(h), eta, &sim.nl, &mut sim.p);
+        })
+    });
+    for (label, switch) in [
+        ("av_constant", Switch::None),
+        ("av_morris_monaghan", Switch::MorrisMonaghan),
+        ("av_cullen_dehnen", Switch::CullenDehnen),
+    ] {
+        let av = sphturb::sph::artificial_viscosity::AvParams { switch, ..cd };
+        g.bench_function(BenchmarkId::new("passes", label), |b| {
+            b.iter(|| {
+                summation_density_with(Lucy::new(h), &sim.nl, &mut sim.p, switch.gradients());
+                pair_forces_with::<_, true>(
+                    Lucy::new(h),
+                    eta,
+                    Some(&av),
+                    &sim.nl,
+                    &mut sim.p,
+                    &mut partials,
+                )
+            })
+        });
+    }
+    g.finish();
 }
 
 fn av_group(c: &mut Criterion, name: &str, steps: usize) {
