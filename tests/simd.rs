@@ -226,33 +226,24 @@ proptest! {
     #[test]
     fn pairs_beyond_the_skip_cut_add_exactly_zero(h in 1e-3f64..10.0, u in 0.0f64..1e-4, k in 0usize..3) {
         use sphturb::sph::density::skip_cut2;
-        use sphturb::sph::kernel::{Kernel, Lucy, WendlandC2, WendlandC4};
-        use sphturb::sph::simd32::F32x16;
+        use sphturb::sph::kernel::{Lucy, WendlandC2, WendlandC4};
         let r2 = skip_cut2(h) * (1.0 + u);
-        let check = |w: f64, dw: f64, w32: f64, dw32: f64| (w, dw, w32, dw32) == (0.0, 0.0, 0.0, 0.0);
         let ok = match k {
-            0 => {
-                let kern = Lucy::new(h);
-                let r = F64x8::splat(r2).sqrt();
-                let r32 = F32x16::splat(r2).sqrt();
-                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
-                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
-            }
-            1 => {
-                let kern = WendlandC2::new(h);
-                let r = F64x8::splat(r2).sqrt();
-                let r32 = F32x16::splat(r2).sqrt();
-                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
-                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
-            }
-            _ => {
-                let kern = WendlandC4::new(h);
-                let r = F64x8::splat(r2).sqrt();
-                let r32 = F32x16::splat(r2).sqrt();
-                check(kern.w_at(r).to_array()[0], kern.dw_dr_over_r_at(r).to_array()[0],
-                      kern.w_at(r32).to_array()[0] as f64, kern.dw_dr_over_r_at(r32).to_array()[0] as f64)
-            }
+            0 => adds_nothing(Lucy::new(h), r2),
+            1 => adds_nothing(WendlandC2::new(h), r2),
+            _ => adds_nothing(WendlandC4::new(h), r2),
         };
         prop_assert!(ok, "h = {h}, r² = {r2}: a pair beyond the cut adds something");
     }
+}
+
+/// Whether W and W′/r vanish at r² in f64 and in f32 lanes.
+fn adds_nothing<K: sphturb::sph::kernel::Kernel>(kern: K, r2: f64) -> bool {
+    use sphturb::sph::simd32::F32x16;
+    let r = F64x8::splat(r2).sqrt();
+    let r32 = F32x16::splat(r2).sqrt();
+    kern.w_at(r).to_array()[0] == 0.0
+        && kern.dw_dr_over_r_at(r).to_array()[0] == 0.0
+        && kern.w_at(r32).to_array()[0] == 0.0
+        && kern.dw_dr_over_r_at(r32).to_array()[0] == 0.0
 }

@@ -21,6 +21,30 @@ use super::simd::fma32;
 use super::simd::{Lanes, Real};
 use std::ops::{Add, BitAnd, Div, Mul, Neg, Sub};
 
+/// The owner sums of every F32x16 build (`Lanes::Acc`): the block itself — mixed
+/// precision keeps its sixteen lanes.
+macro_rules! block_owner_sums {
+    () => {
+        type Acc = F32x16;
+        #[inline(always)]
+        fn acc_zero() -> F32x16 {
+            <F32x16 as Lanes>::zero()
+        }
+        #[inline(always)]
+        fn acc_add(self, acc: F32x16) -> F32x16 {
+            acc + self
+        }
+        #[inline(always)]
+        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
+            <F32x16 as Real>::mul_add(self, a, acc)
+        }
+        #[inline(always)]
+        fn acc_sum(acc: F32x16) -> f64 {
+            <F32x16 as Lanes>::sum(acc)
+        }
+    };
+}
+
 /// Lanes per f32 block.
 pub const LANES32: usize = 16;
 
@@ -152,24 +176,7 @@ mod imp {
         fn none(m: M16) -> bool {
             m.0 == 0
         }
-        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
-        type Acc = F32x16;
-        #[inline(always)]
-        fn acc_zero() -> F32x16 {
-            <F32x16 as Lanes>::zero()
-        }
-        #[inline(always)]
-        fn acc_add(self, acc: F32x16) -> F32x16 {
-            acc + self
-        }
-        #[inline(always)]
-        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
-            <F32x16 as Real>::mul_add(self, a, acc)
-        }
-        #[inline(always)]
-        fn acc_sum(acc: F32x16) -> f64 {
-            <F32x16 as Lanes>::sum(acc)
-        }
+        block_owner_sums!();
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]
@@ -440,24 +447,7 @@ mod imp {
         fn none(m: M16) -> bool {
             m.2 == 0
         }
-        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
-        type Acc = F32x16;
-        #[inline(always)]
-        fn acc_zero() -> F32x16 {
-            <F32x16 as Lanes>::zero()
-        }
-        #[inline(always)]
-        fn acc_add(self, acc: F32x16) -> F32x16 {
-            acc + self
-        }
-        #[inline(always)]
-        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
-            <F32x16 as Real>::mul_add(self, a, acc)
-        }
-        #[inline(always)]
-        fn acc_sum(acc: F32x16) -> f64 {
-            <F32x16 as Lanes>::sum(acc)
-        }
+        block_owner_sums!();
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]
@@ -693,24 +683,7 @@ mod imp {
         fn none(m: M16) -> bool {
             !m.0.iter().any(|&b| b)
         }
-        /// The owner sums: the block itself (mixed precision keeps its sixteen lanes).
-        type Acc = F32x16;
-        #[inline(always)]
-        fn acc_zero() -> F32x16 {
-            <F32x16 as Lanes>::zero()
-        }
-        #[inline(always)]
-        fn acc_add(self, acc: F32x16) -> F32x16 {
-            acc + self
-        }
-        #[inline(always)]
-        fn acc_mul_add(self, a: F32x16, acc: F32x16) -> F32x16 {
-            <F32x16 as Real>::mul_add(self, a, acc)
-        }
-        #[inline(always)]
-        fn acc_sum(acc: F32x16) -> f64 {
-            <F32x16 as Lanes>::sum(acc)
-        }
+        block_owner_sums!();
         type Elem = f32;
         const N: usize = LANES32;
         #[inline(always)]
