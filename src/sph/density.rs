@@ -13,10 +13,10 @@
 //! ∇·v_i = −(1/ρ_i) Σ_j m_j v_ij·∇_i W_ij and ∇×v_i = −(1/ρ_i) Σ_j m_j v_ij × ∇_i W_ij
 //! (∇_i W_ij = (W′/r) r_ij) are symmetric pair sums, added to both particles like
 //! m W. They are summed here, where the pair loop holds few running sums, rather
-//! than in the force pass, whose eleven owner sums already exceed the registers of
-//! an AVX2 core (every extra sum there spills; docs/performance.md). The velocities
-//! do not change between the two passes of a step, so the values are the same; the
-//! Lucy kernel's W and W′/r share q and 1 − q. After the pass `div_v` holds ∇·v_i
+//! than beside the force pass's seven: measured 5% faster for a whole Cullen–Dehnen
+//! run on an AVX2 host (docs/performance.md). The velocities do not change between
+//! the two passes of a step, so the values are the same; the Lucy kernel's W and
+//! W′/r share q and 1 − q. After the pass `div_v` holds ∇·v_i
 //! and `curl2` |∇×v_i|² (the particle's own ρ_i, complete once every pair is in).
 //!
 //! The pass is generic over the block type: eight f64 lanes straight on the

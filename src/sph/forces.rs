@@ -13,7 +13,7 @@
 //! has it, is a pair term along r_ij like the pressure term: its factor is folded
 //! into the pressure factor, so it adds no read-modify-write of the accelerations
 //! (`acc_p` then holds a^p + a^AV). The velocity gradients its α switches read are
-//! summed by the density pass (`density.rs`), which has the registers to spare. f64
+//! summed by the density pass (`density.rs`; faster there, docs/performance.md). f64
 //! lanes only (the scene refuses mixed precision with it).
 
 use super::artificial_viscosity::{monaghan1997, AvParams};

@@ -50,12 +50,12 @@ impl Switch {
 
     /// Whether the density pass must sum ∇·v for this switch.
     pub fn needs_gradients(self) -> bool {
-        self != Switch::None
+        self.gradients() != Gradients::None
     }
 
     /// Whether it must sum ∇×v too (the Cullen–Dehnen limiter).
     pub fn needs_curl(self) -> bool {
-        self == Switch::CullenDehnen
+        self.gradients() == Gradients::DivergenceCurl
     }
 
     /// The velocity gradients the density pass sums for this switch.
