@@ -130,7 +130,8 @@ fn steps(c: &mut Criterion) {
 /// variant on the flow it develops; `av_same_state`: the pair passes of every
 /// variant on one state, the Cullen–Dehnen flow after 600 steps (the cost of each
 /// method on the flow the shipped AV scenes produce, apart from the flows' own
-/// differences in clustering).
+/// differences in clustering), and its density pass alone with each level of velocity
+/// gradients (`density_only/none|div|divcurl`).
 fn artificial_viscosity(c: &mut Criterion) {
     av_group(c, "av", 40);
     av_group(c, "av_developed", 600);
@@ -160,6 +161,15 @@ fn av_same_state(c: &mut Criterion) {
             pair_forces::<_, true>(Lucy::new(h), eta, &sim.nl, &mut sim.p);
         })
     });
+    for (label, gr) in [
+        ("none", Gradients::None),
+        ("div", Gradients::Divergence),
+        ("divcurl", Gradients::DivergenceCurl),
+    ] {
+        g.bench_function(BenchmarkId::new("density_only", label), |b| {
+            b.iter(|| summation_density_with(Lucy::new(h), &sim.nl, &mut sim.p, gr))
+        });
+    }
     for (label, switch) in [
         ("av_constant", Switch::None),
         ("av_morris_monaghan", Switch::MorrisMonaghan),
