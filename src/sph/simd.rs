@@ -214,8 +214,8 @@ pub trait Lanes: Real<Mask: BitAnd<Output = <Self as Real>::Mask>> + Send + Sync
     /// An owner's running sum over its blocks, in as few registers as the build
     /// allows: where a block is two registers (AVX2) each block's two halves are
     /// added into one four-lane register, elsewhere the accumulator is a block.
-    /// The pair loops hold up to eleven such sums; as blocks on AVX2 they took 22 of
-    /// the 16 ymm registers and spilled (docs/performance.md).
+    /// The pair loops hold up to seven such sums (the Cullen–Dehnen force pass held
+    /// eleven, as blocks 22 of the 16 ymm registers, and spilled: docs/performance.md).
     type Acc: Copy;
     fn acc_zero() -> Self::Acc;
     /// acc + self, every lane.
