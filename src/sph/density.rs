@@ -44,16 +44,6 @@ pub enum Gradients {
     DivergenceCurl,
 }
 
-impl Gradients {
-    fn level(self) -> u8 {
-        match self {
-            Gradients::None => 0,
-            Gradients::Divergence => 1,
-            Gradients::DivergenceCurl => 2,
-        }
-    }
-}
-
 /// Fills `p.rho` and `p.min_r2` from the half neighbour list, in the precision the
 /// list's block width selects.
 pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles) {
@@ -100,13 +90,10 @@ pub fn summation_density_with<K: Kernel>(
             div: &mut p.div_v,
             curl: p.curl.each_mut().map(|a| &mut a[..]),
         };
-        match (g.level(), nl.mixed_images()) {
-            (0, false) => density_pass::<K, F64x8, false, 0>(k, nl, p.mass, x, out),
-            (0, true) => density_pass::<K, F64x8, true, 0>(k, nl, p.mass, x, out),
-            (1, false) => density_pass::<K, F64x8, false, 1>(k, nl, p.mass, x, out),
-            (1, true) => density_pass::<K, F64x8, true, 1>(k, nl, p.mass, x, out),
-            (_, false) => density_pass::<K, F64x8, false, 2>(k, nl, p.mass, x, out),
-            (_, true) => density_pass::<K, F64x8, true, 2>(k, nl, p.mass, x, out),
+        match g {
+            Gradients::None => dispatch::<K, F64x8, 0>(k, nl, p.mass, x, out),
+            Gradients::Divergence => dispatch::<K, F64x8, 1>(k, nl, p.mass, x, out),
+            Gradients::DivergenceCurl => dispatch::<K, F64x8, 2>(k, nl, p.mass, x, out),
         }
         if grads {
             finish_gradients(p);
@@ -139,11 +126,7 @@ pub fn summation_density_with<K: Kernel>(
             div: &mut [],
             curl: [&mut [], &mut [], &mut []],
         };
-        if nl.mixed_images() {
-            density_pass::<K, F32x16, true, 0>(k, nl, p.mass, x, out)
-        } else {
-            density_pass::<K, F32x16, false, 0>(k, nl, p.mass, x, out)
-        }
+        dispatch::<K, F32x16, 0>(k, nl, p.mass, x, out);
         // ρ widened to f64.
         let rho = DisjointMut::new(&mut p.rho);
         let r32 = &w.rho;
@@ -152,30 +135,44 @@ pub fn summation_density_with<K: Kernel>(
     }
 }
 
-/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums.
+/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums, in
+/// one loop over the particles.
 fn finish_gradients(p: &mut Particles) {
-    let rho = &p.rho;
+    let (rho, curl) = (&p.rho, &p.curl);
+    let with_curl = p.av_curl();
+    // The unchecked writes below rely on this length.
+    assert!(!with_curl || p.curl2.len() == rho.len());
+    let w2 = DisjointMut::new(&mut p.curl2);
     p.div_v
         .par_chunks_mut(CHUNK)
-        .zip(rho.par_chunks(CHUNK))
-        .for_each(|(d, rho)| {
-            for (d, &r) in d.iter_mut().zip(rho) {
-                *d *= -(1.0 / r);
+        .enumerate()
+        .for_each(|(ch, d)| {
+            for (k, d) in d.iter_mut().enumerate() {
+                let i = ch * CHUNK + k;
+                let inv = 1.0 / rho[i];
+                *d *= -inv;
+                if with_curl {
+                    let w = [curl[0][i], curl[1][i], curl[2][i]];
+                    // SAFETY: chunk ch writes its own indices; curl2 has length n.
+                    unsafe { w2.set(i, (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv * inv) };
+                }
             }
         });
-    if p.av_curl() {
-        let curl = &p.curl;
-        p.curl2
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(ch, w2)| {
-                for (k, w2) in w2.iter_mut().enumerate() {
-                    let i = ch * CHUNK + k;
-                    let inv = 1.0 / rho[i];
-                    let w = [curl[0][i], curl[1][i], curl[2][i]];
-                    *w2 = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv * inv;
-                }
-            });
+}
+
+/// Picks the pass for the list's images: per-pair minimum image where its blocks may
+/// mix them (`NeighbourList::mixed_images`).
+fn dispatch<K: Kernel, V: Lanes, const G: u8>(
+    k: K,
+    nl: &NeighbourList,
+    mass: f64,
+    x: [&[V::Elem]; 3],
+    out: Out<'_, V::Elem>,
+) {
+    if nl.mixed_images() {
+        density_pass::<K, V, true, G>(k, nl, mass, x, out)
+    } else {
+        density_pass::<K, V, false, G>(k, nl, mass, x, out)
     }
 }
 
