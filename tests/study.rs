@@ -126,6 +126,57 @@ values = [{{ "stream.history_depth" = 2, "stream.stride" = 1 }}, {{ "stream.hist
 }
 
 #[test]
+fn resolved_slope_and_energy_drift_measures_read_the_stage_reports() {
+    // 18³ is the smallest n with a resolved range (2 ≤ k ≤ n/6 = 3).
+    let p = write_study(
+        "resolved",
+        &format!(
+            r#"
+name = "tiny-resolved"
+scene = "{}/quick-16-ma10.toml"
+set = ["particles.n=18", "time.fixed_dt=0.05", "time.dynamical_times=", "time.end=4"]
+measures = ["spectrum-slope-resolved", "e-kin-drift", "noise"]
+[stream]
+start = 1.0
+lags = "1"
+batch = 5
+[[axis]]
+key = "stream.spectrum_every"
+values = [2, 1]
+"#,
+            configs()
+        ),
+    );
+    let (spec, base) = study::load(&p).unwrap();
+    let r = study::run(&spec, &base, 1, |_| {}).unwrap();
+    let get = |i: usize, m: Measure| {
+        let s = &r.settings[i];
+        let est = s.estimates.iter().find(|(mm, _)| *mm == m).unwrap().1;
+        let err = s.errors.iter().find(|(mm, _)| *mm == m).unwrap().1;
+        (est, err)
+    };
+    // The slope is compared with the reference setting's: |α − α_ref|.
+    let (a, ea) = get(0, Measure::SpectrumSlopeResolved);
+    let (b, eb) = get(1, Measure::SpectrumSlopeResolved);
+    assert!(a.value.is_finite() && b.value.is_finite() && a.value != b.value);
+    assert!(eb.is_none());
+    assert_eq!(ea.unwrap().value, (a.value - b.value).abs());
+    // The drift and the noise need no reference: the error is |d| (and ⟨noise⟩), the
+    // same in both settings, which share every frame and differ only in the spectrum's
+    // cadence.
+    for m in [Measure::EKinDrift, Measure::Noise] {
+        let (d0, e0) = get(0, m);
+        let (d1, e1) = get(1, m);
+        assert_eq!(d0.value, d1.value, "{m:?}");
+        assert!(d0.value.is_finite() && d0.value != 0.0, "{m:?}");
+        assert_eq!(e0.unwrap().value, d0.value.abs(), "{m:?}");
+        assert_eq!(e1.unwrap().value, d1.value.abs(), "{m:?}");
+    }
+    let (_, e) = get(0, Measure::EKinDrift);
+    assert!(e.unwrap().se.is_some_and(f64::is_finite));
+}
+
+#[test]
 fn pareto_front_keeps_only_undominated_settings() {
     let pts = [(1.0, 0.5), (2.0, 0.6), (3.0, 0.1), (0.5, 0.9), (4.0, 0.1)];
     assert_eq!(study::pareto_front(&pts), vec![3, 0, 2]);

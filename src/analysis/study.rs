@@ -21,14 +21,17 @@
 //!   without viscosity (a second run, timed with the first): error |(r_ν − r_0)/(4ν) − 1|,
 //!   the accuracy of the viscous operator itself.
 //! * `flatness` (acceleration flatness, relative change), `lnrho-skewness` (skewness of
-//!   ln ρ per volume, absolute change), `spectrum-slope` (absolute change),
-//!   `structure-online` (S_2 at the longest lag, relative change): against the
+//!   ln ρ per volume, absolute change), `spectrum-slope` (the slope of ln E_shell over
+//!   2 ≤ k ≤ n/3, absolute change), `spectrum-slope-resolved` (the same over the range
+//!   the particles resolve, 2 ≤ k ≤ n/6; absolute change), `structure-online` (S_2 at the longest lag, relative change): against the
 //!   reference setting (the last one unless `reference` names another, e.g. the finest
 //!   resolution, or an exact online estimator: history depth ≥ longest lag), with the
 //!   error bar √(se² + se_ref²) from the batch-means standard errors. Use the same seed
 //!   and a fixed Δt in the base scene so that settings share their random numbers.
-//! * `noise` (the window-mean `noise_fraction`, its own error) and `mach-error`
-//!   (|⟨Ma⟩/Ma_target − 1|): absolute, no reference (`study-dissipation.toml`).
+//! * `noise` (the window-mean `noise_fraction`, its own error), `mach-error`
+//!   (|⟨Ma⟩/Ma_target − 1|) and `e-kin-drift` (|d|, d the least-squares change of E_k
+//!   over the window relative to its mean, with the error of a correlated series):
+//!   absolute, no reference (`study-dissipation.toml`).
 //!
 //! The study's `[stream]` table gives the stream options of every setting (`start`,
 //! `lags`, `batch`, `stride`, `history_depth`, `spectrum_every`); its lags are in steps
@@ -84,11 +87,15 @@ pub enum Measure {
     Flatness,
     LnrhoSkewness,
     SpectrumSlope,
+    /// The slope over the resolved range 2 ≤ k ≤ n/6 (spectrum stage `slope_resolved`).
+    SpectrumSlopeResolved,
     StructureOnline,
     /// The window-mean `noise_fraction` (global stage): its own error, no reference.
     Noise,
     /// |⟨Ma⟩/Ma_target − 1| over the window (global stage), no reference.
     MachError,
+    /// |E_k drift| over the window (global stage `e_kin_drift`), no reference.
+    EKinDrift,
 }
 
 impl Measure {
@@ -99,9 +106,11 @@ impl Measure {
             Measure::Flatness => "flatness",
             Measure::LnrhoSkewness => "lnrho-skewness",
             Measure::SpectrumSlope => "spectrum-slope",
+            Measure::SpectrumSlopeResolved => "spectrum-slope-resolved",
             Measure::StructureOnline => "structure-online",
             Measure::Noise => "noise",
             Measure::MachError => "mach-error",
+            Measure::EKinDrift => "e-kin-drift",
         }
     }
 
@@ -113,10 +122,16 @@ impl Measure {
             Measure::TaylorGreenTotal => "|r_ν/(4ν) − 1|, numerical dissipation included",
             Measure::Flatness => "|F/F_ref − 1|, F the acceleration flatness",
             Measure::LnrhoSkewness => "|S − S_ref|, S the skewness of ln ρ (per volume)",
-            Measure::SpectrumSlope => "|α − α_ref|, α the spectrum slope",
+            Measure::SpectrumSlope => "|α − α_ref|, α the spectrum slope over 2 ≤ k ≤ n/3",
+            Measure::SpectrumSlopeResolved => {
+                "|α − α_ref|, α the spectrum slope over the resolved range 2 ≤ k ≤ n/6"
+            }
             Measure::StructureOnline => "|S_2/S_2,ref − 1| at the longest lag",
             Measure::Noise => "⟨noise_fraction⟩, the share of E_k at scales ≲ h (no reference)",
             Measure::MachError => "|⟨Ma⟩/Ma_target − 1| over the window (no reference)",
+            Measure::EKinDrift => {
+                "|least-squares change of E_k over the window| / ⟨E_k⟩ (no reference)"
+            }
         }
     }
 
@@ -393,9 +408,9 @@ fn configure(
             Measure::TaylorGreen | Measure::TaylorGreenTotal => continue,
             Measure::Flatness => "acceleration",
             Measure::LnrhoSkewness => "density",
-            Measure::SpectrumSlope => "spectrum",
+            Measure::SpectrumSlope | Measure::SpectrumSlopeResolved => "spectrum",
             Measure::StructureOnline => "structure",
-            Measure::Noise | Measure::MachError => "global",
+            Measure::Noise | Measure::MachError | Measure::EKinDrift => "global",
         };
         if !stages.iter().any(|s| s == stage) {
             stages.push(stage.to_string());
@@ -582,8 +597,12 @@ fn run_once(
                 "ln_rho_se.per_volume.skewness",
             )?,
             Measure::SpectrumSlope => get("spectrum", "slope", "slope_se")?,
+            Measure::SpectrumSlopeResolved => {
+                get("spectrum", "slope_resolved", "slope_resolved_se")?
+            }
             Measure::Noise => get("global", "noise_fraction.mean", "noise_fraction.se")?,
             Measure::MachError => get("global", "mach.mean", "mach.se")?,
+            Measure::EKinDrift => get("global", "e_kin_drift", "e_kin_drift_se")?,
             Measure::StructureOnline => {
                 let r = finals
                     .get("structure")
@@ -715,6 +734,13 @@ pub fn run(
             .map(|&(m, e)| {
                 if m == Measure::Noise {
                     return (m, Some(e));
+                }
+                if m == Measure::EKinDrift {
+                    let abs = Estimate {
+                        value: e.value.abs(),
+                        se: e.se,
+                    };
+                    return (m, Some(abs));
                 }
                 if m == Measure::MachError {
                     let target = configs[i].0.scene.eos.target_mach.unwrap_or(f64::NAN);
