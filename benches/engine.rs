@@ -1,8 +1,10 @@
 //! Engine benchmarks: the density pass, the force pass (with and without the viscous
 //! term), the neighbour rebuild, the on-demand neighbour counts, and whole steps at 32³ and 64³, in f64 and in mixed
 //! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
-//! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`, and in a
-//! developed state `-- av_developed/`).
+//! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`, in a
+//! developed state `-- av_developed/`, every method's pair passes on one developed state
+//! `-- av_same_state/`, and every method's whole steps from that state
+//! `-- av_same_state_steps/`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -131,7 +133,7 @@ fn steps(c: &mut Criterion) {
 /// variant on one state, the Cullen–Dehnen flow after 600 steps (the cost of each
 /// method on the flow the shipped AV scenes produce, apart from the flows' own
 /// differences in clustering), and its density pass alone with each level of velocity
-/// gradients (`density_only/none|div|divcurl`).
+/// gradients (`density_only/none|div|divcurl`); `av_same_state_steps`: whole steps from it.
 fn artificial_viscosity(c: &mut Criterion) {
     av_group(c, "av", 40);
     av_group(c, "av_developed", 600);
@@ -191,6 +193,69 @@ fn av_same_state(c: &mut Criterion) {
         });
     }
     g.finish();
+    av_same_state_steps(c, &sim, &sets);
+}
+
+/// Whole steps of every method from one state: the developed Cullen–Dehnen flow's
+/// positions and velocities written as an initial-condition file (`init.kind = "file"`)
+/// and each method's engine started from it (its own α, ∇·v and pressure from that
+/// state). Each sample clones the started engine and times `STEPS` steps, so the
+/// neighbour rebuilds are in it as often as a run makes them; the clone is not timed.
+/// The measure: the AV's cost beside the paper's method, per step.
+fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
+    use criterion::BatchSize;
+    const STEPS: usize = 8;
+    let dir = std::env::temp_dir().join(format!("sphturb-bench-state-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (x, v) = from.state_by_id();
+    let rows = |a: &[Vec<f64>; 3]| -> Vec<f64> {
+        (0..a[0].len())
+            .flat_map(|i| [a[0][i], a[1][i], a[2][i]])
+            .collect()
+    };
+    let n = x[0].len();
+    sphturb::io::npy::write_f64(&dir.join("x.npy"), &[n, 3], &rows(&x)).unwrap();
+    sphturb::io::npy::write_f64(&dir.join("v.npy"), &[n, 3], &rows(&v)).unwrap();
+    let init = [
+        "init.kind=file".to_string(),
+        format!("init.path={}", dir.display()),
+    ];
+    // The developed run's settings without its switch; each method adds its own.
+    let shared: Vec<String> = sets
+        .iter()
+        .filter(|s| !s.starts_with("artificial_viscosity"))
+        .map(|s| s.to_string())
+        .chain(init)
+        .collect();
+    let mut g = c.benchmark_group("av_same_state_steps");
+    g.sample_size(10).measurement_time(Duration::from_secs(8));
+    g.throughput(Throughput::Elements((n * STEPS) as u64));
+    for (label, extra) in [
+        ("paper_method", None),
+        ("av_constant", Some("none")),
+        ("av_morris_monaghan", Some("morris-monaghan")),
+        ("av_cullen_dehnen", Some("cullen-dehnen")),
+    ] {
+        let mut all = shared.clone();
+        all.extend(extra.map(|s| format!("artificial_viscosity.switch={s}")));
+        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+        let start = Simulation::new(&scene(32, &refs));
+        assert_eq!(start.cfg.av.is_some(), extra.is_some());
+        g.bench_function(BenchmarkId::new("steps8", label), |b| {
+            b.iter_batched(
+                || start.clone(),
+                |mut sim| {
+                    for _ in 0..STEPS {
+                        sim.step().unwrap();
+                    }
+                    sim
+                },
+                BatchSize::LargeInput,
+            )
+        });
+    }
+    g.finish();
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn av_group(c: &mut Criterion, name: &str, steps: usize) {

@@ -190,8 +190,9 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 
 /// The fused pass (pressure + AV) and the density pass's velocity gradients against
 /// all pairs, on a disordered
-/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇×v
-/// (Cullen–Dehnen) and without (Morris–Monaghan).
+/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇·v and
+/// ∇×v (Cullen–Dehnen) and without gradient sums (Morris–Monaghan, whose ∇·v comes
+/// from the change of ρ: tests below).
 #[test]
 fn force_pass_with_av_matches_brute_force() {
     for (n, switch) in [
@@ -219,13 +220,18 @@ fn force_pass_with_av_matches_brute_force() {
             let e = max_rel(&sim.p.acc_p[c], &r.acc[c]);
             assert!(e < 1e-11, "{n}³ a^p + a^AV [{c}]: {e:e}");
         }
-        let e = max_rel(&sim.p.div_v, &r.div);
-        assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
         if switch == "cullen-dehnen" {
+            assert_eq!(sim.p.div_v.len(), sim.p.n);
+            let e = max_rel(&sim.p.div_v, &r.div);
+            assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
             let e = max_rel(&sim.p.curl2, &r.curl2);
             assert!(e < 1e-11, "{n}³ |∇×v|²: {e:e}");
         } else {
-            assert!(sim.p.curl2.is_empty(), "Morris–Monaghan sums no ∇×v");
+            assert!(
+                sim.p.div_v.is_empty() && sim.p.curl2.is_empty(),
+                "Morris–Monaghan sums no velocity gradient"
+            );
+            assert_eq!(sim.p.rho_prev.len(), sim.p.n);
         }
         assert!(power < 0.0, "the AV dissipates: {power}");
         assert!(
@@ -243,6 +249,139 @@ fn force_pass_with_av_matches_brute_force() {
 /// Momentum is conserved to round-off with the AV on, and the energy budget closes:
 /// E(0) + injected − viscous − AV − E(t) is second order in Δt, small beside the
 /// AV's own dissipation.
+/// Brute-force ρ_i and the SPH ∇·v_i = −(1/ρ_i) Σ_j m v_ij·∇_i W_ij at positions `x`.
+fn density_and_divergence(
+    x: &[[f64; 3]],
+    v: &[[f64; 3]],
+    h: f64,
+    m: f64,
+    l: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let k = Lucy::new(h);
+    let n = x.len();
+    let mut rho = vec![0.0; n];
+    let mut s = vec![0.0; n];
+    for i in 0..n {
+        for j in 0..n {
+            let rij = [0, 1, 2].map(|c| min_image(x[i][c] - x[j][c], l, 0.5 * l));
+            let r = (rij[0] * rij[0] + rij[1] * rij[1] + rij[2] * rij[2]).sqrt();
+            rho[i] += m * k.w(r);
+            if i != j {
+                let f = k.dw_dr_over_r(r);
+                s[i] += m * f * (0..3).map(|c| (v[i][c] - v[j][c]) * rij[c]).sum::<f64>();
+            }
+        }
+    }
+    let div = (0..n).map(|i| -s[i] / rho[i]).collect();
+    (rho, div)
+}
+
+/// Morris–Monaghan's ∇·v from the continuity equation: over a drift x → x + vΔt,
+/// −ln(ρ(x + vΔt)/ρ(x))/Δt is the SPH pair-sum ∇·v averaged along the drift, so it
+/// equals the pair sum at the drift's midpoint to O(Δt²) (the error falls 4× when Δt
+/// halves) and the one at its end to O(Δt) (2×). A compressive and shearing field on a
+/// jittered 10³ lattice, all pairs.
+#[test]
+fn divergence_from_the_density_change_is_the_pair_sum_along_the_drift() {
+    use rand::{Rng, SeedableRng};
+    let (n, l) = (10usize, 2.0 * std::f64::consts::PI);
+    let jitter =
+        |rng: &mut rand_chacha::ChaCha8Rng| 0.4 * (rng.next_u64() as f64 / u64::MAX as f64) - 0.2;
+    let dx = l / n as f64;
+    let (h, m) = (3.0 * dx, dx * dx * dx);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut x = Vec::new();
+    for a in 0..n {
+        for b in 0..n {
+            for c in 0..n {
+                x.push([a, b, c].map(|q| (q as f64 + 0.5 + jitter(&mut rng)) * dx));
+            }
+        }
+    }
+    let v: Vec<[f64; 3]> = x
+        .iter()
+        .map(|p| {
+            [
+                p[0].sin() * p[1].cos(),
+                p[1].sin() * p[2].cos(),
+                0.5 * p[2].sin(),
+            ]
+        })
+        .collect();
+    let (rho0, _) = density_and_divergence(&x, &v, h, m, l);
+    let moved = |t: f64| -> Vec<[f64; 3]> {
+        x.iter()
+            .zip(&v)
+            .map(|(p, u)| [0, 1, 2].map(|c| (p[c] + u[c] * t).rem_euclid(l)))
+            .collect()
+    };
+    let rms = |a: &[f64]| (a.iter().map(|d| d * d).sum::<f64>() / a.len() as f64).sqrt();
+    let mut errs = Vec::new();
+    for dt in [0.02, 0.01] {
+        let (rho1, div_end) = density_and_divergence(&moved(dt), &v, h, m, l);
+        let (_, div_mid) = density_and_divergence(&moved(0.5 * dt), &v, h, m, l);
+        let cont: Vec<f64> = (0..x.len())
+            .map(|i| morris_monaghan1997::divergence_from_density(rho1[i], rho0[i], dt))
+            .collect();
+        let diff = |a: &[f64]| rms(&cont.iter().zip(a).map(|(c, d)| c - d).collect::<Vec<_>>());
+        errs.push((diff(&div_mid), diff(&div_end), rms(&div_mid)));
+    }
+    let ((mid1, end1, scale), (mid2, end2, _)) = (errs[0], errs[1]);
+    assert!(scale > 0.3, "the field compresses: rms ∇·v {scale}");
+    assert!(mid1 < 1e-3 * scale, "midpoint: {mid1:e} against {scale}");
+    assert!(
+        (3.5..4.5).contains(&(mid1 / mid2)),
+        "O(Δt²): {mid1:e} → {mid2:e}"
+    );
+    assert!(
+        end1 < 0.05 * scale && (1.8..2.2).contains(&(end1 / end2)),
+        "O(Δt): {end1:e} → {end2:e}"
+    );
+}
+
+/// The engine's Morris–Monaghan step reads exactly that estimate: α after a step is
+/// the switch's update with ∇·v = −ln(ρ_new/ρ_old)/Δt from the densities of the two
+/// force evaluations (by permanent id: a list rebuild may reorder the particles).
+#[test]
+fn morris_monaghan_step_reads_the_density_change() {
+    let cfg = av_scene(12, "morris-monaghan");
+    let av = cfg.av.unwrap();
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..20 {
+        sim.step().unwrap();
+    }
+    let n = sim.p.n;
+    let by_id = |sim: &Simulation, f: &[f64]| {
+        let mut out = vec![0.0; n];
+        sim.by_id(f, &mut out);
+        out
+    };
+    let (rho0, alpha0) = (by_id(&sim, &sim.p.rho), by_id(&sim, &sim.p.alpha));
+    assert_eq!(
+        by_id(&sim, &sim.p.rho_prev),
+        rho0,
+        "ρ_prev holds the last ρ"
+    );
+    sim.step().unwrap();
+    let dt = sim.last_dt;
+    let (rho1, alpha1, c1) = (
+        by_id(&sim, &sim.p.rho),
+        by_id(&sim, &sim.p.alpha),
+        by_id(&sim, &sim.p.sound),
+    );
+    let mut raised = 0;
+    for i in 0..n {
+        let d = morris_monaghan1997::divergence_from_density(rho1[i], rho0[i], dt);
+        let expect = morris_monaghan1997::step(&av, alpha0[i], d, c1[i], dt);
+        assert_eq!(alpha1[i], expect, "particle {i}");
+        raised += (alpha1[i] > alpha0[i]) as usize;
+    }
+    assert!(
+        raised > 0 && raised < n,
+        "compression raises some α: {raised} of {n}"
+    );
+}
+
 #[test]
 fn momentum_and_energy_budget_with_av() {
     let cfg = av_scene(12, "none");

@@ -154,8 +154,18 @@ fn domains_built_from_the_scene_alone_equal_the_split_of_the_whole_state() {
 
 #[test]
 fn two_and_three_domains_equal_one_to_round_off_with_migration() {
-    let cfg = common::resolved(&scene(), &[]);
-    for ranks in [2, 3] {
+    // Morris–Monaghan too: its α reads the previous ρ, which migrates with the particle.
+    for (switch, ranks) in [
+        ("cullen-dehnen", 2),
+        ("cullen-dehnen", 3),
+        ("morris-monaghan", 2),
+    ] {
+        let set = format!("artificial_viscosity.switch={switch}");
+        let cfg = common::resolved(&scene(), &[&set]);
+        assert_eq!(
+            cfg.av.unwrap().switch.needs_rho_prev(),
+            switch == "morris-monaghan"
+        );
         let mut sim = Simulation::new(&cfg);
         let mut d = Decomposed::new(&sim, ranks).unwrap();
         let start = owners(&d);
@@ -213,7 +223,7 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
             );
         }
         eprintln!(
-            "R = {ranks}: ghosts {:?}, resplits {}, migrated {moved}, worst {w:?}",
+            "{switch}, R = {ranks}: ghosts {:?}, resplits {}, migrated {moved}, worst {w:?}",
             d.ghost_counts(),
             d.resplits
         );

@@ -147,11 +147,11 @@ pub struct Decomposed<T: Transport = InProcess> {
     all: Vec<f64>,
 }
 
-/// Values per particle in a migration message: id, x, v, then α and the previous
-/// ∇·v where the artificial viscosity carries them (the state a list rebuild
-/// moves; everything else is recomputed before it is read).
+/// Values per particle in a migration message: id, x, v, then α, the previous
+/// ∇·v and the previous ρ where the artificial viscosity carries them (the state a
+/// list rebuild moves; everything else is recomputed before it is read).
 fn state_width(p: &Particles) -> usize {
-    7 + p.av() as usize + p.av_curl() as usize
+    7 + p.av() as usize + p.av_curl() as usize + p.av_rho_prev() as usize
 }
 
 fn push_state(out: &mut Vec<f64>, p: &Particles, i: usize) {
@@ -163,6 +163,9 @@ fn push_state(out: &mut Vec<f64>, p: &Particles, i: usize) {
     }
     if p.av_curl() {
         out.push(p.div_v_prev[i]);
+    }
+    if p.av_rho_prev() {
+        out.push(p.rho_prev[i]);
     }
 }
 
@@ -193,6 +196,10 @@ fn set_state(p: &mut Particles, i: usize, rec: &[f64]) {
     }
     if p.av_curl() {
         p.div_v_prev[i] = rec[k];
+        k += 1;
+    }
+    if p.av_rho_prev() {
+        p.rho_prev[i] = rec[k];
     }
 }
 
@@ -278,6 +285,9 @@ impl<T: Transport> Decomposed<T> {
             }
             if s.p.av_curl() {
                 s.p.div_v_prev.copy_from_slice(&s.p.div_v);
+            }
+            if s.p.av_rho_prev() {
+                s.p.rho_prev.copy_from_slice(&s.p.rho);
             }
         }
         if cfg.av.is_some() {

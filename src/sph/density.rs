@@ -36,7 +36,8 @@ use super::state::{narrow, widen, Particles};
 use rayon::prelude::*;
 
 /// The velocity gradients summed beside ρ: what the artificial viscosity's α switch
-/// reads (Morris–Monaghan ∇·v; Cullen–Dehnen ∇·v and |∇×v|² for its limiter).
+/// reads (Cullen–Dehnen: ∇·v and |∇×v|² for its limiter; Morris–Monaghan reads ∇·v
+/// from the change of ρ instead, and `Divergence` alone is left to benchmarks and tests).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Gradients {
     None,

@@ -118,6 +118,10 @@ impl Simulation {
             // d(∇·v)/dt starts from the initial state's ∇·v.
             sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
         }
+        if sim.p.av_rho_prev() {
+            // ∇·v over the first step from the initial state's ρ.
+            sim.p.rho_prev.copy_from_slice(&sim.p.rho);
+        }
         let (dt0, _) = sim.next_dt_bound();
         sim.dt0 = dt0;
         sim.budget.e0 = sim.kinetic_energy() + sim.internal_energy();
@@ -136,6 +140,7 @@ impl Simulation {
                 av.initial_alpha(),
                 av.switch.needs_gradients(),
                 av.switch.needs_curl(),
+                av.switch.needs_rho_prev(),
             );
         }
         match ids {
@@ -249,6 +254,7 @@ impl Simulation {
             && p.av() == cfg.av.is_some()
             && p.av_gradients() == cfg.av.is_some_and(|a| a.switch.needs_gradients())
             && p.av_curl() == cfg.av.is_some_and(|a| a.switch.needs_curl())
+            && p.av_rho_prev() == cfg.av.is_some_and(|a| a.switch.needs_rho_prev())
             && forcing.is_some() == cfg.forcing.is_some()
             && nl.chunks.len() == n.div_ceil(CHUNK)
             && nl.width() == cfg.scene.particles.precision.block_width();
@@ -489,6 +495,8 @@ impl Simulation {
             av.update(
                 dt,
                 &p.sound,
+                &p.rho,
+                &mut p.rho_prev,
                 &p.div_v,
                 &p.curl2,
                 &mut p.div_v_prev,

@@ -54,6 +54,10 @@ pub struct Particles {
     pub div_v: Vec<f64>,
     /// ∇·v_i of the force evaluation before (Cullen–Dehnen's d(∇·v)/dt; permuted);
     pub div_v_prev: Vec<f64>,
+    /// ρ_i of the force evaluation before (Morris–Monaghan's ∇·v from the change of
+    /// ρ; permuted);
+    #[serde(default)]
+    pub rho_prev: Vec<f64>,
     /// Σ_j m (W′/r) v_ij × r_ij of the pass (Cullen–Dehnen only);
     pub curl: Vec3s,
     /// |∇×v_i|² from it (Cullen–Dehnen only);
@@ -98,6 +102,7 @@ impl Particles {
             av_a: vec![],
             div_v: vec![],
             div_v_prev: vec![],
+            rho_prev: vec![],
             curl: [vec![], vec![], vec![]],
             curl2: vec![],
             av_power: vec![],
@@ -137,6 +142,7 @@ impl Particles {
             &self.av_a,
             &self.div_v,
             &self.div_v_prev,
+            &self.rho_prev,
             &self.curl2,
             &self.av_power,
         ]);
@@ -167,6 +173,7 @@ impl Particles {
             &mut self.av_a,
             &mut self.div_v,
             &mut self.div_v_prev,
+            &mut self.rho_prev,
             &mut self.curl2,
             &mut self.av_power,
         ]);
@@ -235,9 +242,9 @@ impl Particles {
     }
 
     /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; ∇·v only
-    /// when `div` (a switch reads it), ∇×v and the previous ∇·v only when `curl`
-    /// (Cullen–Dehnen).
-    pub fn enable_av(&mut self, alpha0: f64, div: bool, curl: bool) {
+    /// when `div` (the density pass sums it), ∇×v and the previous ∇·v only when
+    /// `curl` (Cullen–Dehnen), the previous ρ only when `rho_prev` (Morris–Monaghan).
+    pub fn enable_av(&mut self, alpha0: f64, div: bool, curl: bool, rho_prev: bool) {
         let n = self.n;
         self.alpha = vec![alpha0; n];
         self.sound = vec![0.0; n];
@@ -250,6 +257,9 @@ impl Particles {
             self.div_v_prev = vec![0.0; n];
             self.curl = zeros3(n);
             self.curl2 = vec![0.0; n];
+        }
+        if rho_prev {
+            self.rho_prev = vec![0.0; n];
         }
     }
 
@@ -266,6 +276,11 @@ impl Particles {
     /// Whether it sums ∇×v too (Cullen–Dehnen).
     pub fn av_curl(&self) -> bool {
         !self.curl2.is_empty()
+    }
+
+    /// Whether the previous step's ρ is carried (Morris–Monaghan's ∇·v).
+    pub fn av_rho_prev(&self) -> bool {
+        !self.rho_prev.is_empty()
     }
 
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
@@ -292,6 +307,9 @@ impl Particles {
         if self.av_curl() {
             apply(&mut self.div_v_prev, order, scratch);
         }
+        if self.av_rho_prev() {
+            apply(&mut self.rho_prev, order, scratch);
+        }
         scratch_u.clear();
         scratch_u.extend(order.iter().map(|&o| self.id[o as usize]));
         std::mem::swap(&mut self.id, scratch_u);
@@ -317,6 +335,7 @@ impl Particles {
             + f(&self.av_a)
             + f(&self.div_v)
             + f(&self.div_v_prev)
+            + f(&self.rho_prev)
             + f3(&self.curl)
             + f(&self.curl2)
             + f(&self.av_power)

@@ -3,9 +3,10 @@
 //! turbulence, Bauer & Springel 2012). One file per published method:
 //!
 //! * `monaghan1997.rs` — the signal-velocity pair term (Monaghan 1997), evaluated
-//!   inside the fused force pass (`forces.rs`), with per-particle α; the switches'
+//!   inside the fused force pass (`forces.rs`), with per-particle α; Cullen–Dehnen's
 //!   velocity gradients are summed by the density pass (`density.rs`);
-//! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997);
+//! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997),
+//!   its ∇·v from the change of the summation density over the step (no pair sums);
 //! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
 //!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses.
 //!
@@ -53,16 +54,23 @@ impl Switch {
         self.gradients() != Gradients::None
     }
 
+    /// Whether the switch reads ∇·v from the change of ρ over the step
+    /// (Morris–Monaghan: the previous ρ_i is carried across steps).
+    pub fn needs_rho_prev(self) -> bool {
+        self == Switch::MorrisMonaghan
+    }
+
     /// Whether it must sum ∇×v too (the Cullen–Dehnen limiter).
     pub fn needs_curl(self) -> bool {
         self.gradients() == Gradients::DivergenceCurl
     }
 
-    /// The velocity gradients the density pass sums for this switch.
+    /// The velocity gradients the density pass sums for this switch: none for
+    /// Morris–Monaghan, whose ∇·v comes from the densities of consecutive steps
+    /// ([`morris_monaghan1997::divergence_from_density`]).
     pub fn gradients(self) -> Gradients {
         match self {
-            Switch::None => Gradients::None,
-            Switch::MorrisMonaghan => Gradients::Divergence,
+            Switch::None | Switch::MorrisMonaghan => Gradients::None,
             Switch::CullenDehnen => Gradients::DivergenceCurl,
         }
     }
@@ -94,13 +102,18 @@ impl AvParams {
         }
     }
 
-    /// Advances every α_i over a step of length `dt` from the gradients of the force
-    /// evaluation that ended it (`div_v`, `curl2`, `div_v_prev` of the one before;
-    /// `curl2` and `div_v_prev` are read by Cullen–Dehnen only).
+    /// Advances every α_i over a step of length `dt` from the force evaluation that
+    /// ended it: Cullen–Dehnen from its summed `div_v`, `curl2` and `div_v_prev` of
+    /// the evaluation before; Morris–Monaghan from `rho` and `rho_prev` of the one
+    /// before (∇·v = −ln(ρ/ρ_prev)/Δt). Each switch then stores what its next step
+    /// compares with (`div_v_prev` ← ∇·v, `rho_prev` ← ρ).
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &self,
         dt: f64,
         sound: &[f64],
+        rho: &[f64],
+        rho_prev: &mut [f64],
         div_v: &[f64],
         curl2: &[f64],
         div_v_prev: &mut [f64],
@@ -113,11 +126,13 @@ impl AvParams {
             Switch::MorrisMonaghan => {
                 alpha
                     .par_chunks_mut(CHUNK)
-                    .zip(div_v.par_chunks(CHUNK))
-                    .zip(sound.par_chunks(CHUNK))
-                    .for_each(|((a, d), c)| {
-                        for ((a, &d), &c) in a.iter_mut().zip(d).zip(c) {
-                            *a = morris_monaghan1997::step(self, *a, d, c, dt);
+                    .zip(rho_prev.par_chunks_mut(CHUNK))
+                    .zip(rho.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
+                    .for_each(|((a, prev), (r, c))| {
+                        for i in 0..a.len() {
+                            let d = morris_monaghan1997::divergence_from_density(r[i], prev[i], dt);
+                            a[i] = morris_monaghan1997::step(self, a[i], d, c[i], dt);
+                            prev[i] = r[i];
                         }
                     });
             }

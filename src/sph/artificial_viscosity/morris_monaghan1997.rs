@@ -7,8 +7,26 @@
 //! Monaghan's τ = ℓ/(0.1 c) with ℓ the smoothing length, taken as h/2). Integrated
 //! over a step implicitly (backward Euler in α, which is linear in α), so the update
 //! is stable for any Δt and α stays in [α_min, α_max] whenever it starts there.
+//!
+//! ∇·v_i is read from the continuity equation, not summed over pairs: with the
+//! summation density (eq 6) and a fixed support, dρ_i/dt = Σ_j m_j v_ij·∇_i W_ij
+//! = −ρ_i (∇·v)_i exactly, (∇·v)_i being the SPH estimate −(1/ρ_i) Σ_j m_j v_ij·∇_i W_ij.
+//! Over a step's drift the velocities are the half-kicked v^{n+1/2}, so
+//! −ln(ρ_i^{n+1}/ρ_i^n)/Δt is that estimate averaged along the drift — the pair sum at
+//! the step's end to O(Δt), since the positions move by vΔt ≪ h — and it costs no pair
+//! work (summed in the density pass it cost 2.7 ms beside the paper method's 21 ms of
+//! pair passes at 32³; `cargo bench --bench engine -- av_same_state`). The switch's
+//! own time scales (τ, 1/|∇·v|) are many steps, so the half-drift lag is beneath
+//! them. `tests/artificial_viscosity.rs` compares the two estimates.
 
 use super::AvParams;
+
+/// ∇·v_i over a step of `dt` from the summation densities at its start (`rho_prev`)
+/// and end (`rho`): −ln(ρ/ρ_prev)/Δt, the continuity equation d ln ρ/dt = −∇·v.
+#[inline]
+pub fn divergence_from_density(rho: f64, rho_prev: f64, dt: f64) -> f64 {
+    -(rho / rho_prev).ln() / dt
+}
 
 /// α after a step of `dt`, from ∇·v and the local sound speed c.
 #[inline]
