@@ -491,17 +491,7 @@ impl Simulation {
     pub fn update_alpha(&mut self, dt: f64) {
         if let Some(av) = &self.cfg.av {
             let t = Instant::now();
-            let p = &mut self.p;
-            av.update(
-                dt,
-                &p.sound,
-                &p.rho,
-                &mut p.rho_prev,
-                &p.div_v,
-                &p.curl2,
-                &mut p.div_v_prev,
-                &mut p.alpha,
-            );
+            av.update(dt, &mut self.p);
             self.timers.forces += t.elapsed();
         }
     }

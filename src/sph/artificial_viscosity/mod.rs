@@ -25,6 +25,7 @@ pub mod monaghan1997;
 pub mod morris_monaghan1997;
 
 use crate::sph::density::Gradients;
+use crate::sph::state::Particles;
 use serde::{Deserialize, Serialize};
 
 /// How α_i is set.
@@ -102,25 +103,24 @@ impl AvParams {
         }
     }
 
-    /// Advances every α_i over a step of length `dt` from the force evaluation that
-    /// ended it: Cullen–Dehnen from its summed `div_v`, `curl2` and `div_v_prev` of
-    /// the evaluation before; Morris–Monaghan from `rho` and `rho_prev` of the one
+    /// Advances every α_i of `p` over a step of length `dt` from the force evaluation
+    /// that ended it: Cullen–Dehnen from its summed `div_v`, `curl2` and `div_v_prev`
+    /// of the evaluation before; Morris–Monaghan from `rho` and `rho_prev` of the one
     /// before (∇·v = −ln(ρ/ρ_prev)/Δt). Each switch then stores what its next step
     /// compares with (`div_v_prev` ← ∇·v, `rho_prev` ← ρ).
-    #[allow(clippy::too_many_arguments)]
-    pub fn update(
-        &self,
-        dt: f64,
-        sound: &[f64],
-        rho: &[f64],
-        rho_prev: &mut [f64],
-        div_v: &[f64],
-        curl2: &[f64],
-        div_v_prev: &mut [f64],
-        alpha: &mut [f64],
-    ) {
+    pub fn update(&self, dt: f64, p: &mut Particles) {
         use rayon::prelude::*;
         const CHUNK: usize = crate::sph::neighbours::CHUNK;
+        let Particles {
+            sound,
+            rho,
+            rho_prev,
+            div_v,
+            curl2,
+            div_v_prev,
+            alpha,
+            ..
+        } = p;
         match self.switch {
             Switch::None => {}
             Switch::MorrisMonaghan => {
