@@ -24,26 +24,43 @@ fn bits(v: &[Vec<f64>; 3]) -> Vec<u64> {
         .collect()
 }
 
+/// Without the AV and with each switch, whose state (α, and the previous ∇·v or ρ
+/// the switch compares with) travels in the saved engine.
 #[test]
 fn engine_restored_mid_run_continues_bit_for_bit() {
-    let cfg = resolved(&scene_text(0, 3), &["time.max_steps="]);
-    let mut a = Simulation::new(&cfg);
-    for _ in 0..60 {
-        a.step().unwrap();
+    for switch in [None, Some("morris-monaghan"), Some("cullen-dehnen")] {
+        let set = switch.map(|s| format!("artificial_viscosity.switch={s}"));
+        let mut sets = vec!["time.max_steps="];
+        sets.extend(set.as_deref());
+        let cfg = resolved(&scene_text(0, 3), &sets);
+        let mut a = Simulation::new(&cfg);
+        for _ in 0..60 {
+            a.step().unwrap();
+        }
+        let saved = a.save();
+        let mut b = Simulation::restore(&cfg, &saved).unwrap();
+        for _ in 0..60 {
+            a.step().unwrap();
+            b.step().unwrap();
+        }
+        let (xa, va) = a.state_by_id();
+        let (xb, vb) = b.state_by_id();
+        assert_eq!(bits(&xa), bits(&xb), "{switch:?}");
+        assert_eq!(bits(&va), bits(&vb), "{switch:?}");
+        assert_eq!(a.budget, b.budget);
+        assert_eq!((a.t.to_bits(), a.step), (b.t.to_bits(), b.step));
+        assert_eq!(a.nl.rebuilds, b.nl.rebuilds);
+        assert_eq!(a.p.alpha.len(), switch.map_or(0, |_| a.p.n));
+        assert_eq!(a.p.alpha, b.p.alpha, "{switch:?}");
+        assert_eq!(
+            a.p.rho_prev.len(),
+            if switch == Some("morris-monaghan") {
+                a.p.n
+            } else {
+                0
+            }
+        );
     }
-    let saved = a.save();
-    let mut b = Simulation::restore(&cfg, &saved).unwrap();
-    for _ in 0..60 {
-        a.step().unwrap();
-        b.step().unwrap();
-    }
-    let (xa, va) = a.state_by_id();
-    let (xb, vb) = b.state_by_id();
-    assert_eq!(bits(&xa), bits(&xb));
-    assert_eq!(bits(&va), bits(&vb));
-    assert_eq!(a.budget, b.budget);
-    assert_eq!((a.t.to_bits(), a.step), (b.t.to_bits(), b.step));
-    assert_eq!(a.nl.rebuilds, b.nl.rebuilds);
 }
 
 #[test]

@@ -23,7 +23,8 @@
 //! * `flatness` (acceleration flatness, relative change), `lnrho-skewness` (skewness of
 //!   ln ρ per volume, absolute change), `spectrum-slope` (the slope of ln E_shell over
 //!   2 ≤ k ≤ n/3, absolute change), `spectrum-slope-resolved` (the same over the range
-//!   the particles resolve, 2 ≤ k ≤ n/6; absolute change), `structure-online` (S_2 at the longest lag, relative change): against the
+//!   the particles resolve, 2 ≤ k ≤ n/6; absolute change), `structure-online` (S_2 at
+//!   the longest lag, relative change): against the
 //!   reference setting (the last one unless `reference` names another, e.g. the finest
 //!   resolution, or an exact online estimator: history depth ≥ longest lag), with the
 //!   error bar √(se² + se_ref²) from the batch-means standard errors. Use the same seed

@@ -31,8 +31,9 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// Bumped whenever the payload's layout or meaning changes (2: half neighbour list;
 /// 4: the neighbour counts left the particle state; 6: the stages' states carry
 /// what an ensemble merge needs — member count, particles per frame — and the
-/// payload an ensemble's other members).
-pub const FORMAT: u32 = 6;
+/// payload an ensemble's other members; 7: the particles carry the previous ρ of
+/// the Morris–Monaghan switch).
+pub const FORMAT: u32 = 7;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

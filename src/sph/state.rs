@@ -56,7 +56,6 @@ pub struct Particles {
     pub div_v_prev: Vec<f64>,
     /// ρ_i of the force evaluation before (Morris–Monaghan's ∇·v from the change of
     /// ρ; permuted);
-    #[serde(default)]
     pub rho_prev: Vec<f64>,
     /// Σ_j m (W′/r) v_ij × r_ij of the pass (Cullen–Dehnen only);
     pub curl: Vec3s,
