@@ -21,6 +21,28 @@ fn configs() -> String {
         .to_string()
 }
 
+/// A study of `quick-16-ma10` at n³ with Δt = 0.05 to t = `end`: the measures (a TOML
+/// list's items), the `[stream]` lines (batch 5 added) and one axis's lines.
+fn quick_study(tag: &str, n: usize, end: f64, measures: &str, stream: &str, axis: &str) -> PathBuf {
+    write_study(
+        tag,
+        &format!(
+            r#"
+name = "tiny-{tag}"
+scene = "{}/quick-16-ma10.toml"
+set = ["particles.n={n}", "time.fixed_dt=0.05", "time.dynamical_times=", "time.end={end}"]
+measures = [{measures}]
+[stream]
+{stream}
+batch = 5
+[[axis]]
+{axis}
+"#,
+            configs()
+        ),
+    )
+}
+
 #[test]
 fn taylor_green_error_falls_with_resolution_and_the_table_has_every_setting() {
     let p = write_study(
@@ -81,23 +103,13 @@ values = [10, 14, 18]
 
 #[test]
 fn statistical_measures_compare_with_the_reference_setting() {
-    let p = write_study(
+    let p = quick_study(
         "stats",
-        &format!(
-            r#"
-name = "tiny-stats"
-scene = "{}/quick-16-ma10.toml"
-set = ["particles.n=8", "time.fixed_dt=0.05", "time.dynamical_times=", "time.end=6"]
-measures = ["flatness", "lnrho-skewness", "structure-online"]
-[stream]
-start = 2.0
-lags = "1,2,4,8"
-batch = 5
-[[axis]]
-values = [{{ "stream.history_depth" = 2, "stream.stride" = 1 }}, {{ "stream.history_depth" = 8, "stream.stride" = 1 }}]
-"#,
-            configs()
-        ),
+        8,
+        6.0,
+        r#""flatness", "lnrho-skewness", "structure-online""#,
+        "start = 2.0\nlags = \"1,2,4,8\"",
+        r#"values = [{ "stream.history_depth" = 2, "stream.stride" = 1 }, { "stream.history_depth" = 8, "stream.stride" = 1 }]"#,
     );
     let (spec, base) = study::load(&p).unwrap();
     let r = study::run(&spec, &base, 1, |_| {}).unwrap();
@@ -128,24 +140,13 @@ values = [{{ "stream.history_depth" = 2, "stream.stride" = 1 }}, {{ "stream.hist
 #[test]
 fn resolved_slope_and_energy_drift_measures_read_the_stage_reports() {
     // 18³ is the smallest n with a resolved range (2 ≤ k ≤ n/6 = 3).
-    let p = write_study(
+    let p = quick_study(
         "resolved",
-        &format!(
-            r#"
-name = "tiny-resolved"
-scene = "{}/quick-16-ma10.toml"
-set = ["particles.n=18", "time.fixed_dt=0.05", "time.dynamical_times=", "time.end=4"]
-measures = ["spectrum-slope-resolved", "e-kin-drift", "noise"]
-[stream]
-start = 1.0
-lags = "1"
-batch = 5
-[[axis]]
-key = "stream.spectrum_every"
-values = [2, 1]
-"#,
-            configs()
-        ),
+        18,
+        4.0,
+        r#""spectrum-slope-resolved", "e-kin-drift", "noise""#,
+        "start = 1.0\nlags = \"1\"",
+        "key = \"stream.spectrum_every\"\nvalues = [2, 1]",
     );
     let (spec, base) = study::load(&p).unwrap();
     let r = study::run(&spec, &base, 1, |_| {}).unwrap();
