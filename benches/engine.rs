@@ -198,8 +198,9 @@ fn av_same_state(c: &mut Criterion) {
 
 /// Whole steps of every method from one state: the developed Cullen–Dehnen flow's
 /// positions and velocities written as an initial-condition file (`init.kind = "file"`)
-/// and each method's engine started from it (its own α, ∇·v and pressure from that
-/// state). Each sample clones the started engine and times `STEPS` steps, so the
+/// and each method's engine started from it (ρ, pressure and ∇·v from that state, α
+/// from the switch's initial value; the pair passes' cost does not depend on α's
+/// value: every approaching pair is evaluated). Each sample clones the started engine and times `STEPS` steps, so the
 /// neighbour rebuilds are in it as often as a run makes them; the clone is not timed.
 /// The measure: the AV's cost beside the paper's method, per step.
 fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
