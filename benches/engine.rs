@@ -133,7 +133,8 @@ fn steps(c: &mut Criterion) {
 /// variant on one state, the Cullen–Dehnen flow after 600 steps (the cost of each
 /// method on the flow the shipped AV scenes produce, apart from the flows' own
 /// differences in clustering), and its density pass alone with each level of velocity
-/// gradients (`density_only/none|div|divcurl`); `av_same_state_steps`: whole steps from it.
+/// gradients (`density_only/none|div|curl`: nothing, the summed ∇·v no switch uses, the
+/// curl Cullen–Dehnen sums); `av_same_state_steps`: whole steps from it.
 fn artificial_viscosity(c: &mut Criterion) {
     av_group(c, "av", 40);
     av_group(c, "av_developed", 600);
@@ -163,10 +164,12 @@ fn av_same_state(c: &mut Criterion) {
             pair_forces::<_, true>(Lucy::new(h), eta, &sim.nl, &mut sim.p);
         })
     });
+    // The summed ∇·v (no switch sums it: they read the change of ρ) for comparison.
+    sim.p.div_v = vec![0.0; sim.p.n];
     for (label, gr) in [
         ("none", Gradients::None),
         ("div", Gradients::Divergence),
-        ("divcurl", Gradients::DivergenceCurl),
+        ("curl", Gradients::Curl),
     ] {
         g.bench_function(BenchmarkId::new("density_only", label), |b| {
             b.iter(|| summation_density_with(Lucy::new(h), &sim.nl, &mut sim.p, gr))

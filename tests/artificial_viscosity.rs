@@ -9,7 +9,7 @@ mod common;
 use proptest::prelude::*;
 use sphturb::sph::artificial_viscosity::{cullen_dehnen2010, monaghan1997, morris_monaghan1997};
 use sphturb::sph::artificial_viscosity::{AvParams, Switch};
-use sphturb::sph::density::summation_density_with;
+use sphturb::sph::density::{summation_density_with, Gradients};
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::{pair_forces, pair_forces_with, update_pressure};
 use sphturb::sph::kernel::{Kernel, Lucy};
@@ -190,9 +190,10 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 
 /// The fused pass (pressure + AV) and the density pass's velocity gradients against
 /// all pairs, on a disordered
-/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇·v and
-/// ∇×v (Cullen–Dehnen) and without gradient sums (Morris–Monaghan, whose ∇·v comes
-/// from the change of ρ: tests below).
+/// state with spread α, at 12³ (2 × 3 schedule blocks) and 16³ (4 × 3), with ∇×v
+/// (Cullen–Dehnen) and without gradient sums (Morris–Monaghan); both switches read ∇·v
+/// from the change of ρ (tests below), and the summed ∇·v they are compared with is
+/// checked here too.
 #[test]
 fn force_pass_with_av_matches_brute_force() {
     for (n, switch) in [
@@ -220,19 +221,27 @@ fn force_pass_with_av_matches_brute_force() {
             let e = max_rel(&sim.p.acc_p[c], &r.acc[c]);
             assert!(e < 1e-11, "{n}³ a^p + a^AV [{c}]: {e:e}");
         }
+        assert!(sim.p.div_v.is_empty(), "no switch sums ∇·v");
+        assert_eq!(sim.p.rho_prev.len(), sim.p.n);
         if switch == "cullen-dehnen" {
-            assert_eq!(sim.p.div_v.len(), sim.p.n);
-            let e = max_rel(&sim.p.div_v, &r.div);
-            assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
             let e = max_rel(&sim.p.curl2, &r.curl2);
             assert!(e < 1e-11, "{n}³ |∇×v|²: {e:e}");
         } else {
             assert!(
-                sim.p.div_v.is_empty() && sim.p.curl2.is_empty(),
+                sim.p.curl2.is_empty(),
                 "Morris–Monaghan sums no velocity gradient"
             );
-            assert_eq!(sim.p.rho_prev.len(), sim.p.n);
         }
+        // The summed ∇·v, with its array allocated as the switches do not.
+        let mut summed = sim.p.clone();
+        summed.div_v = vec![0.0; summed.n];
+        summation_density_with(k, &sim.nl, &mut summed, Gradients::Divergence);
+        let e = max_rel(&summed.div_v, &r.div);
+        assert!(e < 1e-11, "{n}³ ∇·v: {e:e}");
+        assert_eq!(
+            summed.rho, sim.p.rho,
+            "ρ does not depend on the gradients summed"
+        );
         assert!(power < 0.0, "the AV dissipates: {power}");
         assert!(
             (power - r.power).abs() < 1e-10 * r.power.abs(),
@@ -379,6 +388,101 @@ fn morris_monaghan_step_reads_the_density_change() {
     assert!(
         raised > 0 && raised < n,
         "compression raises some α: {raised} of {n}"
+    );
+}
+
+/// The engine's Cullen–Dehnen step reads the same estimate: α after a step is the
+/// switch's update with ∇·v = −ln(ρ_new/ρ_old)/Δt, d(∇·v)/dt its change from the
+/// step before's estimate over Δt, and the summed |∇×v|² of the step's density pass.
+#[test]
+fn cullen_dehnen_step_reads_the_density_change() {
+    let cfg = av_scene(12, "cullen-dehnen");
+    let av = cfg.av.unwrap();
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..20 {
+        sim.step().unwrap();
+    }
+    let n = sim.p.n;
+    let by_id = |sim: &Simulation, f: &[f64]| {
+        let mut out = vec![0.0; n];
+        sim.by_id(f, &mut out);
+        out
+    };
+    let dt0 = sim.last_dt;
+    let (rho0, alpha0, prev0) = (
+        by_id(&sim, &sim.p.rho),
+        by_id(&sim, &sim.p.alpha),
+        by_id(&sim, &sim.p.div_v_prev),
+    );
+    assert_eq!(
+        by_id(&sim, &sim.p.rho_prev),
+        rho0,
+        "ρ_prev holds the last ρ"
+    );
+    sim.step().unwrap();
+    let dt = sim.last_dt;
+    let (rho1, alpha1, c1, w2, prev1) = (
+        by_id(&sim, &sim.p.rho),
+        by_id(&sim, &sim.p.alpha),
+        by_id(&sim, &sim.p.sound),
+        by_id(&sim, &sim.p.curl2),
+        by_id(&sim, &sim.p.div_v_prev),
+    );
+    let mut raised = 0;
+    for i in 0..n {
+        let d = morris_monaghan1997::divergence_from_density(rho1[i], rho0[i], dt);
+        assert_eq!(prev1[i], d, "div_v_prev holds this step's ∇·v");
+        let expect =
+            cullen_dehnen2010::step(&av, alpha0[i], d, (d - prev0[i]) / dt, w2[i], c1[i], dt);
+        assert_eq!(alpha1[i], expect, "particle {i}");
+        raised += (alpha1[i] > alpha0[i]) as usize;
+    }
+    assert!(dt0 > 0.0);
+    assert!(
+        raised > 0 && raised < n,
+        "a growing compression raises some α: {raised} of {n}"
+    );
+}
+
+/// The first step has no step before: d(∇·v)/dt is taken as zero, so α is not
+/// raised on it even where the start already compresses (a converging velocity
+/// field on the lattice, as an initial-condition file may hold): against a
+/// "previous" ∇·v of zero the same step would have raised α wherever ∇·v < 0.
+#[test]
+fn cullen_dehnen_first_step_has_no_source() {
+    let cfg = av_scene(12, "cullen-dehnen");
+    let av = cfg.av.unwrap();
+    let mut sim = Simulation::new(&cfg);
+    for i in 0..sim.p.n {
+        sim.p.v[0][i] = 0.5 * sim.p.x[0][i].sin();
+    }
+    let before = sim.p.alpha.clone();
+    sim.step().unwrap();
+    let dt = sim.last_dt;
+    let mut compressing = 0;
+    for i in 0..sim.p.n {
+        let d = sim.p.div_v_prev[i];
+        let without_rule = cullen_dehnen2010::step(
+            &av,
+            before[i],
+            d,
+            d / dt,
+            sim.p.curl2[i],
+            sim.p.sound[i],
+            dt,
+        );
+        compressing += (without_rule > before[i]) as usize;
+        let expect =
+            cullen_dehnen2010::step(&av, before[i], d, 0.0, sim.p.curl2[i], sim.p.sound[i], dt);
+        assert_eq!(sim.p.alpha[i], expect, "particle {i}");
+        assert!(
+            sim.p.alpha[i] <= before[i],
+            "particle {i}: α rose on the first step"
+        );
+    }
+    assert!(
+        compressing > sim.p.n / 4,
+        "the start compresses: {compressing}"
     );
 }
 

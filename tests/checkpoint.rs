@@ -52,14 +52,12 @@ fn engine_restored_mid_run_continues_bit_for_bit() {
         assert_eq!(a.nl.rebuilds, b.nl.rebuilds);
         assert_eq!(a.p.alpha.len(), switch.map_or(0, |_| a.p.n));
         assert_eq!(a.p.alpha, b.p.alpha, "{switch:?}");
-        assert_eq!(
-            a.p.rho_prev.len(),
-            if switch == Some("morris-monaghan") {
-                a.p.n
-            } else {
-                0
-            }
-        );
+        // Both switches carry the previous ρ (their ∇·v), Cullen–Dehnen the previous
+        // ∇·v too; the constant α neither.
+        let switched = matches!(switch, Some("morris-monaghan" | "cullen-dehnen"));
+        assert_eq!(a.p.rho_prev.len(), if switched { a.p.n } else { 0 });
+        assert_eq!(a.p.rho_prev, b.p.rho_prev, "{switch:?}");
+        assert_eq!(a.p.div_v_prev, b.p.div_v_prev, "{switch:?}");
     }
 }
 

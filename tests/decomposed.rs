@@ -154,7 +154,8 @@ fn domains_built_from_the_scene_alone_equal_the_split_of_the_whole_state() {
 
 #[test]
 fn two_and_three_domains_equal_one_to_round_off_with_migration() {
-    // Morris–Monaghan too: its α reads the previous ρ, which migrates with the particle.
+    // Both switches read the previous ρ (their ∇·v), which migrates with the
+    // particle; Cullen–Dehnen its previous ∇·v too.
     for (switch, ranks) in [
         ("cullen-dehnen", 2),
         ("cullen-dehnen", 3),
@@ -162,10 +163,7 @@ fn two_and_three_domains_equal_one_to_round_off_with_migration() {
     ] {
         let set = format!("artificial_viscosity.switch={switch}");
         let cfg = common::resolved(&scene(), &[&set]);
-        assert_eq!(
-            cfg.av.unwrap().switch.needs_rho_prev(),
-            switch == "morris-monaghan"
-        );
+        assert!(cfg.av.unwrap().switch.needs_rho_prev());
         let mut sim = Simulation::new(&cfg);
         let mut d = Decomposed::new(&sim, ranks).unwrap();
         let start = owners(&d);

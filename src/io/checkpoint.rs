@@ -32,8 +32,9 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// 4: the neighbour counts left the particle state; 6: the stages' states carry
 /// what an ensemble merge needs — member count, particles per frame — and the
 /// payload an ensemble's other members; 7: the particles carry the previous ρ of
-/// the Morris–Monaghan switch).
-pub const FORMAT: u32 = 7;
+/// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
+/// too and its previous ∇·v is the density-change estimate).
+pub const FORMAT: u32 = 8;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

@@ -283,9 +283,6 @@ impl<T: Transport> Decomposed<T> {
             if s.p.viscous() {
                 zero_where(&mut s.p.acc_v, &dom.ghost);
             }
-            if s.p.av_curl() {
-                s.p.div_v_prev.copy_from_slice(&s.p.div_v);
-            }
             if s.p.av_rho_prev() {
                 s.p.rho_prev.copy_from_slice(&s.p.rho);
             }

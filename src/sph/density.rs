@@ -16,8 +16,11 @@
 //! than beside the force pass's seven: measured 5% faster for a whole Cullen–Dehnen
 //! run on an AVX2 host (docs/performance.md). The velocities do not change between
 //! the two passes of a step, so the values are the same; the Lucy kernel's W and
-//! W′/r share q and 1 − q. After the pass `div_v` holds ∇·v_i
-//! and `curl2` |∇×v_i|² (the particle's own ρ_i, complete once every pair is in).
+//! W′/r share q and 1 − q. After the pass `div_v` holds ∇·v_i (when summed)
+//! and `curl2` |∇×v_i|² (when summed; the particle's own ρ_i, complete once every
+//! pair is in). The switches read ∇·v from the change of ρ over the step instead
+//! (`artificial_viscosity/morris_monaghan1997.rs`), so a step sums at most the curl;
+//! the summed ∇·v is the reference the tests compare that estimate with.
 //!
 //! The pass is generic over the block type: eight f64 lanes straight on the
 //! particle arrays (default), or sixteen f32 lanes on f32 copies of the list
@@ -27,23 +30,39 @@
 
 use super::block::{for_each_block, Periodic};
 use super::kernel::Kernel;
-use super::neighbours::{NeighbourList, CHUNK};
+use super::neighbours::NeighbourList;
 use super::pairs::for_each_owner;
 use super::par::{disjoint3, for_each_chunk, DisjointMut};
 use super::simd::{F64x8, Lanes};
 use super::simd32::F32x16;
 use super::state::{narrow, widen, Particles};
-use rayon::prelude::*;
 
 /// The velocity gradients summed beside ρ: what the artificial viscosity's α switch
-/// reads (Cullen–Dehnen: ∇·v and |∇×v|² for its limiter; Morris–Monaghan reads ∇·v
-/// from the change of ρ instead, and `Divergence` alone is left to benchmarks and tests).
+/// reads (Cullen–Dehnen: |∇×v|² for its limiter). Both switches read ∇·v from the
+/// change of ρ over the step instead; the summed `Divergence` is left to the tests
+/// that compare the two estimates, and to benchmarks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Gradients {
     None,
     Divergence,
-    DivergenceCurl,
+    Curl,
 }
+
+impl Gradients {
+    /// The pass's `G` flags: bit 0 ∇·v, bit 1 ∇×v.
+    const fn flags(self) -> u8 {
+        match self {
+            Gradients::None => 0,
+            Gradients::Divergence => DIV,
+            Gradients::Curl => CURL,
+        }
+    }
+}
+
+/// `G` flag: Σ m (W′/r) v_ij·r_ij is summed.
+const DIV: u8 = 1;
+/// `G` flag: Σ m (W′/r) r_ij × v_ij is summed.
+const CURL: u8 = 2;
 
 /// Fills `p.rho` and `p.min_r2` from the half neighbour list, in the precision the
 /// list's block width selects.
@@ -51,9 +70,10 @@ pub fn summation_density<K: Kernel>(k: K, nl: &NeighbourList, p: &mut Particles)
     summation_density_with(k, nl, p, Gradients::None)
 }
 
-/// `summation_density`, and with `g` the velocity gradients: `p.div_v` ← ∇·v_i and,
-/// with the curl, `p.curl` ← Σ_j m (W′/r) r_ij × v_ij, `p.curl2` ← |∇×v_i|². The
-/// gradients need f64 lists and the arrays allocated (`Particles::enable_av`).
+/// `summation_density`, and with `g` the velocity gradients: with the divergence
+/// `p.div_v` ← ∇·v_i, with the curl `p.curl` ← Σ_j m (W′/r) r_ij × v_ij and
+/// `p.curl2` ← |∇×v_i|². The gradients need f64 lists and the arrays allocated
+/// (`Particles::enable_av`).
 pub fn summation_density_with<K: Kernel>(
     k: K,
     nl: &NeighbourList,
@@ -62,8 +82,12 @@ pub fn summation_density_with<K: Kernel>(
 ) {
     let n = p.n;
     if nl.width() == F64x8::N {
-        let (grads, curl) = (g != Gradients::None, g == Gradients::DivergenceCurl);
-        assert!(!grads || p.av_gradients(), "∇·v summed without its array");
+        let (grads, div, curl) = (
+            g != Gradients::None,
+            g == Gradients::Divergence,
+            g == Gradients::Curl,
+        );
+        assert!(!div || p.av_gradients(), "∇·v summed without its array");
         assert!(!curl || p.av_curl(), "∇×v summed without its arrays");
         {
             // Outputs zeroed (the pass adds into them), in one loop.
@@ -73,7 +97,7 @@ pub fn summation_density_with<K: Kernel>(
             // SAFETY: each chunk writes its own indices.
             for_each_chunk(n, |r| unsafe {
                 rho.slice_mut(r.clone()).fill(0.0);
-                if grads {
+                if div {
                     dv.slice_mut(r.clone()).fill(0.0);
                 }
                 if curl {
@@ -93,11 +117,15 @@ pub fn summation_density_with<K: Kernel>(
         };
         match g {
             Gradients::None => dispatch::<K, F64x8, 0>(k, nl, p.mass, x, out),
-            Gradients::Divergence => dispatch::<K, F64x8, 1>(k, nl, p.mass, x, out),
-            Gradients::DivergenceCurl => dispatch::<K, F64x8, 2>(k, nl, p.mass, x, out),
+            Gradients::Divergence => {
+                dispatch::<K, F64x8, { Gradients::Divergence.flags() }>(k, nl, p.mass, x, out)
+            }
+            Gradients::Curl => {
+                dispatch::<K, F64x8, { Gradients::Curl.flags() }>(k, nl, p.mass, x, out)
+            }
         }
         if grads {
-            finish_gradients(p);
+            finish_gradients(p, div, curl);
         }
     } else {
         assert!(
@@ -136,29 +164,39 @@ pub fn summation_density_with<K: Kernel>(
     }
 }
 
-/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij and |∇×v_i|² from the pass's sums, in
-/// one loop over the particles.
-fn finish_gradients(p: &mut Particles) {
-    let (rho, curl) = (&p.rho, &p.curl);
-    let with_curl = p.av_curl();
-    // The unchecked writes below rely on this length.
-    assert!(!with_curl || p.curl2.len() == rho.len());
+/// ∇·v_i = −(1/ρ_i) Σ_j m (W′/r) v_ij·r_ij (with `div`) and |∇×v_i|² (with
+/// `curl`) from the pass's sums, in one loop over the particles.
+fn finish_gradients(p: &mut Particles, div: bool, curl: bool) {
+    let n = p.n;
+    let (rho, curl_sum) = (&p.rho, &p.curl);
+    // The unchecked writes below rely on these lengths.
+    assert!(!div || p.div_v.len() == n);
+    assert!(!curl || p.curl2.len() == n);
+    let d_out = DisjointMut::new(&mut p.div_v);
     let w2 = DisjointMut::new(&mut p.curl2);
-    p.div_v
-        .par_chunks_mut(CHUNK)
-        .enumerate()
-        .for_each(|(ch, d)| {
-            for (k, d) in d.iter_mut().enumerate() {
-                let i = ch * CHUNK + k;
-                let inv = 1.0 / rho[i];
-                *d *= -inv;
-                if with_curl {
-                    let w = [curl[0][i], curl[1][i], curl[2][i]];
-                    // SAFETY: chunk ch writes its own indices; curl2 has length n.
-                    unsafe { w2.set(i, (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv * inv) };
-                }
+    // SAFETY: each chunk writes its own indices, within the lengths asserted.
+    for_each_chunk(n, |r| unsafe {
+        let d = if div {
+            d_out.slice_mut(r.clone())
+        } else {
+            &mut []
+        };
+        let w2 = if curl {
+            w2.slice_mut(r.clone())
+        } else {
+            &mut []
+        };
+        for (k, i) in r.enumerate() {
+            let inv = 1.0 / rho[i];
+            if div {
+                d[k] *= -inv;
             }
-        });
+            if curl {
+                let w = [curl_sum[0][i], curl_sum[1][i], curl_sum[2][i]];
+                w2[k] = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * inv * inv;
+            }
+        }
+    });
 }
 
 /// Picks the pass for the list's images: per-pair minimum image where its blocks may
@@ -199,7 +237,7 @@ struct Out<'a, E> {
     curl: [&'a mut [E]; 3],
 }
 
-/// `G`: 0 ρ only, 1 with Σ m (W′/r) v_ij·r_ij, 2 with Σ m (W′/r) r_ij × v_ij too.
+/// `G`: 0 ρ only; flags [`DIV`] Σ m (W′/r) v_ij·r_ij, [`CURL`] Σ m (W′/r) r_ij × v_ij.
 fn density_pass<K: Kernel, V: Lanes, const MIXED: bool, const G: u8>(
     k: K,
     nl: &NeighbourList,
@@ -222,11 +260,14 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool, const G: u8>(
         curl,
     } = out;
     assert!(rho.len() == n && min_r2.len() == n);
-    if G > 0 {
-        // The unchecked loads and writes below rely on these lengths.
-        assert!(v.iter().all(|c| c.len() == n) && div.len() == n);
+    // The unchecked loads and writes below rely on these lengths.
+    if G != 0 {
+        assert!(v.iter().all(|c| c.len() == n));
     }
-    if G > 1 {
+    if G & DIV != 0 {
+        assert!(div.len() == n);
+    }
+    if G & CURL != 0 {
         assert!(curl.iter().all(|c| c.len() == n));
     }
     let rho = DisjointMut::new(rho);
@@ -248,7 +289,7 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool, const G: u8>(
         // stores leave the captured values alone, and would reload them per block).
         let (kern, zero, cut2) = (k, zero, cut2);
         let xi = [to64(x[0][i]), to64(x[1][i]), to64(x[2][i])];
-        let vi = if G > 0 {
+        let vi = if G != 0 {
             [0, 1, 2].map(|c| splat(to64(v[c][i])))
         } else {
             [zero; 3]
@@ -272,18 +313,20 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool, const G: u8>(
             unsafe {
                 mw.add_into(&rho, s, valid);
             }
-            if G > 0 {
+            if G != 0 {
                 // f = m W′/r; the sums f (v_ij·r_ij) and f (r_ij × v_ij) are the same
                 // for i and j.
                 let f = V::select(valid, kern.dw_dr_over_r_at(r), zero);
                 // SAFETY: the block's lanes are in 0..n (block.rs), lengths
                 // asserted above.
                 let vij = [0, 1, 2].map(|c| vi[c] - unsafe { V::load_masked(v[c], s, valid) });
-                let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
-                dv = f.acc_mul_add(dot, dv);
-                // SAFETY: the partners in `blocks` are this task's (pairs.rs).
-                unsafe { f.add_product_into(dot, &div_out, s, valid) };
-                if G > 1 {
+                if G & DIV != 0 {
+                    let dot = rij[2].mul_add(vij[2], rij[1].mul_add(vij[1], rij[0] * vij[0]));
+                    dv = f.acc_mul_add(dot, dv);
+                    // SAFETY: the partners in `blocks` are this task's (pairs.rs).
+                    unsafe { f.add_product_into(dot, &div_out, s, valid) };
+                }
+                if G & CURL != 0 {
                     let cr = [
                         rij[2].mul_add(vij[1], -(rij[1] * vij[2])),
                         rij[0].mul_add(vij[2], -(rij[2] * vij[0])),
@@ -303,10 +346,10 @@ fn density_pass<K: Kernel, V: Lanes, const MIXED: bool, const G: u8>(
         unsafe {
             rho.add(i, V::elem(self_term + V::acc_sum(acc)));
             minr2.set(i, rmin2.min_lane());
-            if G > 0 {
+            if G & DIV != 0 {
                 div_out.add(i, V::elem(V::acc_sum(dv)));
             }
-            if G > 1 {
+            if G & CURL != 0 {
                 for c in 0..3 {
                     curl_out[c].add(i, V::elem(V::acc_sum(cu[c])));
                 }

@@ -114,10 +114,6 @@ impl Simulation {
         }
         sim.budget.av_power = sim.compute_sph_forces();
         sim.take_initial_viscous_acceleration();
-        if sim.p.av_curl() {
-            // d(∇·v)/dt starts from the initial state's ∇·v.
-            sim.p.div_v_prev.copy_from_slice(&sim.p.div_v);
-        }
         if sim.p.av_rho_prev() {
             // ∇·v over the first step from the initial state's ρ.
             sim.p.rho_prev.copy_from_slice(&sim.p.rho);
@@ -138,7 +134,6 @@ impl Simulation {
         if let Some(av) = &cfg.av {
             p.enable_av(
                 av.initial_alpha(),
-                av.switch.needs_gradients(),
                 av.switch.needs_curl(),
                 av.switch.needs_rho_prev(),
             );
@@ -252,7 +247,7 @@ impl Simulation {
             && p.viscous() == cfg.nu.is_some()
             && p.forced() == cfg.forcing.is_some()
             && p.av() == cfg.av.is_some()
-            && p.av_gradients() == cfg.av.is_some_and(|a| a.switch.needs_gradients())
+            && !p.av_gradients()
             && p.av_curl() == cfg.av.is_some_and(|a| a.switch.needs_curl())
             && p.av_rho_prev() == cfg.av.is_some_and(|a| a.switch.needs_rho_prev())
             && forcing.is_some() == cfg.forcing.is_some()
@@ -486,12 +481,13 @@ impl Simulation {
         r
     }
 
-    /// Advances every α_i over a step of `dt` from the gradients of the force pass
-    /// that ended it (the switch of the artificial viscosity; nothing without one).
+    /// Advances every α_i over a step of `dt` from the force evaluation that ended
+    /// it (the switch of the artificial viscosity; nothing without one). Called
+    /// before the step is counted: `step == 0` is the run's first.
     pub fn update_alpha(&mut self, dt: f64) {
         if let Some(av) = &self.cfg.av {
             let t = Instant::now();
-            av.update(dt, &mut self.p);
+            av.update(dt, &mut self.p, self.step == 0);
             self.timers.forces += t.elapsed();
         }
     }

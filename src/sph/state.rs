@@ -50,11 +50,13 @@ pub struct Particles {
     pub sound: Vec<f64>,
     /// α_i/ρ_i, the particle-wise factor of the pair term (`monaghan1997.rs`);
     pub av_a: Vec<f64>,
-    /// Σ_j m (W′/r) r_ij·v_ij of the pass, then ∇·v_i = −that/ρ_i (switches only);
+    /// Σ_j m (W′/r) r_ij·v_ij of the pass, then ∇·v_i = −that/ρ_i (the summed
+    /// estimate: allocated by tests and benchmarks only);
     pub div_v: Vec<f64>,
-    /// ∇·v_i of the force evaluation before (Cullen–Dehnen's d(∇·v)/dt; permuted);
+    /// ∇·v_i of the step before, from the change of ρ (Cullen–Dehnen's d(∇·v)/dt;
+    /// permuted);
     pub div_v_prev: Vec<f64>,
-    /// ρ_i of the force evaluation before (Morris–Monaghan's ∇·v from the change of
+    /// ρ_i of the force evaluation before (both switches' ∇·v from the change of
     /// ρ; permuted);
     pub rho_prev: Vec<f64>,
     /// Σ_j m (W′/r) v_ij × r_ij of the pass (Cullen–Dehnen only);
@@ -240,18 +242,16 @@ impl Particles {
         !self.force[0].is_empty()
     }
 
-    /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; ∇·v only
-    /// when `div` (the density pass sums it), ∇×v and the previous ∇·v only when
-    /// `curl` (Cullen–Dehnen), the previous ρ only when `rho_prev` (Morris–Monaghan).
-    pub fn enable_av(&mut self, alpha0: f64, div: bool, curl: bool, rho_prev: bool) {
+    /// Allocates the artificial viscosity's arrays, every α_i = `alpha0`; ∇×v and
+    /// the previous ∇·v only when `curl` (Cullen–Dehnen), the previous ρ only when
+    /// `rho_prev` (both switches). No switch sums ∇·v (`div_v` stays empty: the
+    /// tests that compare the summed estimate allocate it themselves).
+    pub fn enable_av(&mut self, alpha0: f64, curl: bool, rho_prev: bool) {
         let n = self.n;
         self.alpha = vec![alpha0; n];
         self.sound = vec![0.0; n];
         self.av_a = vec![0.0; n];
         self.av_power = vec![0.0; n];
-        if div || curl {
-            self.div_v = vec![0.0; n];
-        }
         if curl {
             self.div_v_prev = vec![0.0; n];
             self.curl = zeros3(n);
@@ -267,7 +267,7 @@ impl Particles {
         !self.alpha.is_empty()
     }
 
-    /// Whether the force pass sums ∇·v (an α switch is on).
+    /// Whether the summed ∇·v has its array (tests and benchmarks only).
     pub fn av_gradients(&self) -> bool {
         !self.div_v.is_empty()
     }

@@ -7,10 +7,15 @@
 //! τ_i = h/(C c_i).
 //!
 //! h is the kernel support κΔx, C the scene's `decay` (default 0.2; Phantom's
-//! σ_decay = 0.1 with its smoothing length, half the support). d(∇·v)/dt is the
-//! difference of ∇·v between consecutive force evaluations over Δt. The shear
+//! σ_decay = 0.1 with its smoothing length, half the support). ∇·v_i is the SPH
+//! estimate read from the change of the summation density over the step,
+//! −ln(ρ_i^{n+1}/ρ_i^n)/Δt (`morris_monaghan1997::divergence_from_density`: the pair
+//! sum averaged along the drift, with no pair work), and d(∇·v)/dt the difference of
+//! that estimate between consecutive steps over Δt (zero on a run's first step,
+//! which has none before it); Cullen & Dehnen difference their ∇·v the same way,
+//! between consecutive steps. The shear
 //! limiter ξ_i = (∇·v_i)² / ((∇·v_i)² + |∇×v_i|²) is Balsara's (1995) form, which
-//! reads the vorticity the density pass sums beside ∇·v; Cullen & Dehnen's own limiter
+//! reads the vorticity the density pass sums (the switch's one pair sum); Cullen & Dehnen's own limiter
 //! weights ∇·v by 2(1 − R_i)⁴ and compares with the traceless shear tensor, which
 //! would need a full velocity-gradient tensor and a second kernel sum per pair.
 //! The signal speed of α_loc and τ is the particle's sound speed c_i.

@@ -6,9 +6,11 @@
 //!   inside the fused force pass (`forces.rs`), with per-particle α; Cullen–Dehnen's
 //!   velocity gradients are summed by the density pass (`density.rs`);
 //! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997),
-//!   its ∇·v from the change of the summation density over the step (no pair sums);
+//!   and the ∇·v both switches read: from the change of the summation density over
+//!   the step (no pair sums);
 //! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
-//!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses.
+//!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses; its ∇×v is
+//!   the one gradient the density pass sums.
 //!
 //! The effect is absent unless the scene has an `[artificial_viscosity]` section:
 //! the force pass is then compiled without it and no array of this module is
@@ -50,29 +52,24 @@ impl Switch {
         }
     }
 
-    /// Whether the density pass must sum ∇·v for this switch.
-    pub fn needs_gradients(self) -> bool {
-        self.gradients() != Gradients::None
-    }
-
-    /// Whether the switch reads ∇·v from the change of ρ over the step
-    /// (Morris–Monaghan: the previous ρ_i is carried across steps).
+    /// Whether the switch reads ∇·v from the change of ρ over the step (both
+    /// switches: the previous ρ_i is carried across steps).
     pub fn needs_rho_prev(self) -> bool {
-        self == Switch::MorrisMonaghan
+        self != Switch::None
     }
 
-    /// Whether it must sum ∇×v too (the Cullen–Dehnen limiter).
+    /// Whether the density pass must sum ∇×v (the Cullen–Dehnen limiter).
     pub fn needs_curl(self) -> bool {
-        self.gradients() == Gradients::DivergenceCurl
+        self.gradients() == Gradients::Curl
     }
 
-    /// The velocity gradients the density pass sums for this switch: none for
-    /// Morris–Monaghan, whose ∇·v comes from the densities of consecutive steps
-    /// ([`morris_monaghan1997::divergence_from_density`]).
+    /// The velocity gradients the density pass sums for this switch: ∇×v for
+    /// Cullen–Dehnen's limiter, nothing else — both switches' ∇·v comes from the
+    /// densities of consecutive steps ([`morris_monaghan1997::divergence_from_density`]).
     pub fn gradients(self) -> Gradients {
         match self {
             Switch::None | Switch::MorrisMonaghan => Gradients::None,
-            Switch::CullenDehnen => Gradients::DivergenceCurl,
+            Switch::CullenDehnen => Gradients::Curl,
         }
     }
 }
@@ -104,23 +101,25 @@ impl AvParams {
     }
 
     /// Advances every α_i of `p` over a step of length `dt` from the force evaluation
-    /// that ended it: Cullen–Dehnen from its summed `div_v`, `curl2` and `div_v_prev`
-    /// of the evaluation before; Morris–Monaghan from `rho` and `rho_prev` of the one
-    /// before (∇·v = −ln(ρ/ρ_prev)/Δt). Each switch then stores what its next step
-    /// compares with (`div_v_prev` ← ∇·v, `rho_prev` ← ρ).
-    pub fn update(&self, dt: f64, p: &mut Particles) {
+    /// that ended it. Both switches read ∇·v = −ln(ρ/ρ_prev)/Δt from `rho` and the
+    /// `rho_prev` of the evaluation before; Cullen–Dehnen also its summed `curl2`
+    /// and the step before's ∇·v (`div_v_prev`), d(∇·v)/dt being their difference
+    /// over Δt — zero on the run's `first_step`, which has no step before. Each
+    /// switch then stores what its next step compares with (`rho_prev` ← ρ,
+    /// `div_v_prev` ← ∇·v).
+    pub fn update(&self, dt: f64, p: &mut Particles, first_step: bool) {
         use rayon::prelude::*;
         const CHUNK: usize = crate::sph::neighbours::CHUNK;
         let Particles {
             sound,
             rho,
             rho_prev,
-            div_v,
             curl2,
             div_v_prev,
             alpha,
             ..
         } = p;
+        let divergence = morris_monaghan1997::divergence_from_density;
         match self.switch {
             Switch::None => {}
             Switch::MorrisMonaghan => {
@@ -130,7 +129,7 @@ impl AvParams {
                     .zip(rho.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
                     .for_each(|((a, prev), (r, c))| {
                         for i in 0..a.len() {
-                            let d = morris_monaghan1997::divergence_from_density(r[i], prev[i], dt);
+                            let d = divergence(r[i], prev[i], dt);
                             a[i] = morris_monaghan1997::step(self, a[i], d, c[i], dt);
                             prev[i] = r[i];
                         }
@@ -140,14 +139,19 @@ impl AvParams {
                 alpha
                     .par_chunks_mut(CHUNK)
                     .zip(div_v_prev.par_chunks_mut(CHUNK))
-                    .zip(div_v.par_chunks(CHUNK))
+                    .zip(rho_prev.par_chunks_mut(CHUNK).zip(rho.par_chunks(CHUNK)))
                     .zip(curl2.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
-                    .for_each(|(((a, prev), d), (w2, c))| {
+                    .for_each(|(((a, d_prev), (r_prev, r)), (w2, c))| {
                         for i in 0..a.len() {
-                            let ddiv_dt = (d[i] - prev[i]) / dt;
-                            a[i] =
-                                cullen_dehnen2010::step(self, a[i], d[i], ddiv_dt, w2[i], c[i], dt);
-                            prev[i] = d[i];
+                            let d = divergence(r[i], r_prev[i], dt);
+                            let ddiv_dt = if first_step {
+                                0.0
+                            } else {
+                                (d - d_prev[i]) / dt
+                            };
+                            a[i] = cullen_dehnen2010::step(self, a[i], d, ddiv_dt, w2[i], c[i], dt);
+                            d_prev[i] = d;
+                            r_prev[i] = r[i];
                         }
                     });
             }
