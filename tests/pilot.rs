@@ -48,3 +48,107 @@ dynamical_times = 2.0
     // A scene without the pilot option is left as it is.
     assert!(calibrate(&plain).unwrap().pilot.is_none());
 }
+
+/// The AV scene at 16³, fixed Δt 0.02, 8 T_D, the Mach control frozen at 3 T_D.
+fn mach_scene(extra: &[&str]) -> sphturb::scene::Resolved {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/paper-32-ma10-av.toml"
+    ))
+    .unwrap();
+    let mut sets = vec!["particles.n=16", "time.fixed_dt=0.02"];
+    sets.extend_from_slice(extra);
+    common::resolved(&text, &sets)
+}
+
+/// The time-weighted mean Ma = v′/c_s over the window after the Mach control's
+/// freeze, to the end of the run.
+fn window_mach(cfg: &sphturb::scene::Resolved) -> f64 {
+    let mut sim = Simulation::new(cfg);
+    let (mut sum, mut span) = (0.0, 0.0);
+    while sim.t < cfg.t_end {
+        sim.step().unwrap();
+        if !sim.mach_control_active() {
+            sum += Diagnostics::bulk(&sim).mach * sim.last_dt;
+            span += sim.last_dt;
+        }
+    }
+    sum / span
+}
+
+/// `eos.mach_pilot`: the window-mean Ma of one run misses its target by the window's
+/// E_k swing (here +12%); the pilot at 8³, with the same seed and Δt, sees the same
+/// swing, and the control aimed by it brings the 16³ window within 5% of the target.
+/// The report is what its definition says: the pilot scene's own window mean, and
+/// the control target T²/Ma_p with c_s scaled alike (T_D and the control's times
+/// unchanged).
+#[test]
+fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
+    use sphturb::drivers::pilot::mach_pilot;
+    let plain = mach_scene(&[]);
+    let with = mach_scene(&["eos.mach_pilot=true"]);
+    let aimed = mach_pilot(&with).unwrap();
+    let r = aimed.mach_pilot.as_ref().expect("the Mach pilot's report");
+    assert_eq!((r.n, r.target, r.fixed_dt), (8, 10.0, 0.02));
+    // The pilot scene run on its own gives the report's window mean.
+    let pilot_scene = mach_scene(&[
+        "particles.n=8",
+        "time.dynamical_times=",
+        &format!("time.end={}", plain.t_end),
+    ]);
+    assert_eq!(window_mach(&pilot_scene), r.mach_window);
+    assert_eq!(r.control_target, 100.0 / r.mach_window);
+    let (mc0, mc1) = (plain.mach_control().unwrap(), aimed.mach_control().unwrap());
+    assert_eq!(mc1.target, r.control_target);
+    assert!((aimed.cs * r.control_target - plain.cs * 10.0).abs() < 1e-15);
+    assert!((mc1.until - mc0.until).abs() < 1e-12 && (mc1.interval - mc0.interval).abs() < 1e-12);
+    let (ma_plain, ma_aimed) = (window_mach(&plain), window_mach(&aimed));
+    eprintln!(
+        "window-mean Ma for 10: {ma_plain:.3} without the pilot, {ma_aimed:.3} with it (pilot {:.3})",
+        r.mach_window
+    );
+    assert!(
+        (ma_aimed / 10.0 - 1.0).abs() < 0.05,
+        "with the pilot: {ma_aimed}"
+    );
+    assert!(
+        (ma_aimed - 10.0).abs() < (ma_plain - 10.0).abs(),
+        "the pilot must help"
+    );
+    // Without the option the scene is left as it is.
+    assert!(mach_pilot(&plain).unwrap().mach_pilot.is_none());
+}
+
+/// What the Mach pilot needs is refused by name: the control it aims, a fixed Δt (at
+/// run time), no second pilot, no initial-state file.
+#[test]
+fn mach_pilot_refuses_what_it_cannot_aim() {
+    use sphturb::scene::Scene;
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/paper-32-ma10-av.toml"
+    ))
+    .unwrap();
+    let refused = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Scene::from_toml(&text, "<test>", &sets)
+            .and_then(|s| s.resolve())
+            .expect_err("refused")
+            .to_string()
+    };
+    let e = refused(&["eos.mach_pilot=true", "eos.mach_control_until="]);
+    assert!(
+        e.contains("eos.mach_pilot") && e.contains("mach_control_until"),
+        "{e}"
+    );
+    let e = refused(&["eos.mach_pilot=true", "eos.pilot_dynamical_times=1"]);
+    assert!(
+        e.contains("eos.mach_pilot") && e.contains("pilot_dynamical_times"),
+        "{e}"
+    );
+    let adaptive = mach_scene(&["eos.mach_pilot=true", "time.fixed_dt="]);
+    let e = sphturb::drivers::pilot::mach_pilot(&adaptive)
+        .expect_err("refused")
+        .to_string();
+    assert!(e.contains("eos.mach_pilot needs a fixed Δt"), "{e}");
+}

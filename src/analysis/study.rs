@@ -403,6 +403,11 @@ fn configure(
     let scene =
         Scene::load(Some(&base.display().to_string()), &sets).map_err(|e| bad(e.to_string()))?;
     let cfg = scene.resolve().map_err(|e| bad(e.to_string()))?;
+    if cfg.scene.eos.mach_pilot {
+        return Err(bad(
+            "eos.mach_pilot = true: a study runs its settings without the Mach pilot; aim each setting's eos.target_mach yourself, or stream the scene".into(),
+        ));
+    }
     let mut stages = Vec::new();
     for m in &spec.measures {
         let stage = match m {

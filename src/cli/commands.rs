@@ -387,6 +387,9 @@ fn stream_scene(
     if split && ensemble.is_some() {
         anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
     }
+    if ensemble.is_some() && cfg.scene.eos.mach_pilot {
+        anyhow::bail!("invalid option `--ensemble` with eos.mach_pilot = true: the Mach pilot aims one run's control from its seed's forcing; an ensemble's members share one control, whose window mean reaches the target within the members' scatter over √K");
+    }
     #[cfg(feature = "mpi")]
     let domains = split_world.as_ref().map(|w| w.size()).or(a.domains);
     #[cfg(not(feature = "mpi"))]
@@ -398,9 +401,11 @@ fn stream_scene(
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
-    // An ensemble's members step in lock step: one fixed Δt for all.
+    // An ensemble's members step in lock step: one fixed Δt for all; the Mach pilot
+    // shares the run's steps.
     let probe_dt = cfg.scene.time.fixed_dt.is_none()
         && (ensemble.is_some()
+            || cfg.scene.eos.mach_pilot
             || (opts.lags_time.is_none()
                 && crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages)));
     if let Some(list) = &a.lags_time {
@@ -442,7 +447,7 @@ fn stream_scene(
             crate::drivers::rundir::RunDir::create(p, false)?;
         }
     }
-    let mut cfg = pool.install(|| calibrated(cfg))?;
+    let mut cfg = pool.install(|| piloted(cfg))?;
     if probe_dt {
         let p = pool
             .install(|| crate::drivers::dt_probe::probe(&cfg))
@@ -453,6 +458,7 @@ fn stream_scene(
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
+    let cfg = pool.install(|| aimed(cfg))?;
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
@@ -688,9 +694,20 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
     Ok(scene.resolve()?)
 }
 
-/// The scene to run: after its pilot run, if it asks for one.
+/// The scene to run: after its pilot run and its Mach pilot, if it asks for them.
 pub(super) fn calibrated(cfg: Resolved) -> Result<Resolved> {
+    aimed(piloted(cfg)?)
+}
+
+/// After the pilot run that sets c_s (`eos.pilot_dynamical_times`), if any.
+fn piloted(cfg: Resolved) -> Result<Resolved> {
     crate::drivers::pilot::calibrate(&cfg).map_err(|u| anyhow::anyhow!("{u}"))
+}
+
+/// After the Mach pilot that aims the Mach control (`eos.mach_pilot`), if any: it
+/// needs the run's fixed Δt, so a stream runs it after its probe.
+fn aimed(cfg: Resolved) -> Result<Resolved> {
+    Ok(crate::drivers::pilot::mach_pilot(&cfg)?)
 }
 
 fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {

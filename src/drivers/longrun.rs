@@ -70,6 +70,7 @@ pub fn start(
         snapshot_every: plan.snapshot_every,
         snapshot_formats: plan.snapshot_formats,
         pilot: cfg.pilot.clone(),
+        mach_pilot: cfg.mach_pilot.clone(),
         split: plan.split,
     };
     let text = scene_text(&cfg.scene);
@@ -99,6 +100,9 @@ pub fn resolve(dir: &RunDir) -> Result<(Resolved, RunSpec, String), LongRunError
     let mut cfg = scene.resolve()?;
     if let Some(p) = &spec.pilot {
         cfg = crate::drivers::pilot::apply(&cfg, p);
+    }
+    if let Some(p) = &spec.mach_pilot {
+        cfg = crate::drivers::pilot::apply_mach(&cfg, p);
     }
     Ok((cfg, spec, text))
 }

@@ -5,9 +5,24 @@
 //! over the second half of the pilot, and the real run uses c_s = v′_pilot / Ma (and
 //! T_D = L/(2v′_pilot) for `time.dynamical_times`). The pilot and its result are
 //! recorded in the run header (`pilot`).
+//!
+//! **Mach pilot** (`eos.mach_pilot = true`, with `target_mach`, `mach_control_until`
+//! and a fixed Δt): the Mach control freezes c_s from v′ of the spin-up, and the mean
+//! Ma over the window after it then misses the target by the window's own E_k swing —
+//! 12% between seeds at 32³ Ma 10 (docs/artificial-viscosity.md). That swing is set by
+//! the forcing history: Kida–Orszag draws its coefficients per step from the seed, so
+//! the same seed and Δt give the same forcing at any resolution, and the window-mean Ma
+//! at 16³ follows the 32³ one (Ma 12.02 / 10.93 / 9.80 against 12.34 / 10.97 / 9.62 for
+//! seeds 1–3, Δt 0.00906). So the scene is first run at `pilot_n`³ (default n/2; an
+//! eighth of the particles at the same steps) to the run's end with the same control;
+//! its window mean Ma_p (time-weighted, from the freeze to the end) gives the run's
+//! control target T²/Ma_p, and c_s scaled alike, so that T_D and the control's times
+//! are unchanged. Needs a fixed Δt (an adaptive Δt differs between resolutions, and
+//! with it the forcing); `stream` fixes one by its probe first. Recorded in the
+//! header (`mach_pilot`) and the run directory.
 
 use crate::error::Unstable;
-pub use crate::scene::calibration::PilotReport;
+pub use crate::scene::calibration::{MachPilot, PilotReport};
 use crate::scene::{Resolved, BOX};
 use crate::sph::diagnostics::Diagnostics;
 use crate::sph::engine::Simulation;
@@ -73,5 +88,87 @@ pub fn apply(cfg: &Resolved, report: &PilotReport) -> Resolved {
         out.t_end = td_run * BOX / (2.0 * v);
     }
     out.pilot = Some(report.clone());
+    out
+}
+
+/// Why a Mach pilot could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum MachPilotError {
+    #[error("eos.mach_pilot needs a fixed Δt (the pilot shares the run's forcing history only at the same steps): set time.fixed_dt, or use `stream`, which fixes one by a probe")]
+    NeedsFixedDt,
+    #[error("the Mach pilot at {n}³: {source}")]
+    Unstable { n: usize, source: Unstable },
+    #[error(
+        "the Mach pilot at {n}³ reached no window after the Mach control's freeze (t_end {t_end})"
+    )]
+    NoWindow { n: usize, t_end: f64 },
+}
+
+/// Runs the Mach pilot when the scene asks for one (`eos.mach_pilot`); returns the
+/// scene to run, its control aimed (see the module header).
+pub fn mach_pilot(cfg: &Resolved) -> Result<Resolved, MachPilotError> {
+    let eos = &cfg.scene.eos;
+    let (true, Some(target)) = (eos.mach_pilot, eos.target_mach) else {
+        return Ok(cfg.clone());
+    };
+    let Some(fixed_dt) = cfg.scene.time.fixed_dt else {
+        return Err(MachPilotError::NeedsFixedDt);
+    };
+    let kappa = cfg.scene.particles.kappa;
+    let n = eos
+        .pilot_n
+        .unwrap_or_else(|| (cfg.n / 2).max((2.0 * kappa).floor() as usize + 1));
+    let mut scene = cfg.scene.clone();
+    scene.particles.n = n;
+    scene.eos.mach_pilot = false;
+    scene.time.dynamical_times = None;
+    scene.time.end = Some(cfg.t_end);
+    scene.time.max_steps = None;
+    let pilot_cfg = scene.resolve().map_err(|e| MachPilotError::Unstable {
+        n,
+        source: Unstable {
+            step: 0,
+            time: 0.0,
+            what: format!("pilot scene: {e}"),
+        },
+    })?;
+    let mut sim = Simulation::new(&pilot_cfg);
+    let (mut sum, mut span, mut start) = (0.0, 0.0, None);
+    while sim.t < pilot_cfg.t_end {
+        sim.step()
+            .map_err(|u| MachPilotError::Unstable { n, source: u })?;
+        if !sim.mach_control_active() {
+            start.get_or_insert(sim.t - sim.last_dt);
+            sum += Diagnostics::bulk(&sim).mach * sim.last_dt;
+            span += sim.last_dt;
+        }
+    }
+    let (Some(t0), true) = (start, span > 0.0) else {
+        return Err(MachPilotError::NoWindow {
+            n,
+            t_end: pilot_cfg.t_end,
+        });
+    };
+    let mach_window = sum / span;
+    let report = MachPilot {
+        n,
+        steps: sim.step,
+        fixed_dt,
+        window: [t0, sim.t],
+        mach_window,
+        target,
+        control_target: target * target / mach_window,
+    };
+    Ok(apply_mach(cfg, &report))
+}
+
+/// The scene with its Mach control aimed by a Mach pilot's result: the control's
+/// target and c_s scaled by control_target/target (so v′_est = c_s × target, T_D and
+/// the control's times stay), the report recorded. Also how a resumed run gets it
+/// back without running the pilot again.
+pub fn apply_mach(cfg: &Resolved, report: &MachPilot) -> Resolved {
+    let mut out = cfg.clone();
+    out.cs = cfg.cs * report.target / report.control_target;
+    out.mach_pilot = Some(report.clone());
     out
 }

@@ -132,10 +132,11 @@ pub fn header(cfg: &Resolved, opts: &RunOptions) -> serde_json::Value {
         "forcing": cfg.forcing.map(|(fc, fr)| json!({"fc": fc, "fr": fr})),
         "v_rms_estimate": cfg.v_rms_estimate,
         "pilot": cfg.pilot,
+        "mach_pilot": cfg.mach_pilot,
         "dt_probe": cfg.dt_probe.map(|p| json!({
             "fixed_dt": p.fixed_dt, "min_adaptive_dt": p.min_adaptive_dt, "factor": p.factor,
             "probe_until": p.t_until, "probe_steps": p.steps,
-            "why": "the scene's Δt is adaptive and the structure stages need fixed lags",
+            "why": "the scene's Δt is adaptive and the stream needs a fixed one (the structure stages' lags, an ensemble's lock step, or the Mach pilot's shared steps)",
             "override": format!("--set time.fixed_dt={:.6e}", p.fixed_dt),
         })),
         "mach_control": cfg.mach_control().map(|m| json!({

@@ -16,7 +16,7 @@
 //! `run.json` are written once, before the first step, and their text's fingerprint
 //! is what every checkpoint of the run carries.
 
-use crate::drivers::pilot::PilotReport;
+use crate::drivers::pilot::{MachPilot, PilotReport};
 use crate::drivers::stream::StreamOptions;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -88,6 +88,10 @@ pub struct RunSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub snapshot_formats: Option<Vec<crate::io::snapshot::Format>>,
     pub pilot: Option<PilotReport>,
+    /// The Mach pilot's result (`eos.mach_pilot`); absent without one, so that runs
+    /// made before it keep their fingerprint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mach_pilot: Option<MachPilot>,
     /// The run's split into domains; absent for one domain, so that runs made before
     /// it keep their fingerprint.
     #[serde(default, skip_serializing_if = "Option::is_none")]

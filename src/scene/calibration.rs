@@ -20,6 +20,26 @@ pub struct PilotReport {
     pub cs: f64,
 }
 
+/// What the Mach pilot measured and the control target it chose (`eos.mach_pilot`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct MachPilot {
+    /// Particles per side of the pilot.
+    pub n: usize,
+    pub steps: u64,
+    /// The fixed Δt it shared with the run.
+    pub fixed_dt: f64,
+    /// The window it averaged over: from the Mach control's freeze to the run's end.
+    pub window: [f64; 2],
+    /// Its mean Ma = v′/c_s over the window (time-weighted), with the scene's target.
+    pub mach_window: f64,
+    /// The scene's target Ma.
+    pub target: f64,
+    /// The run's control target, target²/mach_window: the window mean over the
+    /// spin-up's control value is a property of the forcing history (see
+    /// `drivers/pilot.rs`), so this aims the window at the target.
+    pub control_target: f64,
+}
+
 /// What the probe measured and chose.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct DtProbe {

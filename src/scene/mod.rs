@@ -125,6 +125,11 @@ pub struct EosCfg {
     /// Particles per side of the pilot run (default: n/2, at least 2κ + 1).
     #[serde(default)]
     pub pilot_n: Option<usize>,
+    /// With `target_mach`, `mach_control_until` and a fixed Δt: first run the scene
+    /// at `pilot_n`³ to its end, and aim the Mach control so that the mean Ma over
+    /// the window after the freeze meets the target (`drivers/pilot.rs`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub mach_pilot: bool,
     /// With `target_mach`: adjust c_s from the measured v′ until this many
     /// (estimated) dynamical times, then freeze it (`sph/mach_control.rs`).
     #[serde(default)]
@@ -405,6 +410,8 @@ pub struct Resolved {
     pub pilot: Option<calibration::PilotReport>,
     /// The probe that fixed Δt for a stream of an adaptive scene (`dt_probe.rs`).
     pub dt_probe: Option<calibration::DtProbe>,
+    /// The Mach pilot that aimed the Mach control (`eos.mach_pilot`, `pilot.rs`).
+    pub mach_pilot: Option<calibration::MachPilot>,
     /// The particle state read from `init.path` (`init.kind = "file"`), read once at
     /// resolve; shared by the clones of the scene (pilot, probes, studies).
     #[serde(skip)]
@@ -413,10 +420,15 @@ pub struct Resolved {
 
 impl Resolved {
     /// The Mach control of the scene (target, interval and end in simulation time,
-    /// from T_D = L/(2v′) with the v′ that set c_s), or `None`.
+    /// from T_D = L/(2v′) with the v′ that set c_s), or `None`. Its target is the
+    /// scene's, or the one a Mach pilot aimed it at.
     pub fn mach_control(&self) -> Option<crate::sph::mach_control::MachControl> {
         let e = &self.scene.eos;
-        let (ma, until) = (e.target_mach?, e.mach_control_until?);
+        let (target, until) = (e.target_mach?, e.mach_control_until?);
+        let ma = self
+            .mach_pilot
+            .as_ref()
+            .map_or(target, |p| p.control_target);
         let v = self.cs * ma;
         let td = self.l / (2.0 * v);
         Some(crate::sph::mach_control::MachControl::new(
@@ -591,6 +603,20 @@ impl Scene {
                 ));
             }
         }
+        if e.mach_pilot {
+            let why = if e.mach_control_until.is_none() {
+                Some("needs eos.target_mach and eos.mach_control_until (the pilot aims the Mach control)")
+            } else if e.pilot_dynamical_times.is_some() {
+                Some("not with eos.pilot_dynamical_times (one pilot sets c_s; give one of them)")
+            } else if matches!(self.init, InitCfg::File { .. }) {
+                Some("not with init.kind = \"file\" (the pilot runs at pilot_n³ particles; the file has n³)")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(SceneError::invalid("eos.mach_pilot", true, why));
+            }
+        }
         if let Some(pn) = e.pilot_n {
             if (pn as f64) <= 2.0 * kappa || pn > 512 {
                 return Err(SceneError::invalid(
@@ -762,6 +788,7 @@ impl Scene {
             effects,
             pilot: None,
             dt_probe: None,
+            mach_pilot: None,
             initial: match &self.init {
                 InitCfg::File { path } => Some(std::sync::Arc::new(initial_file::load(
                     path,
