@@ -152,3 +152,50 @@ fn mach_pilot_refuses_what_it_cannot_aim() {
         .to_string();
     assert!(e.contains("eos.mach_pilot needs a fixed Δt"), "{e}");
 }
+
+/// A run directory keeps the Mach pilot's result: `run.json` holds it and a resume
+/// re-resolves the scene with it applied (the header's c_s, bit for bit) instead of
+/// running the pilot again.
+#[test]
+fn a_run_directory_keeps_the_mach_pilot() {
+    use sphturb::drivers::{longrun, rundir::RunDir};
+    let dir = std::env::temp_dir().join(format!("sphturb-machpilot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-32-ma10-av.toml");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args(["stream", scene, "--out"])
+        .arg(&dir)
+        .args([
+            "--stages",
+            "global",
+            "--lags",
+            "1",
+            "--quiet",
+            "--threads",
+            "1",
+        ])
+        .args(["--set", "particles.n=10", "--set", "time.fixed_dt=0.03"])
+        .args([
+            "--set",
+            "time.dynamical_times=2",
+            "--set",
+            "eos.mach_control_until=1",
+        ])
+        .args(["--set", "eos.mach_pilot=true", "--set", "eos.pilot_n=8"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    let stats = std::fs::read_to_string(dir.join("stats.jsonl")).unwrap();
+    let header: serde_json::Value = serde_json::from_str(stats.lines().next().unwrap()).unwrap();
+    let saved = &header["mach_pilot"];
+    assert_eq!(saved["n"], 8, "{header}");
+    assert_eq!(&run["spec"]["mach_pilot"], saved, "{run}");
+    let (cfg, spec, _) = longrun::resolve(&RunDir::open(&dir).unwrap()).unwrap();
+    let p = cfg.mach_pilot.as_ref().expect("applied on resolve");
+    assert_eq!(Some(p), spec.mach_pilot.as_ref());
+    assert_eq!(serde_json::to_value(p).unwrap(), *saved);
+    assert_eq!(cfg.cs, header["cs"].as_f64().unwrap());
+    let _ = std::fs::remove_dir_all(&dir);
+}

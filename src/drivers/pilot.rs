@@ -37,10 +37,7 @@ pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {
     ) else {
         return Ok(cfg.clone());
     };
-    let kappa = cfg.scene.particles.kappa;
-    let n = eos
-        .pilot_n
-        .unwrap_or_else(|| (cfg.n / 2).max((2.0 * kappa).floor() as usize + 1));
+    let n = cfg.pilot_n();
     let mut scene = cfg.scene.clone();
     scene.particles.n = n;
     scene.eos.pilot_dynamical_times = None;
@@ -114,10 +111,7 @@ pub fn mach_pilot(cfg: &Resolved) -> Result<Resolved, MachPilotError> {
     let Some(fixed_dt) = cfg.scene.time.fixed_dt else {
         return Err(MachPilotError::NeedsFixedDt);
     };
-    let kappa = cfg.scene.particles.kappa;
-    let n = eos
-        .pilot_n
-        .unwrap_or_else(|| (cfg.n / 2).max((2.0 * kappa).floor() as usize + 1));
+    let n = cfg.pilot_n();
     let mut scene = cfg.scene.clone();
     scene.particles.n = n;
     scene.eos.mach_pilot = false;

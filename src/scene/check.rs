@@ -153,6 +153,14 @@ pub fn report(cfg: &Resolved) -> String {
             "Mach control     c_s adjusted every {:.4} from ⟨v′²⟩ over {:.4}, frozen at t = {:.4} (target Ma = {})",
             m.interval, m.memory, m.until, m.target
         );
+        if cfg.scene.eos.mach_pilot {
+            let pn = cfg.pilot_n();
+            let _ = writeln!(
+                s,
+                "Mach pilot       first a {pn}³ run with this seed and fixed Δt to t = {:.4}; its mean Ma after the freeze aims the control (target Ma²/Ma_pilot; recorded as mach_pilot)",
+                cfg.t_end
+            );
+        }
     }
     if let Some(a) = &cfg.av {
         let _ = writeln!(

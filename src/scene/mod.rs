@@ -419,6 +419,16 @@ pub struct Resolved {
 }
 
 impl Resolved {
+    /// Particles per side of a pilot run (either pilot): `eos.pilot_n`, by default
+    /// n/2 and at least 2κ + 1.
+    pub fn pilot_n(&self) -> usize {
+        let kappa = self.scene.particles.kappa;
+        self.scene
+            .eos
+            .pilot_n
+            .unwrap_or_else(|| (self.n / 2).max((2.0 * kappa).floor() as usize + 1))
+    }
+
     /// The Mach control of the scene (target, interval and end in simulation time,
     /// from T_D = L/(2v′) with the v′ that set c_s), or `None`. Its target is the
     /// scene's, or the one a Mach pilot aimed it at.
