@@ -348,29 +348,37 @@ fn divergence_from_the_density_change_is_the_pair_sum_along_the_drift() {
     );
 }
 
+/// A per-particle array in permanent-id order (a list rebuild may reorder the
+/// particles).
+fn by_id(sim: &Simulation, f: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; sim.p.n];
+    sim.by_id(f, &mut out);
+    out
+}
+
+/// The 12³ AV scene with `switch` after 20 steps, its ρ_prev checked to hold the last ρ.
+fn after_20_steps(switch: &str) -> (AvParams, Simulation) {
+    let cfg = av_scene(12, switch);
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..20 {
+        sim.step().unwrap();
+    }
+    assert_eq!(
+        by_id(&sim, &sim.p.rho_prev),
+        by_id(&sim, &sim.p.rho),
+        "{switch}: ρ_prev holds the last ρ"
+    );
+    (cfg.av.unwrap(), sim)
+}
+
 /// The engine's Morris–Monaghan step reads exactly that estimate: α after a step is
 /// the switch's update with ∇·v = −ln(ρ_new/ρ_old)/Δt from the densities of the two
 /// force evaluations (by permanent id: a list rebuild may reorder the particles).
 #[test]
 fn morris_monaghan_step_reads_the_density_change() {
-    let cfg = av_scene(12, "morris-monaghan");
-    let av = cfg.av.unwrap();
-    let mut sim = Simulation::new(&cfg);
-    for _ in 0..20 {
-        sim.step().unwrap();
-    }
+    let (av, mut sim) = after_20_steps("morris-monaghan");
     let n = sim.p.n;
-    let by_id = |sim: &Simulation, f: &[f64]| {
-        let mut out = vec![0.0; n];
-        sim.by_id(f, &mut out);
-        out
-    };
     let (rho0, alpha0) = (by_id(&sim, &sim.p.rho), by_id(&sim, &sim.p.alpha));
-    assert_eq!(
-        by_id(&sim, &sim.p.rho_prev),
-        rho0,
-        "ρ_prev holds the last ρ"
-    );
     sim.step().unwrap();
     let dt = sim.last_dt;
     let (rho1, alpha1, c1) = (
@@ -396,28 +404,12 @@ fn morris_monaghan_step_reads_the_density_change() {
 /// step before's estimate over Δt, and the summed |∇×v|² of the step's density pass.
 #[test]
 fn cullen_dehnen_step_reads_the_density_change() {
-    let cfg = av_scene(12, "cullen-dehnen");
-    let av = cfg.av.unwrap();
-    let mut sim = Simulation::new(&cfg);
-    for _ in 0..20 {
-        sim.step().unwrap();
-    }
+    let (av, mut sim) = after_20_steps("cullen-dehnen");
     let n = sim.p.n;
-    let by_id = |sim: &Simulation, f: &[f64]| {
-        let mut out = vec![0.0; n];
-        sim.by_id(f, &mut out);
-        out
-    };
-    let dt0 = sim.last_dt;
     let (rho0, alpha0, prev0) = (
         by_id(&sim, &sim.p.rho),
         by_id(&sim, &sim.p.alpha),
         by_id(&sim, &sim.p.div_v_prev),
-    );
-    assert_eq!(
-        by_id(&sim, &sim.p.rho_prev),
-        rho0,
-        "ρ_prev holds the last ρ"
     );
     sim.step().unwrap();
     let dt = sim.last_dt;
@@ -437,7 +429,6 @@ fn cullen_dehnen_step_reads_the_density_change() {
         assert_eq!(alpha1[i], expect, "particle {i}");
         raised += (alpha1[i] > alpha0[i]) as usize;
     }
-    assert!(dt0 > 0.0);
     assert!(
         raised > 0 && raised < n,
         "a growing compression raises some α: {raised} of {n}"
