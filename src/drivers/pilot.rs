@@ -93,6 +93,8 @@ pub fn apply(cfg: &Resolved, report: &PilotReport) -> Resolved {
 pub enum MachPilotError {
     #[error("eos.mach_pilot needs a fixed Δt (the pilot shares the run's forcing history only at the same steps): set time.fixed_dt, or use `stream`, which fixes one by a probe")]
     NeedsFixedDt,
+    #[error("the Mach pilot's scene at {n}³: {what}")]
+    Scene { n: usize, what: String },
     #[error("the Mach pilot at {n}³: {source}")]
     Unstable { n: usize, source: Unstable },
     #[error(
@@ -118,13 +120,9 @@ pub fn mach_pilot(cfg: &Resolved) -> Result<Resolved, MachPilotError> {
     scene.time.dynamical_times = None;
     scene.time.end = Some(cfg.t_end);
     scene.time.max_steps = None;
-    let pilot_cfg = scene.resolve().map_err(|e| MachPilotError::Unstable {
+    let pilot_cfg = scene.resolve().map_err(|e| MachPilotError::Scene {
         n,
-        source: Unstable {
-            step: 0,
-            time: 0.0,
-            what: format!("pilot scene: {e}"),
-        },
+        what: e.to_string(),
     })?;
     let mut sim = Simulation::new(&pilot_cfg);
     let (mut sum, mut span, mut start) = (0.0, 0.0, None);
