@@ -87,7 +87,7 @@ fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
     use sphturb::drivers::pilot::mach_pilot;
     let plain = mach_scene(&[]);
     let with = mach_scene(&["eos.mach_pilot=true"]);
-    let aimed = mach_pilot(&with).unwrap();
+    let aimed = mach_pilot(&with, 0.0).unwrap();
     let r = aimed.mach_pilot.as_ref().expect("the Mach pilot's report");
     assert_eq!((r.n, r.target, r.fixed_dt), (8, 10.0, 0.02));
     // The pilot scene run on its own gives the report's window mean.
@@ -116,7 +116,7 @@ fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
         "the pilot must help"
     );
     // Without the option the scene is left as it is.
-    assert!(mach_pilot(&plain).unwrap().mach_pilot.is_none());
+    assert!(mach_pilot(&plain, 0.0).unwrap().mach_pilot.is_none());
 }
 
 /// What the Mach pilot needs is refused by name: the control it aims, a fixed Δt (at
@@ -147,7 +147,7 @@ fn mach_pilot_refuses_what_it_cannot_aim() {
         "{e}"
     );
     let adaptive = mach_scene(&["eos.mach_pilot=true", "time.fixed_dt="]);
-    let e = sphturb::drivers::pilot::mach_pilot(&adaptive)
+    let e = sphturb::drivers::pilot::mach_pilot(&adaptive, 0.0)
         .expect_err("refused")
         .to_string();
     assert!(e.contains("eos.mach_pilot needs a fixed Δt"), "{e}");
@@ -198,4 +198,34 @@ fn a_run_directory_keeps_the_mach_pilot() {
     assert_eq!(serde_json::to_value(p).unwrap(), *saved);
     assert_eq!(cfg.cs, header["cs"].as_f64().unwrap());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The pilot's window is the stream's: from the freeze, or from `--start T` when later.
+#[test]
+fn mach_pilot_window_starts_at_the_statistics_start() {
+    use sphturb::drivers::pilot::mach_pilot;
+    let cfg = mach_scene(&[
+        "particles.n=10",
+        "time.fixed_dt=0.03",
+        "time.dynamical_times=2",
+        "eos.mach_control_until=1",
+        "eos.mach_pilot=true",
+        "eos.pilot_n=8",
+    ]);
+    let until = cfg.mach_control().unwrap().until;
+    let from_freeze = mach_pilot(&cfg, 0.0).unwrap().mach_pilot.unwrap();
+    let w = from_freeze.window;
+    assert!(
+        w[0] >= until - 0.03 && w[0] < until,
+        "{w:?} against the freeze at {until}"
+    );
+    let later = 0.5 * (until + cfg.t_end);
+    let from_start = mach_pilot(&cfg, later).unwrap().mach_pilot.unwrap();
+    let w2 = from_start.window;
+    assert!(
+        w2[0] >= later && w2[0] < later + 0.03,
+        "{w2:?} from {later}"
+    );
+    assert_eq!(w2[1], w[1]);
+    assert_ne!(from_start.mach_window, from_freeze.mach_window);
 }

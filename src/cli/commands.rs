@@ -458,7 +458,8 @@ fn stream_scene(
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
-    let cfg = pool.install(|| aimed(cfg))?;
+    let from = if opts.start_auto { 0.0 } else { opts.start };
+    let cfg = pool.install(|| aimed(cfg, from))?;
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
@@ -694,9 +695,10 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
     Ok(scene.resolve()?)
 }
 
-/// The scene to run: after its pilot run and its Mach pilot, if it asks for them.
+/// The scene to run: after its pilot run and its Mach pilot, if it asks for them
+/// (a run's window: from the Mach control's freeze).
 pub(super) fn calibrated(cfg: Resolved) -> Result<Resolved> {
-    aimed(piloted(cfg)?)
+    aimed(piloted(cfg)?, 0.0)
 }
 
 /// After the pilot run that sets c_s (`eos.pilot_dynamical_times`), if any.
@@ -704,10 +706,11 @@ fn piloted(cfg: Resolved) -> Result<Resolved> {
     crate::drivers::pilot::calibrate(&cfg).map_err(|u| anyhow::anyhow!("{u}"))
 }
 
-/// After the Mach pilot that aims the Mach control (`eos.mach_pilot`), if any: it
-/// needs the run's fixed Δt, so a stream runs it after its probe.
-fn aimed(cfg: Resolved) -> Result<Resolved> {
-    Ok(crate::drivers::pilot::mach_pilot(&cfg)?)
+/// After the Mach pilot that aims the Mach control (`eos.mach_pilot`), if any, over
+/// the window from the freeze or from `from` when later: it needs the run's fixed
+/// Δt, so a stream runs it after its probe.
+fn aimed(cfg: Resolved, from: f64) -> Result<Resolved> {
+    Ok(crate::drivers::pilot::mach_pilot(&cfg, from)?)
 }
 
 fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {

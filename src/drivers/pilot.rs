@@ -97,15 +97,16 @@ pub enum MachPilotError {
     Scene { n: usize, what: String },
     #[error("the Mach pilot at {n}³: {source}")]
     Unstable { n: usize, source: Unstable },
-    #[error(
-        "the Mach pilot at {n}³ reached no window after the Mach control's freeze (t_end {t_end})"
-    )]
+    #[error("the Mach pilot at {n}³ reached no window after the Mach control's freeze and the statistics' start (t_end {t_end})")]
     NoWindow { n: usize, t_end: f64 },
 }
 
 /// Runs the Mach pilot when the scene asks for one (`eos.mach_pilot`); returns the
-/// scene to run, its control aimed (see the module header).
-pub fn mach_pilot(cfg: &Resolved) -> Result<Resolved, MachPilotError> {
+/// scene to run, its control aimed (see the module header). Its window is the
+/// statistics window: from the Mach control's freeze, or from `from` when later (a
+/// stream's `--start T`; with `--start auto` the window's start is not known before
+/// the run, and the pilot averages from the freeze).
+pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError> {
     let eos = &cfg.scene.eos;
     let (true, Some(target)) = (eos.mach_pilot, eos.target_mach) else {
         return Ok(cfg.clone());
@@ -129,8 +130,8 @@ pub fn mach_pilot(cfg: &Resolved) -> Result<Resolved, MachPilotError> {
     while sim.t < pilot_cfg.t_end {
         sim.step()
             .map_err(|u| MachPilotError::Unstable { n, source: u })?;
-        if !sim.mach_control_active() {
-            start.get_or_insert(sim.t - sim.last_dt);
+        if !sim.mach_control_active() && sim.t > from {
+            start.get_or_insert((sim.t - sim.last_dt).max(from));
             sum += Diagnostics::bulk(&sim).mach * sim.last_dt;
             span += sim.last_dt;
         }
