@@ -2,9 +2,9 @@
 //! [`crate::drivers::stream::stream_with`] for `stream --out DIR` and `resume DIR`.
 //!
 //! Resume, in order: read `scene.toml` and `run.json` and re-resolve the scene (with
-//! the pilot's recorded calibration, never a new pilot); read the checkpoint and refuse
-//! it if it is truncated, corrupt, from another program build or from another run
-//! (fingerprint); refuse a finished run; check the stats file holds at least the bytes
+//! the pilot's and the Mach pilot's recorded results, never a new pilot); read the
+//! checkpoint and refuse it if it is truncated, corrupt, from another program build
+//! or from another run (fingerprint); refuse a finished run; check the stats file holds at least the bytes
 //! the checkpoint counted, and truncate what lies beyond them (records written after
 //! the checkpoint, or a torn last line), saying so; delete snapshots newer than the
 //! checkpoint. The continuation then gives the same bytes of statistics as a run that

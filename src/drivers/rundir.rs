@@ -4,7 +4,7 @@
 //! | path | what |
 //! | --- | --- |
 //! | `scene.toml` | the resolved scene, every default filled in (the run's definition) |
-//! | `run.json` | the stream options, checkpoint and snapshot plan, pilot result, build, command line |
+//! | `run.json` | the stream options, checkpoint and snapshot plan, pilot and Mach-pilot results, build, command line |
 //! | `stats.jsonl` | the JSON-lines records (header, stats, diag, notice, error, summary) |
 //! | `checkpoint.bin` | the latest checkpoint (`checkpoint.rs`) |
 //! | `checkpoint.prev.bin` | the one before it, kept until the new one is complete |
