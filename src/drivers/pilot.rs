@@ -38,13 +38,7 @@ pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {
         return Ok(cfg.clone());
     };
     let n = cfg.pilot_n();
-    let mut scene = cfg.scene.clone();
-    scene.particles.n = n;
-    scene.eos.pilot_dynamical_times = None;
-    scene.time.dynamical_times = None;
-    scene.time.end = Some(td * BOX / (2.0 * v_est));
-    scene.time.max_steps = None;
-    let pilot_cfg = scene.resolve().map_err(|e| Unstable {
+    let pilot_cfg = pilot_scene(cfg, n, td * BOX / (2.0 * v_est)).map_err(|e| Unstable {
         step: 0,
         time: 0.0,
         what: format!("pilot scene: {e}"),
@@ -72,6 +66,19 @@ pub fn calibrate(cfg: &Resolved) -> Result<Resolved, Unstable> {
         cs: v / ma,
     };
     Ok(apply(cfg, &report))
+}
+
+/// The scene of a pilot run: `cfg`'s at `n`³, ending at `t_end` (no step limit),
+/// asking for no pilot itself.
+fn pilot_scene(cfg: &Resolved, n: usize, t_end: f64) -> Result<Resolved, crate::error::SceneError> {
+    let mut scene = cfg.scene.clone();
+    scene.particles.n = n;
+    scene.eos.pilot_dynamical_times = None;
+    scene.eos.mach_pilot = false;
+    scene.time.dynamical_times = None;
+    scene.time.end = Some(t_end);
+    scene.time.max_steps = None;
+    scene.resolve()
 }
 
 /// The scene as calibrated by a pilot's result (also how a resumed run gets the
@@ -115,13 +122,7 @@ pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError>
         return Err(MachPilotError::NeedsFixedDt);
     };
     let n = cfg.pilot_n();
-    let mut scene = cfg.scene.clone();
-    scene.particles.n = n;
-    scene.eos.mach_pilot = false;
-    scene.time.dynamical_times = None;
-    scene.time.end = Some(cfg.t_end);
-    scene.time.max_steps = None;
-    let pilot_cfg = scene.resolve().map_err(|e| MachPilotError::Scene {
+    let pilot_cfg = pilot_scene(cfg, n, cfg.t_end).map_err(|e| MachPilotError::Scene {
         n,
         what: e.to_string(),
     })?;
