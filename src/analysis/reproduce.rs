@@ -16,6 +16,12 @@
 //!   two resolutions (Fig. 6).
 //! * Sensitivity at Ma = 3, n_lo: γ = 7, d = 0 and γ = 1, d = 0 against γ = 7, d = −1
 //!   at the same effective sound speed (Sec. IV B).
+//! * The method pairs: Ma = 1, 3, 10 at n_lo and Ma = 10 at n_hi again with the
+//!   switch-controlled artificial viscosity (the `-av` scenes), whose Mach control sets
+//!   c_s during the spin-up instead of a pilot. Beyond the tiny tier each runs at a
+//!   probed fixed Δt with the Mach pilot (`drivers/pilot.rs`), which aims that control
+//!   at the statistics window's mean Ma, so that each run's window reaches its target
+//!   within 5% rather than within its realisation's E_k swing (13% over seeds at 32³).
 //!
 //! Each run is a run directory under `DIR/runs/<id>/` (with its own report). Running
 //! `reproduce` again on the same DIR reuses completed runs and resumes interrupted ones
@@ -208,6 +214,11 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         }
     } else if !controlled {
         sets.push("eos.pilot_dynamical_times=2".into());
+    } else {
+        // The Mach pilot aims the control at the window mean (its n/2 run shares the
+        // seed's forcing at the same fixed Δt): one run's window Ma then lands within
+        // 5% of the target instead of within its E_k swing (`drivers/pilot.rs`).
+        sets.push("eos.mach_pilot=true".into());
     }
     Scene::from_toml(text, e.scene, &sets)
         .and_then(|s| s.resolve())
@@ -304,7 +315,8 @@ fn run_entry(
     } else {
         let mut cfg = crate::drivers::pilot::calibrate(&scene_of(e, tier)?)
             .map_err(|u| err(u.to_string()))?;
-        if e.structure {
+        // The structure stage needs fixed lags, the Mach pilot the run's own steps.
+        if e.structure || cfg.scene.eos.mach_pilot {
             let dt = probe_dt(&cfg, &e.id)?;
             let mut scene = cfg.scene.clone();
             scene.time.fixed_dt = Some(dt);
@@ -315,6 +327,9 @@ fn run_entry(
             }
         }
         let opts = options(e, &cfg, threads);
+        // Aimed at the statistics window (the pilot changes neither Δt nor the start).
+        let cfg =
+            crate::drivers::pilot::mach_pilot(&cfg, opts.start).map_err(|x| err(x.to_string()))?;
         let plan = CheckpointPlan {
             every_wall_s: Some(600.0),
             ..CheckpointPlan::default()
@@ -394,6 +409,14 @@ fn stage<'a>(runs: &'a [(String, RunRecords)], id: &str, stage: &str) -> Option<
         .find(|(i, _)| i == id)
         .and_then(|(_, r)| r.stats.get(stage))
         .map(|v| &v["report"])
+}
+
+/// The Mach control's target as the run's Mach pilot aimed it (its header), if any.
+fn aimed_at(runs: &[(String, RunRecords)], id: &str) -> Option<f64> {
+    runs.iter()
+        .find(|(i, _)| i == id)
+        .and_then(|(_, r)| r.header.as_ref())
+        .and_then(|h| h["mach_pilot"]["control_target"].as_f64())
 }
 
 fn num(v: Option<&Value>, path: &str) -> Option<f64> {
@@ -727,7 +750,7 @@ fn write_report(
         md,
         "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
     );
-    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md), aimed by the Mach pilot beyond the tiny tier (`eos.mach_pilot`: a run at n/2 with the same seed and fixed Δt to the end; its window mean Ma_p sets the control's target T²/Ma_p, shown as `control`). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean, `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
     let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | beyond k ≤ 3 | E_k drift | dissipated/injected | flatness | spectrum slope, k ≤ n/3 | k ≤ n/6 | E falls to k (n/4) |");
     let _ = writeln!(
         md,
@@ -741,10 +764,15 @@ fn write_report(
                 .and_then(|e| scene_of(e, tier).ok());
             let target = scene.as_ref().and_then(|c| c.scene.eos.target_mach);
             let n_side = scene.as_ref().map(|c| c.scene.particles.n);
+            let aimed = aimed_at(&runs, id);
             let _ = writeln!(
                 md,
                 "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                target.map_or("–".into(), |t| format!("{t}")),
+                match (target, aimed) {
+                    (Some(t), Some(c)) => format!("{t} (control {c:.2})"),
+                    (Some(t), None) => format!("{t}"),
+                    (None, _) => "–".into(),
+                },
                 show(g(id, "global", "mach.mean"), g(id, "global", "mach.se")),
                 show(
                     g(id, "global", "noise_fraction.mean"),
@@ -776,6 +804,7 @@ fn write_report(
             rows.push(json!({
                 "figure": "method", "run": id, "method": method,
                 "mach": g(id, "global", "mach.mean"),
+                "mach_control_target": aimed,
                 "noise_fraction": g(id, "global", "noise_fraction.mean"),
                 "residual_beyond_k3": g(id, "global", "residual_beyond_k3.mean"),
                 "e_kin_drift": g(id, "global", "e_kin_drift"),
@@ -943,4 +972,31 @@ fn write_report(
             + "\n",
     )?;
     Ok(root.join("reproduce.md"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Mach pilot needs the fixed Δt the probe gives and a control to aim: every
+    /// `-av` row beyond the tiny tier asks for it, no paper-method row does (they set
+    /// c_s by the 2 T_D pilot), and the tiny tier's 8³ rows (a 7³ pilot) do without.
+    #[test]
+    fn av_rows_aim_their_mach_control_with_the_pilot_beyond_the_tiny_tier() {
+        for tier in [Tier::Tiny, Tier::Quick, Tier::Paper] {
+            for e in entries(tier) {
+                let cfg = scene_of(&e, tier).unwrap();
+                let av = cfg.scene.eos.mach_control_until.is_some();
+                assert_eq!(av, e.scene.ends_with("-av"), "{}", e.id);
+                let expected = av && tier != Tier::Tiny;
+                assert_eq!(cfg.scene.eos.mach_pilot, expected, "{} {tier:?}", e.id);
+                assert_eq!(
+                    cfg.scene.eos.pilot_dynamical_times.is_some(),
+                    !av,
+                    "{}",
+                    e.id
+                );
+            }
+        }
+    }
 }
