@@ -401,6 +401,70 @@ fn global_stage_averages_equal_offline_means_and_measure_the_injection() {
     assert!(drift > 0.1, "{drift}");
 }
 
+/// `e_kin_drift_last_4_t_dyn` against its definition, computed here from the frames:
+/// the least-squares slope of the E_k batch means (10 frames each) over the batches
+/// within 4 T_D = 4 L/(2⟨v′⟩) of the last, times their span (plus one batch) over
+/// their mean. E_k is flat to t = 10 and rises linearly after it, so the last 4 T_D
+/// see only the ramp: D = rate × span / ⟨E_k⟩ there, and not the whole window's drift.
+#[test]
+fn global_stage_drift_over_the_last_4_dynamical_times_follows_its_definition() {
+    use sphturb::stats::global::GlobalStats;
+    let mut frames = recorded_frames();
+    for (k, f) in frames.iter_mut().enumerate() {
+        f.t = 0.25 * k as f64;
+        let d = f.globals.as_mut().unwrap();
+        d.e_kin = 1.0 + 0.02 * (f.t - 10.0).max(0.0);
+        d.v_rms = 1.0;
+    }
+    let l = std::f64::consts::TAU;
+    let mut g = GlobalStats::new(l, Some(1e-3), Some(0.01), 10, 20);
+    for f in &frames {
+        g.consume(f).unwrap();
+    }
+    let r = g.report();
+    let span = 4.0 * l / 2.0;
+    let batch = |x: &dyn Fn(&Frame) -> f64| -> Vec<f64> {
+        frames
+            .chunks_exact(10)
+            .map(|c| c.iter().map(x).sum::<f64>() / 10.0)
+            .collect()
+    };
+    let (tb, eb) = (
+        batch(&|f| f.t),
+        batch(&|f| f.globals.as_ref().unwrap().e_kin),
+    );
+    let last = tb[tb.len() - 1];
+    let (t, e): (Vec<f64>, Vec<f64>) = tb
+        .iter()
+        .zip(&eb)
+        .filter(|(t, _)| **t > last - span)
+        .map(|(t, e)| (*t, *e))
+        .unzip();
+    assert!(
+        t[0] > 10.0,
+        "the stretch starts at {} (after the kink)",
+        t[0]
+    );
+    let m = e.iter().sum::<f64>() / e.len() as f64;
+    let expected = 0.02 * (t[t.len() - 1] - t[0] + 2.5) / m;
+    let tail = &r["e_kin_drift_last_4_t_dyn"];
+    assert_eq!(tail["batches"].as_u64().unwrap() as usize, t.len());
+    assert_eq!(tail["t_from"].as_f64().unwrap(), t[0]);
+    let on = tail["drift"].as_f64().unwrap();
+    assert!((on - expected).abs() < 1e-12, "{on} vs {expected}");
+    let whole = r["e_kin_drift"].as_f64().unwrap();
+    assert!(
+        (whole - on).abs() > 0.05,
+        "whole window {whole}, last 4 T_D {on}"
+    );
+    // A window shorter than 4 T_D has no such drift.
+    let mut short = GlobalStats::new(l, Some(1e-3), Some(0.01), 10, 20);
+    for f in &frames[..40] {
+        short.consume(f).unwrap();
+    }
+    assert!(short.report()["e_kin_drift_last_4_t_dyn"].is_null());
+}
+
 #[test]
 fn unforced_structure_functions_remove_the_forcing_random_walk() {
     // v driven only by the force (v += F Δt): v − ∫F dt is constant, so S_p = 0,

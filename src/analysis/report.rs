@@ -142,6 +142,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ),
         (
             "global",
+            "e_kin_drift_last_4_t_dyn.drift",
+            "e_kin_drift_last_4_t_dyn.se",
+            "E_k drift, last 4 T_D",
+            "the same over the window's last 4 T_D = 4 L/(2v′), from the E_k batch means (issue target: < 10%)",
+        ),
+        (
+            "global",
             "energy_balance.dissipated_over_injected",
             "",
             "dissipated/injected",

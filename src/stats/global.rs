@@ -18,7 +18,10 @@
 //! window's duration, over ⟨E_k⟩) with the standard error a stationary flow's
 //! fluctuations give it (`stationarity::drift_standard_error`: from the variance and
 //! the integrated autocorrelation time τ_int of the E_k batch means; `e_kin_trend`
-//! says whether |drift| exceeds 2 SE) and the energy balance between the first and the
+//! says whether |drift| exceeds 2 SE), the same drift over the window's last
+//! [`TAIL_T_DYN`] dynamical times `e_kin_drift_last_4_t_dyn` (T_D = L/(2⟨v′⟩) of the
+//! window; from the E_k batch means, `stationarity::trailing_drift`; absent while the
+//! window is shorter) and the energy balance between the first and the
 //! last frame: injected work against viscous + AV dissipation + the change of
 //! E_k + E_int, per unit mass, and `dissipated_over_injected`.
 
@@ -26,6 +29,10 @@ use super::batch::BatchMeans;
 use super::merge::{same, Merge};
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
+
+/// The trailing stretch of `e_kin_drift_last_4_t_dyn`, in dynamical times (issue 13's
+/// target: E_k drifting less than 10% over the last 4 T_D).
+pub const TAIL_T_DYN: f64 = 4.0;
 
 #[derive(serde::Serialize, serde::Deserialize)]
 struct Series {
@@ -318,6 +325,14 @@ impl Stage for GlobalStats {
             self.e_kin.errors.values(),
             self.t_batches.errors.values(),
         );
+        let t_dyn = v.filter(|&v| v > 0.0).map(|v| self.l / (2.0 * v));
+        let tail = t_dyn.and_then(|td| {
+            super::stationarity::trailing_drift(
+                self.e_kin.errors.values(),
+                self.t_batches.errors.values(),
+                TAIL_T_DYN * td,
+            )
+        });
         json!({
             "frames": self.e_kin.n,
             "members": self.members,
@@ -334,6 +349,9 @@ impl Stage for GlobalStats {
                 (Some(_), Some(_)) => Some("within the fluctuations of a stationary flow: |drift| ≤ 2 SE"),
                 _ => None,
             },
+            "e_kin_drift_last_4_t_dyn": tail.map(|d| json!({
+                "drift": d.drift, "se": d.se, "t_from": d.from, "t_to": d.to, "batches": d.batches,
+            })),
             "energy_balance": balance,
             "e_kin": self.e_kin.json(),
             "v_rms": self.v_rms.json(),
@@ -343,7 +361,7 @@ impl Stage for GlobalStats {
             "eps0": self.eps0,
             "re_lambda": re_l(eps),
             "re_lambda_nominal": re_l(self.eps0),
-            "t_dyn": v.filter(|&v| v > 0.0).map(|v| self.l / (2.0 * v)),
+            "t_dyn": t_dyn,
             "tau_eta": tau_eta,
             "eta": eta,
             "stationary_since": self.stationary_since,

@@ -191,6 +191,81 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     Some((var_slope.sqrt() * span / mean.abs(), tau, n_eff))
 }
 
+/// The relative drift over the trailing stretch of a window (issue 13's "E_k drifting
+/// less than 10% over the last 4 T_D"), from batch means as [`drift_standard_error`]
+/// reads them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrailingDrift {
+    /// D = (least-squares slope of the batch means on their times) × W / ⟨x⟩, W the
+    /// stretch's span (first to last batch time plus one batch), ⟨x⟩ their mean.
+    pub drift: f64,
+    /// Its standard error for a stationary series ([`drift_standard_error`] on the
+    /// same batches); None with fewer than 8.
+    pub se: Option<f64>,
+    /// Times of the first and the last batch in the stretch.
+    pub from: f64,
+    pub to: f64,
+    pub batches: usize,
+}
+
+/// D over the batches whose time lies within `span` of the latest batch time (of any
+/// member: members share their times, and a pooled line fits them together), or
+/// None when the series spans less than `span` (the stretch would be the whole
+/// window: not the measure asked for) or holds fewer than 3 batches in it.
+pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<TrailingDrift> {
+    if values.len() != times.len() || span.is_nan() || span <= 0.0 {
+        return None;
+    }
+    let (lo, hi) = times
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
+            (a.0.min(t), a.1.max(t))
+        });
+    // (NaN times leave hi − lo NaN: no stretch.)
+    if (hi - lo).is_nan() || hi - lo < span {
+        return None;
+    }
+    let (v, t): (Vec<f64>, Vec<f64>) = values
+        .iter()
+        .zip(times)
+        .filter(|(_, &t)| t > hi - span)
+        .map(|(&v, &t)| (v, t))
+        .unzip();
+    let b = v.len();
+    if b < 3 {
+        return None;
+    }
+    let mean = v.iter().sum::<f64>() / b as f64;
+    let tm = t.iter().sum::<f64>() / b as f64;
+    let stt: f64 = t.iter().map(|t| (t - tm).powi(2)).sum();
+    if stt <= 0.0 || mean == 0.0 || !mean.is_finite() {
+        return None;
+    }
+    let slope = t
+        .iter()
+        .zip(&v)
+        .map(|(t, v)| (t - tm) * (v - mean))
+        .sum::<f64>()
+        / stt;
+    let from = t.iter().copied().fold(f64::INFINITY, f64::min);
+    let to = t.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // One batch's duration: the median gap of a member's consecutive times.
+    let mut gaps: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|g| *g > 0.0)
+        .collect();
+    gaps.sort_by(f64::total_cmp);
+    let dt = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
+    Some(TrailingDrift {
+        drift: slope * (to - from + dt) / mean,
+        se: drift_standard_error(&v, &t).map(|e| e.0),
+        from,
+        to,
+        batches: b,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -264,6 +339,35 @@ mod tests {
             r > 0.2 && r < 0.7,
             "W = 4 τ: estimated {se} against the scatter {sd}"
         );
+    }
+
+    /// A series falling by 0.005 per unit time to t = 60, then rising by 0.01: over
+    /// the last 40 only the rise is seen, D = 0.01 × W / ⟨x⟩ over that stretch
+    /// exactly, and the whole window's drift is a different number; a span longer
+    /// than the window has no trailing drift.
+    #[test]
+    fn trailing_drift_sees_only_the_last_stretch() {
+        let t: Vec<f64> = (0..100).map(|i| i as f64 + 0.5).collect();
+        let x: Vec<f64> = t
+            .iter()
+            .map(|&t| 1.0 + 0.01 * (t - 60.0).max(0.0) + 0.005 * (60.0 - t).max(0.0))
+            .collect();
+        let d = trailing_drift(&x, &t, 40.0).unwrap();
+        assert_eq!(d.batches, 40);
+        assert_eq!((d.from, d.to), (60.5, 99.5));
+        let mean = x[60..].iter().sum::<f64>() / 40.0;
+        assert!((d.drift - 0.01 * 40.0 / mean).abs() < 1e-12, "{}", d.drift);
+        assert!(d.se.is_some());
+        assert!((drift(&x, &t) - d.drift).abs() > 0.05);
+        assert_eq!(trailing_drift(&x, &t, 100.0), None);
+        // Two members with the same times: the pooled line, the same stretch.
+        let (x2, t2) = (
+            [x.clone(), x.clone()].concat(),
+            [t.clone(), t.clone()].concat(),
+        );
+        let d2 = trailing_drift(&x2, &t2, 40.0).unwrap();
+        assert_eq!(d2.batches, 80);
+        assert!((d2.drift - d.drift).abs() < 1e-12);
     }
 
     #[test]
