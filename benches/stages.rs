@@ -77,13 +77,26 @@ fn per_stage(c: &mut Criterion) {
         });
         // The global diagnostics a frame carries for the `global` stage: every frame
         // without the particle-noise pair pass, every NOISE_EVERY-th with it.
-        g.bench_function(
-            BenchmarkId::new("large_scale_residual", format!("{n}^3")),
-            |b| b.iter(|| sphturb::sph::large_scale_fit::residual_share(&s.p.x, &s.p.v, l, 3)),
-        );
+        for kf in [3, 6] {
+            let label = if kf == 3 {
+                "large_scale_residual".to_string()
+            } else {
+                format!("large_scale_residual_k{kf}")
+            };
+            g.bench_function(BenchmarkId::new(label, format!("{n}^3")), |b| {
+                b.iter(|| sphturb::sph::large_scale_fit::residual_share(&s.p.x, &s.p.v, l, kf))
+            });
+        }
         for (label, noise) in [("frame_globals", false), ("frame_globals_noise", true)] {
             g.bench_function(BenchmarkId::new(label, format!("{n}^3")), |b| {
-                b.iter(|| sphturb::sph::diagnostics::Diagnostics::with(&s, false, noise, false))
+                b.iter(|| {
+                    sphturb::sph::diagnostics::Diagnostics::with(
+                        &s,
+                        false,
+                        noise,
+                        sphturb::sph::diagnostics::LargeScaleFit::None,
+                    )
+                })
             });
         }
     }

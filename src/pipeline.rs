@@ -51,6 +51,9 @@ pub const NOISE_EVERY: u64 = 64;
 /// Frames of steps that are multiples of this carry `residual_beyond_k3` (the
 /// large-scale fit, about half a 32³ step).
 pub const LARGE_SCALE_EVERY: u64 = 256;
+/// Frames of steps that are multiples of this carry `residual_beyond_k6` too (the fit
+/// of 925 functions: about 0.2 s at 32³, 8 steps' worth, so a quarter as often).
+pub const LARGE_SCALE_K6_EVERY: u64 = 1024;
 
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
@@ -134,10 +137,18 @@ impl Frame {
         self.globals = needs.globals.then(|| {
             // Without the neighbour counts (no stage reads them); the particle-noise
             // pass at every NOISE_EVERY-th step only (a second pair pass), the
-            // large-scale fit at every LARGE_SCALE_EVERY-th.
+            // large-scale fit at every LARGE_SCALE_EVERY-th (to |k| ≤ 6 at every
+            // LARGE_SCALE_K6_EVERY-th).
+            use crate::sph::diagnostics::{Diagnostics, LargeScaleFit};
             let noise = sim.step.is_multiple_of(NOISE_EVERY);
-            let large = sim.step.is_multiple_of(LARGE_SCALE_EVERY);
-            crate::sph::diagnostics::Diagnostics::with(sim, false, noise, large)
+            let large = if sim.step.is_multiple_of(LARGE_SCALE_K6_EVERY) {
+                LargeScaleFit::UpToK6
+            } else if sim.step.is_multiple_of(LARGE_SCALE_EVERY) {
+                LargeScaleFit::UpToK3
+            } else {
+                LargeScaleFit::None
+            };
+            Diagnostics::with(sim, false, noise, large)
         });
     }
 }

@@ -591,40 +591,57 @@ fn stationarity_detector_needs_steady_energy_and_a_balanced_budget() {
     assert_eq!(fired, None);
 }
 
-/// The large-scale measure over the window: frames at every LARGE_SCALE_EVERY-th step
-/// carry `residual_beyond_k3` of the engine state at that step (and no others do),
-/// and the global stage's mean is the mean of those samples.
+/// The large-scale measures over the window: frames at every LARGE_SCALE_EVERY-th step
+/// carry `residual_beyond_k3` of the engine state at that step, at every
+/// LARGE_SCALE_K6_EVERY-th `residual_beyond_k6` too (and no others do), and the global
+/// stage's means are the means of those samples.
 #[test]
 fn global_stage_averages_the_large_scale_residual_of_its_sampled_frames() {
-    use sphturb::pipeline::{Needs, LARGE_SCALE_EVERY};
+    use sphturb::pipeline::{Needs, LARGE_SCALE_EVERY, LARGE_SCALE_K6_EVERY};
     use sphturb::sph::large_scale_fit::residual_share;
     use sphturb::stats::global::GlobalStats;
-    let steps = 2 * LARGE_SCALE_EVERY + 3;
-    let cfg = common::resolved(&common::forced_fixed_dt(10, steps, 3), &[]);
+    // 13³ = 2197 particles: enough for the 925 functions of |k| ≤ 6 (N ≥ 2p).
+    let steps = 2 * LARGE_SCALE_K6_EVERY + 3;
+    let cfg = common::resolved(&common::forced_fixed_dt(13, steps, 3), &[]);
     let mut sim = Simulation::new(&cfg);
     let mut g = GlobalStats::new(cfg.l, cfg.nu, Some(0.06), 10, 20);
     let needs = Needs {
         globals: true,
         ..Needs::default()
     };
-    let mut offline = Vec::new();
+    let (mut k3, mut k6) = (Vec::new(), Vec::new());
     for _ in 0..steps {
         sim.step().unwrap();
         let f = Frame::from_sim(&sim, needs);
-        let carried = f.globals.as_ref().unwrap().residual_beyond_k3;
+        let d = f.globals.as_ref().unwrap();
+        let (c3, c6) = (d.residual_beyond_k3, d.residual_beyond_k6);
         if sim.step.is_multiple_of(LARGE_SCALE_EVERY) {
             let r = residual_share(&sim.p.x, &sim.p.v, cfg.l, 3).unwrap();
-            assert_eq!(carried, Some(r), "step {}", sim.step);
+            assert_eq!(c3, Some(r), "step {}", sim.step);
             assert!(r > 0.0 && r < 1.0, "a share: {r}");
-            offline.push(r);
+            k3.push(r);
         } else {
-            assert_eq!(carried, None, "step {}", sim.step);
+            assert_eq!(c3, None, "step {}", sim.step);
+        }
+        if sim.step.is_multiple_of(LARGE_SCALE_K6_EVERY) {
+            let r = residual_share(&sim.p.x, &sim.p.v, cfg.l, 6).unwrap();
+            assert_eq!(c6, Some(r), "step {}", sim.step);
+            // More modes explain more: the |k| ≤ 6 residual is below the |k| ≤ 3 one.
+            assert!(r > 0.0 && r < c3.unwrap(), "{r} vs {c3:?}");
+            k6.push(r);
+        } else {
+            assert_eq!(c6, None, "step {}", sim.step);
         }
         g.consume(&f).unwrap();
     }
-    assert_eq!(offline.len(), 2);
+    assert_eq!((k3.len(), k6.len()), (8, 2));
     let r = g.report();
-    let mean = r["residual_beyond_k3"]["mean"].as_f64().unwrap();
-    let want = (offline[0] + offline[1]) / 2.0;
-    assert!((mean - want).abs() < 1e-15, "online {mean} offline {want}");
+    for (key, offline) in [("residual_beyond_k3", &k3), ("residual_beyond_k6", &k6)] {
+        let mean = r[key]["mean"].as_f64().unwrap();
+        let want = offline.iter().sum::<f64>() / offline.len() as f64;
+        assert!(
+            (mean - want).abs() < 1e-15,
+            "{key}: online {mean} offline {want}"
+        );
+    }
 }

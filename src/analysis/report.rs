@@ -135,6 +135,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ),
         (
             "global",
+            "residual_beyond_k6.mean",
+            "residual_beyond_k6.se",
+            "beyond |k| ≤ 6",
+            "the same for the |k| ≤ 6 modes (frames every 1024 steps); Phantom's: 0.04",
+        ),
+        (
+            "global",
             "e_kin_drift",
             "",
             "E_k drift",

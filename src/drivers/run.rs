@@ -279,9 +279,10 @@ fn run_inner<S: Stepper>(
         "final": final_diag,
         "cs_final": sim.eos.cs,
         "mach_control": sim.mach,
-        // The share of Σ|v|² beyond a least-squares fit of the |k| ≤ 3 modes at the final
-        // state (`sph/large_scale_fit.rs`; outside wall_s).
+        // The share of Σ|v|² beyond a least-squares fit of the |k| ≤ 3 and |k| ≤ 6 modes
+        // at the final state (`sph/large_scale_fit.rs`; outside wall_s).
         "residual_beyond_k3": crate::sph::large_scale_fit::residual_share(&sim.p.x, &sim.p.v, cfg.l, 3),
+        "residual_beyond_k6": crate::sph::large_scale_fit::residual_share(&sim.p.x, &sim.p.v, cfg.l, 6),
     });
     if let Some(x) = extra {
         summary["decomposition"] = x;

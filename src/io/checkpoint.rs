@@ -33,8 +33,9 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// what an ensemble merge needs — member count, particles per frame — and the
 /// payload an ensemble's other members; 7: the particles carry the previous ρ of
 /// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
-/// too and its previous ∇·v is the density-change estimate).
-pub const FORMAT: u32 = 8;
+/// too and its previous ∇·v is the density-change estimate; 9: the global stage
+/// carries the |k| ≤ 6 fit's series).
+pub const FORMAT: u32 = 9;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

@@ -10,7 +10,7 @@
 //! each step), `eps_av` = −P_AV / M now, P_AV = Σ m v·a^AV; `alpha_mean`, `alpha_max`
 //! of the per-particle α. `numerical_dissipated` = E(0) + injected − viscous − AV − E.
 //! `noise_fraction` and `close_pair_ratio`: `sph/particle_noise.rs`;
-//! `residual_beyond_k3`: `sph/large_scale_fit.rs`.
+//! `residual_beyond_k3`, `residual_beyond_k6`: `sph/large_scale_fit.rs`.
 
 use crate::sph::engine::Simulation;
 use crate::sph::integrator::Limiter;
@@ -57,6 +57,10 @@ pub struct Diagnostics {
     /// The share of Σ|v|² beyond a least-squares fit of the Fourier modes |k| ≤ 3
     /// (`sph/large_scale_fit.rs`); `None` where not computed.
     pub residual_beyond_k3: Option<f64>,
+    /// The same beyond |k| ≤ 6 (925 basis functions, about 0.2 s at 32³): sampled
+    /// sparsely (`pipeline::LARGE_SCALE_K6_EVERY`); absent from the record elsewhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub residual_beyond_k6: Option<f64>,
     pub re: Option<f64>,
     pub re_lambda: Option<f64>,
     pub re_lambda_nominal: Option<f64>,
@@ -75,24 +79,40 @@ pub fn re_lambda(u_rms: f64, nu: f64, eps: f64) -> Option<f64> {
     }
 }
 
+/// Which least-squares fits of the large-scale Fourier modes a diagnostics record runs
+/// (`sph/large_scale_fit.rs`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LargeScaleFit {
+    None,
+    /// |k| ≤ 3 (`residual_beyond_k3`).
+    UpToK3,
+    /// |k| ≤ 3 and |k| ≤ 6 (`residual_beyond_k6` too).
+    UpToK6,
+}
+
 impl Diagnostics {
-    /// Every diagnostic (the `diag` records).
+    /// Every diagnostic (the `diag` records), the large-scale fit up to |k| ≤ 3.
     pub fn of(sim: &Simulation) -> Diagnostics {
-        Diagnostics::with(sim, true, true, true)
+        Diagnostics::with(sim, true, true, LargeScaleFit::UpToK3)
     }
 
     /// The diagnostics without the three on-demand measures (neighbour counts,
     /// particle noise, large-scale fit): O(N) sums only, for loops that read bulk
     /// quantities (v′, Ma, ρ extremes) at every step.
     pub fn bulk(sim: &Simulation) -> Diagnostics {
-        Diagnostics::with(sim, false, false, false)
+        Diagnostics::with(sim, false, false, LargeScaleFit::None)
     }
 
     /// The diagnostics, with the three on-demand measures optional: the neighbour
     /// counts (`neighbours_*` are 0 without them), the particle-noise measures
     /// (`noise_fraction`, `close_pair_ratio` null without them) and the large-scale
-    /// fit (`residual_beyond_k3` null without it).
-    pub fn with(sim: &Simulation, counts: bool, noise: bool, large_scale: bool) -> Diagnostics {
+    /// fits (`residual_beyond_k3` null, `residual_beyond_k6` absent without them).
+    pub fn with(
+        sim: &Simulation,
+        counts: bool,
+        noise: bool,
+        large_scale: LargeScaleFit,
+    ) -> Diagnostics {
         let p = &sim.p;
         let n = p.n;
         let total_mass = p.mass * n as f64;
@@ -159,8 +179,12 @@ impl Diagnostics {
             (None, None)
         };
         let noise = noise.then(|| sim.particle_noise());
-        let residual_beyond_k3 = large_scale
-            .then(|| crate::sph::large_scale_fit::residual_share(&p.x, &p.v, sim.cfg.l, 3))
+        let fit = |kf| crate::sph::large_scale_fit::residual_share(&p.x, &p.v, sim.cfg.l, kf);
+        let residual_beyond_k3 = (large_scale != LargeScaleFit::None)
+            .then(|| fit(3))
+            .flatten();
+        let residual_beyond_k6 = (large_scale == LargeScaleFit::UpToK6)
+            .then(|| fit(6))
             .flatten();
         let l = sim.cfg.l;
         Diagnostics {
@@ -198,6 +222,7 @@ impl Diagnostics {
             close_pair_ratio: noise.and_then(|m| m.close_pair_ratio),
             close_pairs: noise.map_or(0, |m| m.close_pairs),
             residual_beyond_k3,
+            residual_beyond_k6,
             re: nu.filter(|&nu| nu > 0.0).map(|nu| l * v_rms / nu),
             re_lambda: match (nu, eps_visc) {
                 (Some(nu), Some(e)) => re_lambda(u_rms, nu, e),

@@ -12,8 +12,9 @@
 //!
 //! Over the whole statistics window the report also gives the particle-noise share
 //! `noise_fraction` (where frames carry it, `sph/particle_noise.rs`), the share of
-//! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` (where frames carry
-//! it, `sph/large_scale_fit.rs`; batches of two samples), the artificial
+//! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` and of the |k| ≤ 6 modes
+//! `residual_beyond_k6` (where frames carry them, `sph/large_scale_fit.rs`; batches of
+//! two samples), the artificial
 //! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the
 //! window's duration, over ⟨E_k⟩) with the standard error a stationary flow's
 //! fluctuations give it (`stationarity::drift_standard_error`: from the variance and
@@ -96,6 +97,8 @@ pub struct GlobalStats {
     noise: Series,
     /// `residual_beyond_k3` where frames carry it.
     large_scale: Series,
+    /// `residual_beyond_k6` where frames carry it.
+    large_scale_k6: Series,
     eps_av: Series,
     last: Option<(f64, f64)>,
     last_av: Option<(f64, f64)>,
@@ -112,6 +115,12 @@ pub struct GlobalStats {
     win_n: usize,
     prev_window: Option<f64>,
     stationary_since: Option<f64>,
+}
+
+/// The large-scale fits' series: one sample every LARGE_SCALE_EVERY (k ≤ 3) or
+/// LARGE_SCALE_K6_EVERY (k ≤ 6) frames, batches of two samples.
+fn two_sample_batches() -> Series {
+    Series::new(2)
 }
 
 impl GlobalStats {
@@ -138,6 +147,7 @@ impl GlobalStats {
             // One sample every LARGE_SCALE_EVERY frames (a turnover time or so apart):
             // batches of two samples.
             large_scale: Series::new(2),
+            large_scale_k6: two_sample_batches(),
             eps_av: Series::new(per_batch),
             last: None,
             last_av: None,
@@ -193,6 +203,9 @@ impl Stage for GlobalStats {
         }
         if let Some(x) = d.residual_beyond_k3 {
             self.large_scale.push(x);
+        }
+        if let Some(x) = d.residual_beyond_k6 {
+            self.large_scale_k6.push(x);
         }
         if let Some(av) = d.av_dissipated {
             if let Some((t0, a0)) = self.last_av {
@@ -259,6 +272,7 @@ impl Stage for GlobalStats {
             (&mut self.eps_inj, &o.eps_inj),
             (&mut self.noise, &o.noise),
             (&mut self.large_scale, &o.large_scale),
+            (&mut self.large_scale_k6, &o.large_scale_k6),
             (&mut self.eps_av, &o.eps_av),
         ] {
             a.merge(b)?;
@@ -338,6 +352,7 @@ impl Stage for GlobalStats {
             "members": self.members,
             "noise_fraction": self.noise.json(),
             "residual_beyond_k3": self.large_scale.json(),
+            "residual_beyond_k6": self.large_scale_k6.json(),
             "eps_av": self.eps_av.json(),
             "e_kin_drift": drift,
             "e_kin_drift_se": drift_error.map(|e| e.0),
