@@ -77,8 +77,9 @@ fn window_mach(cfg: &sphturb::scene::Resolved) -> f64 {
 }
 
 /// `eos.mach_pilot`: the window-mean Ma of one run misses its target by the window's
-/// E_k swing (here +12%); the pilot at 8³, with the same seed and Δt, sees the same
-/// swing, and the control aimed by it brings the 16³ window within 5% of the target.
+/// E_k swing (here +12%); the pilot at 8³ (`eos.pilot_n`; the default at 16³ is 16³
+/// itself), with the same seed and Δt, sees the same swing, and the control aimed by
+/// it brings the 16³ window within 5% of the target.
 /// The report is what its definition says: the pilot scene's own window mean, and
 /// the control target T²/Ma_p with c_s scaled alike (T_D and the control's times
 /// unchanged).
@@ -86,7 +87,7 @@ fn window_mach(cfg: &sphturb::scene::Resolved) -> f64 {
 fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
     use sphturb::drivers::pilot::mach_pilot;
     let plain = mach_scene(&[]);
-    let with = mach_scene(&["eos.mach_pilot=true"]);
+    let with = mach_scene(&["eos.mach_pilot=true", "eos.pilot_n=8"]);
     let aimed = mach_pilot(&with, 0.0).unwrap();
     let r = aimed.mach_pilot.as_ref().expect("the Mach pilot's report");
     assert_eq!((r.n, r.target, r.fixed_dt), (8, 10.0, 0.02));
@@ -121,6 +122,19 @@ fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
 
 /// What the Mach pilot needs is refused by name: the control it aims, a fixed Δt (at
 /// run time), no second pilot, no initial-state file.
+/// The Mach pilot's default resolution: n/2, but no coarser than 16³ (n itself below
+/// 32³); `eos.pilot_n` overrides it. The c_s pilot keeps n/2 (at least 2κ + 1).
+#[test]
+fn mach_pilot_resolution_is_half_the_run_but_at_least_16() {
+    for (n, want) in [(8, 8), (16, 16), (24, 16), (32, 16), (48, 24), (64, 32)] {
+        let cfg = mach_scene(&["eos.mach_pilot=true", &format!("particles.n={n}")]);
+        assert_eq!(cfg.mach_pilot_n(), want, "n = {n}");
+        assert_eq!(cfg.pilot_n(), (n / 2).max(7), "n = {n}");
+    }
+    let set = mach_scene(&["eos.mach_pilot=true", "eos.pilot_n=12"]);
+    assert_eq!(set.mach_pilot_n(), 12);
+}
+
 #[test]
 fn mach_pilot_refuses_what_it_cannot_aim() {
     use sphturb::scene::Scene;

@@ -13,8 +13,9 @@
 //! the forcing history: Kida–Orszag draws its coefficients per step from the seed, so
 //! the same seed and Δt give the same forcing at any resolution, and the window-mean Ma
 //! at 16³ follows the 32³ one (Ma 12.02 / 10.93 / 9.80 against 12.34 / 10.97 / 9.62 for
-//! seeds 1–3, Δt 0.00906). So the scene is first run at `pilot_n`³ (default n/2; an
-//! eighth of the particles at the same steps) to the run's end with the same control;
+//! seeds 1–3, Δt 0.00906). So the scene is first run at `pilot_n`³ (default n/2 but no
+//! coarser than 16³, `Resolved::mach_pilot_n`: an eighth of the particles at the same
+//! steps from 32³ on) to the run's end with the same control;
 //! its window mean Ma_p (time-weighted, from the freeze to the end) gives the run's
 //! control target T²/Ma_p, and c_s scaled alike, so that T_D and the control's times
 //! are unchanged. Needs a fixed Δt (an adaptive Δt differs between resolutions, and
@@ -121,7 +122,7 @@ pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError>
     let Some(fixed_dt) = cfg.scene.time.fixed_dt else {
         return Err(MachPilotError::NeedsFixedDt);
     };
-    let n = cfg.pilot_n();
+    let n = cfg.mach_pilot_n();
     let pilot_cfg = pilot_scene(cfg, n, cfg.t_end).map_err(|e| MachPilotError::Scene {
         n,
         what: e.to_string(),

@@ -154,7 +154,7 @@ pub fn report(cfg: &Resolved) -> String {
             m.interval, m.memory, m.until, m.target
         );
         if cfg.scene.eos.mach_pilot {
-            let pn = cfg.pilot_n();
+            let pn = cfg.mach_pilot_n();
             let _ = writeln!(
                 s,
                 "Mach pilot       first a {pn}³ run with this seed and fixed Δt to t = {:.4}; its mean Ma after the freeze aims the control (target Ma²/Ma_pilot; recorded as mach_pilot)",

@@ -122,7 +122,8 @@ pub struct EosCfg {
     /// dynamical times instead of the dimensional estimate.
     #[serde(default)]
     pub pilot_dynamical_times: Option<f64>,
-    /// Particles per side of the pilot run (default: n/2, at least 2κ + 1).
+    /// Particles per side of the pilot run (default: n/2, at least 2κ + 1; the Mach
+    /// pilot's at least 16, at most n: `Resolved::mach_pilot_n`).
     #[serde(default)]
     pub pilot_n: Option<usize>,
     /// With `target_mach`, `mach_control_until` and a fixed Δt: first run the scene
@@ -418,15 +419,30 @@ pub struct Resolved {
     pub initial: Option<std::sync::Arc<initial_file::InitialState>>,
 }
 
+/// The coarsest default Mach pilot (`Resolved::mach_pilot_n`).
+pub const MACH_PILOT_MIN_N: usize = 16;
+
 impl Resolved {
-    /// Particles per side of a pilot run (either pilot): `eos.pilot_n`, by default
-    /// n/2 and at least 2κ + 1.
+    /// Particles per side of the c_s pilot (`eos.pilot_dynamical_times`):
+    /// `eos.pilot_n`, by default n/2 and at least 2κ + 1.
     pub fn pilot_n(&self) -> usize {
         let kappa = self.scene.particles.kappa;
         self.scene
             .eos
             .pilot_n
             .unwrap_or_else(|| (self.n / 2).max((2.0 * kappa).floor() as usize + 1))
+    }
+
+    /// Particles per side of the Mach pilot: `eos.pilot_n`, by default n/2 but no
+    /// coarser than 16³ (n itself below 32³). An 8³ pilot of a 16³ run misjudges the
+    /// window's Ma by its own resolution: at Ma = 1 it saw 1.062 where the run at its
+    /// c_s gave 1.154, and aimed the run to 1.088 (+8.8%); a 16³ pilot aimed it to
+    /// 1.001 (docs/artificial-viscosity.md, *Mach control*).
+    pub fn mach_pilot_n(&self) -> usize {
+        self.scene
+            .eos
+            .pilot_n
+            .unwrap_or_else(|| (self.n / 2).max(self.n.min(MACH_PILOT_MIN_N)))
     }
 
     /// The Mach control of the scene (target, interval and end in simulation time,
