@@ -368,21 +368,28 @@ mod tests {
         assert!(r1 > 0.05, "{r1}");
     }
 
+    /// `n` uniform positions in [0, l)³, then `n` velocity components uniform in
+    /// [−½, ½), from one seeded generator.
+    fn white_noise(n: usize, seed: u64, l: f64) -> ([Vec<f64>; 3], [Vec<f64>; 3]) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut uni = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..n).map(|_| uni() * l).collect());
+        let v: [Vec<f64>; 3] = std::array::from_fn(|_| (0..n).map(|_| uni() - 0.5).collect());
+        (x, v)
+    }
+
+    /// E[explained share of white noise] = p/N: 123/4096 = 0.030 for |k| ≤ 3 at 16³
+    /// (sampling spread ≈ √(2p/3)/N ≈ 0.002), 925/8000 = 0.116 for |k| ≤ 6 at 20³
+    /// (≈ 0.003); the tolerances are four spreads or more.
     #[test]
     fn uncorrelated_velocities_leave_all_but_p_over_n() {
         let l = 2.0 * std::f64::consts::PI;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let uni =
-            |r: &mut rand_chacha::ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        let n = 16 * 16 * 16;
-        let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..n).map(|_| uni(&mut rng) * l).collect());
-        let v: [Vec<f64>; 3] =
-            std::array::from_fn(|_| (0..n).map(|_| uni(&mut rng) - 0.5).collect());
-        let r = residual_share(&x, &v, l, 3).unwrap();
-        // E[explained share of white noise] = p/N = 123/4096 = 0.030; its sampling
-        // spread ≈ √(2p)/N·… ≲ 0.005 here.
-        let expect = 1.0 - 123.0 / n as f64;
-        assert!((r - expect).abs() < 0.006, "{r} vs {expect}");
+        for (kf, n, seed, p, tol) in [(3, 4096, 7, 123.0, 0.006), (6, 8000, 11, 925.0, 0.012)] {
+            let (x, v) = white_noise(n, seed, l);
+            let r = residual_share(&x, &v, l, kf).unwrap();
+            let expect = 1.0 - p / n as f64;
+            assert!((r - expect).abs() < tol, "k_f {kf}: {r} vs {expect}");
+        }
     }
 
     /// The direct Gram sum Σ_i φ_a(x_i) φ_b(x_i) (p² products per particle): the
@@ -406,11 +413,8 @@ mod tests {
     #[test]
     fn gram_from_the_structure_factor_equals_the_direct_sum() {
         let l = 2.0 * std::f64::consts::PI;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let uni =
-            |r: &mut rand_chacha::ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
         let n = 500;
-        let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..n).map(|_| uni(&mut rng) * l).collect());
+        let (x, _) = white_noise(n, 3, l);
         for kf in [1, 3, 6] {
             let modes = half_space_modes(kf);
             let mut sf = StructureFactor::new(2 * kf);
@@ -452,23 +456,6 @@ mod tests {
                 assert!((re - er).abs() < 1e-9 && (im - ei).abs() < 1e-9, "S{q:?}");
             }
         }
-    }
-
-    #[test]
-    fn uncorrelated_velocities_leave_all_but_p_over_n_at_k_f_6() {
-        let l = 2.0 * std::f64::consts::PI;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let uni =
-            |r: &mut rand_chacha::ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        let n = 20 * 20 * 20;
-        let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..n).map(|_| uni(&mut rng) * l).collect());
-        let v: [Vec<f64>; 3] =
-            std::array::from_fn(|_| (0..n).map(|_| uni(&mut rng) - 0.5).collect());
-        let r = residual_share(&x, &v, l, 6).unwrap();
-        // p = 1 + 2 × 462 = 925 functions fit p/N = 0.116 of white noise; the spread of
-        // the explained share is ≈ √(2p/3)/N ≈ 0.003.
-        let expect = 1.0 - 925.0 / n as f64;
-        assert!((r - expect).abs() < 0.012, "{r} vs {expect}");
     }
 
     #[test]

@@ -115,16 +115,7 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     // Residuals about the least-squares line: a trend is not a fluctuation.
     let tm = times.iter().sum::<f64>() / b as f64;
     let stt: f64 = times.iter().map(|t| (t - tm).powi(2)).sum();
-    let slope = if stt > 0.0 {
-        times
-            .iter()
-            .zip(values)
-            .map(|(t, v)| (t - tm) * (v - mean))
-            .sum::<f64>()
-            / stt
-    } else {
-        0.0
-    };
+    let slope = least_squares_slope(values, times).map_or(0.0, |l| l.slope);
     let res: Vec<f64> = times
         .iter()
         .zip(values)
@@ -191,6 +182,29 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     Some((var_slope.sqrt() * span / mean.abs(), tau, n_eff))
 }
 
+/// A least-squares line through (t_i, x_i): its slope and the mean of x.
+struct Line {
+    slope: f64,
+    mean: f64,
+}
+
+/// The least-squares line of `values` on `times`; None without two distinct times.
+fn least_squares_slope(values: &[f64], times: &[f64]) -> Option<Line> {
+    let b = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / b;
+    let tm = times.iter().sum::<f64>() / b;
+    let stt: f64 = times.iter().map(|t| (t - tm).powi(2)).sum();
+    (stt > 0.0).then(|| Line {
+        slope: times
+            .iter()
+            .zip(values)
+            .map(|(t, v)| (t - tm) * (v - mean))
+            .sum::<f64>()
+            / stt,
+        mean,
+    })
+}
+
 /// The relative drift over the trailing stretch of a window (issue 13's "E_k drifting
 /// less than 10% over the last 4 T_D"), from batch means as [`drift_standard_error`]
 /// reads them.
@@ -235,18 +249,10 @@ pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<Traili
     if b < 3 {
         return None;
     }
-    let mean = v.iter().sum::<f64>() / b as f64;
-    let tm = t.iter().sum::<f64>() / b as f64;
-    let stt: f64 = t.iter().map(|t| (t - tm).powi(2)).sum();
-    if stt <= 0.0 || mean == 0.0 || !mean.is_finite() {
+    let Line { slope, mean } = least_squares_slope(&v, &t)?;
+    if mean == 0.0 || !mean.is_finite() {
         return None;
     }
-    let slope = t
-        .iter()
-        .zip(&v)
-        .map(|(t, v)| (t - tm) * (v - mean))
-        .sum::<f64>()
-        / stt;
     let from = t.iter().copied().fold(f64::INFINITY, f64::min);
     let to = t.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     // One batch's duration: the median gap of a member's consecutive times.
