@@ -215,8 +215,8 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
     } else if !controlled {
         sets.push("eos.pilot_dynamical_times=2".into());
     } else {
-        // The Mach pilot aims the control at the window mean (its n/2 run shares the
-        // seed's forcing at the same fixed Δt): one run's window Ma then lands within
+        // The Mach pilot aims the control at the window mean (its run at n/2, no coarser
+        // than 16³, shares the seed's forcing at the same fixed Δt): one run's window Ma then lands within
         // 5% of the target instead of within its E_k swing (`drivers/pilot.rs`).
         sets.push("eos.mach_pilot=true".into());
     }
@@ -750,7 +750,7 @@ fn write_report(
         md,
         "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
     );
-    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md), aimed by the Mach pilot beyond the tiny tier (`eos.mach_pilot`: a run at n/2 with the same seed and fixed Δt to the end; its window mean Ma_p sets the control's target T²/Ma_p, shown as `control`). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean (then over the window's last 4 T_D, ± its error for a stationary flow; none where the window is shorter), `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `k ≤ 6` the same for |k| ≤ 6 (frames every 1024 steps; Phantom's: 0.04), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md), aimed by the Mach pilot beyond the tiny tier (`eos.mach_pilot`: a run at n/2, no coarser than 16³, with the same seed and fixed Δt to the end; its window mean Ma_p sets the control's target T²/Ma_p, shown as `control`). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `E_k drift` the least-squares change of E_k over the window relative to its mean (then over the window's last 4 T_D, ± its error for a stationary flow; none where the window is shorter), `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `k ≤ 6` the same for |k| ≤ 6 (frames every 1024 steps; Phantom's: 0.04), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
     let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | beyond k ≤ 3 | k ≤ 6 | E_k drift | last 4 T_D | dissipated/injected | flatness | spectrum slope, k ≤ n/3 | k ≤ n/6 | E falls to k (n/4) |");
     let _ = writeln!(
         md,
@@ -990,7 +990,7 @@ mod tests {
 
     /// The Mach pilot needs the fixed Δt the probe gives and a control to aim: every
     /// `-av` row beyond the tiny tier asks for it, no paper-method row does (they set
-    /// c_s by the 2 T_D pilot), and the tiny tier's 8³ rows (a 7³ pilot) do without.
+    /// c_s by the 2 T_D pilot), and the tiny tier's 8³ rows, half a T_D long, do without.
     #[test]
     fn av_rows_aim_their_mach_control_with_the_pilot_beyond_the_tiny_tier() {
         for tier in [Tier::Tiny, Tier::Quick, Tier::Paper] {
