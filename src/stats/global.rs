@@ -117,12 +117,6 @@ pub struct GlobalStats {
     stationary_since: Option<f64>,
 }
 
-/// The large-scale fits' series: one sample every LARGE_SCALE_EVERY (k ≤ 3) or
-/// LARGE_SCALE_K6_EVERY (k ≤ 6) frames, batches of two samples.
-fn two_sample_batches() -> Series {
-    Series::new(2)
-}
-
 impl GlobalStats {
     pub fn new(
         l: f64,
@@ -144,10 +138,10 @@ impl GlobalStats {
             // One sample every NOISE_EVERY (64) frames: batches of a quarter as many
             // samples as the other series' frames (≈ 16 × `per_batch` frames each).
             noise: Series::new((per_batch / 4).max(2)),
-            // One sample every LARGE_SCALE_EVERY frames (a turnover time or so apart):
-            // batches of two samples.
+            // One sample every LARGE_SCALE_EVERY frames (a turnover time or so apart),
+            // every LARGE_SCALE_K6_EVERY for |k| ≤ 6: batches of two samples.
             large_scale: Series::new(2),
-            large_scale_k6: two_sample_batches(),
+            large_scale_k6: Series::new(2),
             eps_av: Series::new(per_batch),
             last: None,
             last_av: None,

@@ -108,14 +108,16 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     if b < 8 || times.len() != b {
         return None;
     }
-    let mean = values.iter().sum::<f64>() / b as f64;
+    // Residuals about the least-squares line: a trend is not a fluctuation.
+    let Line {
+        slope,
+        mean,
+        tm,
+        stt,
+    } = least_squares_slope(values, times);
     if mean == 0.0 || !mean.is_finite() {
         return None;
     }
-    // Residuals about the least-squares line: a trend is not a fluctuation.
-    let tm = times.iter().sum::<f64>() / b as f64;
-    let stt: f64 = times.iter().map(|t| (t - tm).powi(2)).sum();
-    let slope = least_squares_slope(values, times).map_or(0.0, |l| l.slope);
     let res: Vec<f64> = times
         .iter()
         .zip(values)
@@ -182,27 +184,37 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
     Some((var_slope.sqrt() * span / mean.abs(), tau, n_eff))
 }
 
-/// A least-squares line through (t_i, x_i): its slope and the mean of x.
+/// A least-squares line through (t_i, x_i): its slope (0 without two distinct times),
+/// the means of x and t, and S_tt = Σ (t_i − t̄)².
 struct Line {
     slope: f64,
     mean: f64,
+    tm: f64,
+    stt: f64,
 }
 
-/// The least-squares line of `values` on `times`; None without two distinct times.
-fn least_squares_slope(values: &[f64], times: &[f64]) -> Option<Line> {
+/// The least-squares line of `values` on `times`.
+fn least_squares_slope(values: &[f64], times: &[f64]) -> Line {
     let b = values.len() as f64;
     let mean = values.iter().sum::<f64>() / b;
     let tm = times.iter().sum::<f64>() / b;
     let stt: f64 = times.iter().map(|t| (t - tm).powi(2)).sum();
-    (stt > 0.0).then(|| Line {
-        slope: times
+    let slope = if stt > 0.0 {
+        times
             .iter()
             .zip(values)
             .map(|(t, v)| (t - tm) * (v - mean))
             .sum::<f64>()
-            / stt,
+            / stt
+    } else {
+        0.0
+    };
+    Line {
+        slope,
         mean,
-    })
+        tm,
+        stt,
+    }
 }
 
 /// The relative drift over the trailing stretch of a window (issue 13's "E_k drifting
@@ -235,8 +247,7 @@ pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<Traili
         .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
             (a.0.min(t), a.1.max(t))
         });
-    // (NaN times leave hi − lo NaN: no stretch.)
-    if (hi - lo).is_nan() || hi - lo < span {
+    if hi - lo < span {
         return None;
     }
     let (v, t): (Vec<f64>, Vec<f64>) = values
@@ -249,8 +260,10 @@ pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<Traili
     if b < 3 {
         return None;
     }
-    let Line { slope, mean } = least_squares_slope(&v, &t)?;
-    if mean == 0.0 || !mean.is_finite() {
+    let Line {
+        slope, mean, stt, ..
+    } = least_squares_slope(&v, &t);
+    if stt <= 0.0 || mean == 0.0 || !mean.is_finite() {
         return None;
     }
     let from = t.iter().copied().fold(f64::INFINITY, f64::min);
