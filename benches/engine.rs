@@ -234,14 +234,22 @@ fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
     let mut g = c.benchmark_group("av_same_state_steps");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
     g.throughput(Throughput::Elements((n * STEPS) as u64));
-    for (label, extra) in [
-        ("paper_method", None),
-        ("av_constant", Some("none")),
-        ("av_morris_monaghan", Some("morris-monaghan")),
-        ("av_cullen_dehnen", Some("cullen-dehnen")),
+    // Cullen–Dehnen also with its shear limiter's ∇×v summed every 2, 4 and 8 steps
+    // (STEPS = 8 from step 0: 4, 2 and 1 sums per sample).
+    for (label, extra, every) in [
+        ("paper_method", None, 1),
+        ("av_constant", Some("none"), 1),
+        ("av_morris_monaghan", Some("morris-monaghan"), 1),
+        ("av_cullen_dehnen", Some("cullen-dehnen"), 1),
+        ("av_cullen_dehnen_limiter_every_2", Some("cullen-dehnen"), 2),
+        ("av_cullen_dehnen_limiter_every_4", Some("cullen-dehnen"), 4),
+        ("av_cullen_dehnen_limiter_every_8", Some("cullen-dehnen"), 8),
     ] {
         let mut all = shared.clone();
         all.extend(extra.map(|s| format!("artificial_viscosity.switch={s}")));
+        if every > 1 {
+            all.push(format!("artificial_viscosity.limiter_every={every}"));
+        }
         let refs: Vec<&str> = all.iter().map(String::as_str).collect();
         let start = Simulation::new(&scene(32, &refs));
         assert_eq!(start.cfg.av.is_some(), extra.is_some());

@@ -98,6 +98,7 @@ fn params(switch: Switch, alpha_min: f64, alpha_max: f64) -> AvParams {
         alpha_max,
         beta: 2.0,
         decay: 0.2,
+        limiter_every: 1,
         h: 0.5,
     }
 }
@@ -588,6 +589,82 @@ fn av_scene_errors_name_the_field() {
         .expect_err("alpha_min > alpha_max")
         .to_string();
     assert!(e.contains("alpha_min"), "{e}");
+    for (switch, every, allowed) in [
+        ("cullen-dehnen", "0", "≥ 1"),
+        ("cullen-dehnen", "-3", "≥ 1"),
+        ("morris-monaghan", "4", "only the cullen-dehnen switch"),
+        ("none", "2", "only the cullen-dehnen switch"),
+    ] {
+        let sets = vec![
+            format!("artificial_viscosity.switch={switch}"),
+            format!("artificial_viscosity.limiter_every={every}"),
+        ];
+        let e = sphturb::scene::Scene::from_toml(&common::forced(10), "<t>", &sets)
+            .and_then(|s| s.resolve())
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            e.contains("artificial_viscosity.limiter_every")
+                && e.contains(every)
+                && e.contains(allowed),
+            "{switch}, {every}: {e}"
+        );
+    }
+}
+
+/// `limiter_every = K`: the density pass sums ∇×v on the steps that are multiples
+/// of K only, and between them the switch reads the last sum's |∇×v|², carried with
+/// the particles through every rebuild (by id: the same values). On a sum's step
+/// |∇×v|² is the fresh one, as with K = 1 from the same state; K = 1 sums every step.
+#[test]
+fn shear_limiter_every_k_steps_reads_the_last_sum_between_them() {
+    let cfg = common::resolved(
+        &common::forced(12),
+        &[
+            "artificial_viscosity.switch=cullen-dehnen",
+            "artificial_viscosity.limiter_every=3",
+        ],
+    );
+    let av = cfg.av.unwrap();
+    assert_eq!(av.limiter_every, 3);
+    let mut sim = Simulation::new(&cfg);
+    for _ in 0..20 {
+        sim.step().unwrap();
+    }
+    let mut last_sum = by_id(&sim, &sim.p.curl2);
+    let mut rebuilt_between = false;
+    for _ in 0..9 {
+        let (step, rebuilds) = (sim.step, sim.nl.rebuilds);
+        let fresh = {
+            // What a sum at this step's evaluation would give: the same step on a
+            // copy that sums every step.
+            let mut every = Simulation::restore(
+                &common::resolved(
+                    &common::forced(12),
+                    &["artificial_viscosity.switch=cullen-dehnen"],
+                ),
+                &sim.save(),
+            )
+            .unwrap();
+            every.step().unwrap();
+            by_id(&every, &every.p.curl2)
+        };
+        sim.step().unwrap();
+        let w2 = by_id(&sim, &sim.p.curl2);
+        if step % 3 == 0 {
+            assert_eq!(w2, fresh, "step {step}: summed");
+            assert!(w2 != last_sum, "step {step}: a new sum");
+            last_sum = w2;
+        } else {
+            assert_eq!(w2, last_sum, "step {step}: the last sum's |∇×v|²");
+            assert!(w2 != fresh, "step {step}: not summed");
+            rebuilt_between |= sim.nl.rebuilds > rebuilds;
+        }
+    }
+    assert!(
+        rebuilt_between,
+        "a rebuild between sums permuted the carried |∇×v|²"
+    );
 }
 
 /// Mach control (`sph/mach_control.rs`) on a quick forced scene with the AV: c_s is

@@ -25,13 +25,23 @@ fn bits(v: &[Vec<f64>; 3]) -> Vec<u64> {
 }
 
 /// Without the AV and with each switch, whose state (α, and the previous ∇·v or ρ
-/// the switch compares with) travels in the saved engine.
+/// the switch compares with, and Cullen–Dehnen's last |∇×v|² when its limiter sums
+/// every 7 steps: saved between sums) travels in the saved engine.
 #[test]
 fn engine_restored_mid_run_continues_bit_for_bit() {
-    for switch in [None, Some("morris-monaghan"), Some("cullen-dehnen")] {
+    for (switch, every) in [
+        (None, None),
+        (Some("morris-monaghan"), None),
+        (Some("cullen-dehnen"), None),
+        (
+            Some("cullen-dehnen"),
+            Some("artificial_viscosity.limiter_every=7"),
+        ),
+    ] {
         let set = switch.map(|s| format!("artificial_viscosity.switch={s}"));
         let mut sets = vec!["time.max_steps="];
         sets.extend(set.as_deref());
+        sets.extend(every);
         let cfg = resolved(&scene_text(0, 3), &sets);
         let mut a = Simulation::new(&cfg);
         for _ in 0..60 {
@@ -58,6 +68,7 @@ fn engine_restored_mid_run_continues_bit_for_bit() {
         assert_eq!(a.p.rho_prev.len(), if switched { a.p.n } else { 0 });
         assert_eq!(a.p.rho_prev, b.p.rho_prev, "{switch:?}");
         assert_eq!(a.p.div_v_prev, b.p.div_v_prev, "{switch:?}");
+        assert_eq!(a.p.curl2, b.p.curl2, "{switch:?} {every:?}");
     }
 }
 

@@ -156,13 +156,16 @@ fn domains_built_from_the_scene_alone_equal_the_split_of_the_whole_state() {
 fn two_and_three_domains_equal_one_to_round_off_with_migration() {
     // Both switches read the previous ρ (their ∇·v), which migrates with the
     // particle; Cullen–Dehnen its previous ∇·v too.
-    for (switch, ranks) in [
-        ("cullen-dehnen", 2),
-        ("cullen-dehnen", 3),
-        ("morris-monaghan", 2),
+    // With the limiter summed every 5 steps, its last |∇×v|² migrates too.
+    for (switch, ranks, every) in [
+        ("cullen-dehnen", 2, 1),
+        ("cullen-dehnen", 3, 1),
+        ("cullen-dehnen", 2, 5),
+        ("morris-monaghan", 2, 1),
     ] {
         let set = format!("artificial_viscosity.switch={switch}");
-        let cfg = common::resolved(&scene(), &[&set]);
+        let lim = format!("artificial_viscosity.limiter_every={every}");
+        let cfg = common::resolved(&scene(), &[&set, &lim]);
         assert!(cfg.av.unwrap().switch.needs_rho_prev());
         let mut sim = Simulation::new(&cfg);
         let mut d = Decomposed::new(&sim, ranks).unwrap();

@@ -465,6 +465,37 @@ fn global_stage_drift_over_the_last_4_dynamical_times_follows_its_definition() {
     assert!(short.report()["e_kin_drift_last_4_t_dyn"].is_null());
 }
 
+/// The window's close-pair ratio is the mean of the frames that carry one (the
+/// noise-sampled frames), and a frame without close pairs adds nothing to it.
+#[test]
+fn global_stage_close_pair_ratio_is_the_mean_over_the_frames_that_carry_it() {
+    use sphturb::stats::global::GlobalStats;
+    let mut frames = recorded_frames();
+    let mut carried = Vec::new();
+    for (k, f) in frames.iter_mut().enumerate() {
+        let d = f.globals.as_mut().unwrap();
+        d.close_pair_ratio = (k % 3 == 0).then_some(0.004 + 1e-4 * (k % 7) as f64);
+        if let Some(x) = d.close_pair_ratio {
+            carried.push(x);
+        }
+    }
+    assert!(carried.len() >= 8 && carried.len() < frames.len());
+    let mut g = GlobalStats::new(std::f64::consts::TAU, Some(1e-3), Some(0.01), 8, 20);
+    for f in &frames {
+        g.consume(f).unwrap();
+    }
+    let expected = carried.iter().sum::<f64>() / carried.len() as f64;
+    let got = g.report()["close_pair_ratio"]["mean"].as_f64().unwrap();
+    assert!((got - expected).abs() < 1e-15, "{got} vs {expected}");
+    // No frame with close pairs: no mean, not a zero.
+    let mut none = GlobalStats::new(std::f64::consts::TAU, Some(1e-3), Some(0.01), 8, 20);
+    for f in frames.iter_mut() {
+        f.globals.as_mut().unwrap().close_pair_ratio = None;
+        none.consume(f).unwrap();
+    }
+    assert!(none.report()["close_pair_ratio"]["mean"].is_null());
+}
+
 #[test]
 fn unforced_structure_functions_remove_the_forcing_random_walk() {
     // v driven only by the force (v += F Δt): v − ∫F dt is constant, so S_p = 0,

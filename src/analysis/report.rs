@@ -128,6 +128,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ),
         (
             "global",
+            "close_pair_ratio.mean",
+            "close_pair_ratio.se",
+            "close-pair ratio",
+            "⟨|v_i − v_j|²⟩ over pairs closer than 0.25Δx / 2⟨|v − v̄|²⟩ (sampled frames); 0 for a smooth field, 1 for independent neighbours; Phantom's driven 32³ Ma 6.8: 0.004",
+        ),
+        (
+            "global",
             "residual_beyond_k3.mean",
             "residual_beyond_k3.se",
             "beyond |k| ≤ 3",
@@ -510,6 +517,11 @@ fn timeseries_panels(diags: &[Value]) -> Vec<Panel> {
             "noise",
             "noise_fraction",
             "noise_fraction (share of E_k at scales ≲ h)",
+        ),
+        (
+            "close-pair ratio",
+            "close_pair_ratio",
+            "⟨|Δv|²⟩/2⟨|v|²⟩ of pairs closer than 0.25Δx",
         ),
         (
             "beyond |k| ≤ 3",

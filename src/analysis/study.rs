@@ -29,7 +29,8 @@
 //!   resolution, or an exact online estimator: history depth ≥ longest lag), with the
 //!   error bar √(se² + se_ref²) from the batch-means standard errors. Use the same seed
 //!   and a fixed Δt in the base scene so that settings share their random numbers.
-//! * `noise` (the window-mean `noise_fraction`, its own error), `mach-error`
+//! * `noise` (the window-mean `noise_fraction`, its own error), `close-pair` (the
+//!   window-mean `close_pair_ratio`, its own error), `mach-error`
 //!   (|⟨Ma⟩/Ma_target − 1|) and `e-kin-drift` (|d|, d the least-squares change of E_k
 //!   over the window relative to its mean, with the error of a correlated series):
 //!   absolute, no reference (`study-dissipation.toml`).
@@ -93,6 +94,8 @@ pub enum Measure {
     StructureOnline,
     /// The window-mean `noise_fraction` (global stage): its own error, no reference.
     Noise,
+    /// The window-mean `close_pair_ratio` (global stage): its own error, no reference.
+    ClosePair,
     /// |⟨Ma⟩/Ma_target − 1| over the window (global stage), no reference.
     MachError,
     /// |E_k drift| over the window (global stage `e_kin_drift`), no reference.
@@ -110,6 +113,7 @@ impl Measure {
             Measure::SpectrumSlopeResolved => "spectrum-slope-resolved",
             Measure::StructureOnline => "structure-online",
             Measure::Noise => "noise",
+            Measure::ClosePair => "close-pair",
             Measure::MachError => "mach-error",
             Measure::EKinDrift => "e-kin-drift",
         }
@@ -129,6 +133,7 @@ impl Measure {
             }
             Measure::StructureOnline => "|S_2/S_2,ref − 1| at the longest lag",
             Measure::Noise => "⟨noise_fraction⟩, the share of E_k at scales ≲ h (no reference)",
+            Measure::ClosePair => "⟨close_pair_ratio⟩, ⟨|Δv|²⟩/2⟨|v|²⟩ over pairs closer than 0.25Δx (no reference; Phantom's driven 32³ Ma 6.8: 0.004)",
             Measure::MachError => "|⟨Ma⟩/Ma_target − 1| over the window (no reference)",
             Measure::EKinDrift => {
                 "|least-squares change of E_k over the window| / ⟨E_k⟩ (no reference)"
@@ -416,7 +421,9 @@ fn configure(
             Measure::LnrhoSkewness => "density",
             Measure::SpectrumSlope | Measure::SpectrumSlopeResolved => "spectrum",
             Measure::StructureOnline => "structure",
-            Measure::Noise | Measure::MachError | Measure::EKinDrift => "global",
+            Measure::Noise | Measure::ClosePair | Measure::MachError | Measure::EKinDrift => {
+                "global"
+            }
         };
         if !stages.iter().any(|s| s == stage) {
             stages.push(stage.to_string());
@@ -607,6 +614,7 @@ fn run_once(
                 get("spectrum", "slope_resolved", "slope_resolved_se")?
             }
             Measure::Noise => get("global", "noise_fraction.mean", "noise_fraction.se")?,
+            Measure::ClosePair => get("global", "close_pair_ratio.mean", "close_pair_ratio.se")?,
             Measure::MachError => get("global", "mach.mean", "mach.se")?,
             Measure::EKinDrift => get("global", "e_kin_drift", "e_kin_drift_se")?,
             Measure::StructureOnline => {
@@ -738,7 +746,7 @@ pub fn run(
             .estimates
             .iter()
             .map(|&(m, e)| {
-                if m == Measure::Noise {
+                if matches!(m, Measure::Noise | Measure::ClosePair) {
                     return (m, Some(e));
                 }
                 if m == Measure::EKinDrift {

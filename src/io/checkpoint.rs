@@ -34,8 +34,8 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// payload an ensemble's other members; 7: the particles carry the previous ρ of
 /// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
 /// too and its previous ∇·v is the density-change estimate; 9: the global stage
-/// carries the |k| ≤ 6 fit's series).
-pub const FORMAT: u32 = 9;
+/// carries the |k| ≤ 6 fit's series; 10: and the close-pair ratio's).
+pub const FORMAT: u32 = 10;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

@@ -173,6 +173,13 @@ pub fn report(cfg: &Resolved) -> String {
             a.beta,
             a.decay
         );
+        if a.limiter_every > 1 {
+            let _ = writeln!(
+                s,
+                "                 shear limiter's ∇×v summed every {} steps (read between sums)",
+                a.limiter_every
+            );
+        }
     }
     let _ = writeln!(s, "skin             {} Δx", cfg.scene.time.skin);
     let _ = writeln!(

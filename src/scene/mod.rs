@@ -192,6 +192,14 @@ pub struct AvCfg {
     /// C of the switches' decay time τ = h/(C c_i), h = κΔx (default 0.2).
     #[serde(default = "default_decay")]
     pub decay: f64,
+    /// Steps between the Cullen–Dehnen shear limiter's ∇×v sums (default 1: every
+    /// step, as published); between them the limiter reads the last sum's |∇×v|².
+    #[serde(default = "one_i64")]
+    pub limiter_every: i64,
+}
+
+fn one_i64() -> i64 {
+    1
 }
 
 fn default_beta() -> f64 {
@@ -861,6 +869,23 @@ fn resolve_av(
             &format!("must be ≤ alpha_max = {}", a.alpha_max),
         ));
     }
+    if a.limiter_every < 1 {
+        return Err(SceneError::invalid(
+            "artificial_viscosity.limiter_every",
+            a.limiter_every,
+            "must be an integer ≥ 1 (steps between the shear limiter's ∇×v sums; 1: every step)",
+        ));
+    }
+    if a.limiter_every != 1 && a.switch != Switch::CullenDehnen {
+        return Err(SceneError::invalid(
+            "artificial_viscosity.limiter_every",
+            a.limiter_every,
+            &format!(
+                "only the cullen-dehnen switch has a shear limiter (switch = \"{}\"): omit it or set 1",
+                a.switch.name()
+            ),
+        ));
+    }
     if a.switch == Switch::None && a.alpha == 0.0 {
         return Err(SceneError::invalid(
             "artificial_viscosity.alpha",
@@ -875,6 +900,7 @@ fn resolve_av(
         alpha_max: a.alpha_max,
         beta: a.beta,
         decay: a.decay,
+        limiter_every: a.limiter_every as u64,
         h,
     })
 }

@@ -148,10 +148,11 @@ pub struct Decomposed<T: Transport = InProcess> {
 }
 
 /// Values per particle in a migration message: id, x, v, then α, the previous
-/// ∇·v and the previous ρ where the artificial viscosity carries them (the state a
-/// list rebuild moves; everything else is recomputed before it is read).
+/// ∇·v with the last |∇×v|² and the previous ρ where the artificial viscosity
+/// carries them (the state a list rebuild moves; everything else is recomputed
+/// before it is read).
 fn state_width(p: &Particles) -> usize {
-    7 + p.av() as usize + p.av_curl() as usize + p.av_rho_prev() as usize
+    7 + p.av() as usize + 2 * p.av_curl() as usize + p.av_rho_prev() as usize
 }
 
 fn push_state(out: &mut Vec<f64>, p: &Particles, i: usize) {
@@ -163,6 +164,7 @@ fn push_state(out: &mut Vec<f64>, p: &Particles, i: usize) {
     }
     if p.av_curl() {
         out.push(p.div_v_prev[i]);
+        out.push(p.curl2[i]);
     }
     if p.av_rho_prev() {
         out.push(p.rho_prev[i]);
@@ -196,7 +198,8 @@ fn set_state(p: &mut Particles, i: usize, rec: &[f64]) {
     }
     if p.av_curl() {
         p.div_v_prev[i] = rec[k];
-        k += 1;
+        p.curl2[i] = rec[k + 1];
+        k += 2;
     }
     if p.av_rho_prev() {
         p.rho_prev[i] = rec[k];

@@ -318,7 +318,7 @@ impl Simulation {
         let g = self
             .cfg
             .av
-            .map_or(Gradients::None, |a| a.switch.gradients());
+            .map_or(Gradients::None, |a| a.gradients_at(self.step));
         with_kernel!(kind, h, |k| summation_density_with(
             k,
             &self.nl,

@@ -61,7 +61,8 @@ pub struct Particles {
     pub rho_prev: Vec<f64>,
     /// Σ_j m (W′/r) v_ij × r_ij of the pass (Cullen–Dehnen only);
     pub curl: Vec3s,
-    /// |∇×v_i|² from it (Cullen–Dehnen only);
+    /// |∇×v_i|² from it (Cullen–Dehnen only; permuted: with `limiter_every` > 1
+    /// the last sum's value is read on the steps between sums);
     pub curl2: Vec<f64>,
     /// Σ over the pairs i owns of s_ij v_ij·r_ij: the pair power of the term over m.
     pub av_power: Vec<f64>,
@@ -284,7 +285,8 @@ impl Particles {
 
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
     /// to the arrays that carry state across a neighbour rebuild: positions,
-    /// velocities and ids. Everything else is derived from them and recomputed by
+    /// velocities and ids, and the artificial viscosity's switch state (α, the
+    /// previous ρ and ∇·v, the last |∇×v|²). Everything else is derived from them and recomputed by
     /// the engine right after a rebuild (density, p/ρ², 1/ρ, nearest partners, pair and
     /// forcing accelerations; the skin's reference positions are reset to x), so it
     /// is left stale rather than moved (measured: 7 arrays moved instead of 27).
@@ -305,6 +307,8 @@ impl Particles {
         }
         if self.av_curl() {
             apply(&mut self.div_v_prev, order, scratch);
+            // |∇×v|² is state when the limiter sums it every few steps only.
+            apply(&mut self.curl2, order, scratch);
         }
         if self.av_rho_prev() {
             apply(&mut self.rho_prev, order, scratch);

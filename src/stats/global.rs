@@ -11,7 +11,8 @@
 //! the stream's `--start` time; the detector tells the user where to put it.
 //!
 //! Over the whole statistics window the report also gives the particle-noise share
-//! `noise_fraction` (where frames carry it, `sph/particle_noise.rs`), the share of
+//! `noise_fraction` and the close-pair ratio ⟨|Δv|²⟩/2⟨|v|²⟩ of pairs closer than
+//! 0.25Δx `close_pair_ratio` (where frames carry them, `sph/particle_noise.rs`), the share of
 //! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` and of the |k| ≤ 6 modes
 //! `residual_beyond_k6` (where frames carry them, `sph/large_scale_fit.rs`; batches of
 //! two samples), the artificial
@@ -95,6 +96,8 @@ pub struct GlobalStats {
     eps_visc: Series,
     eps_inj: Series,
     noise: Series,
+    /// `close_pair_ratio` where frames carry it (with `noise_fraction`).
+    close_pair: Series,
     /// `residual_beyond_k3` where frames carry it.
     large_scale: Series,
     /// `residual_beyond_k6` where frames carry it.
@@ -138,6 +141,7 @@ impl GlobalStats {
             // One sample every NOISE_EVERY (64) frames: batches of a quarter as many
             // samples as the other series' frames (≈ 16 × `per_batch` frames each).
             noise: Series::new((per_batch / 4).max(2)),
+            close_pair: Series::new((per_batch / 4).max(2)),
             // One sample every LARGE_SCALE_EVERY frames (a turnover time or so apart),
             // every LARGE_SCALE_K6_EVERY for |k| ≤ 6: batches of two samples.
             large_scale: Series::new(2),
@@ -194,6 +198,9 @@ impl Stage for GlobalStats {
         self.last = Some((f.t, d.injected));
         if let Some(x) = d.noise_fraction {
             self.noise.push(x);
+        }
+        if let Some(x) = d.close_pair_ratio {
+            self.close_pair.push(x);
         }
         if let Some(x) = d.residual_beyond_k3 {
             self.large_scale.push(x);
@@ -265,6 +272,7 @@ impl Stage for GlobalStats {
             (&mut self.eps_visc, &o.eps_visc),
             (&mut self.eps_inj, &o.eps_inj),
             (&mut self.noise, &o.noise),
+            (&mut self.close_pair, &o.close_pair),
             (&mut self.large_scale, &o.large_scale),
             (&mut self.large_scale_k6, &o.large_scale_k6),
             (&mut self.eps_av, &o.eps_av),
@@ -345,6 +353,7 @@ impl Stage for GlobalStats {
             "frames": self.e_kin.n,
             "members": self.members,
             "noise_fraction": self.noise.json(),
+            "close_pair_ratio": self.close_pair.json(),
             "residual_beyond_k3": self.large_scale.json(),
             "residual_beyond_k6": self.large_scale_k6.json(),
             "eps_av": self.eps_av.json(),

@@ -86,11 +86,24 @@ pub struct AvParams {
     pub beta: f64,
     /// The decay constant C of τ = h/(C c_i), h the kernel support κΔx.
     pub decay: f64,
+    /// Steps between the Cullen–Dehnen limiter's ∇×v sums (1: every step).
+    pub limiter_every: u64,
     /// Kernel support h = κΔx (the length of both switches).
     pub h: f64,
 }
 
 impl AvParams {
+    /// The velocity gradients the density pass of the force evaluation at `step`
+    /// (the steps done before it) sums: the switch's ([`Switch::gradients`]), its
+    /// ∇×v only on the steps that are multiples of `limiter_every` — between them
+    /// `curl2` keeps the last sum's value (it is carried with the particles).
+    pub fn gradients_at(&self, step: u64) -> Gradients {
+        match self.switch.gradients() {
+            Gradients::Curl if !step.is_multiple_of(self.limiter_every) => Gradients::None,
+            g => g,
+        }
+    }
+
     /// α of a particle before any step: `alpha` without a switch, α_min with one
     /// (the lattice start is smooth).
     pub fn initial_alpha(&self) -> f64 {
