@@ -424,17 +424,36 @@ fn num(v: Option<&Value>, path: &str) -> Option<f64> {
 }
 
 /// Three decimals in [1e-3, 1e4), else three significant digits in scientific form.
+/// Three decimals from 0.1 up, four below it (a close-pair ratio of 0.0011 keeps two
+/// digits), exponent notation beyond.
 fn f3(v: f64) -> String {
-    if v == 0.0 || (1e-3..1e4).contains(&v.abs()) {
-        format!("{v:.3}")
-    } else {
-        format!("{v:.2e}")
+    match decimals(v) {
+        Some(d) => format!("{v:.d$}"),
+        None => format!("{v:.2e}"),
     }
 }
 
+/// The decimals [`f3`] prints `v` with (None: exponent notation).
+fn decimals(v: f64) -> Option<usize> {
+    let a = v.abs();
+    if v == 0.0 || (0.1..1e4).contains(&a) {
+        Some(3)
+    } else if (1e-3..0.1).contains(&a) {
+        Some(4)
+    } else {
+        None
+    }
+}
+
+/// `v ± se`, the error to the value's decimals (exponent notation where it is below them).
 fn show(v: Option<f64>, se: Option<f64>) -> String {
     match (v, se) {
-        (Some(v), Some(s)) => format!("{} ± {}", f3(v), f3(s)),
+        (Some(v), Some(s)) => match decimals(v) {
+            Some(d) if s.abs() >= 0.5 * 10f64.powi(-(d as i32)) => {
+                format!("{} ± {s:.d$}", f3(v))
+            }
+            _ => format!("{} ± {s:.2e}", f3(v)),
+        },
         (Some(v), None) => f3(v),
         _ => "— (run missing or failed)".into(),
     }

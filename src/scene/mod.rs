@@ -881,7 +881,7 @@ fn resolve_av(
             "artificial_viscosity.limiter_every",
             a.limiter_every,
             &format!(
-                "only the cullen-dehnen switch has a shear limiter (switch = \"{}\"): omit it or set 1",
+                "only the cullen-dehnen switch has a shear limiter (switch = \"{}\"): remove it (--set artificial_viscosity.limiter_every=) or set 1",
                 a.switch.name()
             ),
         ));
