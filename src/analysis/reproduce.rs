@@ -423,7 +423,6 @@ fn num(v: Option<&Value>, path: &str) -> Option<f64> {
     path.split('.').fold(v, |v, k| v.map(|v| &v[k]))?.as_f64()
 }
 
-/// Three decimals in [1e-3, 1e4), else three significant digits in scientific form.
 /// Three decimals from 0.1 up, four below it (a close-pair ratio of 0.0011 keeps two
 /// digits), exponent notation beyond.
 fn f3(v: f64) -> String {

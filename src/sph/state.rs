@@ -286,10 +286,11 @@ impl Particles {
     /// Applies the permutation `order` (new position k holds old particle `order[k]`)
     /// to the arrays that carry state across a neighbour rebuild: positions,
     /// velocities and ids, and the artificial viscosity's switch state (α, the
-    /// previous ρ and ∇·v, the last |∇×v|²). Everything else is derived from them and recomputed by
-    /// the engine right after a rebuild (density, p/ρ², 1/ρ, nearest partners, pair and
-    /// forcing accelerations; the skin's reference positions are reset to x), so it
-    /// is left stale rather than moved (measured: 7 arrays moved instead of 27).
+    /// previous ρ and ∇·v, the last |∇×v|²). Everything else is derived from them and
+    /// recomputed by the engine right after a rebuild (density, p/ρ², 1/ρ, nearest
+    /// partners, pair and forcing accelerations; the skin's reference positions are
+    /// reset to x), so it is left stale rather than moved (measured: 7 arrays moved
+    /// instead of 27).
     /// `scratch` (length n) avoids allocation.
     pub fn permute(&mut self, order: &[u32], scratch: &mut Vec<f64>, scratch_u: &mut Vec<u32>) {
         fn apply(a: &mut Vec<f64>, order: &[u32], scratch: &mut Vec<f64>) {

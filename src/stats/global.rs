@@ -12,8 +12,8 @@
 //!
 //! Over the whole statistics window the report also gives the particle-noise share
 //! `noise_fraction` and the close-pair ratio ⟨|Δv|²⟩/2⟨|v|²⟩ of pairs closer than
-//! 0.25Δx `close_pair_ratio` (where frames carry them, `sph/particle_noise.rs`), the share of
-//! Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` and of the |k| ≤ 6 modes
+//! 0.25Δx `close_pair_ratio` (where frames carry them, `sph/particle_noise.rs`), the
+//! share of Σ|v|² beyond a fit of the |k| ≤ 3 modes `residual_beyond_k3` and of the |k| ≤ 6 modes
 //! `residual_beyond_k6` (where frames carry them, `sph/large_scale_fit.rs`; batches of
 //! two samples), the artificial
 //! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the

@@ -19,6 +19,11 @@
 //! weights ∇·v by 2(1 − R_i)⁴ and compares with the traceless shear tensor, which
 //! would need a full velocity-gradient tensor and a second kernel sum per pair.
 //! The signal speed of α_loc and τ is the particle's sound speed c_i.
+//!
+//! With the scene's `limiter_every = K` > 1 the density pass sums ∇×v on every K-th
+//! step only (`AvParams::gradients_at`) and ξ reads the last sum's |∇×v|² between
+//! them, as a particle's vorticity is held between its activations in codes with
+//! individual time steps; the source d(∇·v)/dt stays fresh every step.
 
 use super::AvParams;
 
