@@ -61,6 +61,16 @@ fn per_stage(c: &mut Criterion) {
                 "spectrum",
                 Box::new(Spectrum::new(n, l, 1, (2.0, 10.0)).unwrap()),
             ),
+            // The stream's spectrum: the deposit and the normalised interpolation.
+            (
+                "spectrum_with_interpolation",
+                Box::new(
+                    Spectrum::new(n, l, 1, (2.0, 10.0))
+                        .unwrap()
+                        .with_interpolation(n)
+                        .unwrap(),
+                ),
+            ),
         ];
         for (name, st) in stages.iter_mut() {
             g.bench_function(BenchmarkId::new(*name, format!("{n}^3")), |b| {

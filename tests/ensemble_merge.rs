@@ -147,6 +147,15 @@ fn two_members_merge_into_the_pooled_estimates() {
             "spectrum",
         );
     }
+    // The interpolated estimator's shells with a transfer ≥ 0.1 (k ≤ 2 at 8³).
+    for k in 1..=2 {
+        let path = ["interpolated", "E_shell", &k.to_string()];
+        close(
+            f(&rm, &path),
+            (f(&ra, &path) + f(&rb, &path)) / 2.0,
+            "interpolated spectrum",
+        );
+    }
     // Global: means over both, the budgets per member, two members.
     let (ra, rb, rm) = (rep(&a, "global"), rep(&b, "global"), rep(&m, "global"));
     assert_eq!(f(&rm, &["members"]), 2.0);

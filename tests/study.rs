@@ -144,7 +144,7 @@ fn resolved_slope_and_energy_drift_measures_read_the_stage_reports() {
         "resolved",
         18,
         4.0,
-        r#""spectrum-slope-resolved", "e-kin-drift", "noise""#,
+        r#""spectrum-slope-resolved", "spectrum-slope-interpolated", "e-kin-drift", "noise""#,
         "start = 1.0\nlags = \"1\"",
         "key = \"stream.spectrum_every\"\nvalues = [2, 1]",
     );
@@ -156,12 +156,25 @@ fn resolved_slope_and_energy_drift_measures_read_the_stage_reports() {
         let err = s.errors.iter().find(|(mm, _)| *mm == m).unwrap().1;
         (est, err)
     };
-    // The slope is compared with the reference setting's: |α − α_ref|.
-    let (a, ea) = get(0, Measure::SpectrumSlopeResolved);
-    let (b, eb) = get(1, Measure::SpectrumSlopeResolved);
-    assert!(a.value.is_finite() && b.value.is_finite() && a.value != b.value);
-    assert!(eb.is_none());
-    assert_eq!(ea.unwrap().value, (a.value - b.value).abs());
+    // The slopes are compared with the reference setting's: |α − α_ref|; the two
+    // estimators give different slopes of the same frames.
+    for m in [
+        Measure::SpectrumSlopeResolved,
+        Measure::SpectrumSlopeInterpolated,
+    ] {
+        let (a, ea) = get(0, m);
+        let (b, eb) = get(1, m);
+        assert!(
+            a.value.is_finite() && b.value.is_finite() && a.value != b.value,
+            "{m:?}"
+        );
+        assert!(eb.is_none());
+        assert_eq!(ea.unwrap().value, (a.value - b.value).abs(), "{m:?}");
+    }
+    assert_ne!(
+        get(0, Measure::SpectrumSlopeResolved).0.value,
+        get(0, Measure::SpectrumSlopeInterpolated).0.value
+    );
     // The drift and the noise need no reference: the error is |d| (and ⟨noise⟩), the
     // same in both settings, which share every frame and differ only in the spectrum's
     // cadence.

@@ -335,10 +335,21 @@ fn spectrum_panel(r: &Value) -> Panel {
             .collect()
     };
     let mut curves = vec![
-        Curve::line("E(k), shell sum", series("E_shell")),
+        Curve::line("E(k), shell sum (M4′ deposit)", series("E_shell")),
         Curve::line("solenoidal", series("E_solenoidal")),
         Curve::line("dilatational", series("E_dilatational")),
     ];
+    // The normalised interpolation's spectrum ÷ its lattice transfer (null shells,
+    // transfer < 0.1, left out), where the stage has it.
+    let interp: Vec<(f64, f64)> = k
+        .iter()
+        .zip(floats(&r["interpolated"]["E_shell"]))
+        .filter(|(k, e)| **k >= 1.0 && e.is_finite())
+        .map(|(&k, e)| (k, e))
+        .collect();
+    if !interp.is_empty() {
+        curves.push(Curve::line("normalised interpolation ÷ transfer", interp));
+    }
     let fit = floats(&r["slope_fit_k"]);
     if let (Some(slope), [k0, k1]) = (r["slope"].as_f64(), fit.as_slice()) {
         // The fitted power law through the fit-range points (least-squares intercept).

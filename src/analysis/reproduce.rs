@@ -542,6 +542,20 @@ fn write_report(
             true,
         ),
         (
+            format!(
+                "spectrum slope, normalised interpolation (÷ its lattice transfer), Ma = 10, {hi}³"
+            ),
+            "interpolated.slope",
+            "ma10-hi",
+            true,
+        ),
+        (
+            format!("the same over 2 ≤ k ≤ n/6 with the AV (`ma10-av-hi`), {hi}³"),
+            "interpolated.slope_resolved",
+            "ma10-av-hi",
+            true,
+        ),
+        (
             format!("spectrum slope, Ma = 10, {lo}³"),
             "slope",
             "ma10",
@@ -768,11 +782,11 @@ fn write_report(
         md,
         "\n## The method: the paper's as printed against the switch-controlled artificial viscosity\n"
     );
-    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md), aimed by the Mach pilot beyond the tiny tier (`eos.mach_pilot`: a run at n/2, no coarser than 16³, with the same seed and fixed Δt to the end; its window mean Ma_p sets the control's target T²/Ma_p, shown as `control`). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `close pairs` the window-mean ⟨|Δv|²⟩/2⟨|v|²⟩ of pairs closer than 0.25Δx (→ 1 for independent neighbours; Phantom's driven 32³ Ma 6.8: 0.004), `E_k drift` the least-squares change of E_k over the window relative to its mean (then over the window's last 4 T_D, ± its error for a stationary flow; none where the window is shorter), `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `k ≤ 6` the same for |k| ≤ 6 (frames every 1024 steps; Phantom's: 0.04), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4.\n");
-    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | close pairs | beyond k ≤ 3 | k ≤ 6 | E_k drift | last 4 T_D | dissipated/injected | flatness | spectrum slope, k ≤ n/3 | k ≤ n/6 | E falls to k (n/4) |");
+    let _ = writeln!(md, "Each pair is the same scene, forcing and seed; `-av` adds Monaghan's (1997) artificial viscosity with the Cullen–Dehnen switch and controls c_s to the target Mach number during the spin-up (docs/artificial-viscosity.md), aimed by the Mach pilot beyond the tiny tier (`eos.mach_pilot`: a run at n/2, no coarser than 16³, with the same seed and fixed Δt to the end; its window mean Ma_p sets the control's target T²/Ma_p, shown as `control`). `noise` is the window-mean share of E_k at scales ≲ h (≈ 0.97 for particle noise), `close pairs` the window-mean ⟨|Δv|²⟩/2⟨|v|²⟩ of pairs closer than 0.25Δx (→ 1 for independent neighbours; Phantom's driven 32³ Ma 6.8: 0.004), `E_k drift` the least-squares change of E_k over the window relative to its mean (then over the window's last 4 T_D, ± its error for a stationary flow; none where the window is shorter), `dissipated/injected` the energy balance over the window, `beyond k ≤ 3` the window-mean share of Σ|v|² a least-squares fit of the |k| ≤ 3 Fourier modes leaves (frames every 256 steps; Phantom's driven 32³ Ma 6.8: 0.17), `k ≤ 6` the same for |k| ≤ 6 (frames every 1024 steps; Phantom's: 0.04), `spectrum slope` the least-squares slope of ln E_shell over 2 ≤ k ≤ n/3 (the paper's range) and over 2 ≤ k ≤ n/6 (the resolved range; none below 18³), `E falls to k` the largest K with E_shell(1) > … > E_shell(K), beside n/4; `interpolated` the same slope over 2 ≤ k ≤ n/6 and fall from the spectrum of the normalised SPH interpolation of the velocities divided by its lattice transfer (src/stats/sph_interpolation.rs: the M4′ deposit's shell sums carry a white floor from the clustered positions that the interpolation does not; docs/artificial-viscosity.md, *The spectrum's floor*).\n");
+    let _ = writeln!(md, "| run | method | Ma target | Ma reached | noise | close pairs | beyond k ≤ 3 | k ≤ 6 | E_k drift | last 4 T_D | dissipated/injected | flatness | spectrum slope, k ≤ n/3 | k ≤ n/6 | E falls to k (n/4) | interpolated: slope k ≤ n/6 | falls to k (n/4) |");
     let _ = writeln!(
         md,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     for (plain, av) in METHOD_PAIRS {
         for (id, method) in [(*plain, "paper"), (*av, "AV (Cullen–Dehnen)")] {
@@ -785,7 +799,7 @@ fn write_report(
             let aimed = aimed_at(&runs, id);
             let _ = writeln!(
                 md,
-                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| `{id}` | {method} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 match (target, aimed) {
                     (Some(t), Some(c)) => format!("{t} (control {c:.2})"),
                     (Some(t), None) => format!("{t}"),
@@ -830,6 +844,14 @@ fn write_report(
                     None => "–".into(),
                 },
                 falls_to(g(id, "spectrum", "E_shell_decreasing_to"), n_side),
+                match g(id, "spectrum", "interpolated.slope_resolved") {
+                    Some(v) => show(Some(v), g(id, "spectrum", "interpolated.slope_resolved_se")),
+                    None => "–".into(),
+                },
+                falls_to(
+                    g(id, "spectrum", "interpolated.E_shell_decreasing_to"),
+                    n_side
+                ),
             );
             rows.push(json!({
                 "figure": "method", "run": id, "method": method,
@@ -846,6 +868,8 @@ fn write_report(
                 "spectrum_slope": g(id, "spectrum", "slope"),
                 "spectrum_slope_resolved": g(id, "spectrum", "slope_resolved"),
                 "e_shell_decreasing_to": g(id, "spectrum", "E_shell_decreasing_to"),
+                "interpolated_slope_resolved": g(id, "spectrum", "interpolated.slope_resolved"),
+                "interpolated_e_shell_decreasing_to": g(id, "spectrum", "interpolated.E_shell_decreasing_to"),
             }));
         }
     }

@@ -23,7 +23,9 @@
 //! * `flatness` (acceleration flatness, relative change), `lnrho-skewness` (skewness of
 //!   ln ρ per volume, absolute change), `spectrum-slope` (the slope of ln E_shell over
 //!   2 ≤ k ≤ n/3, absolute change), `spectrum-slope-resolved` (the same over the range
-//!   the particles resolve, 2 ≤ k ≤ n/6; absolute change), `structure-online` (S_2 at
+//!   the particles resolve, 2 ≤ k ≤ n/6; absolute change), `spectrum-slope-interpolated`
+//!   (that range's slope of the normalised interpolation's spectrum, sph_interpolation.rs;
+//!   absolute change), `structure-online` (S_2 at
 //!   the longest lag, relative change): against the
 //!   reference setting (the last one unless `reference` names another, e.g. the finest
 //!   resolution, or an exact online estimator: history depth ≥ longest lag), with the
@@ -91,6 +93,9 @@ pub enum Measure {
     SpectrumSlope,
     /// The slope over the resolved range 2 ≤ k ≤ n/6 (spectrum stage `slope_resolved`).
     SpectrumSlopeResolved,
+    /// The same from the normalised interpolation (spectrum stage
+    /// `interpolated.slope_resolved`; sph_interpolation.rs).
+    SpectrumSlopeInterpolated,
     StructureOnline,
     /// The window-mean `noise_fraction` (global stage): its own error, no reference.
     Noise,
@@ -111,6 +116,7 @@ impl Measure {
             Measure::LnrhoSkewness => "lnrho-skewness",
             Measure::SpectrumSlope => "spectrum-slope",
             Measure::SpectrumSlopeResolved => "spectrum-slope-resolved",
+            Measure::SpectrumSlopeInterpolated => "spectrum-slope-interpolated",
             Measure::StructureOnline => "structure-online",
             Measure::Noise => "noise",
             Measure::ClosePair => "close-pair",
@@ -130,6 +136,9 @@ impl Measure {
             Measure::SpectrumSlope => "|α − α_ref|, α the spectrum slope over 2 ≤ k ≤ n/3",
             Measure::SpectrumSlopeResolved => {
                 "|α − α_ref|, α the spectrum slope over the resolved range 2 ≤ k ≤ n/6"
+            }
+            Measure::SpectrumSlopeInterpolated => {
+                "|α − α_ref|, α the slope over 2 ≤ k ≤ n/6 of the normalised interpolation's spectrum ÷ its lattice transfer"
             }
             Measure::StructureOnline => "|S_2/S_2,ref − 1| at the longest lag",
             Measure::Noise => "⟨noise_fraction⟩, the share of E_k at scales ≲ h (no reference)",
@@ -419,7 +428,9 @@ fn configure(
             Measure::TaylorGreen | Measure::TaylorGreenTotal => continue,
             Measure::Flatness => "acceleration",
             Measure::LnrhoSkewness => "density",
-            Measure::SpectrumSlope | Measure::SpectrumSlopeResolved => "spectrum",
+            Measure::SpectrumSlope
+            | Measure::SpectrumSlopeResolved
+            | Measure::SpectrumSlopeInterpolated => "spectrum",
             Measure::StructureOnline => "structure",
             Measure::Noise | Measure::ClosePair | Measure::MachError | Measure::EKinDrift => {
                 "global"
@@ -613,6 +624,11 @@ fn run_once(
             Measure::SpectrumSlopeResolved => {
                 get("spectrum", "slope_resolved", "slope_resolved_se")?
             }
+            Measure::SpectrumSlopeInterpolated => get(
+                "spectrum",
+                "interpolated.slope_resolved",
+                "interpolated.slope_resolved_se",
+            )?,
             Measure::Noise => get("global", "noise_fraction.mean", "noise_fraction.se")?,
             Measure::ClosePair => get("global", "close_pair_ratio.mean", "close_pair_ratio.se")?,
             Measure::MachError => get("global", "mach.mean", "mach.se")?,

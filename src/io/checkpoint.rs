@@ -35,7 +35,7 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
 /// too and its previous ∇·v is the density-change estimate; 9: the global stage
 /// carries the |k| ≤ 6 fit's series; 10: and the close-pair ratio's).
-pub const FORMAT: u32 = 10;
+pub const FORMAT: u32 = 11;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

@@ -1,4 +1,5 @@
-//! Online statistics stages, one file per stage, and their shared accumulators.
+//! Online statistics stages, one file per stage, their shared accumulators, and the
+//! spectrum's second estimator (`sph_interpolation`: normalised SPH interpolation).
 
 pub mod acceleration;
 pub mod batch;
@@ -8,6 +9,7 @@ pub mod laporta;
 pub mod merge;
 pub mod moments;
 pub mod spectrum;
+pub mod sph_interpolation;
 pub mod stationarity;
 pub mod structure;
 pub mod structure_time;

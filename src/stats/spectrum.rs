@@ -18,10 +18,18 @@
 //! smoothing attenuate E(k)), and the range over which the shell sums fall
 //! monotonically from k = 1 (`E_shell_decreasing_to`).
 //!
+//! A second estimator (`with_interpolation`, on in the streams) interpolates the
+//! velocities onto the same grid by normalised SPH interpolation with adaptive smoothing
+//! lengths and divides its shell sums by the interpolation's lattice transfer
+//! (sph_interpolation.rs): the deposit's shell sums carry a white floor from the
+//! quadrature of the field over clustered particles (≈ E_k 4πk²/N per shell, there for
+//! a smooth field as for noise), the interpolation's do not. Reported as `interpolated`.
+//!
 //! The stage transforms only every `every`-th frame it receives.
 
 use super::batch::BatchMeans;
 use super::merge::{same, Merge};
+use super::sph_interpolation::{lattice_transfer, normalised_interpolation, ETA};
 use crate::pipeline::{Frame, Needs, Stage};
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
@@ -70,6 +78,39 @@ pub struct Spectrum {
     /// The resolved range's fit and its single-frame slopes (none: not fitted).
     k_resolved: Option<(f64, f64)>,
     resolved_errors: BatchMeans,
+    /// The normalised-interpolation estimator (none: not asked for).
+    interp: Option<Interpolated>,
+    /// Work space of the interpolation's denominators: not checkpointed.
+    #[serde(skip)]
+    den: Vec<f64>,
+}
+
+/// The second estimator's configuration and accumulators.
+#[derive(serde::Serialize, serde::Deserialize, Clone)]
+struct Interpolated {
+    eta: f64,
+    n_side: usize,
+    /// Shell means of ĉ(k)², the lattice transfer it is divided by.
+    transfer: Vec<f64>,
+    /// Accumulated shell sums of the interpolated field (not divided by the transfer).
+    shell: Vec<f64>,
+    slope_errors: BatchMeans,
+    resolved_errors: BatchMeans,
+    /// Grid points no particle reached, summed over the frames analysed.
+    empty_cells: u64,
+}
+
+/// Shells whose lattice transfer is below this are not divided by it (reported null).
+const MIN_TRANSFER: f64 = 0.1;
+
+impl Interpolated {
+    /// E/T for shells with T ≥ [`MIN_TRANSFER`], NaN elsewhere (left out of fits).
+    fn deconvolved(&self, e: &[f64]) -> Vec<f64> {
+        e.iter()
+            .zip(&self.transfer)
+            .map(|(e, t)| if *t >= MIN_TRANSFER { e / t } else { f64::NAN })
+            .collect()
+    }
 }
 
 /// A plan of length 1, replaced by [`Spectrum::restore`]'s real one.
@@ -108,7 +149,30 @@ impl Spectrum {
             shell_errors: (0..kmax).map(|_| BatchMeans::new(1)).collect(),
             k_resolved: None,
             resolved_errors: BatchMeans::new(1),
+            interp: None,
+            den: Vec::new(),
         })
+    }
+
+    /// Adds the normalised-interpolation estimator (sph_interpolation.rs) for frames of
+    /// n³ particles (n sets the lattice transfer it is divided by).
+    pub fn with_interpolation(mut self, n_side: usize) -> Result<Self, String> {
+        if n_side < 2 {
+            return Err(format!(
+                "spectrum interpolation: particles per side n = {n_side}; must be ≥ 2"
+            ));
+        }
+        let shells = self.shell[0].len();
+        self.interp = Some(Interpolated {
+            eta: ETA,
+            n_side,
+            transfer: lattice_transfer(self.ng, n_side, self.l, ETA, shells),
+            shell: vec![0.0; shells],
+            slope_errors: BatchMeans::new(1),
+            resolved_errors: BatchMeans::new(1),
+            empty_cells: 0,
+        });
+        Ok(self)
     }
 
     /// Adds a second slope fit over `range` (e.g. the range the particles resolve,
@@ -266,6 +330,93 @@ impl Spectrum {
         self.frame_shell.iter_mut().for_each(|e| *e = 0.0);
     }
 
+    /// Interpolates one frame (sph_interpolation.rs) and adds its shell sums to the
+    /// second estimator's; nothing without [`Spectrum::with_interpolation`].
+    pub fn analyse_interpolated(
+        &mut self,
+        x: &[Vec<f64>; 3],
+        v: &[Vec<f64>; 3],
+        vol: &[f64],
+    ) -> Result<(), String> {
+        let Some(eta) = self.interp.as_ref().map(|i| i.eta) else {
+            return Ok(());
+        };
+        let empty =
+            normalised_interpolation(x, v, vol, self.l, eta, &mut self.grid, &mut self.den)?;
+        for c in 0..3 {
+            self.transform(c);
+        }
+        let ng = self.ng;
+        let wave = |i: usize| -> f64 {
+            if i <= ng / 2 {
+                i as f64
+            } else {
+                i as f64 - ng as f64
+            }
+        };
+        let mut frame = vec![0.0; self.shell[0].len()];
+        for iz in 0..ng {
+            for iy in 0..ng {
+                for ix in 0..ng {
+                    let k = [wave(ix), wave(iy), wave(iz)];
+                    let shell =
+                        ((k[0] * k[0] + k[1] * k[1] + k[2] * k[2]).sqrt() + 0.5).floor() as usize;
+                    let cell = (iz * ng + iy) * ng + ix;
+                    frame[shell] +=
+                        0.5 * (0..3).map(|c| self.grid[c][cell].norm_sqr()).sum::<f64>();
+                }
+            }
+        }
+        let k_fit = self.k_fit;
+        let k_resolved = self.k_resolved;
+        let it = self.interp.as_mut().expect("checked above");
+        it.empty_cells += empty as u64;
+        it.shell.iter_mut().zip(&frame).for_each(|(a, e)| *a += e);
+        let dec = it.deconvolved(&frame);
+        if let Some(sl) = fit_slope(&dec, k_fit) {
+            it.slope_errors.push(sl);
+        }
+        if let Some(sl) = k_resolved.and_then(|r| fit_slope(&dec, r)) {
+            it.resolved_errors.push(sl);
+        }
+        Ok(())
+    }
+
+    /// The second estimator's time-averaged shell sums divided by its lattice transfer
+    /// (NaN where the transfer is below 0.1); none without it.
+    pub fn interpolated_shell_sum(&self) -> Option<Vec<f64>> {
+        let a = self.analysed.max(1) as f64;
+        self.interp.as_ref().map(|it| {
+            let e: Vec<f64> = it.shell.iter().map(|e| e / a).collect();
+            it.deconvolved(&e)
+        })
+    }
+
+    /// The report's `interpolated` block (null without the estimator).
+    fn interpolated_report(&self) -> Value {
+        let (Some(it), Some(e)) = (self.interp.as_ref(), self.interpolated_shell_sum()) else {
+            return Value::Null;
+        };
+        let a = self.analysed.max(1) as f64;
+        let finite = |x: &f64| x.is_finite().then_some(*x);
+        json!({
+            "method": "normalised SPH interpolation (Shepard; SPLASH's normalised interpolation) with the Lucy kernel, h_j = η (m/ρ_j)^(1/3), divided by its lattice transfer (src/stats/sph_interpolation.rs)",
+            "eta": it.eta,
+            "E_shell": e.iter().map(finite).collect::<Vec<_>>(),
+            "E_shell_note": "shell sums of the interpolated field divided by the lattice transfer; null where the transfer is below 0.1",
+            "E_shell_smoothed": it.shell.iter().map(|x| x / a).collect::<Vec<_>>(),
+            "transfer": it.transfer,
+            "slope": fit_slope(&e, self.k_fit),
+            "slope_se": it.slope_errors.standard_error(),
+            "slope_fit_k": [self.k_fit.0, self.k_fit.1],
+            "slope_resolved": self.k_resolved.and_then(|r| fit_slope(&e, r)),
+            "slope_resolved_se": self.k_resolved.and(it.resolved_errors.standard_error()),
+            "slope_resolved_fit_k": self.k_resolved.map(|r| [r.0, r.1]),
+            "E_shell_decreasing_to": decreasing_to(&e),
+            "empty_cells_fraction": it.empty_cells as f64 / (a * (self.ng * self.ng * self.ng) as f64),
+        })
+    }
+
     /// Time-averaged shell sums E(k) (total).
     pub fn shell_sum(&self) -> Vec<f64> {
         self.shell[0]
@@ -364,7 +515,7 @@ impl Stage for Spectrum {
         let vol: Vec<f64> = f.rho.iter().map(|r| m / r).collect();
         self.deposit(&f.x, &f.v, &vol);
         self.analyse_grid();
-        Ok(())
+        self.analyse_interpolated(&f.x, &f.v, &vol)
     }
 
     fn save(&self) -> Vec<u8> {
@@ -388,6 +539,7 @@ impl Stage for Spectrum {
             &self.slope_errors,
             &self.shell_errors,
             (self.k_resolved, &self.resolved_errors),
+            &self.interp,
         ))
     }
 
@@ -402,6 +554,7 @@ impl Stage for Spectrum {
             BatchMeans,
             Vec<BatchMeans>,
             (Option<(f64, f64)>, BatchMeans),
+            Option<Interpolated>,
         );
         let (
             config,
@@ -413,6 +566,7 @@ impl Stage for Spectrum {
             slope_errors,
             shell_errors,
             (k_resolved, resolved_errors),
+            interp,
         ): Share = crate::pipeline::load_state(self.name(), share)?;
         same(
             "spectrum grid, box, frame interval and fit range",
@@ -420,6 +574,11 @@ impl Stage for Spectrum {
             &config,
         )?;
         same("spectrum resolved fit range", &self.k_resolved, &k_resolved)?;
+        same(
+            "spectrum interpolation (η, particles per side)",
+            &self.interp.as_ref().map(|i| (i.eta, i.n_side)),
+            &interp.as_ref().map(|i| (i.eta, i.n_side)),
+        )?;
         if analysed == 0 {
             return Ok(());
         }
@@ -435,6 +594,12 @@ impl Stage for Spectrum {
         self.grid_energy += grid_energy;
         self.slope_errors.merge(&slope_errors)?;
         self.resolved_errors.merge(&resolved_errors)?;
+        if let (Some(mine), Some(theirs)) = (self.interp.as_mut(), interp.as_ref()) {
+            mine.shell.merge(&theirs.shell)?;
+            mine.slope_errors.merge(&theirs.slope_errors)?;
+            mine.resolved_errors.merge(&theirs.resolved_errors)?;
+            mine.empty_cells += theirs.empty_cells;
+        }
         self.shell_errors.merge(&shell_errors)
     }
 
@@ -469,6 +634,7 @@ impl Stage for Spectrum {
             "slope_resolved_note": "the same fit over the range the particles resolve (2 ≤ k ≤ n/6 for n³ particles in the streams)",
             "E_shell_decreasing_to": self.decreasing_to(),
             "E_shell_decreasing_to_note": "largest K with E_shell(1) > E_shell(2) > … > E_shell(K)",
+            "interpolated": self.interpolated_report(),
             "units": "E in (length/time)² per unit mass (shell sums); k in units of 2π/L",
         })
     }

@@ -78,7 +78,8 @@ pub fn build_stage(
             opts.spectrum_every,
             opts.spectrum_fit.unwrap_or((2.0, (ctx.n_side as f64 / 3.0).max(3.0))),
         )?
-        .with_resolved_fit(crate::stats::spectrum::resolved_range(ctx.n_side))?),
+        .with_resolved_fit(crate::stats::spectrum::resolved_range(ctx.n_side))?
+        .with_interpolation(ctx.n_side)?),
         other => {
             return Err(format!(
                 "invalid value for `--stages`: {other}; allowed: global, structure, structure-unforced, acceleration, density, spectrum"
