@@ -279,7 +279,35 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
             "slope",
             "slope_se",
             "spectrum slope",
-            "least-squares d ln E/d ln k over the fit range (eq 15)",
+            "least-squares d ln E/d ln k over the fit range (eq 15), M4′ deposit",
+        ),
+        (
+            "spectrum",
+            "slope_resolved",
+            "slope_resolved_se",
+            "spectrum slope (resolved)",
+            "the same over 2 ≤ k ≤ n/6, M4′ deposit",
+        ),
+        (
+            "spectrum",
+            "E_shell_decreasing_to",
+            "",
+            "E_shell falls to k",
+            "largest K with E_shell(1) > … > E_shell(K), M4′ deposit",
+        ),
+        (
+            "spectrum",
+            "interpolated.slope_resolved",
+            "interpolated.slope_resolved_se",
+            "spectrum slope (resolved, interpolated)",
+            "over 2 ≤ k ≤ n/6, normalised SPH interpolation ÷ its lattice transfer (no deposit floor)",
+        ),
+        (
+            "spectrum",
+            "interpolated.E_shell_decreasing_to",
+            "",
+            "E_shell falls to k (interpolated)",
+            "the same for the interpolation's spectrum",
         ),
     ];
     let mut out = Vec::new();
