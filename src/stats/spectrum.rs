@@ -354,7 +354,9 @@ impl Spectrum {
                 i as f64 - ng as f64
             }
         };
-        let mut frame = vec![0.0; self.shell[0].len()];
+        // The single-frame shell sums reuse the deposit's buffer (zero after analyse_grid).
+        let mut frame = std::mem::take(&mut self.frame_shell);
+        frame.iter_mut().for_each(|e| *e = 0.0);
         for iz in 0..ng {
             for iy in 0..ng {
                 for ix in 0..ng {
@@ -379,6 +381,8 @@ impl Spectrum {
         if let Some(sl) = k_resolved.and_then(|r| fit_slope(&dec, r)) {
             it.resolved_errors.push(sl);
         }
+        frame.iter_mut().for_each(|e| *e = 0.0);
+        self.frame_shell = frame;
         Ok(())
     }
 
