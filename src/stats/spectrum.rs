@@ -29,7 +29,9 @@
 
 use super::batch::BatchMeans;
 use super::merge::{same, Merge};
-use super::sph_interpolation::{lattice_transfer, normalised_interpolation, ETA};
+use super::sph_interpolation::{
+    lattice_transfer, normalised_interpolation, shell_of, wavenumber, ETA,
+};
 use crate::pipeline::{Frame, Needs, Stage};
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
@@ -278,20 +280,13 @@ impl Spectrum {
         for c in 0..3 {
             self.transform(c);
         }
-        let wave = |i: usize| -> f64 {
-            if i <= ng / 2 {
-                i as f64
-            } else {
-                i as f64 - ng as f64
-            }
-        };
         let first_pass = self.analysed == 0;
         for iz in 0..ng {
             for iy in 0..ng {
                 for ix in 0..ng {
-                    let k = [wave(ix), wave(iy), wave(iz)];
+                    let k = [ix, iy, iz].map(|i| wavenumber(i, ng));
                     let k2 = k[0] * k[0] + k[1] * k[1] + k[2] * k[2];
-                    let shell = (k2.sqrt() + 0.5).floor() as usize;
+                    let shell = shell_of(k);
                     let cell = (iz * ng + iy) * ng + ix;
                     let vv = [self.grid[0][cell], self.grid[1][cell], self.grid[2][cell]];
                     let e: f64 = 0.5 * vv.iter().map(|z| z.norm_sqr()).sum::<f64>();
@@ -347,22 +342,13 @@ impl Spectrum {
             self.transform(c);
         }
         let ng = self.ng;
-        let wave = |i: usize| -> f64 {
-            if i <= ng / 2 {
-                i as f64
-            } else {
-                i as f64 - ng as f64
-            }
-        };
         // The single-frame shell sums reuse the deposit's buffer (zero after analyse_grid).
         let mut frame = std::mem::take(&mut self.frame_shell);
         frame.iter_mut().for_each(|e| *e = 0.0);
         for iz in 0..ng {
             for iy in 0..ng {
                 for ix in 0..ng {
-                    let k = [wave(ix), wave(iy), wave(iz)];
-                    let shell =
-                        ((k[0] * k[0] + k[1] * k[1] + k[2] * k[2]).sqrt() + 0.5).floor() as usize;
+                    let shell = shell_of([ix, iy, iz].map(|i| wavenumber(i, ng)));
                     let cell = (iz * ng + iy) * ng + ix;
                     frame[shell] +=
                         0.5 * (0..3).map(|c| self.grid[c][cell].norm_sqr()).sum::<f64>();

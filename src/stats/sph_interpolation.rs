@@ -41,6 +41,24 @@ pub fn lucy_shape(q: f64) -> f64 {
     }
 }
 
+/// The signed wavevector (units 2π/L) of FFT index `i` along an axis of n_g points, and
+/// the shell floor(|k| + ½) of a wavevector: the spectrum's conventions, shared with the
+/// transfer.
+#[inline]
+pub fn wavenumber(i: usize, ng: usize) -> f64 {
+    if i <= ng / 2 {
+        i as f64
+    } else {
+        i as f64 - ng as f64
+    }
+}
+
+/// See [`wavenumber`].
+#[inline]
+pub fn shell_of(k: [f64; 3]) -> usize {
+    ((k[0] * k[0] + k[1] * k[1] + k[2] * k[2]).sqrt() + 0.5).floor() as usize
+}
+
 /// The estimator's one parameter: h_j = η (m/ρ_j)^{1/3}.
 pub const ETA: f64 = 2.0;
 
@@ -145,21 +163,13 @@ pub fn lattice_transfer(ng: usize, n_side: usize, l: f64, eta: f64, shells: usiz
     }
     let total: f64 = offs.iter().map(|o| o.1).sum();
     let kunit = std::f64::consts::TAU / l;
-    let wave = |i: usize| -> f64 {
-        if i <= ng / 2 {
-            i as f64
-        } else {
-            i as f64 - ng as f64
-        }
-    };
     let mut sum = vec![0.0; shells];
     let mut count = vec![0u64; shells];
     for iz in 0..ng {
         for iy in 0..ng {
             for ix in 0..ng {
-                let k = [wave(ix), wave(iy), wave(iz)];
-                let shell =
-                    ((k[0] * k[0] + k[1] * k[1] + k[2] * k[2]).sqrt() + 0.5).floor() as usize;
+                let k = [ix, iy, iz].map(|i| wavenumber(i, ng));
+                let shell = shell_of(k);
                 if shell >= shells {
                     continue;
                 }
