@@ -304,3 +304,46 @@ fn interpolation_refuses_a_support_beyond_half_the_box() {
     let err = s.analyse_interpolated(&x, &v, &vol).unwrap_err();
     assert!(err.contains("particle 5") && err.contains("L/2"), "{err}");
 }
+
+use proptest::prelude::*;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+    /// The normalisation's invariant: for any positions and volumes, every grid point a
+    /// support reaches holds the uniform velocity exactly (to round-off), and the others
+    /// are zero and counted as empty.
+    #[test]
+    fn normalised_interpolation_reproduces_a_uniform_velocity_anywhere(
+        pts in prop::collection::vec((0.0..TAU, 0.0..TAU, 0.0..TAU, 0.2f64..3.0), 60..200),
+        vel in (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0),
+    ) {
+        use rustfft::num_complex::Complex64;
+        use sphturb::stats::sph_interpolation::normalised_interpolation;
+        let n = pts.len();
+        let x = [
+            pts.iter().map(|p| p.0).collect::<Vec<_>>(),
+            pts.iter().map(|p| p.1).collect::<Vec<_>>(),
+            pts.iter().map(|p| p.2).collect::<Vec<_>>(),
+        ];
+        // Volumes L³/8N scaled by 0.2–3 (supports below L/2, some grid points out of
+        // every support).
+        let vol: Vec<f64> = pts.iter().map(|p| p.3 * TAU.powi(3) / n as f64 / 8.0).collect();
+        let v = [vec![vel.0; n], vec![vel.1; n], vec![vel.2; n]];
+        let ng = 8;
+        let mut u = [0, 1, 2].map(|_| vec![Complex64::new(0.0, 0.0); ng * ng * ng]);
+        let mut den = Vec::new();
+        let empty = normalised_interpolation(&x, &v, &vol, TAU, 2.0, &mut u, &mut den).unwrap();
+        let mut zero = 0;
+        for cell in 0..ng * ng * ng {
+            if den[cell] > 0.0 {
+                for (c, want) in [vel.0, vel.1, vel.2].iter().enumerate() {
+                    prop_assert!((u[c][cell].re - want).abs() <= 1e-12, "cell {cell}: {} for {want}", u[c][cell].re);
+                }
+            } else {
+                zero += 1;
+                prop_assert!(u.iter().all(|g| g[cell].re == 0.0));
+            }
+        }
+        prop_assert_eq!(zero, empty);
+    }
+}
