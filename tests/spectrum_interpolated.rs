@@ -239,8 +239,9 @@ fn interpolated_spectrum_recovers_a_smooth_field_on_poisson_particles() {
 /// smoothing lengths h_j = η (m/ρ_j)^{1/3} vary with the density, the lattice transfer
 /// does not, and the division leaves the shells low by up to 26% at n/4 (measured:
 /// −1%, −4%, −7%, −8%, −16%, −17%, −21%, −26% for k = 1 … 8), monotone throughout. The
-/// bound is that measurement's; the positions of a Ma-10 flow sit within 5% to n/3
-/// (docs/artificial-viscosity.md, *The spectrum's floor*).
+/// bound is that measurement's; on the positions of a Ma-10 flow a smooth k⁻² field's
+/// shells come back within 11% to n/4 (scripts/spectrum-floor.py;
+/// docs/artificial-viscosity.md, *The spectrum's floor*).
 #[test]
 fn interpolated_spectrum_on_strongly_clustered_particles_is_low_by_its_smoothing() {
     let n = 32;

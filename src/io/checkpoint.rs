@@ -34,7 +34,8 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// payload an ensemble's other members; 7: the particles carry the previous ρ of
 /// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
 /// too and its previous ∇·v is the density-change estimate; 9: the global stage
-/// carries the |k| ≤ 6 fit's series; 10: and the close-pair ratio's).
+/// carries the |k| ≤ 6 fit's series; 10: and the close-pair ratio's; 11: the spectrum
+/// stage carries its normalised-interpolation estimator).
 pub const FORMAT: u32 = 11;
 
 #[derive(Debug, Error)]
