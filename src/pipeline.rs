@@ -172,6 +172,12 @@ pub trait Stage: Send {
     /// options) into this stage's accumulators; the report is then the ensemble's.
     /// Into a freshly built stage, one member's share reports exactly as that member.
     fn merge(&mut self, share: &[u8]) -> Result<(), String>;
+    /// The report's headline scalars, as JSON pointers into [`Stage::report`]: an
+    /// ensemble's merged report carries each member's value of these, their mean and
+    /// the members' scatter (`stats/member_scatter.rs`). None by default.
+    fn headlines(&self) -> &'static [&'static str] {
+        &[]
+    }
 }
 
 /// Implements [`Stage::save`] and [`Stage::restore`] for a stage whose whole state is

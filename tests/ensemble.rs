@@ -101,6 +101,8 @@ fn a_two_member_ensemble_equals_the_merge_of_the_two_single_runs() {
     assert_eq!(global["members"], 2);
     assert_eq!(global["frames"], 180);
 
+    member_scatter_is_each_members_own_report(&a, &dirs);
+
     // The same seed twice is not an ensemble.
     let (code, _, err) = common::sphturb_json(&["merge", &dirs[0], &dirs[0]]);
     assert_eq!(code, Some(2), "{err}");
@@ -125,6 +127,72 @@ fn a_two_member_ensemble_equals_the_merge_of_the_two_single_runs() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("differ in more than the seed"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The ensemble's `member_scatter` blocks against the members' own single runs: each
+/// value is the member's final report at the pointer, and the mean, sd and se are
+/// their definitions (member_scatter.rs).
+fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[String]) {
+    let own: Vec<Vec<(String, Value)>> = dirs
+        .iter()
+        .map(|d| {
+            let lines: Vec<Value> = common::dir_stats(Path::new(d))
+                .iter()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+            finals(&lines)
+        })
+        .collect();
+    let mut checked = 0;
+    for (stage, rep) in ens {
+        let Some(block) = rep.get("member_scatter") else {
+            continue;
+        };
+        assert_eq!(block["members"], 2);
+        for (name, m) in block["measures"].as_object().unwrap() {
+            let ptr = m["pointer"].as_str().unwrap();
+            let want: Vec<Option<f64>> = own
+                .iter()
+                .map(|o| {
+                    let r = &o.iter().find(|(n, _)| n == stage).unwrap().1;
+                    r.pointer(ptr).and_then(Value::as_f64)
+                })
+                .collect();
+            let got: Vec<Option<f64>> = m["members"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(Value::as_f64)
+                .collect();
+            assert_eq!(got, want, "{stage} {name}: the members' own values");
+            assert_eq!(
+                m["merged"].as_f64(),
+                rep.pointer(ptr).and_then(Value::as_f64)
+            );
+            if let [Some(x), Some(y)] = want[..] {
+                let mean = (x + y) / 2.0;
+                // Two values: sd = |x − y|/√2, se = sd/√2 = |x − y|/2.
+                let sd = (x - y).abs() / 2f64.sqrt();
+                let close = |a: &Value, b: f64| {
+                    (a.as_f64().unwrap() - b).abs() <= 1e-12 * b.abs().max(1e-300)
+                };
+                assert!(
+                    close(&m["mean"], mean),
+                    "{stage} {name}: mean {} vs {mean}",
+                    m["mean"]
+                );
+                assert!(
+                    close(&m["sd"], sd),
+                    "{stage} {name}: sd {} vs {sd}",
+                    m["sd"]
+                );
+                assert!(close(&m["se"], (x - y).abs() / 2.0), "{stage} {name}: se");
+                checked += 1;
+            }
+        }
+    }
+    // Headlines of global, acceleration, density and spectrum with values at both.
+    assert!(checked >= 12, "only {checked} headline measures checked");
 }
 
 #[test]
@@ -233,6 +301,24 @@ fn an_ensemble_run_directory_holds_every_member_and_resumes_bit_for_bit() {
     assert_eq!(sum["status"], "completed");
     let report = std::fs::read_to_string(out.join("report/report.md")).unwrap();
     assert!(report.contains("Ensemble of 2 members"), "{report}");
+    // The members' scatter of every headline in the final records, as report rows.
+    for l in &s {
+        let l: Value = serde_json::from_str(l).unwrap();
+        if l["final"] != true {
+            continue;
+        }
+        let stage = l["stage"].as_str().unwrap();
+        let block = &l["report"]["member_scatter"];
+        for name in block["measures"]
+            .as_object()
+            .into_iter()
+            .flat_map(|m| m.keys())
+        {
+            let row = format!("| {stage} | `{name}` |");
+            assert!(report.contains(&row), "no row {row} in\n{report}");
+        }
+    }
+    assert!(report.contains("## Across the 2 members"), "{report}");
     // The finished directory merges as its two members.
     let ds = out.display().to_string();
     let (code, merged, err) = common::sphturb_json(&["merge", &ds]);

@@ -635,6 +635,52 @@ pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
     Ok(out.join("report.md"))
 }
 
+/// An ensemble's headline measures across its members (`member_scatter` blocks,
+/// stats/member_scatter.rs); empty for a single run.
+fn member_scatter_section(rec: &RunRecords) -> String {
+    let mut s = String::new();
+    let blocks: Vec<(&String, &Value)> = rec
+        .stats
+        .iter()
+        .filter_map(|(st, v)| v["report"].get("member_scatter").map(|b| (st, b)))
+        .collect();
+    let Some(k) = blocks.first().map(|(_, b)| b["members"].clone()) else {
+        return s;
+    };
+    let _ = writeln!(s, "\n## Across the {k} members\n");
+    let _ = writeln!(
+        s,
+        "Each member's own value (its frames alone), their mean and its error from the members' scatter, sd/√K: independent realisations, so it holds the slow fluctuations (E_k's swings, rare shock events) that the batch-means errors above miss. `merged` pools every member's frames, as above.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| stage | measure | merged | members' mean | ± (sd/√K) | sd | each member |"
+    );
+    let _ = writeln!(s, "| --- | --- | --- | --- | --- | --- | --- |");
+    let num = |v: &Value| v.as_f64().map(fmt).unwrap_or_else(|| "—".into());
+    for (st, b) in blocks {
+        let Some(measures) = b["measures"].as_object() else {
+            continue;
+        };
+        for (name, m) in measures {
+            let each: Vec<String> = m["members"]
+                .as_array()
+                .map(|a| a.iter().map(num).collect())
+                .unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "| {st} | `{name}` | {} | {} | {} | {} | {} |",
+                num(&m["merged"]),
+                num(&m["mean"]),
+                num(&m["se"]),
+                num(&m["sd"]),
+                each.join(", ")
+            );
+        }
+    }
+    s
+}
+
 fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
     let mut s = String::new();
     let h = rec.header.as_ref();
@@ -706,6 +752,7 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
             }
         );
     }
+    s.push_str(&member_scatter_section(rec));
     for st in ["structure", "structure-unforced"] {
         let Some(r) = rec.stats.get(st).map(|v| &v["report"]) else {
             continue;

@@ -235,6 +235,10 @@ impl Stage for AccelerationStats {
         ))
     }
 
+    fn headlines(&self) -> &'static [&'static str] {
+        &["/flatness", "/flatness_fit"]
+    }
+
     fn merge(&mut self, share: &[u8]) -> Result<(), String> {
         type Share = (
             [Vec<u64>; 3],

@@ -184,6 +184,10 @@ impl Stage for DensityStats {
         self.save()
     }
 
+    fn headlines(&self) -> &'static [&'static str] {
+        &["/b", "/lognormal/sigma", "/ln_rho_per_volume/skewness"]
+    }
+
     fn merge(&mut self, share: &[u8]) -> Result<(), String> {
         let o: DensityStats = crate::pipeline::load_state(self.name(), share)?;
         same("batch length", &self.frames_per_batch, &o.frames_per_batch)?;

@@ -252,6 +252,20 @@ impl Stage for GlobalStats {
         self.save()
     }
 
+    fn headlines(&self) -> &'static [&'static str] {
+        &[
+            "/mach/mean",
+            "/e_kin/mean",
+            "/noise_fraction/mean",
+            "/close_pair_ratio/mean",
+            "/residual_beyond_k3/mean",
+            "/residual_beyond_k6/mean",
+            "/e_kin_drift",
+            "/e_kin_drift_last_4_t_dyn/drift",
+            "/energy_balance/dissipated_over_injected",
+        ]
+    }
+
     fn merge(&mut self, share: &[u8]) -> Result<(), String> {
         let o: GlobalStats = crate::pipeline::load_state(self.name(), share)?;
         same("box size L", &self.l, &o.l)?;

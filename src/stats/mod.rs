@@ -6,6 +6,7 @@ pub mod batch;
 pub mod density;
 pub mod global;
 pub mod laporta;
+pub mod member_scatter;
 pub mod merge;
 pub mod moments;
 pub mod spectrum;

@@ -533,6 +533,17 @@ impl Stage for Spectrum {
         ))
     }
 
+    fn headlines(&self) -> &'static [&'static str] {
+        &[
+            "/slope",
+            "/slope_resolved",
+            "/E_shell_decreasing_to",
+            "/interpolated/slope",
+            "/interpolated/slope_resolved",
+            "/interpolated/E_shell_decreasing_to",
+        ]
+    }
+
     fn merge(&mut self, share: &[u8]) -> Result<(), String> {
         type Share = (
             (usize, f64, u64, (f64, f64)),

@@ -118,7 +118,42 @@ pub fn merged_reports(
                 .map_err(|e| format!("stage {name}, member {r}: {e}"))?;
         }
     }
-    Ok(shells.iter().map(|s| (s.name(), s.report())).collect())
+    let mut reports: Vec<(&'static str, Value)> =
+        shells.iter().map(|s| (s.name(), s.report())).collect();
+    if members.len() >= 2 {
+        add_member_scatter(cfg, opts, members, &shells, &mut reports)?;
+    }
+    Ok(reports)
+}
+
+/// Puts a `member_scatter` block (`stats/member_scatter.rs`) into the merged report of
+/// every stage with headlines: each member's share reported alone, in fresh stages.
+fn add_member_scatter(
+    cfg: &Resolved,
+    opts: &StreamOptions,
+    members: &[&[(String, Vec<u8>)]],
+    shells: &[Box<dyn crate::pipeline::Stage>],
+    reports: &mut [(&'static str, Value)],
+) -> Result<(), String> {
+    let mut own: Vec<Vec<Value>> = vec![Vec::with_capacity(members.len()); shells.len()];
+    for m in members {
+        let mut fresh = build_stages(cfg, opts)?;
+        for (i, (s, (_, bytes))) in fresh.iter_mut().zip(m.iter()).enumerate() {
+            if shells[i].headlines().is_empty() {
+                continue;
+            }
+            s.merge(bytes)?;
+            own[i].push(s.report());
+        }
+    }
+    for ((shell, (_, merged)), own) in shells.iter().zip(reports.iter_mut()).zip(&own) {
+        let heads = shell.headlines();
+        if !heads.is_empty() {
+            merged["member_scatter"] =
+                crate::stats::member_scatter::member_scatter(heads, merged, own);
+        }
+    }
+    Ok(())
 }
 
 fn owned(shares: Vec<(&'static str, Vec<u8>)>) -> Vec<(String, Vec<u8>)> {
