@@ -293,6 +293,68 @@ fn uncorrelated_velocities_give_an_interpolated_spectrum_that_rises() {
     assert!(e[4] > 4.0 * e[1], "E(4) = {}, E(1) = {}", e[4], e[1]);
 }
 
+/// The interpolated shells' errors and the first rise against their definitions: per
+/// shell the frames' own deconvolved E(k) (each frame alone through a fresh stage),
+/// SE = sd/√frames; the first rise past `E_shell_decreasing_to` = K is E(K+1)/E(K) − 1
+/// with the error of the frames' E(K+1) − E(K) over E(K).
+#[test]
+fn interpolated_shell_errors_and_first_rise_follow_the_frames_spectra() {
+    let n = 16;
+    let (x, vol) = poisson(n, 8);
+    let frames = 5;
+    let mut all = spectrum(n, n);
+    let mut each = vec![];
+    for f in 0..frames {
+        // A falling spectrum (shells 1–3) over a white floor: it stops falling.
+        let (mut v, _) = waves(&x, &[(1, 1.0), (2, 0.35), (3, 0.15)], 30 + f);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(50 + f);
+        for c in v.iter_mut() {
+            for u in c.iter_mut() {
+                *u += 0.2 * (rng.next_u64() as f64 / u64::MAX as f64 - 0.5);
+            }
+        }
+        analyse(&mut all, &x, &v, &vol);
+        let mut one = spectrum(n, n);
+        analyse(&mut one, &x, &v, &vol);
+        each.push(one.interpolated_shell_sum().unwrap());
+    }
+    let m = frames as f64;
+    let se = |xs: &[f64]| {
+        let mean = xs.iter().sum::<f64>() / m;
+        (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1.0) / m).sqrt()
+    };
+    let rep = all.report();
+    let it = &rep["interpolated"];
+    let e = all.interpolated_shell_sum().unwrap();
+    let mut checked = 0;
+    for (k, got) in it["E_shell_se"].as_array().unwrap().iter().enumerate() {
+        let col: Vec<f64> = each.iter().map(|f| f[k]).collect();
+        if col[0].is_finite() {
+            let want = se(&col);
+            assert!(
+                (got.as_f64().unwrap() - want).abs() <= 1e-9 * want,
+                "shell {k}"
+            );
+            checked += 1;
+        } else {
+            assert!(got.is_null(), "shell {k} has no transfer: no error");
+        }
+    }
+    assert!(checked >= 6, "{checked} shells");
+    let k = it["E_shell_decreasing_to"].as_u64().unwrap() as usize;
+    assert!((3..8).contains(&k), "falls to {k}");
+    let rise = &it["first_rise"];
+    assert_eq!(rise["k"].as_u64().unwrap() as usize, k + 1);
+    let want = e[k + 1] / e[k] - 1.0;
+    assert!(want >= 0.0);
+    assert!((rise["rise"].as_f64().unwrap() - want).abs() < 1e-12);
+    let steps: Vec<f64> = each.iter().map(|f| f[k + 1] - f[k]).collect();
+    let want_se = se(&steps) / e[k];
+    assert!((rise["rise_se"].as_f64().unwrap() - want_se).abs() <= 1e-9 * want_se);
+    let z = rise["z"].as_f64().unwrap();
+    assert!((z - want / want_se).abs() <= 1e-9 * z.abs());
+}
+
 /// Frames whose particle volumes would need a support beyond half the box are refused
 /// with the particle and the allowed range named.
 #[test]

@@ -309,6 +309,13 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
             "E_shell falls to k (interpolated)",
             "the same for the interpolation's spectrum",
         ),
+        (
+            "spectrum",
+            "interpolated.first_rise.rise",
+            "interpolated.first_rise.rise_se",
+            "first rise past it (interpolated)",
+            "E(K+1)/E(K) − 1 at K = the shell above; ± from the frames' own E(K+1) − E(K)",
+        ),
     ];
     let mut out = Vec::new();
     for &(stage, key, se, name, def) in SPEC {

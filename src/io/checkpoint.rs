@@ -35,8 +35,9 @@ pub const MAGIC: &[u8; 8] = b"SPHTCKPT";
 /// the Morris–Monaghan switch; 8: the Cullen–Dehnen switch carries the previous ρ
 /// too and its previous ∇·v is the density-change estimate; 9: the global stage
 /// carries the |k| ≤ 6 fit's series; 10: and the close-pair ratio's; 11: the spectrum
-/// stage carries its normalised-interpolation estimator).
-pub const FORMAT: u32 = 11;
+/// stage carries its normalised-interpolation estimator; 12: and that estimator's
+/// per-shell and shell-step errors).
+pub const FORMAT: u32 = 12;
 
 #[derive(Debug, Error)]
 pub enum CheckpointError {

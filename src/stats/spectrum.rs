@@ -98,6 +98,12 @@ struct Interpolated {
     shell: Vec<f64>,
     slope_errors: BatchMeans,
     resolved_errors: BatchMeans,
+    /// Per shell k, the frames' E(k)/T(k) (shells with T ≥ [`MIN_TRANSFER`]): the
+    /// shell's batch-means error.
+    shell_errors: Vec<BatchMeans>,
+    /// Per shell k, the frames' E(k+1)/T(k+1) − E(k)/T(k): the error of a step
+    /// between neighbouring shells (the two shells' fluctuations are correlated).
+    step_errors: Vec<BatchMeans>,
     /// Grid points no particle reached, summed over the frames analysed.
     empty_cells: u64,
 }
@@ -172,6 +178,8 @@ impl Spectrum {
             shell: vec![0.0; shells],
             slope_errors: BatchMeans::new(1),
             resolved_errors: BatchMeans::new(1),
+            shell_errors: (0..shells).map(|_| BatchMeans::new(1)).collect(),
+            step_errors: (0..shells).map(|_| BatchMeans::new(1)).collect(),
             empty_cells: 0,
         });
         Ok(self)
@@ -367,6 +375,14 @@ impl Spectrum {
         if let Some(sl) = k_resolved.and_then(|r| fit_slope(&dec, r)) {
             it.resolved_errors.push(sl);
         }
+        for (k, e) in dec.iter().enumerate() {
+            if e.is_finite() {
+                it.shell_errors[k].push(*e);
+                if let Some(next) = dec.get(k + 1).filter(|x| x.is_finite()) {
+                    it.step_errors[k].push(next - e);
+                }
+            }
+        }
         frame.iter_mut().for_each(|e| *e = 0.0);
         self.frame_shell = frame;
         Ok(())
@@ -402,7 +418,9 @@ impl Spectrum {
             "slope_resolved": self.k_resolved.and_then(|r| fit_slope(&e, r)),
             "slope_resolved_se": self.k_resolved.and(it.resolved_errors.standard_error()),
             "slope_resolved_fit_k": self.k_resolved.map(|r| [r.0, r.1]),
+            "E_shell_se": it.shell_errors.iter().map(|b| b.standard_error()).collect::<Vec<_>>(),
             "E_shell_decreasing_to": decreasing_to(&e),
+            "first_rise": first_rise(&e, &it.step_errors),
             "empty_cells_fraction": it.empty_cells as f64 / (a * (self.ng * self.ng * self.ng) as f64),
         })
     }
@@ -456,6 +474,29 @@ pub fn decreasing_to(e: &[f64]) -> usize {
         k += 1;
     }
     k
+}
+
+/// Where the shell sums `e` first stop falling, K = [`decreasing_to`]: the step
+/// E(K+1) − E(K) ≥ 0, relative to E(K), and in units of its batch-means error (from the
+/// frames' own steps `steps[K]`, which holds the two shells' correlation); z < 2: the
+/// rise is within the frames' fluctuations. Null while the sums fall to the last finite
+/// shell, or before a frame.
+fn first_rise(e: &[f64], steps: &[BatchMeans]) -> Value {
+    let k = decreasing_to(e);
+    let (Some(&ek), Some(&next)) = (e.get(k), e.get(k + 1)) else {
+        return Value::Null;
+    };
+    if k == 0 || !next.is_finite() {
+        return Value::Null;
+    }
+    let se = steps.get(k).and_then(BatchMeans::standard_error);
+    json!({
+        "k": k + 1,
+        "rise": (next - ek) / ek,
+        "rise_se": se.map(|s| s / ek),
+        "z": se.filter(|s| *s > 0.0).map(|s| (next - ek) / s),
+        "definition": "first shell k = K + 1 past E_shell_decreasing_to = K: rise = E(k)/E(K) − 1, rise_se its batch-means error from the frames' own E(k) − E(K), z = (E(k) − E(K))/SE",
+    })
 }
 
 /// Least-squares slope of ln E(k) against ln k for k in `range`.
@@ -599,6 +640,8 @@ impl Stage for Spectrum {
             mine.shell.merge(&theirs.shell)?;
             mine.slope_errors.merge(&theirs.slope_errors)?;
             mine.resolved_errors.merge(&theirs.resolved_errors)?;
+            mine.shell_errors.merge(&theirs.shell_errors)?;
+            mine.step_errors.merge(&theirs.step_errors)?;
             mine.empty_cells += theirs.empty_cells;
         }
         self.shell_errors.merge(&shell_errors)
