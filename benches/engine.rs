@@ -19,6 +19,11 @@ use sphturb::sph::forces::pair_forces;
 use sphturb::sph::kernel::Lucy;
 use std::time::Duration;
 
+/// The benches' scene: the paper's method on the default set-up
+/// (configs/default-paper.toml, the embedded default until 2026-12-23), so that the
+/// figures compare with earlier runs; the AV variants add their sections by `--set`.
+const BENCH_SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/default-paper.toml");
+
 fn scene(n: usize, extra: &[&str]) -> Resolved {
     let mut sets = vec![
         format!("particles.n={n}"),
@@ -27,7 +32,10 @@ fn scene(n: usize, extra: &[&str]) -> Resolved {
         "stability.min_pair_distance=0".to_string(),
     ];
     sets.extend(extra.iter().map(|s| s.to_string()));
-    Scene::load(None, &sets).unwrap().resolve().unwrap()
+    Scene::load(Some(BENCH_SCENE), &sets)
+        .unwrap()
+        .resolve()
+        .unwrap()
 }
 
 /// A disordered, forced state: the default scene run for `steps` steps.

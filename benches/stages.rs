@@ -15,6 +15,11 @@ use sphturb::stats::spectrum::Spectrum;
 use sphturb::stats::structure::StructureFunctions;
 use std::time::{Duration, Instant};
 
+/// The benches' scene: the paper's method on the default set-up
+/// (configs/default-paper.toml, the embedded default until 2026-12-23), so that the
+/// figures compare with earlier runs; the AV variants add their sections by `--set`.
+const BENCH_SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/default-paper.toml");
+
 fn sim(n: usize) -> Simulation {
     let sets: Vec<String> = [
         format!("particles.n={n}"),
@@ -23,7 +28,10 @@ fn sim(n: usize) -> Simulation {
         "time.fixed_dt=0.02".into(),
     ]
     .into();
-    let cfg = Scene::load(None, &sets).unwrap().resolve().unwrap();
+    let cfg = Scene::load(Some(BENCH_SCENE), &sets)
+        .unwrap()
+        .resolve()
+        .unwrap();
     let mut s = Simulation::new(&cfg);
     for _ in 0..20 {
         s.step().unwrap();

@@ -337,8 +337,11 @@ fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
 #[test]
 fn stream_lags_in_tau_eta_auto_start_and_time_interval() {
     // τ_η = (ν/ε0)^½ = (1e-4/0.01)^½ = 0.1; Δt = 0.05: 0.5, 1, 2 τ_η → 1, 2, 4 frames.
+    // The default set-up without the Mach control (the window opens only after c_s is
+    // frozen, 3 T_D in the embedded default), with a constant-parameter switch below.
     let o = sphturb(&[
         "stream",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/configs/default-paper.toml"),
         "--set",
         "particles.n=8",
         "--set",
