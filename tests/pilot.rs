@@ -120,6 +120,68 @@ fn mach_pilot_brings_the_window_mean_mach_number_to_the_target() {
     assert!(mach_pilot(&plain, 0.0).unwrap().mach_pilot.is_none());
 }
 
+/// The window-mean Ma of a K-member ensemble of `cfg` as `stream --ensemble K` runs it:
+/// the members' seeds in lock step, one Mach control fed their mean v′², and the
+/// members' mean Ma time-weighted over the window after the freeze.
+fn ensemble_window_mach(cfg: &sphturb::scene::Resolved, k: usize) -> f64 {
+    let mut sims: Vec<Simulation> = sphturb::drivers::stream::member_scenes(cfg, k)
+        .iter()
+        .map(Simulation::new)
+        .collect();
+    sims.iter_mut().for_each(|s| s.shared_mach = true);
+    let (mut sum, mut span) = (0.0, 0.0);
+    while sims[0].t < cfg.t_end {
+        let mut v2 = vec![];
+        for s in sims.iter_mut() {
+            s.step().unwrap();
+            v2.extend(s.mach_v2());
+        }
+        if v2.len() == k {
+            let mean = v2.iter().sum::<f64>() / k as f64;
+            sims.iter_mut().for_each(|s| s.apply_shared_mach(mean));
+        }
+        if !sims[0].mach_control_active() {
+            let ma: f64 = sims.iter().map(|s| Diagnostics::bulk(s).mach).sum();
+            sum += ma / k as f64 * sims[0].last_dt;
+            span += sims[0].last_dt;
+        }
+    }
+    sum / span
+}
+
+/// An ensemble's Mach pilot (`stream --ensemble K` with `eos.mach_pilot`): K pilots
+/// with the members' seeds and one shared control, as the ensemble runs; its window
+/// mean is the pilot ensemble's (its definition above, to round-off), its control
+/// target T²/Ma_p, and one member is the single run's pilot.
+#[test]
+fn an_ensembles_mach_pilot_aims_the_members_mean() {
+    use sphturb::drivers::pilot::{mach_pilot, mach_pilot_ensemble};
+    let k = 2;
+    let plain = mach_scene(&[]);
+    let with = mach_scene(&["eos.mach_pilot=true", "eos.pilot_n=8"]);
+    let aimed = mach_pilot_ensemble(&with, 0.0, k).unwrap();
+    let r = aimed.mach_pilot.as_ref().expect("the Mach pilot's report");
+    assert_eq!((r.n, r.members), (8, k));
+    let pilot_scene = mach_scene(&[
+        "particles.n=8",
+        "time.dynamical_times=",
+        &format!("time.end={}", plain.t_end),
+    ]);
+    let want = ensemble_window_mach(&pilot_scene, k);
+    assert!(
+        (r.mach_window - want).abs() < 1e-12 * want,
+        "{} vs {want}",
+        r.mach_window
+    );
+    // Not the first member's own window: the control and the mean are the members'.
+    assert!((r.mach_window - window_mach(&pilot_scene)).abs() > 1e-6);
+    assert_eq!(r.control_target, 100.0 / r.mach_window);
+    assert!((aimed.cs * r.control_target - plain.cs * 10.0).abs() < 1e-15);
+    let one = mach_pilot_ensemble(&with, 0.0, 1).unwrap();
+    assert_eq!(one.mach_pilot.as_ref().unwrap().members, 1);
+    assert_eq!(one.mach_pilot, mach_pilot(&with, 0.0).unwrap().mach_pilot);
+}
+
 /// What the Mach pilot needs is refused by name: the control it aims, a fixed Δt (at
 /// run time), no second pilot, no initial-state file.
 /// The Mach pilot's default resolution: n/2, but no coarser than 16³ (n itself below

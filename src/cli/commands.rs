@@ -387,9 +387,6 @@ fn stream_scene(
     if split && ensemble.is_some() {
         anyhow::bail!("invalid option `--domains` with `--ensemble`: an ensemble's members are not split into domains");
     }
-    if ensemble.is_some() && cfg.scene.eos.mach_pilot {
-        anyhow::bail!("invalid option `--ensemble` with eos.mach_pilot = true: the Mach pilot aims one run's control from its seed's forcing; an ensemble's members share one control, whose window mean reaches the target within the members' scatter over √K");
-    }
     #[cfg(feature = "mpi")]
     let domains = split_world.as_ref().map(|w| w.size()).or(a.domains);
     #[cfg(not(feature = "mpi"))]
@@ -459,7 +456,7 @@ fn stream_scene(
         }
     }
     let from = if opts.start_auto { 0.0 } else { opts.start };
-    let cfg = pool.install(|| aimed(cfg, from))?;
+    let cfg = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1)))?;
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
@@ -698,7 +695,7 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
 /// The scene to run: after its pilot run and its Mach pilot, if it asks for them
 /// (a run's window: from the Mach control's freeze).
 pub(super) fn calibrated(cfg: Resolved) -> Result<Resolved> {
-    aimed(piloted(cfg)?, 0.0)
+    aimed(piloted(cfg)?, 0.0, 1)
 }
 
 /// After the pilot run that sets c_s (`eos.pilot_dynamical_times`), if any.
@@ -708,9 +705,12 @@ fn piloted(cfg: Resolved) -> Result<Resolved> {
 
 /// After the Mach pilot that aims the Mach control (`eos.mach_pilot`), if any, over
 /// the window from the freeze or from `from` when later: it needs the run's fixed
-/// Δt, so a stream runs it after its probe.
-fn aimed(cfg: Resolved, from: f64) -> Result<Resolved> {
-    Ok(crate::drivers::pilot::mach_pilot(&cfg, from)?)
+/// Δt, so a stream runs it after its probe; an ensemble's (`members` > 1) runs the
+/// members' pilots with one shared control.
+fn aimed(cfg: Resolved, from: f64, members: usize) -> Result<Resolved> {
+    Ok(crate::drivers::pilot::mach_pilot_ensemble(
+        &cfg, from, members,
+    )?)
 }
 
 fn pool(threads: Option<usize>) -> Result<(rayon::ThreadPool, usize)> {

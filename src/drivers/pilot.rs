@@ -20,8 +20,11 @@
 //! control target T²/Ma_p, and c_s scaled alike, so that T_D and the control's times
 //! are unchanged. Needs a fixed Δt (an adaptive Δt differs between resolutions, and
 //! with it the forcing); `stream` fixes one by its probe first. Recorded in the
-//! header (`mach_pilot`) and the run directory.
+//! header (`mach_pilot`) and the run directory. An ensemble (`stream --ensemble K`)
+//! runs K pilots, its members' seeds in lock step with one shared control, and aims
+//! by their mean ([`mach_pilot_ensemble`]; `members` in the report).
 
+use crate::drivers::stream::member_scenes;
 use crate::error::Unstable;
 pub use crate::scene::calibration::{MachPilot, PilotReport};
 use crate::scene::{Resolved, BOX};
@@ -115,6 +118,21 @@ pub enum MachPilotError {
 /// stream's `--start T`; with `--start auto` the window's start is not known before
 /// the run, and the pilot averages from the freeze).
 pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError> {
+    mach_pilot_ensemble(cfg, from, 1)
+}
+
+/// The Mach pilot of a K-member ensemble (`stream --ensemble K`): K pilots with the
+/// members' seeds ([`member_scenes`]) step in lock step with one Mach control fed
+/// their mean v′², as the members will (`stream/ensemble.rs`), and Ma_p is the
+/// members' mean Ma over the window. The members' own swings average out over √K
+/// already; what the shared control still misses — the members' mean swing between
+/// the freeze and the window (+6% at 32³ Ma 10 with 8 members at Δt/2) — is what the
+/// pilot aims at. K = 1 is the single run's pilot, step for step.
+pub fn mach_pilot_ensemble(
+    cfg: &Resolved,
+    from: f64,
+    k: usize,
+) -> Result<Resolved, MachPilotError> {
     let eos = &cfg.scene.eos;
     let (true, Some(target)) = (eos.mach_pilot, eos.target_mach) else {
         return Ok(cfg.clone());
@@ -127,17 +145,32 @@ pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError>
         n,
         what: e.to_string(),
     })?;
-    let mut sim = Simulation::new(&pilot_cfg);
+    let k = k.max(1);
+    let mut sims: Vec<Simulation> = member_scenes(&pilot_cfg, k)
+        .iter()
+        .map(Simulation::new)
+        .collect();
+    if k > 1 {
+        sims.iter_mut().for_each(|s| s.shared_mach = true);
+    }
     let (mut sum, mut span, mut start) = (0.0, 0.0, None);
-    while sim.t < pilot_cfg.t_end {
-        sim.step()
-            .map_err(|u| MachPilotError::Unstable { n, source: u })?;
+    while sims[0].t < pilot_cfg.t_end {
+        for sim in sims.iter_mut() {
+            sim.step()
+                .map_err(|u| MachPilotError::Unstable { n, source: u })?;
+        }
+        if k > 1 {
+            share_mach(&mut sims);
+        }
+        let sim = &sims[0];
         if !sim.mach_control_active() && sim.t > from {
             start.get_or_insert((sim.t - sim.last_dt).max(from));
-            sum += Diagnostics::bulk(&sim).mach * sim.last_dt;
+            let mach = sims.iter().map(|s| Diagnostics::bulk(s).mach).sum::<f64>() / k as f64;
+            sum += mach * sim.last_dt;
             span += sim.last_dt;
         }
     }
+    let sim = &sims[0];
     let (Some(t0), true) = (start, span > 0.0) else {
         return Err(MachPilotError::NoWindow {
             n,
@@ -153,8 +186,19 @@ pub fn mach_pilot(cfg: &Resolved, from: f64) -> Result<Resolved, MachPilotError>
         mach_window,
         target,
         control_target: target * target / mach_window,
+        members: k,
     };
     Ok(apply_mach(cfg, &report))
+}
+
+/// Feeds every pilot's Mach control the members' mean v′², summed in member order
+/// (as the ensemble's `share_mach`), while it is active.
+fn share_mach(sims: &mut [Simulation]) {
+    let v2: Option<Vec<f64>> = sims.iter_mut().map(|s| s.mach_v2()).collect();
+    if let Some(v2) = v2 {
+        let mean = v2.iter().fold(0.0, |a, &b| a + b) / sims.len() as f64;
+        sims.iter_mut().for_each(|s| s.apply_shared_mach(mean));
+    }
 }
 
 /// The scene with its Mach control aimed by a Mach pilot's result: the control's

@@ -38,6 +38,15 @@ pub struct MachPilot {
     /// spin-up's control value is a property of the forcing history (see
     /// `drivers/pilot.rs`), so this aims the window at the target.
     pub control_target: f64,
+    /// Pilots run: 1 for a single run, K for an ensemble's (its members' seeds in
+    /// lock step with one shared control; mach_window is their mean). 1 in run
+    /// directories written before it was recorded.
+    #[serde(default = "one")]
+    pub members: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// What the probe measured and chose.
