@@ -157,8 +157,11 @@ fn ensemble_window_mach(cfg: &sphturb::scene::Resolved, k: usize) -> f64 {
 fn an_ensembles_mach_pilot_aims_the_members_mean() {
     use sphturb::drivers::pilot::{mach_pilot, mach_pilot_ensemble};
     let k = 2;
-    let plain = mach_scene(&[]);
-    let with = mach_scene(&["eos.mach_pilot=true", "eos.pilot_n=8"]);
+    // Half the scene's 8 T_D: the window after the control's freeze at 3 T_D is 1 T_D,
+    // enough for identities (the physics is the single pilot's test above).
+    let short = "time.dynamical_times=4";
+    let plain = mach_scene(&[short]);
+    let with = mach_scene(&[short, "eos.mach_pilot=true", "eos.pilot_n=8"]);
     let aimed = mach_pilot_ensemble(&with, 0.0, k).unwrap();
     let r = aimed.mach_pilot.as_ref().expect("the Mach pilot's report");
     assert_eq!((r.n, r.members), (8, k));
@@ -235,8 +238,7 @@ fn mach_pilot_refuses_what_it_cannot_aim() {
 #[test]
 fn a_run_directory_keeps_the_mach_pilot() {
     use sphturb::drivers::{longrun, rundir::RunDir};
-    let dir = std::env::temp_dir().join(format!("sphturb-machpilot-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::Scratch::unmade("machpilot");
     let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-32-ma10-av.toml");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
         .args(["stream", scene, "--out"])
