@@ -133,10 +133,8 @@ fn write_scene(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sphturb-ckpt-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::Scratch::unmade(&format!("ckpt-{name}"))
 }
 
 const STREAM_ARGS: [&str; 12] = [
@@ -213,7 +211,8 @@ fn snapshots(dir: &Path) -> Vec<(String, Vec<u8>)> {
 }
 
 /// The uninterrupted reference of `steps` steps.
-fn reference(steps: u64, tag: &str) -> (PathBuf, Vec<String>, serde_json::Value) {
+/// (its scratch directory's guard, the scene file, the stats lines, the summary).
+fn reference(steps: u64, tag: &str) -> (common::Scratch, PathBuf, Vec<String>, serde_json::Value) {
     let base = tmp(&format!("ref-{tag}"));
     let scene = write_scene(&base, "scene.toml", &scene_text(steps, 7));
     let out = base.join("run");
@@ -221,7 +220,7 @@ fn reference(steps: u64, tag: &str) -> (PathBuf, Vec<String>, serde_json::Value)
     assert!(st.success());
     let (s, sum) = results(&out);
     assert_eq!(sum["status"], "completed");
-    (scene, s, sum)
+    (base, scene, s, sum)
 }
 
 /// Sends SIGINT (a graceful stop: checkpoint, then exit 130).
@@ -257,8 +256,9 @@ fn assert_same(dir: &Path, stats: &[String], summary: &serde_json::Value) {
 
 #[test]
 fn kill_9_mid_run_then_resume_equals_uninterrupted() {
-    let (scene, stats, summary) = reference(1200, "kill9");
-    let out = tmp("kill9").join("run");
+    let (_reference, scene, stats, summary) = reference(1200, "kill9");
+    let base = tmp("kill9");
+    let out = base.join("run");
     let mut child = start_until_checkpoint(&scene, &out);
     // Kill just after a snapshot (step 100) and usually before the next checkpoint
     // (step 120), so the resume must delete that snapshot and write it again.
@@ -292,8 +292,9 @@ fn kill_9_mid_run_then_resume_equals_uninterrupted() {
 
 #[test]
 fn sigint_checkpoints_then_resume_equals_uninterrupted_and_torn_line_is_dropped() {
-    let (scene, stats, summary) = reference(600, "sigint");
-    let out = tmp("sigint").join("run");
+    let (_reference, scene, stats, summary) = reference(600, "sigint");
+    let base = tmp("sigint");
+    let out = base.join("run");
     let child = start_until_checkpoint(&scene, &out);
     sigint(&child);
     let o = child.wait_with_output().unwrap();
@@ -334,8 +335,8 @@ fn sigint_checkpoints_then_resume_equals_uninterrupted_and_torn_line_is_dropped(
 }
 
 /// Runs until the first checkpoint, then stops the run with SIGINT (a resumable
-/// directory for the refusal tests).
-fn interrupted(tag: &str, seed: u64) -> PathBuf {
+/// directory for the refusal tests): (the scratch directory's guard, the run directory).
+fn interrupted(tag: &str, seed: u64) -> (common::Scratch, PathBuf) {
     let base = tmp(tag);
     let scene = write_scene(&base, "scene.toml", &scene_text(100_000, seed));
     let out = base.join("run");
@@ -343,7 +344,7 @@ fn interrupted(tag: &str, seed: u64) -> PathBuf {
     sigint(&child);
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130));
-    out
+    (base, out)
 }
 
 fn refused(dir: &Path, extra: &[&str]) -> String {
@@ -354,7 +355,7 @@ fn refused(dir: &Path, extra: &[&str]) -> String {
 
 #[test]
 fn truncated_corrupt_foreign_and_incompatible_checkpoints_are_refused() {
-    let a = interrupted("refuse-a", 11);
+    let (_a_dir, a) = interrupted("refuse-a", 11);
     let ck = a.join("checkpoint.bin");
     let good = std::fs::read(&ck).unwrap();
 
@@ -408,7 +409,7 @@ fn truncated_corrupt_foreign_and_incompatible_checkpoints_are_refused() {
     assert!(e.contains("--allow-build-change"), "{e}");
 
     // A checkpoint of another run (another seed) copied in.
-    let b = interrupted("refuse-b", 12);
+    let (_b_dir, b) = interrupted("refuse-b", 12);
     std::fs::copy(b.join("checkpoint.bin"), &ck).unwrap();
     let e = refused(&a, &[]);
     assert!(e.contains("belongs to another run"), "{e}");
@@ -431,8 +432,9 @@ fn truncated_corrupt_foreign_and_incompatible_checkpoints_are_refused() {
 
 #[test]
 fn previous_checkpoint_resumes_when_the_latest_is_corrupt() {
-    let (scene, stats, summary) = reference(400, "prev");
-    let out = tmp("prev").join("run");
+    let (_reference, scene, stats, summary) = reference(400, "prev");
+    let base = tmp("prev");
+    let out = base.join("run");
     let child = start_until_checkpoint(&scene, &out);
     // Let a second checkpoint rotate the first into checkpoint.prev.bin.
     let prev = checkpoint::previous_path(&out.join("checkpoint.bin"));

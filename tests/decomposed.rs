@@ -314,8 +314,7 @@ fn what_a_decomposed_run_cannot_do_is_refused_by_name() {
 
 #[test]
 fn run_with_domains_writes_the_undecomposed_diagnostics_to_round_off() {
-    let dir = std::env::temp_dir().join(format!("sphturb-domains-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("domains");
     let sc = dir.join("scene.toml");
     let text = scene().replace("end = 100.0", "end = 100.0\nmax_steps = 40")
         + "[output]\nevery_steps = 20\n";
@@ -399,8 +398,7 @@ fn compare_stats(a: &[serde_json::Value], b: &[serde_json::Value], tol: f64) -> 
 
 #[test]
 fn stream_with_domains_gives_the_undecomposed_statistics_to_round_off() {
-    let dir = std::env::temp_dir().join(format!("sphturb-stream-domains-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("stream-domains");
     let sc = dir.join("scene.toml");
     std::fs::write(&sc, common::forced_fixed_dt(16, 200, 7)).unwrap();
     let sc = sc.display().to_string();

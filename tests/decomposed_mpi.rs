@@ -18,12 +18,12 @@ fn scene() -> String {
         + "[output]\nevery_steps = 10\n"
 }
 
-fn scene_file(name: &str, text: &str) -> String {
-    let dir = std::env::temp_dir().join(format!("sphturb-dd-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+/// `text` as the scene file NAME in its own scratch directory: (its guard, the path).
+fn scene_file(name: &str, text: &str) -> (common::Scratch, String) {
+    let dir = common::Scratch::dir(&format!("dd-{name}"));
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
-    p.display().to_string()
+    (dir, p.display().to_string())
 }
 
 fn records<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
@@ -47,7 +47,7 @@ fn worst(a: &Value, b: &Value) -> f64 {
 
 #[test]
 fn two_ranks_write_the_in_process_decomposition_bit_for_bit() {
-    let sc = scene_file("dd.toml", &scene());
+    let (_scene_dir, sc) = scene_file("dd.toml", &scene());
     let (code, mpi, err) = mpirun(2, &["run", &sc, "--threads", "1"]);
     assert_eq!(code, Some(0), "{err}");
     let run = |args: &[&str]| {
@@ -86,7 +86,7 @@ fn two_ranks_write_the_in_process_decomposition_bit_for_bit() {
 
 #[test]
 fn a_mach_controlled_run_follows_one_c_s_over_the_ranks() {
-    let sc = scene_file("dd-mach.toml", &common::forced_mach_control(12, 120, 3));
+    let (_scene_dir, sc) = scene_file("dd-mach.toml", &common::forced_mach_control(12, 120, 3));
     let (code, mpi, err) = mpirun(2, &["run", &sc, "--threads", "1"]);
     assert_eq!(code, Some(0), "{err}");
     let (code, local, err) = common::sphturb_json(&["run", &sc, "--domains", "2"]);
@@ -99,12 +99,12 @@ fn a_mach_controlled_run_follows_one_c_s_over_the_ranks() {
 
 #[test]
 fn what_the_ranks_cannot_split_is_refused_on_every_rank() {
-    let sc = scene_file("dd-ok.toml", &scene());
+    let (_scene_dir, sc) = scene_file("dd-ok.toml", &scene());
     let (code, _, err) = mpirun(2, &["run", &sc, "--domains", "2"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`--domains`"), "{err}");
     // 8³ in three slabs: each narrower than the halo h + skin.
-    let small = scene_file("dd-small.toml", &common::forced_fixed_dt(8, 10, 1));
+    let (_small_dir, small) = scene_file("dd-small.toml", &common::forced_fixed_dt(8, 10, 1));
     let (code, _, err) = mpirun(3, &["run", &small]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`ranks`") && err.contains("halo"), "{err}");
@@ -112,7 +112,7 @@ fn what_the_ranks_cannot_split_is_refused_on_every_rank() {
 
 #[test]
 fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
-    let sc = scene_file("dd-stream.toml", &common::forced_fixed_dt(12, 120, 5));
+    let (_scene_dir, sc) = scene_file("dd-stream.toml", &common::forced_fixed_dt(12, 120, 5));
     let args = [
         "stream",
         sc.as_str(),
@@ -151,9 +151,8 @@ fn a_stream_over_two_ranks_writes_the_in_process_split_stream_bit_for_bit() {
 
 #[test]
 fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_rank_0_writes_the_summary() {
-    let sc = scene_file("dd-long.toml", &common::forced_fixed_dt(12, 1_000_000, 5));
-    let dir = std::env::temp_dir().join(format!("sphturb-dd-term-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let (_scene_dir, sc) = scene_file("dd-long.toml", &common::forced_fixed_dt(12, 1_000_000, 5));
+    let dir = common::Scratch::dir("dd-term");
     let out = dir.join("stats.jsonl");
     let mut c = std::process::Command::new("mpirun");
     c.args(["-n", "2", "--oversubscribe"])

@@ -20,10 +20,8 @@ fn finals(lines: &[Value]) -> Vec<(String, Value)> {
     common::final_reports(lines)
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("sphturb-ensemble-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::Scratch::unmade(&format!("ensemble-{name}"))
 }
 
 #[test]

@@ -21,8 +21,7 @@ fn finals(lines: &[Value]) -> Vec<(String, Value)> {
 
 #[test]
 fn two_ranks_write_the_in_process_ensemble_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("sphturb-mpi-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("mpi");
     let sc = dir.join("scene.toml");
     std::fs::write(&sc, common::forced_fixed_dt(8, 90, 7)).unwrap();
     let sc = sc.display().to_string();
@@ -111,9 +110,7 @@ fn dir_args<'a>(scene: &'a str, out: &'a str) -> Vec<&'a str> {
 
 #[test]
 fn four_members_on_two_ranks_write_stop_and_resume_the_run_directory_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("sphturb-mpi-dir-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("mpi-dir");
     let sc = dir.join("scene.toml");
     std::fs::write(&sc, common::forced_fixed_dt(8, 200, 7)).unwrap();
     let sc = sc.display().to_string();

@@ -5,11 +5,10 @@ use sphturb::scene::{Resolved, Scene};
 use sphturb::sph::engine::Simulation;
 use std::path::{Path, PathBuf};
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sphturb-initfile-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+mod common;
+
+fn tmpdir(name: &str) -> common::Scratch {
+    common::Scratch::dir(&format!("initfile-{name}"))
 }
 
 const N: usize = 12;

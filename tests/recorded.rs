@@ -97,8 +97,7 @@ fn run(dir: &Path, extra: &[&str]) -> (Option<i32>, Vec<serde_json::Value>, Stri
 
 #[test]
 fn recorded_frames_give_the_same_structure_functions() {
-    let dir = std::env::temp_dir().join(format!("sphturb-rec-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("rec");
     let (nt, n) = (60, 50);
     let frames = brownian(nt, n);
     let t: Vec<f64> = (0..nt).map(|k| 0.5 * k as f64).collect();
@@ -159,9 +158,7 @@ fn recorded_frames_give_the_same_structure_functions() {
 /// and a good recording beside it still streams.
 #[test]
 fn bad_recorded_frames_are_refused_with_file_frame_and_particle() {
-    let dir = std::env::temp_dir().join(format!("sphturb-rec-bad-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::dir("rec-bad");
     let (nt, n) = (20, 30);
     let frames = brownian(nt, n);
     let t: Vec<f64> = (0..nt).map(|k| 0.5 * k as f64).collect();

@@ -8,10 +8,9 @@ use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_sphturb");
 
-fn run_dir(tag: &str, extra: &[&str]) -> PathBuf {
-    let base = std::env::temp_dir().join(format!("sphturb-report-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&base);
-    std::fs::create_dir_all(&base).unwrap();
+/// A stream run in a scratch directory: (its guard, the run directory inside it).
+fn run_dir(tag: &str, extra: &[&str]) -> (common::Scratch, PathBuf) {
+    let base = common::Scratch::dir(&format!("report-{tag}"));
     let scene = base.join("scene.toml");
     std::fs::write(&scene, common::forced_fixed_dt(8, 240, 1)).unwrap();
     let out = base.join("run");
@@ -33,7 +32,7 @@ fn run_dir(tag: &str, extra: &[&str]) -> PathBuf {
         .status()
         .unwrap();
     assert!(st.success());
-    out
+    (base, out)
 }
 
 fn at<'a>(v: &'a serde_json::Value, path: &str) -> &'a serde_json::Value {
@@ -56,7 +55,7 @@ fn final_reports(dir: &Path) -> std::collections::HashMap<String, serde_json::Va
 
 #[test]
 fn report_numbers_equal_the_final_records_and_figures_are_labelled() {
-    let dir = run_dir("numbers", &[]);
+    let (_base, dir) = run_dir("numbers", &[]);
     let finals = final_reports(&dir);
     assert_eq!(finals.len(), 5);
     let rep: serde_json::Value =
@@ -136,7 +135,7 @@ fn replay(dir: &Path, steps: usize) -> sphturb::sph::engine::Simulation {
 
 #[test]
 fn snapshots_hold_the_state_in_id_order() {
-    let dir = run_dir("snap", &["--snapshot-every", "120"]);
+    let (_base, dir) = run_dir("snap", &["--snapshot-every", "120"]);
     let snap = dir.join("snapshots/step_0000000240");
     let (shape, x) = read_npy_f64(&snap.join("x.npy"));
     assert_eq!(shape, vec![512, 3]);
@@ -163,7 +162,7 @@ fn snapshots_hold_the_state_in_id_order() {
 
 #[test]
 fn hdf5_snapshots_are_written_in_the_formats_asked_and_hold_the_state() {
-    let dir = run_dir(
+    let (_base, dir) = run_dir(
         "h5",
         &["--snapshot-every", "120", "--snapshot-format", "hdf5"],
     );
@@ -192,8 +191,7 @@ fn hdf5_snapshots_are_written_in_the_formats_asked_and_hold_the_state() {
 
 #[test]
 fn an_unknown_snapshot_format_is_refused_with_the_allowed_ones() {
-    let base = std::env::temp_dir().join(format!("sphturb-report-{}-badfmt", std::process::id()));
-    let _ = std::fs::remove_dir_all(&base);
+    let base = common::Scratch::unmade("report-badfmt");
     let out = Command::new(BIN)
         .args(["stream", "--out"])
         .arg(&base)

@@ -4,10 +4,11 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
+mod common;
+
 #[test]
 fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
-    let dir = std::env::temp_dir().join(format!("sphturb-reproduce-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::Scratch::unmade("reproduce");
     let stop = Arc::new(AtomicBool::new(false));
     let mut ids = Vec::new();
     let md_path = sphturb::analysis::reproduce::run(

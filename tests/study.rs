@@ -5,13 +5,27 @@
 use sphturb::analysis::study::{self, Measure};
 use std::path::{Path, PathBuf};
 
-fn write_study(tag: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sphturb-study-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+mod common;
+
+/// A study file in its own scratch directory (removed with it); dereferences to the
+/// file's path.
+struct StudyFile {
+    _dir: common::Scratch,
+    path: PathBuf,
+}
+
+impl std::ops::Deref for StudyFile {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn write_study(tag: &str, text: &str) -> StudyFile {
+    let dir = common::Scratch::dir(&format!("study-{tag}"));
     let p = dir.join("study.toml");
     std::fs::write(&p, text).unwrap();
-    p
+    StudyFile { _dir: dir, path: p }
 }
 
 fn configs() -> String {
@@ -23,7 +37,14 @@ fn configs() -> String {
 
 /// A study of `quick-16-ma10` at n³ with Δt = 0.05 to t = `end`: the measures (a TOML
 /// list's items), the `[stream]` lines (batch 5 added) and one axis's lines.
-fn quick_study(tag: &str, n: usize, end: f64, measures: &str, stream: &str, axis: &str) -> PathBuf {
+fn quick_study(
+    tag: &str,
+    n: usize,
+    end: f64,
+    measures: &str,
+    stream: &str,
+    axis: &str,
+) -> StudyFile {
     write_study(
         tag,
         &format!(
@@ -235,7 +256,7 @@ values = [10]
 
 #[test]
 fn dry_run_lists_every_setting_of_the_matrix_and_runs_nothing() {
-    let out = std::env::temp_dir().join(format!("sphturb-study-dry-{}", std::process::id()));
+    let out = common::Scratch::unmade("study-dry");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
         .args([
             "study",

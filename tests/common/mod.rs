@@ -6,6 +6,57 @@ use sphturb::scene::{Resolved, Scene};
 use sphturb::sph::engine::Simulation;
 use std::process::Command;
 
+/// A test's scratch directory `$TMPDIR/sphturb-TAG-<pid>`, removed when the guard
+/// drops — unless the test is failing (panicking), when it stays for a post-mortem and
+/// its path is printed. Dereferences to its path.
+pub struct Scratch(std::path::PathBuf);
+
+impl Scratch {
+    /// A fresh, empty directory (an older one of the same name is removed first).
+    pub fn dir(tag: &str) -> Scratch {
+        let s = Scratch::unmade(tag);
+        std::fs::create_dir_all(&s.0).unwrap();
+        s
+    }
+
+    /// The path, with nothing there yet: for commands that must create it themselves
+    /// (`stream --out DIR`).
+    pub fn unmade(tag: &str) -> Scratch {
+        let d = std::env::temp_dir().join(format!("sphturb-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        Scratch(d)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept for a look: {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Scratch {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
 /// A scene from TOML text plus overrides; panics on error (tests only).
 pub fn resolved(toml: &str, sets: &[&str]) -> Resolved {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -211,12 +262,10 @@ beta = 2.0
 "#
 }
 
-/// A fresh temporary directory `sphturb-TAG-<pid>` holding `split_resume_scene` as
+/// A scratch directory `sphturb-TAG-<pid>` holding `split_resume_scene` as
 /// scene.toml: (the directory, the scene file's path).
-pub fn split_resume_dir(tag: &str) -> (std::path::PathBuf, String) {
-    let dir = std::env::temp_dir().join(format!("sphturb-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+pub fn split_resume_dir(tag: &str) -> (Scratch, String) {
+    let dir = Scratch::dir(tag);
     let sc = dir.join("scene.toml");
     std::fs::write(&sc, split_resume_scene()).unwrap();
     let sc = sc.display().to_string();
