@@ -456,7 +456,9 @@ fn stream_scene(
         }
     }
     let from = if opts.start_auto { 0.0 } else { opts.start };
-    let cfg = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1)))?;
+    // The Mach pilot's bar where the run's own would be drawn.
+    let bar = !long_run.quiet && (a.output.is_some() || long_run.out.is_some());
+    let cfg = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1), bar))?;
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
@@ -695,7 +697,7 @@ fn load(args: &SceneArgs) -> Result<Resolved> {
 /// The scene to run: after its pilot run and its Mach pilot, if it asks for them
 /// (a run's window: from the Mach control's freeze).
 pub(super) fn calibrated(cfg: Resolved) -> Result<Resolved> {
-    aimed(piloted(cfg)?, 0.0, 1)
+    aimed(piloted(cfg)?, 0.0, 1, false)
 }
 
 /// After the pilot run that sets c_s (`eos.pilot_dynamical_times`), if any.
@@ -706,10 +708,16 @@ fn piloted(cfg: Resolved) -> Result<Resolved> {
 /// After the Mach pilot that aims the Mach control (`eos.mach_pilot`), if any, over
 /// the window from the freeze or from `from` when later: it needs the run's fixed
 /// Δt, so a stream runs it after its probe; an ensemble's (`members` > 1) runs the
-/// members' pilots with one shared control.
-fn aimed(cfg: Resolved, from: f64, members: usize) -> Result<Resolved> {
-    Ok(crate::drivers::pilot::mach_pilot_ensemble(
-        &cfg, from, members,
+/// members' pilots with one shared control. `bar`: its progress on a terminal.
+fn aimed(cfg: Resolved, from: f64, members: usize, bar: bool) -> Result<Resolved> {
+    use crate::drivers::{pilot, progress::Progress};
+    let progress = match (bar, cfg.scene.eos.mach_pilot) {
+        (true, true) => Progress::new(true, cfg.t_end, 0.0, None)
+            .labelled(&format!("Mach pilot ({}³ × {members})", cfg.mach_pilot_n())),
+        _ => Progress::silent(),
+    };
+    Ok(pilot::mach_pilot_with_progress(
+        &cfg, from, members, &progress,
     )?)
 }
 

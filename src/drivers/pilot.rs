@@ -24,6 +24,7 @@
 //! runs K pilots, its members' seeds in lock step with one shared control, and aims
 //! by their mean ([`mach_pilot_ensemble`]; `members` in the report).
 
+use crate::drivers::progress::Progress;
 use crate::drivers::stream::member_scenes;
 use crate::error::Unstable;
 pub use crate::scene::calibration::{MachPilot, PilotReport};
@@ -99,6 +100,16 @@ pub fn apply(cfg: &Resolved, report: &PilotReport) -> Resolved {
     out
 }
 
+/// One step of every member, the members side by side on the thread pool (a small
+/// pilot's own step keeps two threads half idle): each member's step is the same
+/// whatever the thread count, so this is the members stepped one after another, bit
+/// for bit. The first unstable member in member order is the error.
+fn step_members(sims: &mut [Simulation]) -> Result<(), Unstable> {
+    use rayon::prelude::*;
+    let results: Vec<Result<(), Unstable>> = sims.par_iter_mut().map(|s| s.step()).collect();
+    results.into_iter().collect()
+}
+
 /// Why a Mach pilot could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum MachPilotError {
@@ -133,6 +144,17 @@ pub fn mach_pilot_ensemble(
     from: f64,
     k: usize,
 ) -> Result<Resolved, MachPilotError> {
+    mach_pilot_with_progress(cfg, from, k, &Progress::silent())
+}
+
+/// [`mach_pilot_ensemble`] drawing its steps on `progress` (the CLI's bar: the pilot
+/// runs to the run's end at an eighth of its particles, minutes at 32³ and above).
+pub fn mach_pilot_with_progress(
+    cfg: &Resolved,
+    from: f64,
+    k: usize,
+    progress: &Progress,
+) -> Result<Resolved, MachPilotError> {
     let eos = &cfg.scene.eos;
     let (true, Some(target)) = (eos.mach_pilot, eos.target_mach) else {
         return Ok(cfg.clone());
@@ -155,14 +177,15 @@ pub fn mach_pilot_ensemble(
     }
     let (mut sum, mut span, mut start) = (0.0, 0.0, None);
     while sims[0].t < pilot_cfg.t_end {
-        for sim in sims.iter_mut() {
-            sim.step()
-                .map_err(|u| MachPilotError::Unstable { n, source: u })?;
-        }
+        step_members(&mut sims).map_err(|u| {
+            progress.finish();
+            MachPilotError::Unstable { n, source: u }
+        })?;
         if k > 1 {
             share_mach(&mut sims);
         }
         let sim = &sims[0];
+        progress.update(sim.step, sim.t, sim.last_dt, None);
         if !sim.mach_control_active() && sim.t > from {
             start.get_or_insert((sim.t - sim.last_dt).max(from));
             let mach = sims.iter().map(|s| Diagnostics::bulk(s).mach).sum::<f64>() / k as f64;
@@ -170,6 +193,7 @@ pub fn mach_pilot_ensemble(
             span += sim.last_dt;
         }
     }
+    progress.finish();
     let sim = &sims[0];
     let (Some(t0), true) = (start, span > 0.0) else {
         return Err(MachPilotError::NoWindow {

@@ -26,7 +26,7 @@ impl Progress {
             let b = ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr());
             b.set_style(
                 ProgressStyle::with_template(
-                    "{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta_precise} {msg}",
+                    "{prefix}{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% ETA {eta_precise} {msg}",
                 )
                 .expect("progress template parses"),
             );
@@ -40,6 +40,19 @@ impl Progress {
             max_steps,
             quiet: !enabled,
         }
+    }
+
+    /// A progress that draws and prints nothing (a library call's default).
+    pub fn silent() -> Progress {
+        Progress::new(false, 0.0, 0.0, None)
+    }
+
+    /// The bar with `label` in front (what it counts, when it is not the run itself).
+    pub fn labelled(self, label: &str) -> Progress {
+        if let Some(b) = &self.bar {
+            b.set_prefix(format!("{label} "));
+        }
+        self
     }
 
     /// Updates the bar after a step.
