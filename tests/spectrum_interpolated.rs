@@ -6,6 +6,7 @@
 use rand::{Rng, SeedableRng};
 use sphturb::pipeline::Stage;
 use sphturb::stats::spectrum::Spectrum;
+use sphturb::stats::synthetic_field::{self, half_shell};
 use std::f64::consts::TAU;
 
 type Particles = ([Vec<f64>; 3], Vec<f64>);
@@ -63,50 +64,14 @@ fn poisson(n: usize, seed: u64) -> Particles {
     (x, vec![TAU.powi(3) / m as f64; m])
 }
 
-/// Integer wavevectors of shell s (floor(|k| + ½) = s), one of each ± pair.
-fn half_shell(s: usize) -> Vec<[f64; 3]> {
-    let m = s as i64 + 1;
-    let mut out = vec![];
-    for a in -m..=m {
-        for b in -m..=m {
-            for c in -m..=m {
-                let k2 = (a * a + b * b + c * c) as f64;
-                let first = a > 0 || (a == 0 && (b > 0 || (b == 0 && c > 0)));
-                if first && (k2.sqrt() + 0.5).floor() as usize == s {
-                    out.push([a as f64, b as f64, c as f64]);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// Waves cos(k·x + φ) along a unit polarisation, every mode of the shells asked for at
-/// amplitude a_s; returns the velocities at `x` and the exact shell sums (a² / 4 per ± pair).
+/// Every mode of the shells asked for at amplitude a_s (`stats/synthetic_field.rs`):
+/// the velocities at `x` and the exact shell sums (a² / 4 per ± pair).
 fn waves(x: &[Vec<f64>; 3], shells: &[(usize, f64)], seed: u64) -> ([Vec<f64>; 3], Vec<f64>) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut uni = || rng.next_u64() as f64 / u64::MAX as f64;
-    let mut modes = vec![];
-    let mut exact = vec![0.0; 40];
+    let mut sums = vec![0.0; 40];
     for &(s, a) in shells {
-        for k in half_shell(s) {
-            let e = [uni() - 0.5, uni() - 0.5, uni() - 0.5];
-            let norm = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
-            modes.push((k, e.map(|c| a * c / norm), TAU * uni()));
-            exact[s] += a * a / 4.0;
-        }
+        sums[s] = a * a * half_shell(s).len() as f64 / 4.0;
     }
-    let n = x[0].len();
-    let mut v = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
-    for i in 0..n {
-        for (k, e, ph) in &modes {
-            let c = (k[0] * x[0][i] + k[1] * x[1][i] + k[2] * x[2][i] + ph).cos();
-            for a in 0..3 {
-                v[a][i] += e[a] * c;
-            }
-        }
-    }
-    (v, exact)
+    synthetic_field::sample(x, &sums, TAU, seed)
 }
 
 fn spectrum(ng: usize, n: usize) -> Spectrum {

@@ -1,5 +1,6 @@
-//! Online statistics stages, one file per stage, their shared accumulators, and the
-//! spectrum's second estimator (`sph_interpolation`: normalised SPH interpolation).
+//! Online statistics stages, one file per stage, their shared accumulators, the
+//! spectrum's second estimator (`sph_interpolation`: normalised SPH interpolation) and
+//! the synthetic field its estimators are checked against (`synthetic_field`).
 
 pub mod acceleration;
 pub mod batch;
@@ -14,3 +15,4 @@ pub mod sph_interpolation;
 pub mod stationarity;
 pub mod structure;
 pub mod structure_time;
+pub mod synthetic_field;
