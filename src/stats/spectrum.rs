@@ -409,7 +409,7 @@ impl Spectrum {
             "method": "normalised SPH interpolation (Shepard; SPLASH's normalised interpolation) with the Lucy kernel, h_j = η (m/ρ_j)^(1/3), divided by its lattice transfer (src/stats/sph_interpolation.rs)",
             "eta": it.eta,
             "E_shell": e.iter().map(finite).collect::<Vec<_>>(),
-            "E_shell_note": "shell sums of the interpolated field divided by the lattice transfer; null where the transfer is below 0.1",
+            "E_shell_note": "shell sums of the interpolated field divided by the lattice transfer; null where the transfer is below 0.1; beyond n/6 on clustered positions the estimator's own floor is a sizeable share (Ma 10: +27% of the signal at n/4 for 32³, +47% for 64³; measure it on a run with examples/spectrum_bias.rs)",
             "E_shell_smoothed": it.shell.iter().map(|x| x / a).collect::<Vec<_>>(),
             "transfer": it.transfer,
             "slope": fit_slope(&e, self.k_fit),
