@@ -9,7 +9,9 @@
 //! 1 ≤ k ≤ k_r (the resolved range's end, n/6), continued beyond at the run's resolved
 //! slope — the flow as measured, had its spectrum kept falling. What the estimators
 //! then show beyond k_r is their own floor on these positions: where it reaches the
-//! measured spectrum, the measured shells are the estimator's, not the flow's.
+//! measured spectrum, the measured shells are the estimator's, not the flow's; the
+//! measured shells less that floor are printed as `measured_minus_floor` (a model: the
+//! synthetic field is independent of the positions, the flow's velocities are not).
 //! `SLOPE` instead gives a plain E(k) = 0.02 k^(−SLOPE). One JSON line:
 //!
 //! ```sh
@@ -70,6 +72,17 @@ fn main() -> Result<()> {
             })
             .collect()
     };
+    // The floor (interpolated − exact) taken off the run's own measured shells, when
+    // the field is the run's (`own`): the measured spectrum less the estimator's floor.
+    let measured_minus_floor: Option<Vec<Option<f64>>> = source["measured"].as_array().map(|m| {
+        (0..=k_max)
+            .map(|k| {
+                let mk = m.get(k).and_then(|e| e.as_f64())?;
+                let floor = interp.get(k).copied().filter(|e| e.is_finite())? - exact[k];
+                (k >= 1).then_some(mk - floor)
+            })
+            .collect()
+    });
     let line = serde_json::json!({
         "dir": dir,
         "t": header.t,
@@ -80,6 +93,7 @@ fn main() -> Result<()> {
         "interpolated_over_exact": ratio(&interp),
         "deposit_over_exact": ratio(&deposit),
         "interpolated": &interp[..=k_max],
+        "measured_minus_floor": measured_minus_floor,
     });
     println!("{line}");
     Ok(())
