@@ -46,12 +46,21 @@ fn main() -> Result<()> {
     let vol: Vec<f64> = sim.p.rho.iter().map(|r| sim.p.mass / r).collect();
     let (shells, source) = match slope {
         Some(sl) => (
-            (0..=k_max).map(|k| 0.02 * (k as f64).powf(-sl)).collect(),
+            (0..=k_max)
+                .map(|k| {
+                    if k == 0 {
+                        0.0
+                    } else {
+                        0.02 * (k as f64).powf(-sl)
+                    }
+                })
+                .collect(),
             serde_json::json!({"slope": sl}),
         ),
         None => own_shells(&rd, cfg.n, k_max)?,
     };
-    let (v, exact) = sphturb::stats::synthetic_field::sample(x, &shells, cfg.l, seed);
+    let v = sphturb::stats::synthetic_field::sample(x, &shells, cfg.l, seed);
+    let exact = &shells;
     let mut s = Spectrum::new(cfg.n, cfg.l, 1, (2.0, cfg.n as f64 / 3.0))
         .map_err(anyhow::Error::msg)?
         .with_resolved_fit(resolved_range(cfg.n))

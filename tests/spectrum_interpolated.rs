@@ -71,7 +71,7 @@ fn waves(x: &[Vec<f64>; 3], shells: &[(usize, f64)], seed: u64) -> ([Vec<f64>; 3
     for &(s, a) in shells {
         sums[s] = a * a * half_shell(s).len() as f64 / 4.0;
     }
-    synthetic_field::sample(x, &sums, TAU, seed)
+    (synthetic_field::sample(x, &sums, TAU, seed), sums)
 }
 
 fn spectrum(ng: usize, n: usize) -> Spectrum {

@@ -45,12 +45,11 @@ struct Mode {
     phase: (f64, f64),
 }
 
-/// The field with shell sums `shells[s]` for 1 ≤ s < shells.len() (`shells[0]` is
-/// ignored: no mean flow; a shell of 0 has no modes) in a periodic box of side `l`, at the positions `x`; returns
-/// the velocities and the exact shell sums (equal to `shells`, 0 at s = 0, up to
-/// round-off).
-pub fn sample(x: &[Vec<f64>; 3], shells: &[f64], l: f64, seed: u64) -> ([Vec<f64>; 3], Vec<f64>) {
-    let (modes, exact) = modes(shells, seed);
+/// The velocities at the positions `x` of the field whose shell sums are `shells[s]`
+/// for 1 ≤ s < shells.len() (`shells[0]` is ignored: no mean flow; a shell of 0 has no
+/// modes), in a periodic box of side `l`.
+pub fn sample(x: &[Vec<f64>; 3], shells: &[f64], l: f64, seed: u64) -> [Vec<f64>; 3] {
+    let modes = modes(shells, seed);
     let s_max = shells.iter().rposition(|&e| e != 0.0).unwrap_or(0) as i64;
     let kappa = TAU / l;
     let n = x[0].len();
@@ -100,16 +99,14 @@ pub fn sample(x: &[Vec<f64>; 3], shells: &[f64], l: f64, seed: u64) -> ([Vec<f64
             vc.extend_from_slice(&pc);
         }
     }
-    (v, exact)
+    v
 }
 
-/// Every mode of the shells with its amplitude, polarisation and phase; the exact
-/// shell sums.
-fn modes(shells: &[f64], seed: u64) -> (Vec<Mode>, Vec<f64>) {
+/// Every mode of the shells with its amplitude, polarisation and phase.
+fn modes(shells: &[f64], seed: u64) -> Vec<Mode> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut uni = || rng.next_u64() as f64 / u64::MAX as f64;
     let mut modes = vec![];
-    let mut exact = vec![0.0; shells.len()];
     for (s, &e_s) in shells.iter().enumerate().skip(1) {
         if e_s == 0.0 {
             continue;
@@ -125,10 +122,9 @@ fn modes(shells: &[f64], seed: u64) -> (Vec<Mode>, Vec<f64>) {
                 e: e.map(|c| a * c / norm),
                 phase: (phi.cos(), phi.sin()),
             });
-            exact[s] += a * a / 4.0;
         }
     }
-    (modes, exact)
+    modes
 }
 
 #[cfg(test)]
@@ -181,10 +177,7 @@ mod tests {
         let (n, l) = (12, 3.0);
         let x = lattice(n, l);
         let shells = [0.0, 0.04, 0.01, 0.003, 0.002];
-        let (v, exact) = sample(&x, &shells, l, 5);
-        for (e, s) in exact.iter().zip(shells).skip(1) {
-            assert!((e - s).abs() < 1e-15, "{e} vs {s}");
-        }
+        let v = sample(&x, &shells, l, 5);
         let mean = (0..x[0].len())
             .map(|i| 0.5 * (v[0][i].powi(2) + v[1][i].powi(2) + v[2][i].powi(2)))
             .sum::<f64>()
@@ -223,12 +216,12 @@ mod tests {
             .num_threads(1)
             .build()
             .unwrap()
-            .install(|| sample(&x, &shells, TAU, 9).0);
+            .install(|| sample(&x, &shells, TAU, 9));
         let two = rayon::ThreadPoolBuilder::new()
             .num_threads(2)
             .build()
             .unwrap()
-            .install(|| sample(&x, &shells, TAU, 9).0);
+            .install(|| sample(&x, &shells, TAU, 9));
         assert_eq!(one, two);
     }
 }
