@@ -14,16 +14,10 @@ type Particles = ([Vec<f64>; 3], Vec<f64>);
 /// n³ particles at (i + ½)Δx with volumes Δx³.
 fn lattice(n: usize) -> Particles {
     let d = TAU / n as f64;
-    let mut x = [vec![], vec![], vec![]];
-    for k in 0..n {
-        for j in 0..n {
-            for i in 0..n {
-                for (c, idx) in [i, j, k].iter().enumerate() {
-                    x[c].push((*idx as f64 + 0.5) * d);
-                }
-            }
-        }
-    }
+    let sites: Vec<[f64; 3]> = (0..n * n * n)
+        .map(|id| sphturb::sph::init::lattice_site(n, d, id))
+        .collect();
+    let x = [0, 1, 2].map(|c| sites.iter().map(|s| s[c]).collect());
     (x, vec![d * d * d; n * n * n])
 }
 

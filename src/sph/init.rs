@@ -39,15 +39,16 @@ pub fn initial_of(cfg: &Resolved, id: usize) -> ([f64; 3], [f64; 3]) {
     if let Some(s) = &cfg.initial {
         return (s.x[id], s.v[id]);
     }
-    let (n, dx) = (cfg.n, cfg.dx);
-    let (i, j, k) = (id % n, (id / n) % n, id / (n * n));
-    let mut x = [
-        (i as f64 + 0.5) * dx,
-        (j as f64 + 0.5) * dx,
-        (k as f64 + 0.5) * dx,
-    ];
+    let mut x = lattice_site(cfg.n, cfg.dx, id);
     displace(&cfg.scene.init, cfg.cs, &mut x);
     (x, velocity(&cfg.scene.init, cfg.cs, x))
+}
+
+/// Site `id` = i + n(j + n k) of the n³ lattice of spacing dx: ((i + ½)dx, (j + ½)dx,
+/// (k + ½)dx).
+pub fn lattice_site(n: usize, dx: f64, id: usize) -> [f64; 3] {
+    let (i, j, k) = (id % n, (id / n) % n, id / (n * n));
+    [i, j, k].map(|c| (c as f64 + 0.5) * dx)
 }
 
 /// Lattice displacement that gives the Taylor–Green vortex its pressure field to

@@ -131,20 +131,12 @@ fn modes(shells: &[f64], seed: u64) -> Vec<Mode> {
 mod tests {
     use super::*;
 
-    /// n³ lattice points (i + ½)Δ in a box of side l.
+    /// The n³ lattice sites in a box of side l.
     fn lattice(n: usize, l: f64) -> [Vec<f64>; 3] {
-        let d = l / n as f64;
-        let mut x = [vec![], vec![], vec![]];
-        for k in 0..n {
-            for j in 0..n {
-                for i in 0..n {
-                    for (c, idx) in [i, j, k].iter().enumerate() {
-                        x[c].push((*idx as f64 + 0.5) * d);
-                    }
-                }
-            }
-        }
-        x
+        let sites: Vec<[f64; 3]> = (0..n * n * n)
+            .map(|id| crate::sph::init::lattice_site(n, l / n as f64, id))
+            .collect();
+        [0, 1, 2].map(|c| sites.iter().map(|s| s[c]).collect())
     }
 
     #[test]
