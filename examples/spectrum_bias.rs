@@ -39,6 +39,12 @@ fn main() -> Result<()> {
         .next()
         .map_or(Ok(cfg.n * 3 / 8), |s| s.parse())
         .context("K_MAX")?;
+    if k_max < 1 || k_max > cfg.n / 2 {
+        anyhow::bail!(
+            "invalid K_MAX: {k_max}; allowed 1 ≤ K_MAX ≤ n/2 = {} (the grid's Nyquist shell)",
+            cfg.n / 2
+        );
+    }
     let seed: u64 = args.next().map_or(Ok(1), |s| s.parse()).context("SEED")?;
     let (header, payload) = sphturb::io::checkpoint::read(&rd.checkpoint())?;
     let sim = Simulation::restore(&cfg, &payload.engine).map_err(anyhow::Error::msg)?;
