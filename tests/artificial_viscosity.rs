@@ -195,6 +195,44 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 /// (Cullen–Dehnen) and without gradient sums (Morris–Monaghan); both switches read ∇·v
 /// from the change of ρ (tests below), and the summed ∇·v they are compared with is
 /// checked here too.
+/// The per-particle inputs of the pair passes, each against its definition to the last
+/// bit: p/ρ² = p(ρ)/ρ² (eq 5), 1/ρ, and with the AV the Tait sound speed and
+/// q = α/(4ρ) — on a developed, clustered state with α spread over [0, 2], for the
+/// paper's γ = 7 (its integer-power paths) and a non-integer γ.
+#[test]
+fn update_pressure_gives_every_particle_its_definitions() {
+    for gamma in ["7", "5.5"] {
+        let g = format!("eos.gamma={gamma}");
+        let cfg = common::resolved(
+            &common::forced(12),
+            &["artificial_viscosity.switch=cullen-dehnen", &g],
+        );
+        let mut sim = Simulation::new(&cfg);
+        for _ in 0..20 {
+            sim.step().unwrap();
+        }
+        for i in 0..sim.p.n {
+            sim.p.alpha[i] = ((sim.p.id[i] * 7919) % 201) as f64 / 100.0;
+        }
+        update_pressure(&sim.eos, &mut sim.p);
+        let (p, eos) = (&sim.p, &sim.eos);
+        let rho_spread = p.rho.iter().cloned().fold(f64::INFINITY, f64::min)
+            / p.rho.iter().cloned().fold(0.0, f64::max);
+        assert!(rho_spread < 0.9, "ρ varies: min/max {rho_spread}");
+        for i in 0..p.n {
+            let r = p.rho[i];
+            assert_eq!(p.inv_rho[i], 1.0 / r, "1/ρ of {i}");
+            assert_eq!(
+                p.p_over_rho2[i],
+                eos.pressure(r) * (1.0 / r) * (1.0 / r),
+                "p/ρ² of {i}"
+            );
+            assert_eq!(p.sound[i], eos.sound_speed(r), "c of {i}");
+            assert_eq!(p.av_q[i], 0.25 * p.alpha[i] / r, "q of {i}");
+        }
+    }
+}
+
 #[test]
 fn force_pass_with_av_matches_brute_force() {
     for (n, switch) in [

@@ -4,7 +4,11 @@
 //! blocks of at most one register's lanes (8 f64 or 16 f32, `neighbours::Block`). A block
 //! is read straight from the struct-of-arrays fields as one vector (`simd.rs`: a
 //! masked load, so lanes past the block's end read zeros), the arithmetic runs over
-//! all lanes with no branch, and the lanes past the end are masked out. The passes
+//! all lanes with no branch, and the lanes past the end are masked out. A full block
+//! (every lane set) takes its own copy of the pass's body, in which the mask is a
+//! constant and every load and read-modify-write a plain one: one test per block
+//! instead of one per array (on AVX2: the density pass 8–13% faster in the 32³ Ma-10
+//! AV scene, the force pass within the host's noise; docs/performance.md). The passes
 //! walk one flat sequence of blocks per particle (one loop, whose exit is the only
 //! branch the predictor has to learn). Sums are kept per lane and added in a fixed
 //! order at the end, independent of the number of threads.
@@ -72,13 +76,23 @@ pub fn for_each_block<V: Lanes, const MIXED: bool>(
         // SAFETY: s + t < n = x[c].len() for the lanes of a block (see above).
         unsafe { V::load_masked(x[c], s, valid) }
     };
+    // A full block's lanes: its mask then a constant, so every masked load and store
+    // of the body compiles to a plain one with no test (the body is inlined twice).
+    let full_bits = ((1u32 << V::N) - 1) as u16;
     if MIXED {
         let xs = xi.map(V::splat);
         let (lv, half) = (V::splat(geo.l), V::splat(0.5 * geo.l));
         for b in blocks {
-            let (s, valid) = (b.s as usize, V::mask(b.lanes));
-            let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
-            f(d, norm2(d), s, valid)
+            let s = b.s as usize;
+            if b.lanes == full_bits {
+                let valid = V::mask(full_bits);
+                let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
+                f(d, norm2(d), s, valid)
+            } else {
+                let valid = V::mask(b.lanes);
+                let d = [0, 1, 2].map(|c| min_image(xs[c] - load(c, s, valid), lv, half));
+                f(d, norm2(d), s, valid)
+            }
         }
     } else {
         // The owner shifted into the current block's image, recomputed only when the
@@ -88,15 +102,22 @@ pub fn for_each_block<V: Lanes, const MIXED: bool>(
         let mut code = usize::MAX;
         let mut own = [V::zero(); 3];
         for b in blocks {
-            let (s, valid) = (b.s as usize, V::mask(b.lanes));
+            let s = b.s as usize;
             let c = b.image.code() & 31;
             if c != code {
                 code = c;
                 let w = &geo.shifts[c];
                 own = [0, 1, 2].map(|k| V::splat(xi[k] - w[k]));
             }
-            let d = [0, 1, 2].map(|k| own[k] - load(k, s, valid));
-            f(d, norm2(d), s, valid)
+            if b.lanes == full_bits {
+                let valid = V::mask(full_bits);
+                let d = [0, 1, 2].map(|k| own[k] - load(k, s, valid));
+                f(d, norm2(d), s, valid)
+            } else {
+                let valid = V::mask(b.lanes);
+                let d = [0, 1, 2].map(|k| own[k] - load(k, s, valid));
+                f(d, norm2(d), s, valid)
+            }
         }
     }
 }

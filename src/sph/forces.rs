@@ -31,30 +31,54 @@ use super::{pressure, viscosity::espanol_revenga};
 use rayon::prelude::*;
 
 /// p/ρ² from the EOS, and 1/ρ, for every particle; with the artificial viscosity
-/// also the local sound speed c(ρ_i) its signal velocity reads.
+/// also the local sound speed c(ρ_i) its signal velocity reads and q_i = α_i/(4ρ_i).
 pub fn update_pressure(eos: &Tait, p: &mut Particles) {
+    if p.av() {
+        // One pass for both: ρ read once.
+        p.p_over_rho2
+            .par_chunks_mut(CHUNK)
+            .zip(p.inv_rho.par_chunks_mut(CHUNK))
+            .zip(
+                p.sound
+                    .par_chunks_mut(CHUNK)
+                    .zip(p.av_q.par_chunks_mut(CHUNK)),
+            )
+            .zip(p.rho.par_chunks(CHUNK).zip(p.alpha.par_chunks(CHUNK)))
+            .for_each(|(((pr, ir), (c, q)), (rho, alpha))| {
+                // The EOS as a local copy and the slices cut to one length: the
+                // compiler then keeps its constants in registers and vectorises the
+                // loop (through the captured reference it reloaded and recomputed
+                // them per particle: ten times slower, docs/performance.md).
+                let eos = *eos;
+                let n = pr.len();
+                let (ir, c, q) = (&mut ir[..n], &mut c[..n], &mut q[..n]);
+                let (rho, alpha) = (&rho[..n], &alpha[..n]);
+                for i in 0..n {
+                    let r = rho[i];
+                    let inv = 1.0 / r;
+                    ir[i] = inv;
+                    pr[i] = eos.pressure(r) * inv * inv;
+                    c[i] = eos.sound_speed(r);
+                    q[i] = monaghan1997::quarter_alpha_over_rho(alpha[i], r);
+                }
+            });
+        return;
+    }
     p.p_over_rho2
         .par_chunks_mut(CHUNK)
         .zip(p.inv_rho.par_chunks_mut(CHUNK))
         .zip(p.rho.par_chunks(CHUNK))
         .for_each(|((pr, ir), rho)| {
-            for ((o, inv), &r) in pr.iter_mut().zip(ir.iter_mut()).zip(rho) {
-                *inv = 1.0 / r;
-                *o = eos.pressure(r) * *inv * *inv;
+            // As above.
+            let eos = *eos;
+            let n = pr.len();
+            let (ir, rho) = (&mut ir[..n], &rho[..n]);
+            for i in 0..n {
+                let inv = 1.0 / rho[i];
+                ir[i] = inv;
+                pr[i] = eos.pressure(rho[i]) * inv * inv;
             }
         });
-    if p.av() {
-        p.sound
-            .par_chunks_mut(CHUNK)
-            .zip(p.av_a.par_chunks_mut(CHUNK))
-            .zip(p.rho.par_chunks(CHUNK).zip(p.alpha.par_chunks(CHUNK)))
-            .for_each(|((c, a), (rho, alpha))| {
-                for (((c, a), &r), &al) in c.iter_mut().zip(a.iter_mut()).zip(rho).zip(alpha) {
-                    *c = eos.sound_speed(r);
-                    *a = al / r;
-                }
-            });
-    }
 }
 
 /// `pair_forces` with the artificial viscosity `av` when it is `Some` (f64 lists
@@ -109,7 +133,7 @@ pub fn pair_forces_with<K: Kernel, const VISCOUS: bool>(
     let aio = AvIo {
         beta: av.beta,
         sound: &p.sound,
-        av_a: &p.av_a,
+        av_q: &p.av_q,
         power: &mut p.av_power,
     };
     if nl.mixed_images() {
@@ -235,8 +259,8 @@ struct Io<'a, E> {
 struct AvIo<'a, E> {
     beta: f64,
     sound: &'a [E],
-    /// α/ρ per particle.
-    av_a: &'a [E],
+    /// q = α/(4ρ) per particle.
+    av_q: &'a [E],
     /// Per owner: Σ s_ij v_ij·r_ij.
     power: &'a mut [E],
 }
@@ -246,7 +270,7 @@ impl<E> AvIo<'static, E> {
         AvIo {
             beta: 0.0,
             sound: &[],
-            av_a: &[],
+            av_q: &[],
             power: &mut [],
         }
     }
@@ -309,13 +333,13 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
     let AvIo {
         beta,
         sound,
-        av_a,
+        av_q,
         power,
     } = aio;
     if AV {
         // The unchecked loads and writes below rely on these lengths.
         assert!(v.iter().all(|c| c.len() == n));
-        assert!(sound.len() == n && av_a.len() == n && power.len() == n);
+        assert!(sound.len() == n && av_q.len() == n && power.len() == n);
     }
     let av_beta = V::splat(beta);
     let power_out = DisjointMut::new(power);
@@ -337,8 +361,8 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
         } else {
             V::zero()
         };
-        let (c_i, a_i) = if AV {
-            (splat(to64(sound[i])), splat(to64(av_a[i])))
+        let (c_i, q_i) = if AV {
+            (splat(to64(sound[i])), splat(to64(av_q[i])))
         } else {
             (V::zero(), V::zero())
         };
@@ -388,10 +412,10 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
             };
             if AV {
                 // SAFETY: as for p/ρ² above.
-                let (cj, aj) = unsafe {
+                let (cj, qj) = unsafe {
                     (
                         V::load_masked(sound, s, valid),
-                        V::load_masked(av_a, s, valid),
+                        V::load_masked(av_q, s, valid),
                     )
                 };
                 let w = if VISCOUS {
@@ -399,7 +423,7 @@ fn force_pass<K: Kernel, V: Lanes, const VISCOUS: bool, const MIXED: bool, const
                 } else {
                     monaghan1997::approach(dot, r)
                 };
-                let sa = monaghan1997::factor_from_w(f, w, av_beta, c_i, cj, a_i, aj);
+                let sa = monaghan1997::factor_from_w(f, w, av_beta, c_i, cj, q_i, qj);
                 // a_i = −sp r_ij + sa r_ij: one factor for both terms.
                 sp = sp - sa;
                 pw = sa.acc_mul_add(dot, pw);

@@ -48,8 +48,8 @@ pub struct Particles {
     pub alpha: Vec<f64>,
     /// the local sound speed c(ρ_i) of the last force evaluation;
     pub sound: Vec<f64>,
-    /// α_i/ρ_i, the particle-wise factor of the pair term (`monaghan1997.rs`);
-    pub av_a: Vec<f64>,
+    /// q_i = α_i/(4ρ_i), the particle-wise factor of the pair term (`monaghan1997.rs`);
+    pub av_q: Vec<f64>,
     /// Σ_j m (W′/r) r_ij·v_ij of the pass, then ∇·v_i = −that/ρ_i (the summed
     /// estimate: allocated by tests and benchmarks only);
     pub div_v: Vec<f64>,
@@ -101,7 +101,7 @@ impl Particles {
             mirror: Mirror32::default(),
             alpha: vec![],
             sound: vec![],
-            av_a: vec![],
+            av_q: vec![],
             div_v: vec![],
             div_v_prev: vec![],
             rho_prev: vec![],
@@ -141,7 +141,7 @@ impl Particles {
             &self.min_r2,
             &self.alpha,
             &self.sound,
-            &self.av_a,
+            &self.av_q,
             &self.div_v,
             &self.div_v_prev,
             &self.rho_prev,
@@ -172,7 +172,7 @@ impl Particles {
             &mut self.min_r2,
             &mut self.alpha,
             &mut self.sound,
-            &mut self.av_a,
+            &mut self.av_q,
             &mut self.div_v,
             &mut self.div_v_prev,
             &mut self.rho_prev,
@@ -251,7 +251,7 @@ impl Particles {
         let n = self.n;
         self.alpha = vec![alpha0; n];
         self.sound = vec![0.0; n];
-        self.av_a = vec![0.0; n];
+        self.av_q = vec![0.0; n];
         self.av_power = vec![0.0; n];
         if curl {
             self.div_v_prev = vec![0.0; n];
@@ -336,7 +336,7 @@ impl Particles {
             + f(&self.min_r2)
             + f(&self.alpha)
             + f(&self.sound)
-            + f(&self.av_a)
+            + f(&self.av_q)
             + f(&self.div_v)
             + f(&self.div_v_prev)
             + f(&self.rho_prev)

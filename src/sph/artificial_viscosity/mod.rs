@@ -141,9 +141,12 @@ impl AvParams {
                     .zip(rho_prev.par_chunks_mut(CHUNK))
                     .zip(rho.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
                     .for_each(|((a, prev), (r, c))| {
+                        // A local copy (as in `forces::update_pressure`): the
+                        // constants stay in registers.
+                        let params = *self;
                         for i in 0..a.len() {
                             let d = divergence(r[i], prev[i], dt);
-                            a[i] = morris_monaghan1997::step(self, a[i], d, c[i], dt);
+                            a[i] = morris_monaghan1997::step(&params, a[i], d, c[i], dt);
                             prev[i] = r[i];
                         }
                     });
@@ -155,6 +158,7 @@ impl AvParams {
                     .zip(rho_prev.par_chunks_mut(CHUNK).zip(rho.par_chunks(CHUNK)))
                     .zip(curl2.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
                     .for_each(|(((a, d_prev), (r_prev, r)), (w2, c))| {
+                        let params = *self;
                         for i in 0..a.len() {
                             let d = divergence(r[i], r_prev[i], dt);
                             let ddiv_dt = if first_step {
@@ -162,7 +166,8 @@ impl AvParams {
                             } else {
                                 (d - d_prev[i]) / dt
                             };
-                            a[i] = cullen_dehnen2010::step(self, a[i], d, ddiv_dt, w2[i], c[i], dt);
+                            a[i] =
+                                cullen_dehnen2010::step(&params, a[i], d, ddiv_dt, w2[i], c[i], dt);
                             d_prev[i] = d;
                             r_prev[i] = r[i];
                         }
