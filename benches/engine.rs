@@ -4,7 +4,8 @@
 //! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`, in a
 //! developed state `-- av_developed/`, every method's pair passes on one developed state
 //! `-- av_same_state/`, and every method's whole steps from that state
-//! `-- av_same_state_steps/`).
+//! `-- av_same_state_steps/`; the same steps in interleaved pairs against the paper's
+//! method, the ratio printed: `-- av_paired`).
 //!
 //! Run: `cargo bench --bench engine` (add a filter, e.g. `-- density`).
 //! Throughput is reported per particle (elements = N), so criterion prints
@@ -17,7 +18,7 @@ use sphturb::sph::density::{summation_density, summation_density_with, Gradients
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::pair_forces;
 use sphturb::sph::kernel::Lucy;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The benches' scene: the paper's method on the default set-up
 /// (configs/default-paper.toml, the embedded default until 2026-12-23), so that the
@@ -207,16 +208,29 @@ fn av_same_state(c: &mut Criterion) {
     av_same_state_steps(c, &sim, &sets);
 }
 
-/// Whole steps of every method from one state: the developed Cullen–Dehnen flow's
+/// The methods whose whole steps are timed from one state: label, switch (`None`: the
+/// paper's method, no AV) and the Cullen–Dehnen limiter's interval K. The shipped
+/// `-av` scenes use Cullen–Dehnen with K = 4.
+const METHODS: [(&str, Option<&str>, usize); 7] = [
+    ("paper_method", None, 1),
+    ("av_constant", Some("none"), 1),
+    ("av_morris_monaghan", Some("morris-monaghan"), 1),
+    ("av_cullen_dehnen", Some("cullen-dehnen"), 1),
+    ("av_cullen_dehnen_limiter_every_2", Some("cullen-dehnen"), 2),
+    ("av_cullen_dehnen_limiter_every_4", Some("cullen-dehnen"), 4),
+    ("av_cullen_dehnen_limiter_every_8", Some("cullen-dehnen"), 8),
+];
+
+/// Steps per timed block: from step 0, K = 2, 4, 8 sum their limiter's ∇×v 4, 2 and 1
+/// times in it, as a run does on average.
+const STEPS: usize = 8;
+
+/// Every method's engine started from one state: the developed Cullen–Dehnen flow's
 /// positions and velocities written as an initial-condition file (`init.kind = "file"`)
 /// and each method's engine started from it (ρ, pressure and ∇·v from that state, α
 /// from the switch's initial value; the pair passes' cost does not depend on α's
-/// value: every approaching pair is evaluated). Each sample clones the started engine and times `STEPS` steps, so the
-/// neighbour rebuilds are in it as often as a run makes them; the clone is not timed.
-/// The measure: the AV's cost beside the paper's method, per step.
-fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
-    use criterion::BatchSize;
-    const STEPS: usize = 8;
+/// value: every approaching pair is evaluated). In the order of `METHODS`.
+fn engines_from_state(from: &Simulation, sets: &[&str]) -> Vec<(&'static str, Simulation)> {
     let dir = std::env::temp_dir().join(format!("sphturb-bench-state-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (x, v) = from.state_by_id();
@@ -239,28 +253,48 @@ fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
         .map(|s| s.to_string())
         .chain(init)
         .collect();
+    let engines = METHODS
+        .iter()
+        .map(|&(label, switch, every)| {
+            let mut all = shared.clone();
+            all.extend(switch.map(|s| format!("artificial_viscosity.switch={s}")));
+            if every > 1 {
+                all.push(format!("artificial_viscosity.limiter_every={every}"));
+            }
+            let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+            let start = Simulation::new(&scene(32, &refs));
+            assert_eq!(start.cfg.av.is_some(), switch.is_some());
+            (label, start)
+        })
+        .collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    engines
+}
+
+/// `STEPS` steps of a clone of `start`, timed (the clone is not).
+fn timed_block(start: &Simulation) -> f64 {
+    let mut sim = start.clone();
+    let t = Instant::now();
+    for _ in 0..STEPS {
+        sim.step().unwrap();
+    }
+    let dt = t.elapsed().as_secs_f64();
+    drop(sim);
+    dt
+}
+
+/// Whole steps of every method from one state (`engines_from_state`). Each sample
+/// clones the started engine and times `STEPS` steps, so the neighbour rebuilds are in
+/// it as often as a run makes them; the clone is not timed. The measure: the
+/// AV's cost beside the paper's method, per step. Then `av_paired`.
+fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
+    use criterion::BatchSize;
+    let engines = engines_from_state(from, sets);
+    let n = from.p.n;
     let mut g = c.benchmark_group("av_same_state_steps");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
     g.throughput(Throughput::Elements((n * STEPS) as u64));
-    // Cullen–Dehnen also with its shear limiter's ∇×v summed every 2, 4 and 8 steps
-    // (STEPS = 8 from step 0: 4, 2 and 1 sums per sample).
-    for (label, extra, every) in [
-        ("paper_method", None, 1),
-        ("av_constant", Some("none"), 1),
-        ("av_morris_monaghan", Some("morris-monaghan"), 1),
-        ("av_cullen_dehnen", Some("cullen-dehnen"), 1),
-        ("av_cullen_dehnen_limiter_every_2", Some("cullen-dehnen"), 2),
-        ("av_cullen_dehnen_limiter_every_4", Some("cullen-dehnen"), 4),
-        ("av_cullen_dehnen_limiter_every_8", Some("cullen-dehnen"), 8),
-    ] {
-        let mut all = shared.clone();
-        all.extend(extra.map(|s| format!("artificial_viscosity.switch={s}")));
-        if every > 1 {
-            all.push(format!("artificial_viscosity.limiter_every={every}"));
-        }
-        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
-        let start = Simulation::new(&scene(32, &refs));
-        assert_eq!(start.cfg.av.is_some(), extra.is_some());
+    for (label, start) in &engines {
         g.bench_function(BenchmarkId::new("steps8", label), |b| {
             b.iter_batched(
                 || start.clone(),
@@ -275,7 +309,61 @@ fn av_same_state_steps(c: &mut Criterion, from: &Simulation, sets: &[&str]) {
         });
     }
     g.finish();
-    let _ = std::fs::remove_dir_all(&dir);
+    av_paired(&engines);
+}
+
+/// Whether a criterion filter on the command line (`cargo bench --bench engine --
+/// FILTER`) selects `name`, read as criterion reads a plain filter: a substring of the
+/// benchmark's id. No filter selects everything.
+fn selected(name: &str) -> bool {
+    let filters: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    filters.is_empty() || filters.iter().any(|f| name.contains(f.as_str()))
+}
+
+/// The AV's cost as a share of the paper method's step, measured so that a shared
+/// machine's drifting speed cancels: for each method, `PAIRS` pairs of blocks, one
+/// block of `STEPS` steps of the paper's method and one of the method, both from the
+/// same state (`engines_from_state`, so every block does the same work), which goes
+/// first alternating. Prints, per method, the median and quartiles of
+/// (method block − paper block) / paper block over the pairs. Runs when no filter is
+/// given or the filter names `av_paired` (`cargo bench --bench engine -- av_paired`);
+/// it is not a criterion benchmark (criterion times one function at a time, and the
+/// host's speed changes between them: docs/performance.md).
+fn av_paired(engines: &[(&str, Simulation)]) {
+    const PAIRS: usize = 40;
+    if !selected("av_paired/") {
+        return;
+    }
+    let (base_label, base) = &engines[0];
+    assert_eq!(*base_label, "paper_method");
+    // Warm the caches and the pool on both before the first pair.
+    timed_block(base);
+    for (label, start) in &engines[1..] {
+        timed_block(start);
+        let mut ratios: Vec<f64> = (0..PAIRS)
+            .map(|pair| {
+                let (tb, tm) = if pair % 2 == 0 {
+                    let tb = timed_block(base);
+                    (tb, timed_block(start))
+                } else {
+                    let tm = timed_block(start);
+                    (timed_block(base), tm)
+                };
+                tm / tb - 1.0
+            })
+            .collect();
+        ratios.sort_by(f64::total_cmp);
+        let q = |f: f64| ratios[((ratios.len() - 1) as f64 * f).round() as usize];
+        println!(
+            "av_paired/{label}: step {:+.1}% over the paper method's (median of {PAIRS} block pairs of {STEPS} steps from one developed 32^3 state; quartiles {:+.1}% / {:+.1}%)",
+            100.0 * q(0.5),
+            100.0 * q(0.25),
+            100.0 * q(0.75)
+        );
+    }
 }
 
 fn av_group(c: &mut Criterion, name: &str, steps: usize) {
