@@ -12,6 +12,8 @@
 //! particle-passes (or particle-steps) per second.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sphturb::scene::{Resolved, Scene};
 use sphturb::sph::density::{summation_density, summation_density_with, Gradients};
@@ -343,7 +345,7 @@ fn av_paired(engines: &[(&str, Simulation)]) {
     timed_block(base);
     for (label, start) in &engines[1..] {
         timed_block(start);
-        let mut ratios: Vec<f64> = (0..PAIRS)
+        let ratios: Vec<f64> = (0..PAIRS)
             .map(|pair| {
                 let (tb, tm) = if pair % 2 == 0 {
                     let tb = timed_block(base);
@@ -355,13 +357,9 @@ fn av_paired(engines: &[(&str, Simulation)]) {
                 tm / tb - 1.0
             })
             .collect();
-        ratios.sort_by(f64::total_cmp);
-        let q = |f: f64| ratios[((ratios.len() - 1) as f64 * f).round() as usize];
+        let [lo, median, hi] = common::quartiles_percent(ratios);
         println!(
-            "av_paired/{label}: step {:+.1}% over the paper method's (median of {PAIRS} block pairs of {STEPS} steps from one developed 32^3 state; quartiles {:+.1}% / {:+.1}%)",
-            100.0 * q(0.5),
-            100.0 * q(0.25),
-            100.0 * q(0.75)
+            "av_paired/{label}: step {median:+.1}% over the paper method's (median of {PAIRS} block pairs of {STEPS} steps from one developed 32^3 state; quartiles {lo:+.1}% / {hi:+.1}%)"
         );
     }
 }

@@ -4,6 +4,8 @@
 //! Run: `cargo bench --bench stages` (the statistics' share of the step, measured
 //! in lock step against a bare run: `cargo bench --bench stages -- paired`).
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sphturb::pipeline::{Frame, Mode, Needs, Pipeline, Stage};
 use sphturb::scene::Scene;
@@ -216,13 +218,9 @@ fn paired(c: &mut Criterion) {
                 ratios.push(ts / tb - 1.0);
             }
             assert_eq!(bare.t, s.t, "the two simulations stay in lock step");
-            ratios.sort_by(f64::total_cmp);
-            let q = |f: f64| ratios[((ratios.len() - 1) as f64 * f).round() as usize];
+            let [lo, median, hi] = common::quartiles_percent(ratios);
             println!(
-                "paired {n}^3 {label}: statistics cost {:+.1}% of the step (median of {pairs} block pairs of {BLOCK} steps; quartiles {:+.1}% / {:+.1}%)",
-                100.0 * q(0.5),
-                100.0 * q(0.25),
-                100.0 * q(0.75)
+                "paired {n}^3 {label}: statistics cost {median:+.1}% of the step (median of {pairs} block pairs of {BLOCK} steps; quartiles {lo:+.1}% / {hi:+.1}%)"
             );
             if n == 32 {
                 g.bench_function(
