@@ -55,9 +55,7 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
                 let (rho, alpha) = (&rho[..n], &alpha[..n]);
                 for i in 0..n {
                     let r = rho[i];
-                    let inv = 1.0 / r;
-                    ir[i] = inv;
-                    pr[i] = eos.pressure(r) * inv * inv;
+                    (ir[i], pr[i]) = inverse_and_p_over_rho2(&eos, r);
                     c[i] = eos.sound_speed(r);
                     q[i] = monaghan1997::quarter_alpha_over_rho(alpha[i], r);
                 }
@@ -74,11 +72,16 @@ pub fn update_pressure(eos: &Tait, p: &mut Particles) {
             let n = pr.len();
             let (ir, rho) = (&mut ir[..n], &rho[..n]);
             for i in 0..n {
-                let inv = 1.0 / rho[i];
-                ir[i] = inv;
-                pr[i] = eos.pressure(rho[i]) * inv * inv;
+                (ir[i], pr[i]) = inverse_and_p_over_rho2(&eos, rho[i]);
             }
         });
+}
+
+/// 1/ρ and p/ρ² = p(ρ) (1/ρ)² (eq 5) of one particle.
+#[inline(always)]
+fn inverse_and_p_over_rho2(eos: &Tait, rho: f64) -> (f64, f64) {
+    let inv = 1.0 / rho;
+    (inv, eos.pressure(rho) * inv * inv)
 }
 
 /// `pair_forces` with the artificial viscosity `av` when it is `Some` (f64 lists
