@@ -2,8 +2,9 @@
 //! term), the neighbour rebuild, the on-demand neighbour counts, and whole steps at 32³ and 64³, in f64 and in mixed
 //! precision (`particles.precision = "mixed"`), and the passes' scaling from one thread
 //! to two (`-- threads`), and the artificial viscosity's cost (`-- av/`, in a
-//! developed state `-- av_developed/`, every method's pair passes on one developed state
-//! `-- av_same_state/`, and every method's whole steps from that state
+//! developed state `-- av_developed/`, every method's pair passes and the switches'
+//! per-particle updates on one developed state `-- av_same_state/`, and every
+//! method's whole steps from that state
 //! `-- av_same_state_steps/`; the same steps in interleaved pairs against the paper's
 //! method, the ratio printed: `-- av_paired`).
 //!
@@ -204,6 +205,25 @@ fn av_same_state(c: &mut Criterion) {
                     &mut partials,
                 )
             })
+        });
+    }
+    // The switches' per-particle update (∇·v from the change of ρ, the limiter, the
+    // decay) on copies of the developed state, whose ρ_prev is one step behind ρ as
+    // in a run (the copy is not timed).
+    for (label, switch) in [
+        ("morris_monaghan", Switch::MorrisMonaghan),
+        ("cullen_dehnen", Switch::CullenDehnen),
+    ] {
+        let av = sphturb::sph::artificial_viscosity::AvParams { switch, ..cd };
+        g.bench_function(BenchmarkId::new("switch_update", label), |b| {
+            b.iter_batched(
+                || sim.p.clone(),
+                |mut p| {
+                    av.update(0.02, &mut p, false);
+                    p
+                },
+                criterion::BatchSize::LargeInput,
+            )
         });
     }
     g.finish();

@@ -410,6 +410,31 @@ fn after_20_steps(switch: &str) -> (AvParams, Simulation) {
     (cfg.av.unwrap(), sim)
 }
 
+/// ∇·v = −ln(ρ_new/ρ_old)/Δt as the engine forms it, eight particles at a time
+/// (`divergences_from_density`; within a few ulp of the logarithm of
+/// `divergence_from_density`, tests/logexp.rs).
+fn engine_divergence(rho1: f64, rho0: f64, dt: f64) -> f64 {
+    let mut d = [0.0];
+    morris_monaghan1997::divergences_from_density(&[rho1], &[rho0], dt, &mut d);
+    d[0]
+}
+
+/// `cullen_dehnen2010::step` as the engine evaluates it: its decay factor e^{−Δt/τ}
+/// eight particles at a time (`decays`, within a few ulp of `exp`, tests/logexp.rs).
+fn engine_cd_step(
+    av: &AvParams,
+    alpha: f64,
+    div_v: f64,
+    ddiv_dt: f64,
+    curl2: f64,
+    c: f64,
+    dt: f64,
+) -> f64 {
+    let mut decay = [0.0];
+    cullen_dehnen2010::decays(av, &[c], dt, &mut decay);
+    cullen_dehnen2010::step_with_decay(av, alpha, div_v, ddiv_dt, curl2, c, decay[0])
+}
+
 /// The engine's Morris–Monaghan step reads exactly that estimate: α after a step is
 /// the switch's update with ∇·v = −ln(ρ_new/ρ_old)/Δt from the densities of the two
 /// force evaluations (by permanent id: a list rebuild may reorder the particles).
@@ -427,7 +452,7 @@ fn morris_monaghan_step_reads_the_density_change() {
     );
     let mut raised = 0;
     for i in 0..n {
-        let d = morris_monaghan1997::divergence_from_density(rho1[i], rho0[i], dt);
+        let d = engine_divergence(rho1[i], rho0[i], dt);
         let expect = morris_monaghan1997::step(&av, alpha0[i], d, c1[i], dt);
         assert_eq!(alpha1[i], expect, "particle {i}");
         raised += (alpha1[i] > alpha0[i]) as usize;
@@ -461,10 +486,9 @@ fn cullen_dehnen_step_reads_the_density_change() {
     );
     let mut raised = 0;
     for i in 0..n {
-        let d = morris_monaghan1997::divergence_from_density(rho1[i], rho0[i], dt);
+        let d = engine_divergence(rho1[i], rho0[i], dt);
         assert_eq!(prev1[i], d, "div_v_prev holds this step's ∇·v");
-        let expect =
-            cullen_dehnen2010::step(&av, alpha0[i], d, (d - prev0[i]) / dt, w2[i], c1[i], dt);
+        let expect = engine_cd_step(&av, alpha0[i], d, (d - prev0[i]) / dt, w2[i], c1[i], dt);
         assert_eq!(alpha1[i], expect, "particle {i}");
         raised += (alpha1[i] > alpha0[i]) as usize;
     }
@@ -502,8 +526,7 @@ fn cullen_dehnen_first_step_has_no_source() {
             dt,
         );
         compressing += (without_rule > before[i]) as usize;
-        let expect =
-            cullen_dehnen2010::step(&av, before[i], d, 0.0, sim.p.curl2[i], sim.p.sound[i], dt);
+        let expect = engine_cd_step(&av, before[i], d, 0.0, sim.p.curl2[i], sim.p.sound[i], dt);
         assert_eq!(sim.p.alpha[i], expect, "particle {i}");
         assert!(
             sim.p.alpha[i] <= before[i],

@@ -22,6 +22,7 @@ pub mod init;
 pub mod integrator;
 pub mod kernel;
 pub mod large_scale_fit;
+pub mod logexp;
 pub mod mach_control;
 pub mod neighbour_counts;
 pub mod neighbours;

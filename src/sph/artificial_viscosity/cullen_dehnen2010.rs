@@ -24,8 +24,14 @@
 //! step only (`AvParams::gradients_at`) and ξ reads the last sum's |∇×v|² between
 //! them, as a particle's vorticity is held between its activations in codes with
 //! individual time steps; the source d(∇·v)/dt stays fresh every step.
+//!
+//! [`step`] is the scalar definition; the engine forms the decay factors e^{−Δt/τ_i}
+//! of a chunk of particles at once ([`decays`], the series of `sph/logexp.rs`) and
+//! applies [`step_with_decay`], which compiles to selects: the loop runs eight
+//! particles at a time.
 
 use super::AvParams;
+use crate::sph::logexp;
 
 /// The shear limiter ξ ∈ [0, 1] from ∇·v and |∇×v|² (0 where both vanish).
 #[inline]
@@ -36,6 +42,13 @@ pub fn limiter(div_v: f64, curl2: f64) -> f64 {
     } else {
         0.0
     }
+}
+
+/// Δt/τ_i = Δt C c_i/h, the exponent of the decay over a step.
+#[inline]
+pub fn decay_exponent(p: &AvParams, c: f64, dt: f64) -> f64 {
+    let tau = p.h / (p.decay * c);
+    dt / tau
 }
 
 /// α after a step of `dt`.
@@ -49,13 +62,51 @@ pub fn step(
     c: f64,
     dt: f64,
 ) -> f64 {
+    let decay = (-decay_exponent(p, c, dt)).exp();
+    step_with_decay(p, alpha, div_v, ddiv_dt, curl2, c, decay)
+}
+
+/// [`step`] with its decay factor e^{−Δt/τ} given (the engine's batch forms it
+/// eight particles at a time, `logexp.rs`). No branch the compiler cannot turn into
+/// a select.
+#[inline(always)]
+pub fn step_with_decay(
+    p: &AvParams,
+    alpha: f64,
+    div_v: f64,
+    ddiv_dt: f64,
+    curl2: f64,
+    c: f64,
+    decay: f64,
+) -> f64 {
     let a = limiter(div_v, curl2) * (-ddiv_dt).max(0.0);
     let h2a = p.h * p.h * a;
     let loc = (p.alpha_max * h2a / (c * c + h2a)).max(p.alpha_min);
     if alpha < loc {
         loc
     } else {
-        let tau = p.h / (p.decay * c);
-        loc + (alpha - loc) * (-dt / tau).exp()
+        loc + (alpha - loc) * decay
+    }
+}
+
+/// e^{−Δt/τ_i} of every particle of a chunk into `out` from the sound speeds `c`:
+/// by the series of `logexp.rs`, and by the standard library for exponents beyond
+/// its range (Δt/τ > 1/16, far above a stable step's).
+pub fn decays(p: &AvParams, c: &[f64], dt: f64, out: &mut [f64]) {
+    let n = out.len();
+    let c = &c[..n];
+    let mut outside = 0usize;
+    for i in 0..n {
+        let y = decay_exponent(p, c[i], dt);
+        out[i] = logexp::exp_neg(y);
+        outside += usize::from(!logexp::exp_neg_in_range(y));
+    }
+    if outside > 0 {
+        for i in 0..n {
+            let y = decay_exponent(p, c[i], dt);
+            if !logexp::exp_neg_in_range(y) {
+                out[i] = (-y).exp();
+            }
+        }
     }
 }

@@ -7,7 +7,7 @@
 //!   velocity gradients are summed by the density pass (`density.rs`);
 //! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997),
 //!   and the ∇·v both switches read: from the change of the summation density over
-//!   the step (no pair sums);
+//!   the step (no pair sums; its logarithm by `sph/logexp.rs`, eight at a time);
 //! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
 //!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses; its ∇×v is
 //!   the one gradient the density pass sums.
@@ -119,7 +119,10 @@ impl AvParams {
     /// and the step before's ∇·v (`div_v_prev`), d(∇·v)/dt being their difference
     /// over Δt — zero on the run's `first_step`, which has no step before. Each
     /// switch then stores what its next step compares with (`rho_prev` ← ρ,
-    /// `div_v_prev` ← ∇·v).
+    /// `div_v_prev` ← ∇·v). The logarithm and Cullen–Dehnen's decay e^{−Δt/τ} are
+    /// the vectorisable series of `sph/logexp.rs` (the standard library's calls
+    /// outside their ranges): within a few ulp of `ln` and `exp`, four times faster
+    /// than the scalar loop with them (docs/performance.md).
     pub fn update(&self, dt: f64, p: &mut Particles, first_step: bool) {
         use rayon::prelude::*;
         const CHUNK: usize = crate::sph::neighbours::CHUNK;
@@ -132,7 +135,9 @@ impl AvParams {
             alpha,
             ..
         } = p;
-        let divergence = morris_monaghan1997::divergence_from_density;
+        // Per chunk, ∇·v (and Cullen–Dehnen's decay factors) eight particles at a
+        // time into a buffer on the stack (`logexp.rs`), then the switch.
+        let divergences = morris_monaghan1997::divergences_from_density;
         match self.switch {
             Switch::None => {}
             Switch::MorrisMonaghan => {
@@ -144,9 +149,13 @@ impl AvParams {
                         // A local copy (as in `forces::update_pressure`): the
                         // constants stay in registers.
                         let params = *self;
-                        for i in 0..a.len() {
-                            let d = divergence(r[i], prev[i], dt);
-                            a[i] = morris_monaghan1997::step(&params, a[i], d, c[i], dt);
+                        let n = a.len();
+                        let (prev, r, c) = (&mut prev[..n], &r[..n], &c[..n]);
+                        let mut d = [0.0; CHUNK];
+                        let d = &mut d[..n];
+                        divergences(r, prev, dt, d);
+                        for i in 0..n {
+                            a[i] = morris_monaghan1997::step(&params, a[i], d[i], c[i], dt);
                             prev[i] = r[i];
                         }
                     });
@@ -159,16 +168,23 @@ impl AvParams {
                     .zip(curl2.par_chunks(CHUNK).zip(sound.par_chunks(CHUNK)))
                     .for_each(|(((a, d_prev), (r_prev, r)), (w2, c))| {
                         let params = *self;
-                        for i in 0..a.len() {
-                            let d = divergence(r[i], r_prev[i], dt);
+                        let n = a.len();
+                        let (d_prev, r_prev, r) = (&mut d_prev[..n], &mut r_prev[..n], &r[..n]);
+                        let (w2, c) = (&w2[..n], &c[..n]);
+                        let (mut d, mut e) = ([0.0; CHUNK], [0.0; CHUNK]);
+                        let (d, e) = (&mut d[..n], &mut e[..n]);
+                        divergences(r, r_prev, dt, d);
+                        cullen_dehnen2010::decays(&params, c, dt, e);
+                        for i in 0..n {
                             let ddiv_dt = if first_step {
                                 0.0
                             } else {
-                                (d - d_prev[i]) / dt
+                                (d[i] - d_prev[i]) / dt
                             };
-                            a[i] =
-                                cullen_dehnen2010::step(&params, a[i], d, ddiv_dt, w2[i], c[i], dt);
-                            d_prev[i] = d;
+                            a[i] = cullen_dehnen2010::step_with_decay(
+                                &params, a[i], d[i], ddiv_dt, w2[i], c[i], e[i],
+                            );
+                            d_prev[i] = d[i];
                             r_prev[i] = r[i];
                         }
                     });

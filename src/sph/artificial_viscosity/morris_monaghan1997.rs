@@ -20,12 +20,35 @@
 //! them. `tests/artificial_viscosity.rs` compares the two estimates.
 
 use super::AvParams;
+use crate::sph::logexp;
 
 /// ∇·v_i over a step of `dt` from the summation densities at its start (`rho_prev`)
 /// and end (`rho`): −ln(ρ/ρ_prev)/Δt, the continuity equation d ln ρ/dt = −∇·v.
 #[inline]
 pub fn divergence_from_density(rho: f64, rho_prev: f64, dt: f64) -> f64 {
     -(rho / rho_prev).ln() / dt
+}
+
+/// [`divergence_from_density`] of every particle of a chunk into `out`, eight at a
+/// time: ln by the series of `logexp.rs`, and by the standard library for the (rare)
+/// density ratios outside its range (beyond 9/7 or 7/9 over one step). Equal to
+/// [`divergence_from_density`] within a few ulp of the logarithm.
+pub fn divergences_from_density(rho: &[f64], rho_prev: &[f64], dt: f64, out: &mut [f64]) {
+    let n = out.len();
+    let (rho, rho_prev) = (&rho[..n], &rho_prev[..n]);
+    let mut outside = 0usize;
+    for i in 0..n {
+        let u = logexp::ratio_u(rho[i], rho_prev[i]);
+        out[i] = -logexp::ln_from_u(u) / dt;
+        outside += usize::from(!logexp::ln_in_range(u));
+    }
+    if outside > 0 {
+        for i in 0..n {
+            if !logexp::ln_in_range(logexp::ratio_u(rho[i], rho_prev[i])) {
+                out[i] = divergence_from_density(rho[i], rho_prev[i], dt);
+            }
+        }
+    }
 }
 
 /// α after a step of `dt`, from ∇·v and the local sound speed c.
