@@ -232,7 +232,7 @@ fn av_same_state(c: &mut Criterion) {
 
 /// The methods whose whole steps are timed from one state: label, switch (`None`: the
 /// paper's method, no AV) and the Cullen–Dehnen limiter's interval K. The shipped
-/// `-av` scenes use Cullen–Dehnen with K = 4.
+/// `-av` scenes use Cullen–Dehnen with K = 8 (K = 4 until 2026-12-24).
 const METHODS: [(&str, Option<&str>, usize); 7] = [
     ("paper_method", None, 1),
     ("av_constant", Some("none"), 1),
