@@ -103,21 +103,32 @@ fn params(switch: Switch, alpha_min: f64, alpha_max: f64) -> AvParams {
     }
 }
 
+/// Cullen–Dehnen's inputs of one particle: α, ∇·v, d(∇·v)/dt, |∇×v|², c.
+fn cd(alpha: f64, div_v: f64, ddiv_dt: f64, curl2: f64, c: f64) -> cullen_dehnen2010::Inputs {
+    cullen_dehnen2010::Inputs {
+        alpha,
+        div_v,
+        ddiv_dt,
+        curl2,
+        c,
+    }
+}
+
 #[test]
 fn cullen_dehnen_jumps_to_alpha_loc_in_compression_and_decays_on_tau() {
     let p = params(Switch::CullenDehnen, 0.0, 1.0);
     // Pure compression with d(∇·v)/dt ≪ 0: ξ = 1, α_loc → α_max h²A/(c² + h²A).
-    let a = cullen_dehnen2010::step(&p, 0.0, -1.0, -400.0, 0.0, 1.0, 1e-3);
+    let a = cullen_dehnen2010::step(&p, cd(0.0, -1.0, -400.0, 0.0, 1.0), 1e-3);
     let h2a = 0.25 * 400.0;
     assert!((a - h2a / (1.0 + h2a)).abs() < 1e-14, "{a}");
     // Pure shear (∇·v = 0): the limiter closes the detector.
     assert_eq!(cullen_dehnen2010::limiter(0.0, 4.0), 0.0);
     assert_eq!(
-        cullen_dehnen2010::step(&p, 0.0, 0.0, -400.0, 4.0, 1.0, 1e-3),
+        cullen_dehnen2010::step(&p, cd(0.0, 0.0, -400.0, 4.0, 1.0), 1e-3),
         0.0
     );
     // Decay without a source: α e^{−Δt/τ}, τ = h/(C c) = 2.5.
-    let a = cullen_dehnen2010::step(&p, 0.8, 0.0, 0.0, 0.0, 1.0, 2.5);
+    let a = cullen_dehnen2010::step(&p, cd(0.8, 0.0, 0.0, 0.0, 1.0), 2.5);
     assert!((a - 0.8 / std::f64::consts::E).abs() < 1e-14, "{a}");
 }
 
@@ -421,18 +432,10 @@ fn engine_divergence(rho1: f64, rho0: f64, dt: f64) -> f64 {
 
 /// `cullen_dehnen2010::step` as the engine evaluates it: its decay factor e^{−Δt/τ}
 /// eight particles at a time (`decays`, within a few ulp of `exp`, tests/logexp.rs).
-fn engine_cd_step(
-    av: &AvParams,
-    alpha: f64,
-    div_v: f64,
-    ddiv_dt: f64,
-    curl2: f64,
-    c: f64,
-    dt: f64,
-) -> f64 {
+fn engine_cd_step(av: &AvParams, s: cullen_dehnen2010::Inputs, dt: f64) -> f64 {
     let mut decay = [0.0];
-    cullen_dehnen2010::decays(av, &[c], dt, &mut decay);
-    cullen_dehnen2010::step_with_decay(av, alpha, div_v, ddiv_dt, curl2, c, decay[0])
+    cullen_dehnen2010::decays(av, &[s.c], dt, &mut decay);
+    cullen_dehnen2010::step_with_decay(av, s, decay[0])
 }
 
 /// The engine's Morris–Monaghan step reads exactly that estimate: α after a step is
@@ -488,7 +491,8 @@ fn cullen_dehnen_step_reads_the_density_change() {
     for i in 0..n {
         let d = engine_divergence(rho1[i], rho0[i], dt);
         assert_eq!(prev1[i], d, "div_v_prev holds this step's ∇·v");
-        let expect = engine_cd_step(&av, alpha0[i], d, (d - prev0[i]) / dt, w2[i], c1[i], dt);
+        let inputs = cd(alpha0[i], d, (d - prev0[i]) / dt, w2[i], c1[i]);
+        let expect = engine_cd_step(&av, inputs, dt);
         assert_eq!(alpha1[i], expect, "particle {i}");
         raised += (alpha1[i] > alpha0[i]) as usize;
     }
@@ -516,17 +520,10 @@ fn cullen_dehnen_first_step_has_no_source() {
     let mut compressing = 0;
     for i in 0..sim.p.n {
         let d = sim.p.div_v_prev[i];
-        let without_rule = cullen_dehnen2010::step(
-            &av,
-            before[i],
-            d,
-            d / dt,
-            sim.p.curl2[i],
-            sim.p.sound[i],
-            dt,
-        );
+        let (w2, c) = (sim.p.curl2[i], sim.p.sound[i]);
+        let without_rule = cullen_dehnen2010::step(&av, cd(before[i], d, d / dt, w2, c), dt);
         compressing += (without_rule > before[i]) as usize;
-        let expect = engine_cd_step(&av, before[i], d, 0.0, sim.p.curl2[i], sim.p.sound[i], dt);
+        let expect = engine_cd_step(&av, cd(before[i], d, 0.0, w2, c), dt);
         assert_eq!(sim.p.alpha[i], expect, "particle {i}");
         assert!(
             sim.p.alpha[i] <= before[i],

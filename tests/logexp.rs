@@ -19,10 +19,8 @@ fn ulps(a: f64, b: f64) -> f64 {
 }
 
 proptest! {
-    /// ln(a/b) by the series within 4 ulp of the correctly rounded ln of the exact
-    /// ratio. Reference: ln a − ln b would lose digits near 1, so the ratio is built
-    /// exactly representable (b = 1) or the comparison is against ln of x = a/b
-    /// itself, which is exact for b = 1.
+    /// ln x by the series (u from a = x, b = 1, so that both sides take the log of
+    /// the same number) within 4 ulp of the standard library's `ln`.
     #[test]
     fn ln_series_matches_the_standard_library(x in 7.0f64 / 9.0..=9.0 / 7.0) {
         let u = ratio_u(x, 1.0);
@@ -111,9 +109,16 @@ fn batch_decay_is_the_exponential() {
             assert_eq!(out[i], (-y).exp(), "c {}", c[i]);
         }
         // The engine's step with it is the scalar step to those ulp.
+        let inputs = cullen_dehnen2010::Inputs {
+            alpha: 1.5,
+            div_v: 0.1,
+            ddiv_dt: 0.0,
+            curl2: 0.0,
+            c: c[i],
+        };
         let (a, b) = (
-            cullen_dehnen2010::step_with_decay(&av, 1.5, 0.1, 0.0, 0.0, c[i], out[i]),
-            cullen_dehnen2010::step(&av, 1.5, 0.1, 0.0, 0.0, c[i], dt),
+            cullen_dehnen2010::step_with_decay(&av, inputs, out[i]),
+            cullen_dehnen2010::step(&av, inputs, dt),
         );
         assert!(ulps(a, b) <= 4.0, "c {}: {a} against {b}", c[i]);
     }

@@ -4,8 +4,9 @@
 //! The switches read ∇·v_i = −ln(ρ_i^{n+1}/ρ_i^n)/Δt, whose ratio lies within a few
 //! per cent of 1 (a step moves particles by a small fraction of h), and the
 //! Cullen–Dehnen decay e^{−Δt/τ_i} with Δt/τ_i = Δt C c_i/h ~ 10⁻³. The standard
-//! library's `ln` and `exp` are calls that keep the per-particle loops scalar (0.45 ms
-//! of a 28 ms step at 32³, docs/performance.md); these are polynomials that the
+//! library's `ln` and `exp` are calls that keep the per-particle loops scalar
+//! (Cullen–Dehnen's update took 0.8 ms of a 28 ms step at 32³, 0.3 ms with these,
+//! docs/performance.md); these are polynomials that the
 //! loops evaluate eight particles at a time, each valid on a stated range, and the
 //! callers hand the (rare) arguments outside it to the standard library.
 //!

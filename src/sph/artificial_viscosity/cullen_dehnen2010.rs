@@ -51,41 +51,40 @@ pub fn decay_exponent(p: &AvParams, c: f64, dt: f64) -> f64 {
     dt / tau
 }
 
+/// What the switch reads of one particle for one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inputs {
+    /// α_i before the step.
+    pub alpha: f64,
+    /// ∇·v_i over the step.
+    pub div_v: f64,
+    /// d(∇·v_i)/dt (0 on a run's first step).
+    pub ddiv_dt: f64,
+    /// |∇×v_i|² (the limiter's last sum).
+    pub curl2: f64,
+    /// The sound speed c_i.
+    pub c: f64,
+}
+
 /// α after a step of `dt`.
 #[inline]
-pub fn step(
-    p: &AvParams,
-    alpha: f64,
-    div_v: f64,
-    ddiv_dt: f64,
-    curl2: f64,
-    c: f64,
-    dt: f64,
-) -> f64 {
-    let decay = (-decay_exponent(p, c, dt)).exp();
-    step_with_decay(p, alpha, div_v, ddiv_dt, curl2, c, decay)
+pub fn step(p: &AvParams, s: Inputs, dt: f64) -> f64 {
+    let decay = (-decay_exponent(p, s.c, dt)).exp();
+    step_with_decay(p, s, decay)
 }
 
 /// [`step`] with its decay factor e^{−Δt/τ} given (the engine's batch forms it
 /// eight particles at a time, `logexp.rs`). No branch the compiler cannot turn into
 /// a select.
 #[inline(always)]
-pub fn step_with_decay(
-    p: &AvParams,
-    alpha: f64,
-    div_v: f64,
-    ddiv_dt: f64,
-    curl2: f64,
-    c: f64,
-    decay: f64,
-) -> f64 {
-    let a = limiter(div_v, curl2) * (-ddiv_dt).max(0.0);
+pub fn step_with_decay(p: &AvParams, s: Inputs, decay: f64) -> f64 {
+    let a = limiter(s.div_v, s.curl2) * (-s.ddiv_dt).max(0.0);
     let h2a = p.h * p.h * a;
-    let loc = (p.alpha_max * h2a / (c * c + h2a)).max(p.alpha_min);
-    if alpha < loc {
+    let loc = (p.alpha_max * h2a / (s.c * s.c + h2a)).max(p.alpha_min);
+    if s.alpha < loc {
         loc
     } else {
-        loc + (alpha - loc) * decay
+        loc + (s.alpha - loc) * decay
     }
 }
 

@@ -121,8 +121,8 @@ impl AvParams {
     /// switch then stores what its next step compares with (`rho_prev` ← ρ,
     /// `div_v_prev` ← ∇·v). The logarithm and Cullen–Dehnen's decay e^{−Δt/τ} are
     /// the vectorisable series of `sph/logexp.rs` (the standard library's calls
-    /// outside their ranges): within a few ulp of `ln` and `exp`, four times faster
-    /// than the scalar loop with them (docs/performance.md).
+    /// outside their ranges): within a few ulp of `ln` and `exp`; Cullen–Dehnen's
+    /// update 2.4–2.9 times faster than the scalar loop with them (docs/performance.md).
     pub fn update(&self, dt: f64, p: &mut Particles, first_step: bool) {
         use rayon::prelude::*;
         const CHUNK: usize = crate::sph::neighbours::CHUNK;
@@ -181,9 +181,14 @@ impl AvParams {
                             } else {
                                 (d[i] - d_prev[i]) / dt
                             };
-                            a[i] = cullen_dehnen2010::step_with_decay(
-                                &params, a[i], d[i], ddiv_dt, w2[i], c[i], e[i],
-                            );
+                            let inputs = cullen_dehnen2010::Inputs {
+                                alpha: a[i],
+                                div_v: d[i],
+                                ddiv_dt,
+                                curl2: w2[i],
+                                c: c[i],
+                            };
+                            a[i] = cullen_dehnen2010::step_with_decay(&params, inputs, e[i]);
                             d_prev[i] = d[i];
                             r_prev[i] = r[i];
                         }
