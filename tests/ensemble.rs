@@ -193,6 +193,104 @@ fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[St
     assert!(checked >= 12, "only {checked} headline measures checked");
 }
 
+/// `merge --scatter`: runs whose Δt differs (as each run's Mach pilot makes it) are
+/// refused as one pooled ensemble but compared side by side — each run's own final
+/// headline values, their mean, min and max, no pooled value, each run's Δt listed —
+/// and a run of another scene is refused there too.
+#[test]
+fn merge_scatter_compares_runs_of_other_dt_by_their_own_values() {
+    let root = tmp("scatter");
+    let sc = scene(&root);
+    let run = |name: &str, sets: &[&str]| {
+        let d = root.join(name).display().to_string();
+        let mut a = vec!["stream", sc.as_str(), "--out", d.as_str(), "--quiet"];
+        for s in sets {
+            a.extend(["--set", s]);
+        }
+        a.extend([
+            "--stages",
+            "global,acceleration",
+            "--lags",
+            "1",
+            "--every",
+            "30",
+            "--batch",
+            "5",
+        ]);
+        let (code, _, err) = common::sphturb_json(&a);
+        assert_eq!(code, Some(0), "{err}");
+        d
+    };
+    let a = run("a", &["seed=11"]);
+    let b = run("b", &["seed=12", "time.fixed_dt=0.004"]);
+    let (code, _, err) = common::sphturb_json(&["merge", &a, &b]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--scatter"), "{err}");
+    let (code, lines, err) = common::sphturb_json(&["merge", "--scatter", &a, &b]);
+    assert_eq!(code, Some(0), "{err}");
+    let own: Vec<Vec<(String, Value)>> = [&a, &b]
+        .iter()
+        .map(|d| {
+            let l: Vec<Value> = common::dir_stats(Path::new(d.as_str()))
+                .iter()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+            finals(&l)
+        })
+        .collect();
+    assert_eq!(lines.len(), 2, "global and acceleration have headlines");
+    for l in &lines {
+        assert_eq!(l["mode"], "side-by-side");
+        assert_eq!(l["seeds"], serde_json::json!([11, 12]));
+        let stage = l["stage"].as_str().unwrap();
+        let dts: Vec<f64> = l["report"]["calibration"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["fixed_dt"].as_f64().unwrap())
+            .collect();
+        assert_eq!(dts, [0.005, 0.004]);
+        let measures = l["report"]["member_scatter"]["measures"]
+            .as_object()
+            .unwrap();
+        let mut checked = 0;
+        for (name, m) in measures {
+            let ptr = m["pointer"].as_str().unwrap();
+            let want: Vec<Option<f64>> = own
+                .iter()
+                .map(|o| {
+                    let r = &o.iter().find(|(n, _)| n == stage).unwrap().1;
+                    r.pointer(ptr).and_then(Value::as_f64)
+                })
+                .collect();
+            let got: Vec<Option<f64>> = m["members"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(Value::as_f64)
+                .collect();
+            assert_eq!(got, want, "{stage} {name}: each run's own final value");
+            assert_eq!(m["merged"], Value::Null, "{stage} {name}: nothing pooled");
+            if let [Some(x), Some(y)] = want[..] {
+                assert_eq!(m["min"].as_f64(), Some(x.min(y)));
+                assert_eq!(m["max"].as_f64(), Some(x.max(y)));
+                let mean = m["mean"].as_f64().unwrap();
+                assert!((mean - (x + y) / 2.0).abs() <= 1e-12 * mean.abs().max(1e-300));
+                checked += 1;
+            }
+        }
+        assert!(
+            checked >= 2,
+            "{stage}: only {checked} measures with two values"
+        );
+    }
+    let other = run("other", &["seed=13", "viscosity.nu=2e-3"]);
+    let (code, _, err) = common::sphturb_json(&["merge", "--scatter", &a, &other]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("not runs of one experiment"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 #[test]
 fn ensemble_refusals_name_the_option() {
     let root = tmp("refuse");

@@ -118,6 +118,11 @@ pub enum Command {
         /// The run directories (`stream --out DIR`), in member order.
         #[arg(required = true)]
         dirs: Vec<String>,
+        /// Do not pool the runs' frames: report each run's own headline values side
+        /// by side (mean, sd, sd/√K, min, max). For runs that calibrated c_s or Δt
+        /// themselves, e.g. each with its own Mach pilot.
+        #[arg(long)]
+        scatter: bool,
         /// Write the JSON lines to this file instead of stdout.
         #[arg(long, short)]
         output: Option<String>,

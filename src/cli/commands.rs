@@ -68,7 +68,11 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode> {
             allow_build_change,
         } => reproduce(&tier, out, threads, quiet, allow_build_change),
         Command::Report { dir } => report(&dir),
-        Command::Merge { dirs, output } => merge(&dirs, &output),
+        Command::Merge {
+            dirs,
+            output,
+            scatter,
+        } => merge(&dirs, &output, scatter),
     }
 }
 
@@ -522,10 +526,16 @@ fn ensemble_size(a: &StreamArgs) -> Result<Option<usize>> {
     Ok(Some(k))
 }
 
-/// `sphturb merge DIR…`: the merged final stats records.
-fn merge(dirs: &[String], output: &Option<String>) -> Result<ExitCode> {
+/// `sphturb merge [--scatter] DIR…`: the combined final stats records.
+fn merge(dirs: &[String], output: &Option<String>, scatter: bool) -> Result<ExitCode> {
+    use crate::analysis::merge_runs::{merge_runs, MergeMode};
     let paths: Vec<&Path> = dirs.iter().map(Path::new).collect();
-    let records = crate::analysis::merge_runs::merge_runs(&paths)?;
+    let mode = if scatter {
+        MergeMode::SideBySide
+    } else {
+        MergeMode::Pooled
+    };
+    let records = merge_runs(&paths, mode)?;
     with_output(output, |w| {
         for r in &records {
             serde_json::to_writer(&mut *w, r)?;

@@ -10,8 +10,10 @@
 //! pointers into its report) the block holds every member's own value x_r (its share
 //! reported alone, exactly that member's report), their mean x̄ = Σ x_r / K, the sample
 //! standard deviation s = (Σ (x_r − x̄)² / (K − 1))^½ and the mean's standard error
-//! s/√K, beside the merged report's value (pooled: a ratio of sums such as the
-//! flatness ⟨a⁴⟩/⟨a²⟩² is not the mean of the members' ratios).
+//! s/√K, the smallest and the largest value, beside the merged report's value
+//! (pooled: a ratio of sums such as the flatness ⟨a⁴⟩/⟨a²⟩² is not the mean of the
+//! members' ratios; null where the runs were compared side by side, `sphturb merge
+//! --scatter`).
 //!
 //! A member whose report has no value (null, not a number) is left out of the
 //! mean and counted in `missing`; with fewer than two values s and its error are null.
@@ -69,6 +71,7 @@ pub fn member_scatter(headlines: &[&str], merged: &Value, members: &[Value]) -> 
     for &p in headlines {
         let values: Vec<Option<f64>> = members.iter().map(|m| number_at(m, p)).collect();
         let s = scatter(&values);
+        let present = || values.iter().flatten().copied();
         measures.insert(
             p.trim_start_matches('/').replace('/', "."),
             json!({
@@ -78,6 +81,8 @@ pub fn member_scatter(headlines: &[&str], merged: &Value, members: &[Value]) -> 
                 "mean": s.mean,
                 "sd": s.sd,
                 "se": s.se,
+                "min": present().reduce(f64::min),
+                "max": present().reduce(f64::max),
                 "merged": number_at(merged, p),
             }),
         );
@@ -85,7 +90,7 @@ pub fn member_scatter(headlines: &[&str], merged: &Value, members: &[Value]) -> 
     json!({
         "members": members.len(),
         "measures": measures,
-        "definition": "per headline: each member's own value (its share reported alone), their mean, sample sd and se = sd/√K (independent realisations: it includes the slow fluctuations a window's batch errors miss), and the merged (pooled) report's value",
+        "definition": "per headline: each member's own value (its share reported alone), their mean, sample sd and se = sd/√K (independent realisations: it includes the slow fluctuations a window's batch errors miss), min and max, and the merged (pooled) report's value (null when the runs are compared side by side)",
     })
 }
 
@@ -119,9 +124,17 @@ mod tests {
         assert_eq!(ab["mean"], 2.0);
         assert_eq!(ab["se"], 1.0);
         assert_eq!(ab["merged"], 2.5);
+        assert_eq!(
+            (ab["min"].as_f64(), ab["max"].as_f64()),
+            (Some(1.0), Some(3.0))
+        );
         let c = &block["measures"]["c"];
         assert_eq!(c["missing"], 1);
         assert_eq!(c["mean"], 5.0);
         assert_eq!(c["sd"], Value::Null);
+        assert_eq!(
+            (c["min"].as_f64(), c["max"].as_f64()),
+            (Some(5.0), Some(5.0))
+        );
     }
 }
