@@ -127,12 +127,9 @@ fn a_two_member_ensemble_equals_the_merge_of_the_two_single_runs() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
-/// The ensemble's `member_scatter` blocks against the members' own single runs: each
-/// value is the member's final report at the pointer, and the mean, sd and se are
-/// their definitions (member_scatter.rs).
-fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[String]) {
-    let own: Vec<Vec<(String, Value)>> = dirs
-        .iter()
+/// Each run directory's final stage reports.
+fn own_finals(dirs: &[String]) -> Vec<Vec<(String, Value)>> {
+    dirs.iter()
         .map(|d| {
             let lines: Vec<Value> = common::dir_stats(Path::new(d))
                 .iter()
@@ -140,7 +137,34 @@ fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[St
                 .collect();
             finals(&lines)
         })
-        .collect();
+        .collect()
+}
+
+/// The value at `ptr` in each run's final report of `stage`.
+fn own_values(own: &[Vec<(String, Value)>], stage: &str, ptr: &str) -> Vec<Option<f64>> {
+    own.iter()
+        .map(|o| {
+            let r = &o.iter().find(|(n, _)| n == stage).unwrap().1;
+            r.pointer(ptr).and_then(Value::as_f64)
+        })
+        .collect()
+}
+
+/// The members' values a `member_scatter` measure lists.
+fn listed_values(m: &Value) -> Vec<Option<f64>> {
+    m["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(Value::as_f64)
+        .collect()
+}
+
+/// The ensemble's `member_scatter` blocks against the members' own single runs: each
+/// value is the member's final report at the pointer, and the mean, sd and se are
+/// their definitions (member_scatter.rs).
+fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[String]) {
+    let own = own_finals(dirs);
     let mut checked = 0;
     for (stage, rep) in ens {
         let Some(block) = rep.get("member_scatter") else {
@@ -149,19 +173,7 @@ fn member_scatter_is_each_members_own_report(ens: &[(String, Value)], dirs: &[St
         assert_eq!(block["members"], 2);
         for (name, m) in block["measures"].as_object().unwrap() {
             let ptr = m["pointer"].as_str().unwrap();
-            let want: Vec<Option<f64>> = own
-                .iter()
-                .map(|o| {
-                    let r = &o.iter().find(|(n, _)| n == stage).unwrap().1;
-                    r.pointer(ptr).and_then(Value::as_f64)
-                })
-                .collect();
-            let got: Vec<Option<f64>> = m["members"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(Value::as_f64)
-                .collect();
+            let (want, got) = (own_values(&own, stage, ptr), listed_values(m));
             assert_eq!(got, want, "{stage} {name}: the members' own values");
             assert_eq!(
                 m["merged"].as_f64(),
@@ -228,16 +240,7 @@ fn merge_scatter_compares_runs_of_other_dt_by_their_own_values() {
     assert!(err.contains("--scatter"), "{err}");
     let (code, lines, err) = common::sphturb_json(&["merge", "--scatter", &a, &b]);
     assert_eq!(code, Some(0), "{err}");
-    let own: Vec<Vec<(String, Value)>> = [&a, &b]
-        .iter()
-        .map(|d| {
-            let l: Vec<Value> = common::dir_stats(Path::new(d.as_str()))
-                .iter()
-                .map(|l| serde_json::from_str(l).unwrap())
-                .collect();
-            finals(&l)
-        })
-        .collect();
+    let own = own_finals(&[a.clone(), b.clone()]);
     assert_eq!(lines.len(), 2, "global and acceleration have headlines");
     for l in &lines {
         assert_eq!(l["mode"], "side-by-side");
@@ -256,19 +259,7 @@ fn merge_scatter_compares_runs_of_other_dt_by_their_own_values() {
         let mut checked = 0;
         for (name, m) in measures {
             let ptr = m["pointer"].as_str().unwrap();
-            let want: Vec<Option<f64>> = own
-                .iter()
-                .map(|o| {
-                    let r = &o.iter().find(|(n, _)| n == stage).unwrap().1;
-                    r.pointer(ptr).and_then(Value::as_f64)
-                })
-                .collect();
-            let got: Vec<Option<f64>> = m["members"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(Value::as_f64)
-                .collect();
+            let (want, got) = (own_values(&own, stage, ptr), listed_values(m));
             assert_eq!(got, want, "{stage} {name}: each run's own final value");
             assert_eq!(m["merged"], Value::Null, "{stage} {name}: nothing pooled");
             if let [Some(x), Some(y)] = want[..] {
