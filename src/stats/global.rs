@@ -18,9 +18,10 @@
 //! two samples), the artificial
 //! viscosity's rate ε_AV, the E_k drift (least-squares slope of E_k(t) times the
 //! window's duration, over ⟨E_k⟩) with the standard error a stationary flow's
-//! fluctuations give it (`stationarity::drift_standard_error`: from the variance and
-//! the integrated autocorrelation time τ_int of the E_k batch means; `e_kin_trend`
-//! says whether |drift| exceeds 2 SE), the same drift over the window's last
+//! fluctuations give it (`stationarity::drift_standard_error`: the variance and the
+//! correlation time τ of an Ornstein–Uhlenbeck fluctuation about a line, fitted to the
+//! E_k batch means by restricted maximum likelihood; `e_kin_trend` says whether
+//! |drift| exceeds 2 SE, with at least 5 independent samples), the same drift over the window's last
 //! [`TAIL_T_DYN`] dynamical times `e_kin_drift_last_4_t_dyn` (T_D = L/(2⟨v′⟩) of the
 //! window; from the E_k batch means, `stationarity::trailing_drift`; absent while the
 //! window is shorter) and the energy balance between the first and the
@@ -376,7 +377,7 @@ impl Stage for GlobalStats {
             "e_kin_tau_int": drift_error.map(|e| e.1),
             "e_kin_independent_samples": drift_error.map(|e| e.2),
             "e_kin_trend": match (drift, drift_error) {
-                (Some(_), Some((_, _, n))) if n < 5.0 => Some("window too short to tell a trend from a fluctuation: fewer than 5 independent samples of E_k (SE a lower bound)"),
+                (Some(_), Some((_, _, n))) if n < 5.0 => Some("window too short to tell a trend from a fluctuation: fewer than 5 independent samples of E_k (the SE itself uncertain)"),
                 (Some(d), Some((se, _, _))) if d.abs() > 2.0 * se => Some("significant: |drift| > 2 SE"),
                 (Some(_), Some(_)) => Some("within the fluctuations of a stationary flow: |drift| ≤ 2 SE"),
                 _ => None,

@@ -1,6 +1,14 @@
 //! The stationarity gate of `stream --start auto`: the statistics window opens when
 //! E_k is steady and the energy budget balances (rule below). Its state is plain data
 //! so that checkpoints keep it.
+//!
+//! And the error of E_k's drift over a window (`drift_standard_error`, the global
+//! stage's `e_kin_drift_se` and the last 4 T_D's `se`): the scatter a stationary flow
+//! would give it, from a line plus an Ornstein–Uhlenbeck fluctuation fitted to the
+//! E_k batch means by restricted maximum likelihood (Patterson & Thompson 1971,
+//! Biometrika 58, 545), the batch means treated as averages of the process over their
+//! batch. Invariants (tested): on OU series the SE follows the drifts' scatter from
+//! windows of 2 to 80 τ; round-off in the data moves it by round-off.
 
 /// The `--start auto` rule: E_k averaged over consecutive windows of `window` frames;
 /// the flow is stationary at the end of the first window whose mean E_k differs from
@@ -88,92 +96,43 @@ impl StationarityDetector {
 
 /// The standard error of a relative drift D = (slope of x(t)) × W / ⟨x⟩ that a
 /// *stationary* correlated series would show, from its batch means `values` at
-/// times `times` (batches of equal duration Δ; the series of several ensemble
-/// members may follow one another, a time that goes back starting the next): with
-/// σ² the variance of the batch means about their least-squares line (a trend is not
-/// a fluctuation) and τ_int = Δ(½ + Σ_{k≥1} ρ_k) the residuals' integrated
-/// autocorrelation time (the sum stops before the first ρ_k ≤ 0), the slope's
-/// variance is σ² Σ_ij (t_i − t̄)(t_j − t̄) exp(−|t_i − t_j|/τ_int) / S_tt², pairs
-/// within a member only (exact for an Ornstein–Uhlenbeck process of that τ_int; for
-/// W ≫ τ_int it is 12 (σ/⟨x⟩)²/n_eff, n_eff = B Δ/(2τ_int) independent samples).
-/// Returns (SE of D, τ_int, n_eff); None with fewer than 8 batches or a zero mean.
+/// times `times` (the series of several ensemble members may follow one another, a
+/// time that goes back starting the next; members are independent): x(t) is modelled
+/// as a line plus an Ornstein–Uhlenbeck fluctuation of variance σ² and correlation
+/// time τ, both fitted to the batch means by restricted maximum likelihood
+/// ([`fit_ou`]), and the least-squares slope's variance is Σ_kl w_k w_l C_kl, w_k =
+/// (t_k − t̄)/S_tt, with C the covariance of the OU process's batch means
+/// ([`BatchCovariance`]; pairs within a member). Returns (SE of D, τ, n_eff = B Δ/(2τ)
+/// independent samples, Δ one batch's duration); None with fewer than 8 batches or a
+/// zero mean.
 ///
-/// A window sees its own slow fluctuations only partly: on Ornstein–Uhlenbeck series
-/// the SE is 0.74 of the true scatter over W = 20 τ and 0.42 over W = 4 τ (tested).
-/// So with n_eff < 5 the SE is a lower bound and no trend test is made (the global
-/// stage says so); the scatter of the members' drifts in an ensemble is the direct
-/// measure there.
+/// Why this form: the residuals about a line fitted to a window of a few τ have a
+/// smaller variance and a shorter correlation time than the process (the line absorbs
+/// the slow part of the fluctuation). Moment estimates from them — the residuals'
+/// variance and the sum of their autocorrelations, used here until 2026-12-24 — gave
+/// 0.74 of the drift's true scatter over W = 20 τ and 0.42 over W = 4 τ; on 48 paper
+/// runs the last 4 T_D's SE was 0.05 against a scatter of 0.13 between the runs. The
+/// restricted likelihood counts the two degrees of freedom the line takes (Patterson
+/// & Thompson 1971, Biometrika 58, 545), and modelling the batch means as averages of
+/// the process (not as samples of it, whose exponential fit reads τ 1.5 times too
+/// long) keeps τ unbiased; on Ornstein–Uhlenbeck series the SE then follows the
+/// drift's scatter from W = 2 τ to 80 τ (the test states the agreement).
 pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, f64)> {
     let b = values.len();
     if b < 8 || times.len() != b {
         return None;
     }
-    // Residuals about the least-squares line: a trend is not a fluctuation.
-    let Line {
-        slope,
-        mean,
-        tm,
-        stt,
-    } = least_squares_slope(values, times);
-    if mean == 0.0 || !mean.is_finite() {
+    let Line { mean, tm, stt, .. } = least_squares_slope(values, times);
+    if mean == 0.0 || !mean.is_finite() || stt <= 0.0 {
         return None;
     }
-    let res: Vec<f64> = times
-        .iter()
-        .zip(values)
-        .map(|(t, v)| v - mean - slope * (t - tm))
-        .collect();
-    let var = res.iter().map(|r| r * r).sum::<f64>() / (b - 2) as f64;
-    let mut gaps: Vec<f64> = times
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .filter(|g| *g > 0.0)
-        .collect();
-    if gaps.is_empty() || var <= 0.0 {
-        return None;
-    }
-    gaps.sort_by(f64::total_cmp);
-    let dt = gaps[gaps.len() / 2];
-    let c0 = res.iter().map(|r| r * r).sum::<f64>() / b as f64;
-    let mut sum_rho = 0.0;
-    for k in 1..b / 2 {
-        let ck = (0..b - k).map(|i| res[i] * res[i + k]).sum::<f64>() / b as f64;
-        let rho = ck / c0;
-        if rho <= 0.0 {
-            break;
-        }
-        sum_rho += rho;
-    }
-    let tau = dt * (0.5 + sum_rho);
-    let n_eff = b as f64 * dt / (2.0 * tau);
-    // The slope's variance for residuals correlated as σ² exp(−|Δt|/τ_int) within a
-    // member's series (a time that goes back starts the next member: independent):
-    // var(slope) = σ² Σ_ij (t_i − t̄)(t_j − t̄) ρ_ij / S_tt². Exact for an
-    // Ornstein–Uhlenbeck series, and it stays right for windows of a few τ_int, where
-    // the large-window form 12 (σ/⟨x⟩)²/n_eff overstates the drift's scatter.
-    let mut member = vec![0usize; b];
-    for i in 1..b {
-        member[i] = member[i - 1] + usize::from(times[i] < times[i - 1]);
-    }
-    // Pairs more than CUTOFF τ_int apart weigh e^−40 ≈ 4e-18 of a diagonal term:
-    // left out, the sum costs O(B × the batches within 40 τ_int) instead of O(B²)
-    // (a week-long run has 10⁵ batches). A member's times increase, so each i walks
-    // forward to the first partner beyond the cutoff or in the next member.
-    const CUTOFF: f64 = 40.0;
-    let dev: Vec<f64> = times.iter().map(|t| t - tm).collect();
-    let mut sum = 0.0;
-    for i in 0..b {
-        let mut off = 0.0;
-        for j in i + 1..b {
-            let gap = times[j] - times[i];
-            if member[j] != member[i] || gap > CUTOFF * tau {
-                break;
-            }
-            off += dev[j] * (-gap / tau).exp();
-        }
-        sum += dev[i] * (dev[i] + 2.0 * off);
-    }
-    let var_slope = var * sum / (stt * stt);
+    let dt = median_gap(times)?;
+    let fit = fit_ou(values, times)?;
+    let w: Vec<f64> = times.iter().map(|t| (t - tm) / stt).collect();
+    let c = BatchCovariance::new(dt / fit.tau);
+    let form = c.variance * w.iter().map(|w| w * w).sum::<f64>()
+        + c.lagged * exponential_pair_sum(&w, times, fit.tau);
+    let var_slope = fit.variance * form;
     // The drift's window: one member's span (members share their times).
     let (lo, hi) = times
         .iter()
@@ -181,7 +140,214 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
             (a.0.min(t), a.1.max(t))
         });
     let span = hi - lo + dt;
-    Some((var_slope.sqrt() * span / mean.abs(), tau, n_eff))
+    let n_eff = b as f64 * dt / (2.0 * fit.tau);
+    Some((
+        var_slope.max(0.0).sqrt() * span / mean.abs(),
+        fit.tau,
+        n_eff,
+    ))
+}
+
+/// One batch's duration: the median of the positive gaps between consecutive times.
+fn median_gap(times: &[f64]) -> Option<f64> {
+    let mut gaps: Vec<f64> = times
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|g| *g > 0.0)
+        .collect();
+    if gaps.is_empty() {
+        return None;
+    }
+    gaps.sort_by(f64::total_cmp);
+    Some(gaps[gaps.len() / 2])
+}
+
+/// Σ_{i≠j} w_i w_j exp(−|t_i − t_j|/τ) over the pairs within a member (a time that
+/// does not increase starts the next member), in O(B): within a member the sum over
+/// earlier partners obeys S_j = e^{−(t_j − t_{j−1})/τ} (S_{j−1} + w_{j−1}), and the
+/// pair sum is 2 Σ_j w_j S_j. Exact (no cutoff), each factor ≤ 1.
+pub fn exponential_pair_sum(w: &[f64], times: &[f64], tau: f64) -> f64 {
+    let mut pairs = 0.0;
+    let mut s = 0.0;
+    for j in 0..w.len() {
+        if j == 0 || times[j] <= times[j - 1] {
+            s = 0.0;
+        } else {
+            s = (-(times[j] - times[j - 1]) / tau).exp() * (s + w[j - 1]);
+        }
+        pairs += 2.0 * w[j] * s;
+    }
+    pairs
+}
+
+/// The covariances, in units of σ², of the means over consecutive batches of duration
+/// Δ of an Ornstein–Uhlenbeck process of variance σ² and correlation time τ (r = Δ/τ,
+/// φ = e^{−r}): Var = 2(r − 1 + φ)/r², and for batches L ≥ 1 apart
+/// Cov = `lagged` × φ^L, `lagged` = (1 − φ)²/(r² φ) (double integrals of e^{−|s−u|/τ}).
+/// As r → 0 both tend to 1 (point samples).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BatchCovariance {
+    pub variance: f64,
+    pub lagged: f64,
+}
+
+impl BatchCovariance {
+    pub fn new(r: f64) -> Self {
+        let one_minus_phi = -(-r).exp_m1();
+        BatchCovariance {
+            variance: 2.0 * (r - one_minus_phi) / (r * r),
+            lagged: one_minus_phi * one_minus_phi / (r * r) * r.exp(),
+        }
+    }
+}
+
+/// An Ornstein–Uhlenbeck fluctuation about a line, fitted to a series of batch means:
+/// x(t) = a + b t + e(t), cov(e(s), e(u)) = σ² exp(−|s − u|/τ) within a member.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OuFit {
+    /// σ², the fluctuation's stationary variance (not the residuals' about the line).
+    pub variance: f64,
+    /// τ, its correlation time (the integrated autocorrelation time of an OU process).
+    pub tau: f64,
+}
+
+/// The restricted (residual) maximum-likelihood fit of [`OuFit`] to the batch means
+/// `values` at `times` (members as in [`drift_standard_error`]; one line through all
+/// of them; each batch's duration the gap to the previous time, a member's first
+/// batch the median gap Δ):
+/// −2 ℓ_R(τ) = (B − 2) ln σ̂²(τ) + ln |R_τ| + ln |Xᵀ R_τ⁻¹ X|, σ̂² = rᵀ R_τ⁻¹ r/(B − 2),
+/// r the residuals of the generalised least-squares line, X = [1, t], R_τ the batch
+/// means' correlation matrix. The batch means of an OU process are a hidden-state
+/// model — the state x_k at a batch's end evolves as x_k = φ x_{k−1} + η_k, the
+/// batch mean is y_k = a x_{k−1} + ζ_k with a = (1 − φ)/r, Var η = 1 − φ²,
+/// Var ζ = 2(r − 1 + φ)/r² − a², Cov(η, ζ) = a (1 − φ) (units of σ²) — so a Kalman
+/// filter gives the innovations that whiten R_τ and ln |R_τ| = Σ ln S_k, in O(B).
+/// τ is maximised over [Δ/10, 100 W] (W the span): a grid of 64 logarithmic steps,
+/// then golden sections about the best step and one parabolic step (so that τ is a
+/// smooth function of the data: round-off in, round-off out). None with fewer than 4
+/// batches, fewer than two distinct times or a series that a line fits exactly.
+pub fn fit_ou(values: &[f64], times: &[f64]) -> Option<OuFit> {
+    let b = values.len();
+    if b < 4 || times.len() != b {
+        return None;
+    }
+    let dt = median_gap(times)?;
+    let (lo, hi) = times
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
+            (a.0.min(t), a.1.max(t))
+        });
+    let span = hi - lo + dt;
+    let tm = times.iter().sum::<f64>() / b as f64;
+    let scale = values.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    let y: Vec<f64> = values.iter().map(|v| v / scale).collect();
+    let t: Vec<f64> = times.iter().map(|t| (t - tm) / span).collect();
+    // −2 ℓ_R and σ̂² at τ (None: a degenerate design or a zero residual).
+    let neg2ll = |tau: f64| -> Option<(f64, f64)> {
+        let mut a = [[0.0; 2]; 2];
+        let (mut r1, mut r2, mut yy, mut logdet) = (0.0, 0.0, 0.0, 0.0);
+        // Filtered state means for the columns y, 1, t and the state variance.
+        let (mut m, mut p) = ([0.0; 3], 1.0);
+        for k in 0..b {
+            let start = k == 0 || times[k] <= times[k - 1];
+            let r = if start { dt } else { times[k] - times[k - 1] } / tau;
+            if start {
+                (m, p) = ([0.0; 3], 1.0);
+            }
+            let one_minus_phi = -(-r).exp_m1();
+            let phi = 1.0 - one_minus_phi;
+            let gain_a = one_minus_phi / r;
+            let var_y = BatchCovariance::new(r).variance;
+            let var_zeta = var_y - gain_a * gain_a;
+            let s = gain_a * gain_a * p + var_zeta;
+            let cross = phi * gain_a * p + gain_a * one_minus_phi;
+            let kg = cross / s;
+            let sq = s.sqrt();
+            let col = [y[k], 1.0, t[k]];
+            let mut u = [0.0; 3];
+            for j in 0..3 {
+                let innovation = col[j] - gain_a * m[j];
+                u[j] = innovation / sq;
+                m[j] = phi * m[j] + kg * innovation;
+            }
+            p = (phi * phi * p + (1.0 - phi * phi) - kg * kg * s).max(0.0);
+            logdet += s.ln();
+            a[0][0] += u[1] * u[1];
+            a[0][1] += u[1] * u[2];
+            a[1][1] += u[2] * u[2];
+            r1 += u[1] * u[0];
+            r2 += u[2] * u[0];
+            yy += u[0] * u[0];
+        }
+        let det = a[0][0] * a[1][1] - a[0][1] * a[0][1];
+        if det.is_nan() || det <= 0.0 {
+            return None;
+        }
+        let rss = yy - (a[1][1] * r1 * r1 - 2.0 * a[0][1] * r1 * r2 + a[0][0] * r2 * r2) / det;
+        let var = rss / (b - 2) as f64;
+        if !(var > 0.0 && var.is_finite()) {
+            return None;
+        }
+        Some(((b - 2) as f64 * var.ln() + logdet + det.ln(), var))
+    };
+    const STEPS: usize = 64;
+    let (ln_lo, ln_hi) = ((dt / 10.0).ln(), (100.0 * span).ln());
+    let at = |k: f64| (ln_lo + (ln_hi - ln_lo) * k / STEPS as f64).exp();
+    let mut best: Option<(usize, f64)> = None;
+    for k in 0..=STEPS {
+        if let Some((v, _)) = neg2ll(at(k as f64)) {
+            if best.is_none_or(|(_, bv)| v < bv) {
+                best = Some((k, v));
+            }
+        }
+    }
+    let (k, _) = best?;
+    // Golden sections on the grid coordinate between the best point's neighbours.
+    let f = |x: f64| neg2ll(at(x)).map_or(f64::INFINITY, |v| v.0);
+    let (mut lo_x, mut hi_x) = (k.saturating_sub(1) as f64, (k + 1).min(STEPS) as f64);
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut x1, mut x2) = (hi_x - g * (hi_x - lo_x), lo_x + g * (hi_x - lo_x));
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    for _ in 0..40 {
+        if f1 < f2 {
+            hi_x = x2;
+            (x2, f2) = (x1, f1);
+            x1 = hi_x - g * (hi_x - lo_x);
+            f1 = f(x1);
+        } else {
+            lo_x = x1;
+            (x1, f1) = (x2, f2);
+            x2 = lo_x + g * (hi_x - lo_x);
+            f2 = f(x2);
+        }
+    }
+    // The golden sections end where the likelihood's rounding hides its slope (√ε
+    // of a step), so round-off in the data would move their end by that much: a last
+    // parabolic step through three points a fixed 10⁻³ steps apart puts the minimum
+    // where a smooth function of the data does (round-off moves it by ≈ ε/10⁻³).
+    let mid = 0.5 * (lo_x + hi_x);
+    let h = 1e-3;
+    let x = if mid - h >= 0.0 && mid + h <= STEPS as f64 {
+        let (fm, f0, fp) = (f(mid - h), f(mid), f(mid + h));
+        let curvature = fp - 2.0 * f0 + fm;
+        let step = 0.5 * h * (fp - fm) / curvature;
+        if curvature > 0.0 && step.abs() < 2.0 * h {
+            mid - step
+        } else {
+            mid
+        }
+    } else {
+        mid
+    };
+    let tau = at(x);
+    let (_, var) = neg2ll(tau)?;
+    Some(OuFit {
+        variance: var * scale * scale,
+        tau,
+    })
 }
 
 /// A least-squares line through (t_i, x_i): its slope (0 without two distinct times),
@@ -269,13 +435,7 @@ pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<Traili
     let from = t.iter().copied().fold(f64::INFINITY, f64::min);
     let to = t.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     // One batch's duration: the median gap of a member's consecutive times.
-    let mut gaps: Vec<f64> = t
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .filter(|g| *g > 0.0)
-        .collect();
-    gaps.sort_by(f64::total_cmp);
-    let dt = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
+    let dt = median_gap(&t).unwrap_or(0.0);
     Some(TrailingDrift {
         drift: slope * (to - from + dt) / mean,
         se: drift_standard_error(&v, &t).map(|e| e.0),
@@ -315,11 +475,12 @@ mod tests {
         slope * (t[t.len() - 1] - t[0]) / (sx / n)
     }
 
-    /// Over `n` frames of 0.05 τ (τ = 1), 400 stationary OU series: (sd of their
-    /// drifts, mean estimated SE, mean τ_int).
-    fn scatter_and_estimate(n: usize) -> (f64, f64, f64) {
+    /// Over `n` frames of 0.01 τ (τ = 1) in batches of 20 (the global stage's batches
+    /// of a paper run: 20 frames, a tenth of τ), 400 stationary OU series: (sd of their
+    /// drifts, mean estimated SE, median fitted τ, share with |D| > 2 SE).
+    fn scatter_and_estimate(n: usize) -> (f64, f64, f64, f64) {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let (tau, dt, per_batch) = (1.0, 0.05, 4);
+        let (tau, dt, per_batch) = (1.0, 0.01, 20);
         let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
         let (mut drifts, mut ses, mut taus) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..400 {
@@ -334,35 +495,49 @@ mod tests {
         }
         let m = drifts.iter().sum::<f64>() / drifts.len() as f64;
         let var = drifts.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (drifts.len() - 1) as f64;
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        (var.sqrt(), mean(&ses), mean(&taus))
+        let out = drifts
+            .iter()
+            .zip(&ses)
+            .filter(|(d, se)| d.abs() > 2.0 * **se)
+            .count() as f64
+            / drifts.len() as f64;
+        taus.sort_by(f64::total_cmp);
+        let mean_se = ses.iter().sum::<f64>() / ses.len() as f64;
+        (var.sqrt(), mean_se, taus[taus.len() / 2], out)
     }
 
     #[test]
-    fn the_drift_error_matches_the_scatter_of_long_windows_and_is_a_lower_bound_for_short() {
-        // The sd of 400 drifts is known to 3.5%. Measured: over W = 20 τ the estimate
-        // is 0.228 against a scatter of 0.309 (τ_int comes out 0.68 τ: the ρ_k sum is
-        // truncated and biased low by the fitted line); over W = 4 τ (the 4–5 T_D
-        // window of a paper run, where τ_int of E_k is 1.25 T_D) 0.220 against 0.523:
-        // a window that short cannot see its own slow fluctuations.
-        let (sd, se, ti) = scatter_and_estimate(400);
-        assert!(ti > 0.6 && ti < 1.2, "τ_int {ti}");
-        let r = se / sd;
-        assert!(
-            r > 0.6 && r < 1.1,
-            "W = 20 τ: estimated {se} against the scatter {sd}"
-        );
-        let (sd, se, _) = scatter_and_estimate(80);
-        let r = se / sd;
-        assert!(
-            r > 0.2 && r < 0.7,
-            "W = 4 τ: estimated {se} against the scatter {sd}"
-        );
+    fn the_drift_error_follows_the_scatter_from_windows_of_two_to_eighty_tau() {
+        // 400 drifts per window, their sd known to 3.5%. Measured (SE / scatter, median
+        // fitted τ, share of |D| > 2 SE): W = 2 τ 0.83, 0.50, 0.24; 4 τ 0.94, 0.71,
+        // 0.20; 20 τ 1.02, 0.94, 0.10; 80 τ 0.95, 0.97, 0.08. The moment estimate this
+        // replaced gave 0.42 at 4 τ and 0.74 at 20 τ. In short windows the SE is right
+        // on average but uncertain itself (τ's quartiles at 4 τ: 0.35 and 4.7), so
+        // |D| > 2 SE is met by a fifth of stationary series there: the global stage
+        // makes no trend test below 5 independent samples (W < 10 τ).
+        for (w, lo, hi) in [
+            (2.0, 0.75, 1.1),
+            (4.0, 0.8, 1.1),
+            (20.0, 0.85, 1.15),
+            (80.0, 0.85, 1.15),
+        ] {
+            let (sd, se, tau, out) = scatter_and_estimate((w * 100.0) as usize);
+            let r = se / sd;
+            assert!(
+                r > lo && r < hi,
+                "W = {w} τ: estimated {se} against the scatter {sd}"
+            );
+            if w >= 20.0 {
+                assert!((tau - 1.0).abs() < 0.15, "W = {w} τ: median τ {tau}");
+                assert!(out < 0.12, "W = {w} τ: {out} of the drifts beyond 2 SE");
+            }
+        }
     }
 
     /// A series falling by 0.005 per unit time to t = 60, then rising by 0.01: over
     /// the last 40 only the rise is seen, D = 0.01 × W / ⟨x⟩ over that stretch
-    /// exactly, and the whole window's drift is a different number; a span longer
+    /// exactly (and no SE: nothing fluctuates), and the whole window's drift is a
+    /// different number; a span longer
     /// than the window has no trailing drift.
     #[test]
     fn trailing_drift_sees_only_the_last_stretch() {
@@ -376,7 +551,8 @@ mod tests {
         assert_eq!((d.from, d.to), (60.5, 99.5));
         let mean = x[60..].iter().sum::<f64>() / 40.0;
         assert!((d.drift - 0.01 * 40.0 / mean).abs() < 1e-12, "{}", d.drift);
-        assert!(d.se.is_some());
+        // A line fitted exactly leaves no fluctuation to measure: no SE.
+        assert_eq!(d.se, None);
         assert!((drift(&x, &t) - d.drift).abs() > 0.05);
         assert_eq!(trailing_drift(&x, &t, 100.0), None);
         // Two members with the same times: the pooled line, the same stretch.
@@ -410,12 +586,13 @@ mod tests {
         assert!(d > 3.0 * se, "drift {d}, error {se}");
     }
 
-    /// The slope variance's sum with the 40 τ_int cutoff equals the full double sum
-    /// over every pair within a member (2 members, a window of 300 τ_int).
+    /// The O(B) pair sum equals the double sum over every pair within a member (two
+    /// members, uneven times), and the SE is σ̂ (Σ_kl w_k w_l C_kl)^½ W/⟨x⟩ with the
+    /// batch covariance written out pair by pair.
     #[test]
-    fn drift_se_with_the_cutoff_equals_the_full_pair_sum() {
+    fn drift_se_is_its_pair_sum_written_out() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
-        let (dt, n) = (0.05, 6000);
+        let (dt, n) = (0.05, 400);
         let mut bv = Vec::new();
         let mut bt = Vec::new();
         for _ in 0..2 {
@@ -425,38 +602,107 @@ mod tests {
                 bt.push((4 * k) as f64 * dt + 1.5 * dt);
             }
         }
-        let (se, tau, _) = drift_standard_error(&bv, &bt).unwrap();
-        // The definition, every pair of a member.
         let b = bv.len();
-        let mean = bv.iter().sum::<f64>() / b as f64;
-        let tm = bt.iter().sum::<f64>() / b as f64;
-        let stt: f64 = bt.iter().map(|t| (t - tm).powi(2)).sum();
-        let slope = bt
-            .iter()
-            .zip(&bv)
-            .map(|(t, v)| (t - tm) * (v - mean))
-            .sum::<f64>()
-            / stt;
-        let res: Vec<f64> = bt
-            .iter()
-            .zip(&bv)
-            .map(|(t, v)| v - mean - slope * (t - tm))
-            .collect();
-        let var = res.iter().map(|r| r * r).sum::<f64>() / (b - 2) as f64;
         let half = b / 2;
-        let mut sum = 0.0;
+        let w: Vec<f64> = (0..b).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let mut uneven = bt.clone();
+        uneven[3] += 0.07;
+        let mut direct = 0.0;
         for i in 0..b {
             for j in 0..b {
-                if (i < half) == (j < half) {
-                    sum += (bt[i] - tm) * (bt[j] - tm) * (-(bt[i] - bt[j]).abs() / tau).exp();
+                if i != j && (i < half) == (j < half) {
+                    direct += w[i] * w[j] * (-(uneven[i] - uneven[j]).abs() / 0.7).exp();
                 }
             }
         }
-        let span = bt[half - 1] - bt[0] + 4.0 * dt;
-        let direct = (var * sum).sqrt() / stt * span / mean.abs();
-        assert!(
-            (se / direct - 1.0).abs() < 1e-12,
-            "cutoff {se} vs every pair {direct} (τ_int {tau})"
-        );
+        let fast = exponential_pair_sum(&w, &uneven, 0.7);
+        assert!((fast / direct - 1.0).abs() < 1e-12, "{fast} vs {direct}");
+
+        let (se, tau, _) = drift_standard_error(&bv, &bt).unwrap();
+        let fit = fit_ou(&bv, &bt).unwrap();
+        assert_eq!(fit.tau, tau);
+        let mean = bv.iter().sum::<f64>() / b as f64;
+        let tm = bt.iter().sum::<f64>() / b as f64;
+        let stt: f64 = bt.iter().map(|t| (t - tm).powi(2)).sum();
+        let gap = 4.0 * dt;
+        let c = BatchCovariance::new(gap / tau);
+        let mut form = 0.0;
+        for i in 0..b {
+            for j in 0..b {
+                if (i < half) == (j < half) {
+                    let lag = ((bt[i] - bt[j]).abs() / gap).round();
+                    let cov = if i == j {
+                        c.variance
+                    } else {
+                        c.lagged * (-lag * gap / tau).exp()
+                    };
+                    form += (bt[i] - tm) * (bt[j] - tm) * cov;
+                }
+            }
+        }
+        let span = bt[half - 1] - bt[0] + gap;
+        let want = (fit.variance * form).sqrt() / stt * span / mean.abs();
+        assert!((se / want - 1.0).abs() < 1e-10, "{se} vs {want}");
+    }
+
+    /// Regression (2026-12-24): a decomposed run's E_k, equal to the undecomposed one's
+    /// to round-off, gave an SE 1e-7 apart — the golden sections' end, where the
+    /// likelihood is flat to rounding, moved with the data's last bits. Data perturbed
+    /// by 1e-12 relative now move τ and the SE by less than 1e-9.
+    #[test]
+    fn the_drift_error_moves_with_round_off_by_round_off() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        for n in [400, 2000] {
+            let x = ou(&mut rng, 1.0, 0.01, n);
+            let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+            let mean_of = |c: &[f64]| c.iter().sum::<f64>() / c.len() as f64;
+            let bv: Vec<f64> = x.chunks(20).map(mean_of).collect();
+            let bt: Vec<f64> = t.chunks(20).map(mean_of).collect();
+            let (se, tau, _) = drift_standard_error(&bv, &bt).unwrap();
+            for k in 0..8 {
+                let nudged: Vec<f64> = bv
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| v * (1.0 + 1e-12 * (((i * 31 + k * 17) % 7) as f64 - 3.0)))
+                    .collect();
+                let (se2, tau2, _) = drift_standard_error(&nudged, &bt).unwrap();
+                assert!((se2 / se - 1.0).abs() < 1e-9, "n {n}: SE {se} → {se2}");
+                assert!((tau2 / tau - 1.0).abs() < 1e-9, "n {n}: τ {tau} → {tau2}");
+            }
+        }
+    }
+
+    /// The batch covariance's closed forms against the double integrals by the
+    /// midpoint rule, and its point-sample limit.
+    #[test]
+    fn batch_covariance_is_the_double_integral_of_the_exponential() {
+        for r in [1e-3, 0.2, 1.0, 5.0] {
+            let c = BatchCovariance::new(r);
+            let m = 2000;
+            let h = r / m as f64;
+            let (mut same, mut next) = (0.0, 0.0);
+            for i in 0..m {
+                let s = (i as f64 + 0.5) * h;
+                for j in 0..m {
+                    let u = (j as f64 + 0.5) * h;
+                    same += (-(s - u).abs()).exp();
+                    next += (-(u + r - s)).exp();
+                }
+            }
+            let norm = (m * m) as f64;
+            let (same, next) = (same / norm, next / norm / (-r).exp());
+            assert!(
+                (c.variance / same - 1.0).abs() < 1e-5,
+                "r {r}: {} vs {same}",
+                c.variance
+            );
+            assert!(
+                (c.lagged / next - 1.0).abs() < 1e-5,
+                "r {r}: {} vs {next}",
+                c.lagged
+            );
+        }
+        let c = BatchCovariance::new(1e-9);
+        assert!((c.variance - 1.0).abs() < 1e-6 && (c.lagged - 1.0).abs() < 1e-6);
     }
 }
