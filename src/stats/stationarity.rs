@@ -672,6 +672,63 @@ mod tests {
         }
     }
 
+    /// A series of B batch means, 1 + 0.3 y with y an AR(1) of coefficient φ driven by
+    /// the given innovations (any φ from white to nearly a random walk).
+    fn ar_series(innovations: &[f64], phi: f64) -> Vec<f64> {
+        let mut y = 0.0;
+        innovations
+            .iter()
+            .map(|e| {
+                y = phi * y + e;
+                1.0 + 0.3 * y
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        /// A relative drift's error is dimensionless: the same for x → c x and for
+        /// t → a t + b (τ scaling with a), and never negative or NaN.
+        #[test]
+        fn the_drift_error_does_not_depend_on_units(
+            e in proptest::collection::vec(-1.0f64..1.0, 8..160),
+            phi in 0.0f64..0.999,
+            c in 1e-3f64..1e3,
+            a in 1e-2f64..1e2,
+            shift in -1e3f64..1e3,
+        ) {
+            let x = ar_series(&e, phi);
+            let t: Vec<f64> = (0..x.len()).map(|i| i as f64 * 0.4 + 24.0).collect();
+            let Some((se, tau, n)) = drift_standard_error(&x, &t) else { return Ok(()) };
+            proptest::prop_assert!(se.is_finite() && se >= 0.0 && tau > 0.0 && n > 0.0);
+            let xc: Vec<f64> = x.iter().map(|v| c * v).collect();
+            let ta: Vec<f64> = t.iter().map(|t| a * t + shift).collect();
+            let (se2, tau2, n2) = drift_standard_error(&xc, &ta).unwrap();
+            proptest::prop_assert!((se2 / se - 1.0).abs() < 1e-6, "SE {} → {}", se, se2);
+            proptest::prop_assert!((tau2 / (a * tau) - 1.0).abs() < 1e-6, "τ {} → {}", tau, tau2);
+            proptest::prop_assert!((n2 / n - 1.0).abs() < 1e-6);
+        }
+
+        /// Members are independent and unordered: two members' series in either order
+        /// give the same error.
+        #[test]
+        fn the_drift_error_does_not_depend_on_the_members_order(
+            e in proptest::collection::vec(-1.0f64..1.0, 16..80),
+            f in proptest::collection::vec(-1.0f64..1.0, 16..80),
+            phi in 0.0f64..0.99,
+        ) {
+            let n = e.len().min(f.len());
+            let (x, y) = (ar_series(&e[..n], phi), ar_series(&f[..n], phi));
+            let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.4).collect();
+            let tt = [t.clone(), t.clone()].concat();
+            let one = drift_standard_error(&[x.clone(), y.clone()].concat(), &tt);
+            let two = drift_standard_error(&[y, x].concat(), &tt);
+            match (one, two) {
+                (Some(p), Some(q)) => proptest::prop_assert!((p.0 / q.0 - 1.0).abs() < 1e-6, "{:?} against {:?}", p, q),
+                (p, q) => proptest::prop_assert_eq!(p.is_some(), q.is_some()),
+            }
+        }
+    }
+
     /// The batch covariance's closed forms against the double integrals by the
     /// midpoint rule, and its point-sample limit.
     #[test]
