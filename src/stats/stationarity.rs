@@ -245,56 +245,77 @@ pub fn fit_ou(values: &[f64], times: &[f64]) -> Option<OuFit> {
     }
     let y: Vec<f64> = values.iter().map(|v| v / scale).collect();
     let t: Vec<f64> = times.iter().map(|t| (t - tm) / span).collect();
-    // −2 ℓ_R and σ̂² at τ (None: a degenerate design or a zero residual).
-    let neg2ll = |tau: f64| -> Option<(f64, f64)> {
-        let mut a = [[0.0; 2]; 2];
-        let (mut r1, mut r2, mut yy, mut logdet) = (0.0, 0.0, 0.0, 0.0);
-        // Filtered state means for the columns y, 1, t and the state variance.
-        let (mut m, mut p) = ([0.0; 3], 1.0);
-        for k in 0..b {
-            let start = k == 0 || times[k] <= times[k - 1];
-            let r = if start { dt } else { times[k] - times[k - 1] } / tau;
-            if start {
-                (m, p) = ([0.0; 3], 1.0);
-            }
-            let one_minus_phi = -(-r).exp_m1();
-            let phi = 1.0 - one_minus_phi;
-            let gain_a = one_minus_phi / r;
-            let var_y = BatchCovariance::new(r).variance;
-            let var_zeta = var_y - gain_a * gain_a;
-            let s = gain_a * gain_a * p + var_zeta;
-            let cross = phi * gain_a * p + gain_a * one_minus_phi;
-            let kg = cross / s;
-            let sq = s.sqrt();
-            let col = [y[k], 1.0, t[k]];
-            let mut u = [0.0; 3];
-            for j in 0..3 {
-                let innovation = col[j] - gain_a * m[j];
-                u[j] = innovation / sq;
-                m[j] = phi * m[j] + kg * innovation;
-            }
-            p = (phi * phi * p + (1.0 - phi * phi) - kg * kg * s).max(0.0);
-            logdet += s.ln();
-            a[0][0] += u[1] * u[1];
-            a[0][1] += u[1] * u[2];
-            a[1][1] += u[2] * u[2];
-            r1 += u[1] * u[0];
-            r2 += u[2] * u[0];
-            yy += u[0] * u[0];
+    let neg2ll = |tau: f64| ou_neg2ll(&y, &t, times, dt, tau);
+    let (tau, _, var) = minimise_over_log_time(dt / 10.0, 100.0 * span, neg2ll)?;
+    Some(OuFit {
+        variance: var * scale * scale,
+        tau,
+    })
+}
+
+/// −2 ℓ_R of [`fit_ou`] at τ (σ² profiled out) and σ̂², for the scaled values `y` and
+/// centred, scaled times `t` at the batch times `times` (members and gaps from them),
+/// Δ = `dt` for a member's first batch; None for a degenerate design or a zero residual.
+fn ou_neg2ll(y: &[f64], t: &[f64], times: &[f64], dt: f64, tau: f64) -> Option<(f64, f64)> {
+    let b = y.len();
+    let mut a = [[0.0; 2]; 2];
+    let (mut r1, mut r2, mut yy, mut logdet) = (0.0, 0.0, 0.0, 0.0);
+    // Filtered state means for the columns y, 1, t and the state variance.
+    let (mut m, mut p) = ([0.0; 3], 1.0);
+    for k in 0..b {
+        let start = k == 0 || times[k] <= times[k - 1];
+        let r = if start { dt } else { times[k] - times[k - 1] } / tau;
+        if start {
+            (m, p) = ([0.0; 3], 1.0);
         }
-        let det = a[0][0] * a[1][1] - a[0][1] * a[0][1];
-        if det.is_nan() || det <= 0.0 {
-            return None;
+        let one_minus_phi = -(-r).exp_m1();
+        let phi = 1.0 - one_minus_phi;
+        let gain_a = one_minus_phi / r;
+        let var_y = BatchCovariance::new(r).variance;
+        let var_zeta = var_y - gain_a * gain_a;
+        let s = gain_a * gain_a * p + var_zeta;
+        let cross = phi * gain_a * p + gain_a * one_minus_phi;
+        let kg = cross / s;
+        let sq = s.sqrt();
+        let col = [y[k], 1.0, t[k]];
+        let mut u = [0.0; 3];
+        for j in 0..3 {
+            let innovation = col[j] - gain_a * m[j];
+            u[j] = innovation / sq;
+            m[j] = phi * m[j] + kg * innovation;
         }
-        let rss = yy - (a[1][1] * r1 * r1 - 2.0 * a[0][1] * r1 * r2 + a[0][0] * r2 * r2) / det;
-        let var = rss / (b - 2) as f64;
-        if !(var > 0.0 && var.is_finite()) {
-            return None;
-        }
-        Some(((b - 2) as f64 * var.ln() + logdet + det.ln(), var))
-    };
+        p = (phi * phi * p + (1.0 - phi * phi) - kg * kg * s).max(0.0);
+        logdet += s.ln();
+        a[0][0] += u[1] * u[1];
+        a[0][1] += u[1] * u[2];
+        a[1][1] += u[2] * u[2];
+        r1 += u[1] * u[0];
+        r2 += u[2] * u[0];
+        yy += u[0] * u[0];
+    }
+    let det = a[0][0] * a[1][1] - a[0][1] * a[0][1];
+    if det.is_nan() || det <= 0.0 {
+        return None;
+    }
+    let rss = yy - (a[1][1] * r1 * r1 - 2.0 * a[0][1] * r1 * r2 + a[0][0] * r2 * r2) / det;
+    let var = rss / (b - 2) as f64;
+    if !(var > 0.0 && var.is_finite()) {
+        return None;
+    }
+    Some(((b - 2) as f64 * var.ln() + logdet + det.ln(), var))
+}
+
+/// Minimises `neg2ll(τ)` (−2ℓ and the profiled variance; None where degenerate) over
+/// τ ∈ [lo, hi]: a grid of 64 logarithmic steps, golden sections between the best
+/// point's neighbours, one parabolic step, or the range's end where the likelihood still
+/// falls there. Returns (τ, −2ℓ, variance).
+fn minimise_over_log_time(
+    lo: f64,
+    hi: f64,
+    neg2ll: impl Fn(f64) -> Option<(f64, f64)>,
+) -> Option<(f64, f64, f64)> {
     const STEPS: usize = 64;
-    let (ln_lo, ln_hi) = ((dt / 10.0).ln(), (100.0 * span).ln());
+    let (ln_lo, ln_hi) = (lo.ln(), hi.ln());
     let at = |k: f64| (ln_lo + (ln_hi - ln_lo) * k / STEPS as f64).exp();
     let mut best: Option<(usize, f64)> = None;
     for k in 0..=STEPS {
@@ -350,11 +371,8 @@ pub fn fit_ou(values: &[f64], times: &[f64]) -> Option<OuFit> {
         mid
     };
     let tau = at(x);
-    let (_, var) = neg2ll(tau)?;
-    Some(OuFit {
-        variance: var * scale * scale,
-        tau,
-    })
+    let (v, var) = neg2ll(tau)?;
+    Some((tau, v, var))
 }
 
 /// A least-squares line through (t_i, x_i): its slope (0 without two distinct times),
