@@ -134,18 +134,28 @@ pub fn drift_standard_error(values: &[f64], times: &[f64]) -> Option<(f64, f64, 
         + c.lagged * exponential_pair_sum(&w, times, fit.tau);
     let var_slope = fit.variance * form;
     // The drift's window: one member's span (members share their times).
-    let (lo, hi) = times
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
-            (a.0.min(t), a.1.max(t))
-        });
-    let span = hi - lo + dt;
+    let span = window_span(times, dt);
     let n_eff = b as f64 * dt / (2.0 * fit.tau);
     Some((
         var_slope.max(0.0).sqrt() * span / mean.abs(),
         fit.tau,
         n_eff,
     ))
+}
+
+/// The earliest and the latest of `times`.
+fn time_range(times: &[f64]) -> (f64, f64) {
+    times
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
+            (a.0.min(t), a.1.max(t))
+        })
+}
+
+/// A window's duration W: first to last batch time plus one batch of duration `dt`.
+fn window_span(times: &[f64], dt: f64) -> f64 {
+    let (lo, hi) = time_range(times);
+    hi - lo + dt
 }
 
 /// One batch's duration: the median of the positive gaps between consecutive times.
@@ -232,12 +242,7 @@ pub fn fit_ou(values: &[f64], times: &[f64]) -> Option<OuFit> {
         return None;
     }
     let dt = median_gap(times)?;
-    let (lo, hi) = times
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
-            (a.0.min(t), a.1.max(t))
-        });
-    let span = hi - lo + dt;
+    let span = window_span(times, dt);
     let tm = times.iter().sum::<f64>() / b as f64;
     let scale = values.iter().map(|v| v.abs()).fold(0.0, f64::max);
     if !(scale > 0.0 && scale.is_finite()) {
@@ -433,11 +438,7 @@ pub fn trailing_drift(values: &[f64], times: &[f64], span: f64) -> Option<Traili
     if values.len() != times.len() || span.is_nan() || span <= 0.0 {
         return None;
     }
-    let (lo, hi) = times
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &t| {
-            (a.0.min(t), a.1.max(t))
-        });
+    let (lo, hi) = time_range(times);
     if hi - lo < span {
         return None;
     }
