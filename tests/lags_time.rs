@@ -150,3 +150,58 @@ fn lags_in_tau_eta_and_bad_lag_options() {
         }
     }
 }
+
+#[test]
+fn a_report_with_an_unservable_bin_holds_no_nan() {
+    // Regression: `--lags-time` with a bin below the adaptive Δt printed `NaN ± NaN`
+    // for every ζ_p in report.md (ζ's errors were null for all time bins once one
+    // bin went unserved) and NaN rows for that bin.
+    let base = common::Scratch::dir("lags-time-unservable");
+    let out = base.join("run");
+    let out_s = out.to_str().unwrap();
+    let (code, _, err) = stream(&[
+        SCENE,
+        "--set",
+        "time.dynamical_times=2",
+        "--stages",
+        "global,structure",
+        "--lags-time",
+        "0.001,0.2,0.4,0.8",
+        "--out",
+        out_s,
+        "--quiet",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_sphturb"))
+        .args(["report", out_s])
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    let json = std::fs::read_to_string(out.join("report/report.json")).unwrap();
+    let stats = std::fs::read_to_string(out.join("stats.jsonl")).unwrap();
+    for (what, text) in [
+        ("report.md", &md),
+        ("report.json", &json),
+        ("stats", &stats),
+    ] {
+        assert!(!text.contains("NaN"), "{what} holds NaN");
+    }
+    assert!(md.contains("below the smallest frame spacing"), "{md}");
+    // The served bins' ζ_p carry errors: a row "| — (bin 0.2 ± 10%) | … | z ± e |".
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| — (bin 0.200000"))
+        .unwrap_or_else(|| panic!("no row for bin 0.2 in {md}"));
+    let cells: Vec<&str> = row
+        .split('|')
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .collect();
+    assert_eq!(cells.len(), 9, "{row}");
+    assert!(cells[3..].iter().all(|c| c.contains(" ± ")), "{row}");
+}

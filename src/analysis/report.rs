@@ -354,6 +354,41 @@ fn fmt(v: f64) -> String {
     }
 }
 
+/// `v ± e` to three decimals; `v` alone where the error is null (fewer than two
+/// batches), "—" where the value is null (the reason is listed under the table).
+fn value_with_error(v: &Value, e: &Value) -> String {
+    match (
+        v.as_f64().filter(|x| x.is_finite()),
+        e.as_f64().filter(|x| x.is_finite()),
+    ) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3} (no error: < 2 batches)"),
+        (None, _) => "—".into(),
+    }
+}
+
+/// The reasons behind a structure table's empty cells: each unserved lag bin's
+/// `note`, and ζ_p's `zeta_note` where it differs from the bin's.
+fn missing_notes(lags: &[Value], zeta: &[Value]) -> String {
+    let mut out = String::new();
+    for (i, l) in lags.iter().enumerate() {
+        let label = l["tau_target"]
+            .as_f64()
+            .map(|t| format!("bin {}", fmt(t)))
+            .unwrap_or_else(|| format!("lag {}", l["lag_frames"]));
+        if let Some(n) = l["note"].as_str() {
+            let _ = writeln!(out, "- {label}: {n}");
+        } else if let Some(n) = zeta.iter().find_map(|z| z["zeta_note"][i].as_str()) {
+            let _ = writeln!(out, "- {label}, ζ_p: {n}");
+        }
+    }
+    if out.is_empty() {
+        out
+    } else {
+        format!("\nEmpty cells (—):\n\n{out}")
+    }
+}
+
 fn floats(v: &Value) -> Vec<f64> {
     v.as_array()
         .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
@@ -797,12 +832,15 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
                     .unwrap_or_else(|| "—".into())
             );
             for z in &zeta {
-                let v = floats(&z["zeta"]).get(i).copied().unwrap_or(f64::NAN);
-                let e = floats(&z["zeta_se"]).get(i).copied().unwrap_or(f64::NAN);
-                let _ = write!(row, " {v:.3} ± {e:.3} |");
+                let _ = write!(
+                    row,
+                    " {} |",
+                    value_with_error(&z["zeta"][i], &z["zeta_se"][i])
+                );
             }
             let _ = writeln!(s, "{row}");
         }
+        s.push_str(&missing_notes(&lags, &zeta));
     }
     let _ = writeln!(s, "\n## Figures\n");
     for f in figures {

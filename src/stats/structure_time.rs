@@ -32,13 +32,17 @@
 //! several steps wide, small for such a bin.
 //!
 //! ζ_p by centred differences of log S_p against log S_2 between neighbouring bins,
-//! as in `structure.rs`; standard errors by batch means over frames.
+//! as in `structure.rs`, over the bins that frame pairs serve: a bin no pair has
+//! served is skipped (its neighbours' stencil reaches past it), and its S_p and ζ_p
+//! are null with the reason beside them (`note`, `zeta_note`), never NaN.
+//! Standard errors by batch means over frames: a batch's ζ_p at bin k uses the same
+//! stencil as the whole run's at the batch's close (the bins served so far) and is
+//! kept when the batch has samples in both stencil bins.
 
 use super::batch::BatchMeans;
 use super::merge::{same, Merge};
 use super::structure::{
-    increment_sums, local_exponents, neighbours, stage_name, stage_needs, unforced_signal,
-    zeta_json, ORDERS,
+    increment_sums, neighbours, stage_name, stage_needs, unforced_signal, zeta_json, ORDERS,
 };
 use crate::pipeline::{Frame, Needs, Stage};
 use serde_json::{json, Value};
@@ -123,6 +127,34 @@ pub struct TimeBinnedStructure {
     in_batch: usize,
     /// Particles per frame (0 before the first).
     particles: usize,
+    /// Time of the first frame and the smallest and largest spacing between
+    /// consecutive frames (for the reason a bin went unserved).
+    #[serde(default)]
+    first_t: Option<f64>,
+    #[serde(default = "infinity")]
+    min_spacing: f64,
+    #[serde(default)]
+    max_spacing: f64,
+}
+
+fn infinity() -> f64 {
+    f64::INFINITY
+}
+
+/// The bins a centred difference at bin `k` uses among the `served` ones (one-sided
+/// at the ends of the served range); None when bin k is unserved or fewer than two
+/// bins are served.
+pub(crate) fn served_stencil(k: usize, served: &[bool]) -> Option<(usize, usize)> {
+    if !served.get(k).copied().unwrap_or(false) {
+        return None;
+    }
+    let idx: Vec<usize> = (0..served.len()).filter(|&i| served[i]).collect();
+    if idx.len() < 2 {
+        return None;
+    }
+    let at = idx.iter().position(|&i| i == k)?;
+    let (a, b) = neighbours(at, idx.len());
+    Some((idx[a], idx[b]))
 }
 
 impl TimeBinnedStructure {
@@ -173,6 +205,9 @@ impl TimeBinnedStructure {
             frames_per_batch: 20,
             in_batch: 0,
             particles: 0,
+            first_t: None,
+            min_spacing: f64::INFINITY,
+            max_spacing: 0.0,
         })
     }
 
@@ -310,14 +345,18 @@ impl TimeBinnedStructure {
     fn close_batch(&mut self) {
         let nl = self.taus.len();
         let sb = |s: &Self, k: usize, p: usize| s.batch_abs[k][p - 1] / s.batch_count[k] as f64;
-        if nl >= 2 && self.batch_count.iter().all(|&c| c > 0) {
-            for k in 0..nl {
-                let (a, b) = neighbours(k, nl);
-                for p in 1..=ORDERS {
-                    let z = (sb(self, b, p).ln() - sb(self, a, p).ln())
-                        / (sb(self, b, 2).ln() - sb(self, a, 2).ln());
-                    self.zeta_errors[k][p - 1].push(z);
-                }
+        let served = self.served();
+        for k in 0..nl {
+            let Some((a, b)) = served_stencil(k, &served) else {
+                continue;
+            };
+            if self.batch_count[a] == 0 || self.batch_count[b] == 0 {
+                continue;
+            }
+            for p in 1..=ORDERS {
+                let z = (sb(self, b, p).ln() - sb(self, a, p).ln())
+                    / (sb(self, b, 2).ln() - sb(self, a, 2).ln());
+                self.zeta_errors[k][p - 1].push(z);
             }
         }
         for k in 0..nl {
@@ -333,8 +372,70 @@ impl TimeBinnedStructure {
         self.in_batch = 0;
     }
 
-    fn zeta(&self, p: usize) -> Vec<Option<f64>> {
-        local_exponents(self.taus.len(), p, |k, q| self.s(k, q))
+    /// Which bins frame pairs have served.
+    fn served(&self) -> Vec<bool> {
+        self.bins.iter().map(|b| b.samples > 0).collect()
+    }
+
+    /// ζ_p at every bin over the served bins' stencil ([`served_stencil`]).
+    fn zeta_served(&self, p: usize) -> Vec<Option<f64>> {
+        let served = self.served();
+        (0..self.taus.len())
+            .map(|k| {
+                let (a, b) = served_stencil(k, &served)?;
+                let (sa, sb) = (self.s(a, p)?, self.s(b, p)?);
+                let (s2a, s2b) = (self.s(a, 2)?, self.s(b, 2)?);
+                let z = (sb.ln() - sa.ln()) / (s2b.ln() - s2a.ln());
+                z.is_finite().then_some(z)
+            })
+            .collect()
+    }
+
+    /// Why bin k holds no frame pair (None when it holds some).
+    fn unserved_reason(&self, k: usize) -> Option<String> {
+        if self.bins[k].pairs > 0 {
+            return None;
+        }
+        let (tau, tol) = (self.taus[k], self.tolerance);
+        let (lo, hi) = ((1.0 - tol) * tau, (1.0 + tol) * tau);
+        let (Some(t0), Some(t1)) = (self.first_t, self.last_t) else {
+            return Some("no frames yet".into());
+        };
+        Some(if self.frames_seen < 2 {
+            "one frame only: no frame pair yet".into()
+        } else if hi < self.min_spacing {
+            format!(
+                "no frame pair can serve it: the bin [{lo:.4}, {hi:.4}] lies below the smallest frame spacing {:.4} (the smallest servable bin centre is {:.4} = spacing/(1 + tol); give larger lags or a smaller --stride)",
+                self.min_spacing,
+                self.min_spacing / (1.0 + tol)
+            )
+        } else if lo > t1 - t0 {
+            format!(
+                "the frames span {:.4} so far, less than the bin's lower edge {lo:.4}",
+                t1 - t0
+            )
+        } else {
+            format!(
+                "no frame pair fell inside [{lo:.4}, {hi:.4}]: frame spacings {:.4}–{:.4} step past a bin this narrow (widen --lag-tolerance or choose lags several spacings wide)",
+                self.min_spacing, self.max_spacing
+            )
+        })
+    }
+
+    /// Why ζ_p is null at bin k (None where it has a value).
+    fn zeta_reason(&self, k: usize, has_value: bool) -> Option<String> {
+        if has_value {
+            return None;
+        }
+        if let Some(r) = self.unserved_reason(k) {
+            return Some(format!("bin unserved: {r}"));
+        }
+        let served = self.served().iter().filter(|&&s| s).count();
+        Some(if served < 2 {
+            "fewer than two bins served: no difference to take".into()
+        } else {
+            "log S_2 equal in the stencil's bins: the slope is undefined".into()
+        })
     }
 }
 
@@ -360,6 +461,11 @@ impl Stage for TimeBinnedStructure {
             }
         }
         let since_last = self.last_t.map(|t0| f.t - t0).unwrap_or(f.dt);
+        if self.last_t.is_some() {
+            self.min_spacing = self.min_spacing.min(since_last);
+            self.max_spacing = self.max_spacing.max(since_last);
+        }
+        self.first_t.get_or_insert(f.t);
         self.last_t = Some(f.t);
         self.particles = f.v[0].len();
         let mut signal = std::mem::take(&mut self.signal);
@@ -445,10 +551,23 @@ impl Stage for TimeBinnedStructure {
                     "S3_signed": signed[1],
                     "S_signed_odd": signed,
                     "S_components": per_component,
+                    "note": self.unserved_reason(k),
                 })
             })
             .collect();
-        let zeta = zeta_json(|p| self.zeta(p), &self.zeta_errors);
+        let mut zeta = zeta_json(|p| self.zeta_served(p), &self.zeta_errors);
+        let served = self.served();
+        for (p, z) in zeta.iter_mut().enumerate() {
+            let vals = self.zeta_served(p + 1);
+            let notes: Vec<Option<String>> = (0..self.taus.len())
+                .map(|k| self.zeta_reason(k, vals[k].is_some()))
+                .collect();
+            let stencil: Vec<Option<[usize; 2]>> = (0..self.taus.len())
+                .map(|k| served_stencil(k, &served).map(|(a, b)| [a, b]))
+                .collect();
+            z["zeta_note"] = json!(notes);
+            z["zeta_stencil"] = json!(stencil);
+        }
         let n = self.particles;
         json!({
             "lags_in": "time",
@@ -459,7 +578,7 @@ impl Stage for TimeBinnedStructure {
             "history_frames": self.history.len(),
             "history_frames_max": self.largest_history,
             "history_bytes": self.largest_history * 24 * n,
-            "units": "bins of the frame-pair time difference Δ within tau_target(1 ± lag_tolerance); tau = mean Δ, tau_rms = ⟨Δ²⟩^½ over the frame pairs used; S_p in (box units/time)^p, averaged over components; zeta by centred differences of log S_p against log S_2 between bins",
+            "units": "bins of the frame-pair time difference Δ within tau_target(1 ± lag_tolerance); tau = mean Δ, tau_rms = ⟨Δ²⟩^½ over the frame pairs used; S_p in (box units/time)^p, averaged over components; zeta by centred differences of log S_p against log S_2 between the served bins (zeta_stencil: the two bins used), its se from batch means of the batches' own zeta; null entries carry their reason (note, zeta_note)",
         })
     }
 }
@@ -612,6 +731,123 @@ mod tests {
             b.consume(&frame(t, v(t))).unwrap();
         }
         assert_eq!(a.report().to_string(), b.report().to_string());
+    }
+
+    /// Brownian paths sampled at the irregular times: each particle's w gains an
+    /// independent N(0, gap) increment per component between frames, so over a lag Δ
+    /// δw ~ N(0, Δ), S_p ∝ Δ^{p/2} and ζ_p = d log S_p / d log S_2 = p/2 exactly.
+    fn brownian_stage(seed: u64, taus: Vec<f64>) -> TimeBinnedStructure {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut s = TimeBinnedStructure::new(taus, 0.1, None).unwrap();
+        let n = 64;
+        let mut w = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let mut last = 0.0;
+        for t in irregular_times(600) {
+            let sd = (t - last).sqrt();
+            last = t;
+            for c in &mut w {
+                for x in c.iter_mut() {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    *x += sd * z;
+                }
+            }
+            s.consume(&frame(t, w.clone())).unwrap();
+        }
+        s
+    }
+
+    #[test]
+    fn time_bin_zeta_has_errors_that_cover_its_scatter_on_brownian_paths() {
+        // ζ_p = p/2 for Brownian motion. Over 16 realisations the batch-means error of
+        // ζ_4 at each bin is within a factor 2 of the realisations' scatter, and each
+        // realisation's ζ_p lies within 5 of its own errors of p/2 (the bins' spread
+        // of Δ, ±10%, biases log S_p by < 0.3%: inside that).
+        let taus = vec![0.05, 0.1, 0.2, 0.4];
+        let runs: Vec<TimeBinnedStructure> = (0..16)
+            .map(|seed| brownian_stage(seed, taus.clone()))
+            .collect();
+        for k in 0..taus.len() {
+            let z4: Vec<f64> = runs.iter().map(|r| r.zeta_served(4)[k].unwrap()).collect();
+            let se: Vec<f64> = runs
+                .iter()
+                .map(|r| {
+                    r.zeta_errors[k][3]
+                        .standard_error()
+                        .expect("ζ errors in time bins")
+                })
+                .collect();
+            let mean = z4.iter().sum::<f64>() / 16.0;
+            let sd = (z4.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / 15.0).sqrt();
+            let mean_se = se.iter().sum::<f64>() / 16.0;
+            assert!(
+                (0.5..2.0).contains(&(mean_se / sd)),
+                "bin {k}: mean se {mean_se} against scatter {sd}"
+            );
+            assert!(
+                (mean - 2.0).abs() < 4.0 * sd / 4.0 + 0.01,
+                "bin {k}: ⟨ζ_4⟩ {mean}"
+            );
+        }
+        let r = &runs[0];
+        for p in 1..=ORDERS {
+            for k in 0..taus.len() {
+                let z = r.zeta_served(p)[k].unwrap();
+                let e = r.zeta_errors[k][p - 1].standard_error().unwrap();
+                let want = p as f64 / 2.0;
+                assert!(
+                    (z - want).abs() < 5.0 * e + 0.005 * want,
+                    "p {p} bin {k}: {z} ± {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn an_unservable_bin_is_reported_with_its_reason_and_no_nan() {
+        // Regression: a bin below the frame spacing (0.002 < the smallest gap 0.007)
+        // left every ζ_p's error null and its neighbour's ζ NaN in the report.
+        let s = brownian_stage(3, vec![0.002, 0.05, 0.1, 0.2]);
+        let r = s.report();
+        let text = r.to_string();
+        assert!(!text.contains("NaN") && !text.contains("nan"), "{text}");
+        let lag0 = &r["lags"][0];
+        assert!(lag0["S"][1].is_null());
+        let note = lag0["note"].as_str().expect("the unserved bin's reason");
+        assert!(note.contains("below the smallest frame spacing"), "{note}");
+        assert!(
+            note.contains("0.0064"),
+            "smallest servable centre 0.007/1.1: {note}"
+        );
+        for z in r["zeta"].as_array().unwrap() {
+            assert!(z["zeta"][0].is_null());
+            assert!(z["zeta_note"][0]
+                .as_str()
+                .unwrap()
+                .starts_with("bin unserved"));
+            for k in 1..4 {
+                assert!(z["zeta"][k].as_f64().is_some_and(f64::is_finite), "{z}");
+                // ζ_2 = 1 by definition: its error is exactly 0.
+                let positive = z["p"] != 2;
+                assert!(
+                    z["zeta_se"][k]
+                        .as_f64()
+                        .is_some_and(|e| (e > 0.0) == positive),
+                    "{z}"
+                );
+                assert!(z["zeta_note"][k].is_null());
+            }
+            // The first served bin's stencil is one-sided over the served bins.
+            assert_eq!(z["zeta_stencil"][1], json!([1, 2]));
+        }
+    }
+
+    #[test]
+    fn a_bin_beyond_the_frames_span_says_so() {
+        let s = brownian_stage(1, vec![0.05, 0.1, 50.0]);
+        let note = s.report()["lags"][2]["note"].as_str().unwrap().to_string();
+        assert!(note.contains("span"), "{note}");
     }
 
     #[test]
