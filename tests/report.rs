@@ -206,3 +206,49 @@ fn an_unknown_snapshot_format_is_refused_with_the_allowed_ones() {
     );
     assert!(!base.exists(), "nothing written on a refused option");
 }
+
+#[test]
+fn the_headline_spectrum_slope_is_the_resolved_interpolated_one() {
+    // Regression: the report's first "spectrum slope" was the M4′ deposit's over the
+    // paper's range, which at Ma 10 lies inside the deposit's shot-noise bump (−0.75
+    // where the resolved interpolated slope is −2.45). A 24³ spectrum report with
+    // both: the headline is the interpolated slope over 2 ≤ k ≤ n/6 with its range and
+    // error; the deposit's slopes follow as diagnostics.
+    let spectrum = serde_json::json!({
+        "slope": -0.75, "slope_se": 0.05, "slope_fit_k": [2.0, 10.7],
+        "slope_resolved": -1.2, "slope_resolved_se": 0.04, "slope_resolved_fit_k": [2.0, 4.0],
+        "E_shell_decreasing_to": 6,
+        "interpolated": {
+            "slope_resolved": -2.45, "slope_resolved_se": 0.02, "slope_resolved_fit_k": [2.0, 4.0],
+            "E_shell_decreasing_to": 8,
+        },
+    });
+    let rec = sphturb::analysis::report::RunRecords {
+        header: None,
+        diags: vec![],
+        stats: [(
+            "spectrum".to_string(),
+            serde_json::json!({ "report": spectrum }),
+        )]
+        .into(),
+        summary: None,
+    };
+    let rows = sphturb::analysis::report::rows(&rec);
+    assert_eq!(rows[0].key, "interpolated.slope_resolved");
+    assert_eq!(rows[0].value, -2.45);
+    assert_eq!(rows[0].se, Some(0.02));
+    assert_eq!(rows[0].name, "spectrum slope (k 2–4)");
+    let deposit: Vec<_> = rows
+        .iter()
+        .filter(|r| !r.key.starts_with("interpolated."))
+        .collect();
+    assert_eq!(deposit.len(), 3);
+    for r in deposit {
+        assert!(r.name.starts_with("diagnostic:"), "{}", r.name);
+    }
+    let paper = rows.iter().find(|r| r.key == "slope").unwrap();
+    assert_eq!(
+        paper.name,
+        "diagnostic: deposit slope, paper's range (k 2–10.7)"
+    );
+}

@@ -276,45 +276,45 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         ("density", "b", "b_se", "b", "σ_s² = ln(1 + b²Ma²) (eq 18)"),
         (
             "spectrum",
-            "slope",
-            "slope_se",
-            "spectrum slope",
-            "least-squares d ln E/d ln k over the fit range (eq 15), M4′ deposit",
-        ),
-        (
-            "spectrum",
-            "slope_resolved",
-            "slope_resolved_se",
-            "spectrum slope (resolved)",
-            "the same over 2 ≤ k ≤ n/6, M4′ deposit",
-        ),
-        (
-            "spectrum",
-            "E_shell_decreasing_to",
-            "",
-            "E_shell falls to k",
-            "largest K with E_shell(1) > … > E_shell(K), M4′ deposit",
-        ),
-        (
-            "spectrum",
             "interpolated.slope_resolved",
             "interpolated.slope_resolved_se",
-            "spectrum slope (resolved, interpolated)",
-            "over 2 ≤ k ≤ n/6, normalised SPH interpolation ÷ its lattice transfer (no deposit floor)",
+            "spectrum slope",
+            "least-squares d ln E/d ln k (eq 15) over the resolved range 2 ≤ k ≤ n/6, from the normalised SPH interpolation ÷ its lattice transfer (no deposit floor); the headline slope",
         ),
         (
             "spectrum",
             "interpolated.E_shell_decreasing_to",
             "",
-            "E_shell falls to k (interpolated)",
-            "the same for the interpolation's spectrum",
+            "E_shell falls to k",
+            "largest K with E_shell(1) > … > E_shell(K), interpolated spectrum (target n/6, the resolved range)",
         ),
         (
             "spectrum",
             "interpolated.first_rise.rise",
             "interpolated.first_rise.rise_se",
-            "first rise past it (interpolated)",
-            "E(K+1)/E(K) − 1 at K = the shell above; ± from the frames' own E(K+1) − E(K)",
+            "first rise past it",
+            "E(K+1)/E(K) − 1 at K = the shell above, interpolated spectrum; ± from the frames' own E(K+1) − E(K)",
+        ),
+        (
+            "spectrum",
+            "slope_resolved",
+            "slope_resolved_se",
+            "diagnostic: deposit slope, 2 ≤ k ≤ n/6",
+            "the same fit on the M4′ deposit's shell sums; on clustered positions the deposit carries a white shot-noise floor that flattens it (not the flow's slope)",
+        ),
+        (
+            "spectrum",
+            "slope",
+            "slope_se",
+            "diagnostic: deposit slope, paper's range",
+            "M4′ deposit over the paper's fit range (eq 15, 2 ≤ k ≤ n/3): inside the deposit's shot-noise bump at Ma 10 (E(k) rises from k ≈ 6 on); kept to compare with the paper's method, not a headline",
+        ),
+        (
+            "spectrum",
+            "E_shell_decreasing_to",
+            "",
+            "diagnostic: deposit E_shell falls to k",
+            "largest K with E_shell(1) > … > E_shell(K), M4′ deposit (its floor ends the fall early)",
         ),
     ];
     let mut out = Vec::new();
@@ -329,7 +329,7 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         out.push(Row {
             stage: stage.into(),
             key: key.into(),
-            name: name.into(),
+            name: with_fit_range(name, at(r, &format!("{key}_fit_k"))),
             value,
             se: if se.is_empty() {
                 None
@@ -340,6 +340,16 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         });
     }
     out
+}
+
+/// A slope's name with the k range it was fitted over, where the report has one.
+fn with_fit_range(name: &str, fit_k: &Value) -> String {
+    match floats(fit_k).as_slice() {
+        [k0, k1] if k0.is_finite() && k1.is_finite() => {
+            format!("{name} (k {}–{})", tick(k0), tick(k1))
+        }
+        _ => name.into(),
+    }
 }
 
 /// Six significant digits.
