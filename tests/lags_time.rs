@@ -205,3 +205,57 @@ fn a_report_with_an_unservable_bin_holds_no_nan() {
     assert_eq!(cells.len(), 9, "{row}");
     assert!(cells[3..].iter().all(|c| c.contains(" ± ")), "{row}");
 }
+
+#[test]
+fn the_default_path_streams_an_adaptive_scene_at_the_runs_own_steps() {
+    // A stream that names no lags bins them in time: no probe, the adaptive Δt of
+    // `sphturb run`, step for step; frame lags fix Δt and say at start what it costs.
+    // 8 T_D, the shipped scenes' length: the probe's quarter reaches the developed flow.
+    let base = [SCENE, "--set", "time.dynamical_times=8"];
+    let (code, run, err) = common::sphturb_json(&[&["run"], &base[..]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (code, lines, err) = stream(&[&base[..], &["--every", "100000"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let head = record(&lines, "header");
+    assert!(head["dt_probe"].is_null(), "no probe on the default path");
+    assert!(head["lags_time"]["rule"]
+        .as_str()
+        .unwrap()
+        .starts_with("no lags named"));
+    let steps = |l: &[serde_json::Value]| record(l, "summary")["steps"].as_u64().unwrap();
+    assert_eq!(steps(&lines), steps(&run));
+    let s = final_structure(&lines);
+    let spacing = s["bins_from_spacing"].as_f64().expect("bins set");
+    let want = [4.0, 8.0, 16.0, 32.0, 64.0, 128.0];
+    for (k, m) in want.iter().enumerate() {
+        let lag = &s["lags"][k];
+        let t = lag["tau_target"].as_f64().unwrap();
+        assert!((t / (m * spacing) - 1.0).abs() < 1e-12, "bin {k}: {t}");
+        // Served wherever the frames span the bin, otherwise null with the reason.
+        let span = record(&lines, "summary")["t"].as_f64().unwrap();
+        if 0.9 * t < 0.9 * span {
+            assert!(lag["frame_pairs"].as_u64().unwrap() > 0, "bin {k} unserved");
+        } else if lag["frame_pairs"] == 0 {
+            assert!(lag["note"].as_str().unwrap().contains("span"), "{lag}");
+        }
+    }
+    assert!(!err.contains("Δt fixed"), "{err}");
+    // Frame lags: a probed fixed Δt, its cost said on stderr and in the header.
+    let (code, fixed, err) = stream(&[&base[..], &["--lags", "1,2", "--every", "100000"]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let p = &record(&fixed, "header")["dt_probe"];
+    let ratio = p["steps_ratio"].as_f64().unwrap();
+    assert!(
+        ratio >= 2.0,
+        "half the smallest adaptive Δt: ≥ 2× the steps, got {ratio}"
+    );
+    assert!(err.contains("× the steps of the adaptive run"), "{err}");
+    assert!(err.contains("Δt fixed at"), "{err}");
+    // The estimate is the run's own ratio to within the probe's window (the Δt of its
+    // second half against the whole run's mean).
+    let measured = steps(&fixed) as f64 / steps(&run) as f64;
+    assert!(
+        (ratio / measured - 1.0).abs() < 0.35,
+        "estimate {ratio} vs {measured}"
+    );
+}

@@ -237,3 +237,109 @@ fn three_components(step: u64, chunk: &[f64]) -> sphturb::pipeline::Frame {
         ..Default::default()
     }
 }
+
+/// A two-scale mixture binned as the stage pools it (in units of the sample rms):
+/// a share `w` of N(0, s²) in N(0, 1) — a core with sparse wide tails, as a shocked
+/// flow's few particles in shocks give.
+fn binned_mixture(w: f64, s: f64, n: usize, seed: u64) -> (Vec<f64>, Vec<f64>, f64) {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let xs: Vec<f64> = (0..n)
+        .map(|i| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            if (i as f64 + 0.5) / n as f64 <= w {
+                s * z
+            } else {
+                z
+            }
+        })
+        .collect();
+    let rms = (xs.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
+    let width = 0.05;
+    let mut bins = std::collections::BTreeMap::<i64, f64>::new();
+    for x in xs {
+        *bins.entry((x / rms / width).floor() as i64).or_default() += 1.0;
+    }
+    let (c, k) = bins
+        .into_iter()
+        .map(|(b, k)| ((b as f64 + 0.5) * width, k))
+        .unzip();
+    (c, k, width)
+}
+
+#[test]
+fn a_fit_whose_fourth_moment_lies_beyond_its_samples_is_not_a_number() {
+    // Regression: `reproduce` printed La Porta-fit flatnesses of 6.29e38 ± 1.97e40.
+    // A core with sparse wide tails (1% of N(0, 30²) in N(0, 1), 20 000 samples):
+    // the fit's γ runs to ≈ 1.9 and all of its ⟨a⁴⟩ lies beyond the largest sample.
+    let (c, k, w) = binned_mixture(0.01, 30.0, 20_000, 5);
+    let j = sphturb::stats::laporta::fit_judged(&c, &k, w).expect("a fit");
+    assert!(j.fit.flatness() > 1e6, "the runaway: {}", j.fit.flatness());
+    assert!(j.beyond_data > 0.99, "{}", j.beyond_data);
+    let why = j.unconstrained.as_deref().expect("not constrained");
+    assert!(why.contains("beyond the largest observed"), "{why}");
+    assert!(j.flatness().is_none());
+    // La Porta samples of the paper's shape are constrained, and recovered.
+    let truth = LaPorta {
+        beta: 0.54,
+        sigma: 0.51,
+        gamma: 1.59,
+    };
+    let xs = sample(&truth, 200_000, 3);
+    let rms = (xs.iter().map(|x| x * x).sum::<f64>() / xs.len() as f64).sqrt();
+    let mut bins = std::collections::BTreeMap::<i64, f64>::new();
+    for x in &xs {
+        *bins.entry((x / rms / 0.05).floor() as i64).or_default() += 1.0;
+    }
+    let (c, k): (Vec<f64>, Vec<f64>) = bins
+        .into_iter()
+        .map(|(b, k)| ((b as f64 + 0.5) * 0.05, k))
+        .unzip();
+    let j = sphturb::stats::laporta::fit_judged(&c, &k, 0.05).unwrap();
+    assert!(j.unconstrained.is_none(), "{:?}", j.unconstrained);
+    let f = j.flatness().expect("a constrained flatness");
+    assert!(
+        (f / truth.flatness() - 1.0).abs() < 0.25,
+        "{f} vs {}",
+        truth.flatness()
+    );
+}
+
+#[test]
+fn the_stage_reports_an_unconstrained_fit_as_null_with_its_reason() {
+    use rand_distr::{Distribution, StandardNormal};
+    use sphturb::pipeline::Stage;
+    use sphturb::stats::acceleration::AccelerationStats;
+    // Ten frames of the heavy-tailed mixture: the stage's whole-run fit and every
+    // batch fit run away; none is printed as a number.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut st = AccelerationStats::new(1);
+    for step in 0..10u64 {
+        let xs: Vec<f64> = (0..3 * 6000)
+            .map(|i| {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                if i % 100 == 0 {
+                    30.0 * z
+                } else {
+                    z
+                }
+            })
+            .collect();
+        st.consume(&three_components(step, &xs)).unwrap();
+    }
+    let r = st.report();
+    assert!(r["flatness_fit"].is_null(), "{}", r["flatness_fit"]);
+    let note = r["flatness_fit_note"].as_str().expect("the reason");
+    assert!(note.contains("beyond the largest observed"), "{note}");
+    assert!(r["flatness_fit_se"].is_null());
+    assert_eq!(r["flatness_fit_batches_unconstrained"], 2);
+    assert!(r["flatness_fit_se_note"]
+        .as_str()
+        .unwrap()
+        .contains("0 batch fits constrained (2 not)"));
+    // The sample flatness of the same data stays a number: the mixture's own
+    // ⟨a⁴⟩/⟨a²⟩² = 3(0.99 + 0.01·30⁴)/(0.99 + 0.01·30²)² ≈ 242.
+    let f = r["flatness"].as_f64().unwrap();
+    assert!((f / 242.0 - 1.0).abs() < 0.3, "{f}");
+    assert!(!r.to_string().contains("NaN"));
+}

@@ -251,8 +251,10 @@ fn a_closed_pipe_is_not_an_error() {
 
 #[test]
 fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
-    // An adaptive scene with the structure stage: Δt fixed by the probe (it was
-    // refused before `dt_probe.rs`), recorded in the header and used by the run.
+    // An adaptive scene with the structure stage at lags in frames: Δt fixed by the
+    // probe (it was refused before `dt_probe.rs`), recorded in the header and used by
+    // the run (without `--lags` the lags are in time and Δt stays adaptive:
+    // tests/lags_time.rs).
     let o = sphturb(&[
         "stream",
         "--set",
@@ -261,6 +263,8 @@ fn stream_writes_stage_reports_and_fixes_an_adaptive_dt_by_a_probe() {
         "time.dynamical_times=",
         "--set",
         "time.end=2.0",
+        "--lags",
+        "1,2,4,8,16,32",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)

@@ -100,10 +100,8 @@ fn at<'a>(v: &'a Value, path: &str) -> &'a Value {
     path.split('.').fold(v, |v, k| &v[k])
 }
 
-/// The key estimates, from the latest report of each stage.
-pub fn rows(rec: &RunRecords) -> Vec<Row> {
-    // (stage, value path, se path, name, definition)
-    const SPEC: &[(&str, &str, &str, &str, &str)] = &[
+/// The key estimates' (stage, value path, se path, name, definition).
+const SPEC: &[(&str, &str, &str, &str, &str)] = &[
         (
             "global",
             "e_kin.mean",
@@ -316,7 +314,10 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
             "diagnostic: deposit E_shell falls to k",
             "largest K with E_shell(1) > … > E_shell(K), M4′ deposit (its floor ends the fall early)",
         ),
-    ];
+];
+
+/// The key estimates, from the latest report of each stage.
+pub fn rows(rec: &RunRecords) -> Vec<Row> {
     let mut out = Vec::new();
     for &(stage, key, se, name, def) in SPEC {
         let Some(rec) = rec.stats.get(stage) else {
@@ -340,6 +341,22 @@ pub fn rows(rec: &RunRecords) -> Vec<Row> {
         });
     }
     out
+}
+
+/// The key estimates a stage withheld, with its reason: (name, stage, key, reason)
+/// where the value is null and the stage reports `<key>_note` (a fit its data do not
+/// constrain, say).
+pub fn withheld(rec: &RunRecords) -> Vec<(String, String, String, String)> {
+    SPEC.iter()
+        .filter_map(|&(stage, key, _, name, _)| {
+            let r = &rec.stats.get(stage)?["report"];
+            if at(r, key).as_f64().is_some() {
+                return None;
+            }
+            let note = at(r, &format!("{key}_note")).as_str()?;
+            Some((name.into(), stage.into(), key.into(), note.into()))
+        })
+        .collect()
 }
 
 /// A slope's name with the k range it was fitted over, where the report has one.
@@ -677,6 +694,10 @@ pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
     wr("report.md", md)?;
     let doc = json!({
         "rows": table,
+        "withheld": withheld(&rec)
+            .into_iter()
+            .map(|(name, stage, key, reason)| json!({"name": name, "stage": stage, "key": key, "reason": reason}))
+            .collect::<Vec<_>>(),
         "status": rec.summary.as_ref().map(|s| s["status"].clone()),
         "figures": figures,
     });
@@ -789,6 +810,16 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
             r.key,
             r.definition
         );
+    }
+    let withheld = withheld(rec);
+    if !withheld.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nNot reported as numbers (the data do not constrain them):\n"
+        );
+        for (name, stage, key, why) in withheld {
+            let _ = writeln!(s, "- {name} ({stage} `{key}`): not constrained — {why}");
+        }
     }
     let _ = writeln!(s);
     for (stage, v) in &rec.stats {

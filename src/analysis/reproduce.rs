@@ -394,9 +394,25 @@ pub fn run(
 
 /// The La Porta-fit flatness ± error, with the share of its ⟨a⁴⟩ that lies beyond the
 /// data (where the fit only extrapolates).
+/// A fit its data do not constrain is shown as such, with the stage's reason, never
+/// as a number.
 fn fit_shown(runs: &[(String, RunRecords)], id: &str) -> String {
     let a = stage(runs, id, "acceleration");
-    let mut s = show(num(a, "flatness_fit"), num(a, "flatness_fit_se"));
+    if let Some(why) = a.and_then(|a| a["flatness_fit_note"].as_str()) {
+        return format!("not constrained: {why}");
+    }
+    let se = num(a, "flatness_fit_se");
+    let mut s = match (num(a, "flatness_fit"), se) {
+        (Some(f), None) if a.is_some() => {
+            format!("{} (no error: fewer than 2 constrained batch fits)", f3(f))
+        }
+        (f, se) => show(f, se),
+    };
+    if let Some(k) = num(a, "flatness_fit_batches_unconstrained").filter(|&k| k > 0.0) {
+        s.push_str(&format!(
+            " [{k} batch fits not constrained, left out of the error]"
+        ));
+    }
     if let Some(b) = num(a, "flatness_fit_beyond_data") {
         s.push_str(&format!(" ({:.0}% of ⟨a⁴⟩ beyond the data)", 100.0 * b));
     }

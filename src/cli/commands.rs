@@ -271,7 +271,12 @@ fn stream_options(a: &StreamArgs, threads: usize) -> Result<StreamOptions> {
                     "invalid value for `--lag-tolerance`: {tolerance}; allowed: 0 < TOL < 1"
                 );
             }
-            Some(LagTimes { taus, tolerance })
+            Some(LagTimes {
+                taus,
+                tolerance,
+                rule: None,
+                first_spacings: None,
+            })
         }
         None => None,
     };
@@ -399,6 +404,7 @@ fn stream_scene(
         domains: domains.expect("a split run has domains"),
         balance,
     });
+    lags_in_time_by_default(a, &cfg, ensemble, &mut opts);
     // An adaptive scene with stages that need fixed lags gets a fixed Δt from a
     // probe (`dt_probe.rs`), after the pilot; until then the stages are checked
     // as if it were set.
@@ -455,6 +461,22 @@ fn stream_scene(
             .map_err(|u| anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}"))?;
         cfg.scene.time.fixed_dt = Some(p.fixed_dt);
         cfg.dt_probe = Some(p);
+        if !long_run.quiet {
+            let (why, hint) = if ensemble.is_some() {
+                ("the ensemble's lock step", "")
+            } else if cfg.scene.eos.mach_pilot {
+                ("the Mach pilot's shared steps", "")
+            } else {
+                (
+                    "the frame lags of --lags",
+                    "; --lags-time bins the lags in time and keeps Δt adaptive",
+                )
+            };
+            eprintln!(
+                "sphturb: {}",
+                crate::drivers::dt_probe::cost_note(&p, why, hint, cfg.t_end)
+            );
+        }
         if let Some(list) = &a.lags_tau_eta {
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
@@ -510,6 +532,28 @@ fn stream_scene(
             Ok(stream_exit(end, None))
         }
     }
+}
+
+/// A stream of an adaptive scene whose structure stages were given no lags gets
+/// them in simulated time (`default_lag_times`), so that Δt stays adaptive: not for
+/// an ensemble (lock step) or a Mach pilot (shared steps), which fix Δt anyway and
+/// keep the frame lags' default.
+fn lags_in_time_by_default(
+    a: &StreamArgs,
+    cfg: &Resolved,
+    ensemble: Option<usize>,
+    opts: &mut StreamOptions,
+) {
+    let named = a.lags.is_some() || a.lags_tau_eta.is_some() || a.lags_time.is_some();
+    if named
+        || cfg.scene.time.fixed_dt.is_some()
+        || ensemble.is_some()
+        || cfg.scene.eos.mach_pilot
+        || !crate::drivers::dt_probe::stages_need_fixed_dt(&opts.stages)
+    {
+        return;
+    }
+    opts.lags_time = Some(crate::drivers::stream::default_lag_times());
 }
 
 /// `--ensemble K`: K ≥ 1 members (no snapshots).

@@ -139,6 +139,8 @@ pub fn header(cfg: &Resolved, opts: &RunOptions) -> serde_json::Value {
         "dt_probe": cfg.dt_probe.map(|p| json!({
             "fixed_dt": p.fixed_dt, "min_adaptive_dt": p.min_adaptive_dt, "factor": p.factor,
             "probe_until": p.t_until, "probe_steps": p.steps,
+            "mean_adaptive_dt": p.mean_adaptive_dt, "steps_ratio": p.steps_ratio(),
+            "steps_ratio_definition": "the run's steps at fixed_dt over those at its adaptive Δt, estimated as mean_adaptive_dt (the probe's second half) / fixed_dt",
             "why": "the scene's Δt is adaptive and the stream needs a fixed one (the structure stages' lags, an ensemble's lock step, or the Mach pilot's shared steps)",
             "override": format!("--set time.fixed_dt={:.6e}", p.fixed_dt),
         })),

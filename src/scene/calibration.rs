@@ -60,4 +60,15 @@ pub struct DtProbe {
     /// End of the probe (a quarter of the run).
     pub t_until: f64,
     pub steps: u64,
+    /// The mean adaptive Δt over the probe's second half (its span over its steps):
+    /// what the run would step at without the fixed Δt.
+    pub mean_adaptive_dt: f64,
+}
+
+impl DtProbe {
+    /// The run's steps at the fixed Δt over its steps at the adaptive one, estimated
+    /// from the probe's second half (≥ 1/factor = 2 by construction).
+    pub fn steps_ratio(&self) -> f64 {
+        self.mean_adaptive_dt / self.fixed_dt
+    }
 }

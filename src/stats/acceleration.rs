@@ -20,7 +20,12 @@
 //! over all a, `flatness_fit`), as the paper does; its standard error comes from fits
 //! of consecutive batches of 5 × `batch` frames (`flatness_fit_se`), and
 //! `flatness_fit_beyond_data` is the share of the fitted ⟨a⁴⟩ from beyond the largest
-//! |ã| observed (near 1: the fitted flatness extrapolates the tails).
+//! |ã| observed (near 1: the fitted flatness extrapolates the tails). A fit whose data
+//! do not constrain its flatness (more than half of the fitted ⟨a⁴⟩ beyond the data,
+//! or a likelihood curvature that is singular or not positive definite:
+//! `laporta::fit_judged`) reports `flatness_fit` null with the reason in
+//! `flatness_fit_note`, never a number; batch fits that are not constrained are left
+//! out of `flatness_fit_se` and counted in `flatness_fit_batches_unconstrained`.
 
 use super::batch::BatchMeans;
 use super::laporta;
@@ -50,6 +55,8 @@ pub struct AccelerationStats {
     fit_sums: [PowerSums; 3],
     fit_frames: usize,
     fit_errors: BatchMeans,
+    /// Batch fits left out of `fit_errors`: their data did not constrain the flatness.
+    fit_unconstrained: u64,
     forcing: [PowerSums; 3],
     in_batch: usize,
     frames: u64,
@@ -68,6 +75,7 @@ impl AccelerationStats {
             fit_sums: [PowerSums::with_shift(0.0); 3],
             fit_frames: 0,
             fit_errors: BatchMeans::new(FIT_BATCHES * frames_per_batch),
+            fit_unconstrained: 0,
             forcing: [PowerSums::with_shift(0.0); 3],
             in_batch: 0,
             frames: 0,
@@ -202,8 +210,9 @@ impl Stage for AccelerationStats {
         self.fit_frames += 1;
         if self.fit_frames == self.fit_errors.frames_per_batch {
             let (c, n) = pool(&self.fit_hist, &self.fit_sums, &self.scale);
-            if let Some(p) = laporta::fit(&c, &n, OUT_BIN) {
-                self.fit_errors.push(p.flatness());
+            match laporta::fit_judged(&c, &n, OUT_BIN).map(|j| j.flatness()) {
+                Some(Some(f)) => self.fit_errors.push(f),
+                _ => self.fit_unconstrained += 1,
             }
             for h in &mut self.fit_hist {
                 h.iter_mut().for_each(|x| *x = 0);
@@ -232,6 +241,7 @@ impl Stage for AccelerationStats {
             &self.frames,
             &self.errors,
             &self.fit_errors,
+            &self.fit_unconstrained,
         ))
     }
 
@@ -249,9 +259,19 @@ impl Stage for AccelerationStats {
             u64,
             BatchMeans,
             BatchMeans,
+            u64,
         );
-        let (mut hist, mut scale, outside, total, forcing, frames, errors, fit_errors): Share =
-            crate::pipeline::load_state(self.name(), share)?;
+        let (
+            mut hist,
+            mut scale,
+            outside,
+            total,
+            forcing,
+            frames,
+            errors,
+            fit_errors,
+            unconstrained,
+        ): Share = crate::pipeline::load_state(self.name(), share)?;
         same(
             "batch length",
             &self.errors.frames_per_batch,
@@ -292,6 +312,7 @@ impl Stage for AccelerationStats {
         self.forcing.merge(&forcing)?;
         self.frames += frames;
         self.errors.merge(&errors)?;
+        self.fit_unconstrained += unconstrained;
         self.fit_errors.merge(&fit_errors)
     }
 
@@ -300,7 +321,19 @@ impl Stage for AccelerationStats {
         let rms: Vec<f64> = self.total.iter().map(|c| c.raw(2).sqrt()).collect();
         let (centres, counts) = self.pooled_pdf();
         let total: f64 = counts.iter().sum();
-        let fit = laporta::fit(&centres, &counts, OUT_BIN);
+        let judged = laporta::fit_judged(&centres, &counts, OUT_BIN);
+        let fit = judged.as_ref().map(|j| j.fit);
+        let fit_note = match &judged {
+            None => Some("no fit: too few samples".to_string()),
+            Some(j) => j.unconstrained.clone(),
+        };
+        let fit_se_note = (self.fit_errors.batches() < 2).then(|| {
+            format!(
+                "{} batch fits constrained ({} not), fewer than 2: no error",
+                self.fit_errors.batches(),
+                self.fit_unconstrained
+            )
+        });
         json!({
             "frames": self.frames,
             "flatness": self.flatness(),
@@ -311,10 +344,12 @@ impl Stage for AccelerationStats {
             },
             "outside_range": self.outside,
             "laporta": fit,
-            "flatness_fit": fit.map(|p| p.flatness()),
-            "flatness_fit_beyond_data": fit.zip(centres.iter().map(|c| c.abs()).reduce(f64::max))
-                .map(|(p, a)| p.fourth_moment_beyond(a + 0.5 * OUT_BIN)),
+            "flatness_fit": judged.as_ref().and_then(|j| j.flatness()),
+            "flatness_fit_note": fit_note,
+            "flatness_fit_beyond_data": judged.as_ref().map(|j| j.beyond_data),
             "flatness_fit_se": self.fit_errors.standard_error(),
+            "flatness_fit_se_note": fit_se_note,
+            "flatness_fit_batches_unconstrained": self.fit_unconstrained,
             "flatness_fit_se_frames_per_batch": self.fit_errors.frames_per_batch,
             "flatness_se": self.errors.standard_error(),
             "flatness_se_batches": self.errors.batches(),

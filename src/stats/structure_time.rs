@@ -31,6 +31,11 @@
 //! flow states. `served_fraction` (frame pairs / frames) shows it: near 1 for a bin
 //! several steps wide, small for such a bin.
 //!
+//! Bins may also be given as multiples of the first frame spacing
+//! ([`TimeBinnedStructure::at_first_spacings`], the stream's default lags): the stage
+//! keeps its first frame, sets τ_k = m_k × (t₂ − t₁) at its second, and goes on as
+//! with bins given (`bins_from_spacing` in the report).
+//!
 //! ζ_p by centred differences of log S_p against log S_2 between neighbouring bins,
 //! as in `structure.rs`, over the bins that frame pairs serve: a bin no pair has
 //! served is skipped (its neighbours' stencil reaches past it), and its S_p and ζ_p
@@ -129,16 +134,25 @@ pub struct TimeBinnedStructure {
     particles: usize,
     /// Time of the first frame and the smallest and largest spacing between
     /// consecutive frames (for the reason a bin went unserved).
-    #[serde(default)]
     first_t: Option<f64>,
-    #[serde(default = "infinity")]
     min_spacing: f64,
-    #[serde(default)]
     max_spacing: f64,
+    /// Bins waiting for the first frame spacing: their multiples of it (None once
+    /// set, or when the bins were given).
+    pending_spacings: Option<Vec<f64>>,
+    /// The spacing the bins were set from (None when given).
+    bins_from_spacing: Option<f64>,
 }
 
-fn infinity() -> f64 {
-    f64::INFINITY
+/// Refuses an empty list or a value that is not a finite number > 0.
+fn check_lags(v: &[f64], what: &str) -> Result<(), String> {
+    if let Some(bad) = v.iter().find(|t| !t.is_finite() || **t <= 0.0) {
+        return Err(format!("invalid lag time {bad}: {what}"));
+    }
+    if v.is_empty() {
+        return Err("`--lags-time` needs at least one lag".into());
+    }
+    Ok(())
 }
 
 /// The bins a centred difference at bin `k` uses among the `served` ones (one-sided
@@ -160,35 +174,43 @@ pub(crate) fn served_stencil(k: usize, served: &[bool]) -> Option<(usize, usize)
 impl TimeBinnedStructure {
     /// Bins centred on `taus` (simulated time, each finite and > 0) with relative
     /// half-width `tolerance` (0 < tol < 1); `tau_eta` for τ/τ_η.
-    pub fn new(mut taus: Vec<f64>, tolerance: f64, tau_eta: Option<f64>) -> Result<Self, String> {
-        if let Some(bad) = taus.iter().find(|t| !t.is_finite() || **t <= 0.0) {
-            return Err(format!(
-                "invalid lag time {bad}: every lag in `--lags-time` must be a finite time > 0"
-            ));
-        }
-        if taus.is_empty() {
-            return Err("`--lags-time` needs at least one lag".into());
-        }
+    pub fn new(taus: Vec<f64>, tolerance: f64, tau_eta: Option<f64>) -> Result<Self, String> {
+        check_lags(
+            &taus,
+            "every lag in `--lags-time` must be a finite time > 0",
+        )?;
+        let mut s = Self::empty(tolerance, tau_eta)?;
+        s.set_bins(taus);
+        Ok(s)
+    }
+
+    /// Bins at `multiples` (each finite and > 0) of the first frame spacing, set when
+    /// the second frame arrives (the stream's default lags).
+    pub fn at_first_spacings(
+        multiples: Vec<f64>,
+        tolerance: f64,
+        tau_eta: Option<f64>,
+    ) -> Result<Self, String> {
+        check_lags(
+            &multiples,
+            "every multiple of the frame spacing must be finite and > 0",
+        )?;
+        let mut s = Self::empty(tolerance, tau_eta)?;
+        s.pending_spacings = Some(multiples);
+        Ok(s)
+    }
+
+    /// A stage with no bins yet.
+    fn empty(tolerance: f64, tau_eta: Option<f64>) -> Result<Self, String> {
         if !tolerance.is_finite() || tolerance <= 0.0 || tolerance >= 1.0 {
             return Err(format!(
                 "invalid value for `--lag-tolerance`: {tolerance}; allowed: 0 < tol < 1"
             ));
         }
-        taus.sort_by(f64::total_cmp);
-        taus.dedup();
-        let k = taus.len();
-        let bm = || std::array::from_fn(|_| BatchMeans::new(20));
         Ok(TimeBinnedStructure {
-            taus,
+            taus: Vec::new(),
             tolerance,
-            bins: vec![
-                Bin {
-                    tau_min: f64::INFINITY,
-                    tau_max: 0.0,
-                    ..Bin::default()
-                };
-                k
-            ],
+            bins: Vec::new(),
             history: VecDeque::new(),
             spare: Vec::new(),
             largest_history: 0,
@@ -198,17 +220,41 @@ impl TimeBinnedStructure {
             subtract_forcing: false,
             integral: [vec![], vec![], vec![]],
             signal: [vec![], vec![], vec![]],
-            batch_abs: vec![[0.0; ORDERS]; k],
-            batch_count: vec![0; k],
-            batch_errors: (0..k).map(|_| bm()).collect(),
-            zeta_errors: (0..k).map(|_| bm()).collect(),
+            batch_abs: Vec::new(),
+            batch_count: Vec::new(),
+            batch_errors: Vec::new(),
+            zeta_errors: Vec::new(),
             frames_per_batch: 20,
             in_batch: 0,
             particles: 0,
             first_t: None,
             min_spacing: f64::INFINITY,
             max_spacing: 0.0,
+            pending_spacings: None,
+            bins_from_spacing: None,
         })
+    }
+
+    /// Sets the bin centres (sorted, duplicates dropped) and sizes their sums.
+    fn set_bins(&mut self, mut taus: Vec<f64>) {
+        taus.sort_by(f64::total_cmp);
+        taus.dedup();
+        let k = taus.len();
+        let f = self.frames_per_batch;
+        let bm = || std::array::from_fn(|_| BatchMeans::new(f));
+        self.taus = taus;
+        self.bins = vec![
+            Bin {
+                tau_min: f64::INFINITY,
+                tau_max: 0.0,
+                ..Bin::default()
+            };
+            k
+        ];
+        self.batch_abs = vec![[0.0; ORDERS]; k];
+        self.batch_count = vec![0; k];
+        self.batch_errors = (0..k).map(|_| bm()).collect();
+        self.zeta_errors = (0..k).map(|_| bm()).collect();
     }
 
     /// What two members must share to merge: bins, batch length, signal, τ_η.
@@ -475,8 +521,25 @@ impl Stage for TimeBinnedStructure {
         } else {
             &f.v
         };
-        self.accumulate(f.t, w);
-        self.remember(f.t, w);
+        if let Some(multiples) = &self.pending_spacings {
+            if self.history.is_empty() {
+                // The first frame: kept as an origin until the bins exist.
+                self.history.push_back(Origin {
+                    t: f.t,
+                    w: w.clone(),
+                });
+                self.largest_history = 1;
+            } else {
+                let taus = multiples.iter().map(|m| m * since_last).collect();
+                self.bins_from_spacing = Some(since_last);
+                self.pending_spacings = None;
+                self.set_bins(taus);
+            }
+        }
+        if self.pending_spacings.is_none() {
+            self.accumulate(f.t, w);
+            self.remember(f.t, w);
+        }
         self.signal = signal;
         self.frames_seen += 1;
         self.in_batch += 1;
@@ -572,6 +635,11 @@ impl Stage for TimeBinnedStructure {
         json!({
             "lags_in": "time",
             "lag_tolerance": self.tolerance,
+            "bins_from_spacing": self.bins_from_spacing,
+            "bins_pending": self.pending_spacings.as_ref().map(|m| json!({
+                "multiples_of_first_spacing": m,
+                "note": "the bins are set at the stage's second frame from its first frame spacing",
+            })),
             "lags": lags,
             "zeta": zeta,
             "frames_seen": self.frames_seen,
@@ -848,6 +916,37 @@ mod tests {
         let s = brownian_stage(1, vec![0.05, 0.1, 50.0]);
         let note = s.report()["lags"][2]["note"].as_str().unwrap().to_string();
         assert!(note.contains("span"), "{note}");
+    }
+
+    #[test]
+    fn bins_at_multiples_of_the_first_spacing_equal_the_same_bins_given() {
+        // The first gap of `irregular_times` is 0.007: bins 4 × and 16 × 0.007 set at
+        // the second frame give the report of the stage built with those bins.
+        let times = irregular_times(300);
+        let v = |t: f64| {
+            [
+                vec![t.sin(), t * t],
+                vec![t.cos(), -t],
+                vec![(2.0 * t).sin(), t],
+            ]
+        };
+        let mut a = TimeBinnedStructure::at_first_spacings(vec![16.0, 4.0], 0.1, None).unwrap();
+        assert!(a.report()["bins_pending"].is_object());
+        let spacing = times[1] - times[0];
+        let mut b =
+            TimeBinnedStructure::new(vec![4.0 * spacing, 16.0 * spacing], 0.1, None).unwrap();
+        for &t in &times {
+            a.consume(&frame(t, v(t))).unwrap();
+            b.consume(&frame(t, v(t))).unwrap();
+        }
+        assert_eq!(a.taus, b.taus);
+        let (ra, rb) = (a.report(), b.report());
+        assert_eq!(ra["bins_from_spacing"], json!(spacing));
+        assert!(ra["bins_pending"].is_null());
+        assert_eq!(ra["lags"].to_string(), rb["lags"].to_string());
+        assert_eq!(ra["zeta"].to_string(), rb["zeta"].to_string());
+        assert!(a.bins.iter().all(|b| b.pairs > 0));
+        assert!(TimeBinnedStructure::at_first_spacings(vec![0.0], 0.1, None).is_err());
     }
 
     #[test]

@@ -22,7 +22,8 @@ pub use ensemble::{
 #[cfg(feature = "mpi")]
 pub use mpi_link::MpiLink;
 pub use options::{
-    history_depth, parse_lag_times, parse_lags, LagTimes, LagUnit, StreamOptions, HISTORY_BUDGET,
+    default_lag_times, history_depth, parse_lag_times, parse_lags, LagTimes, LagUnit,
+    StreamOptions, HISTORY_BUDGET,
 };
 pub use recorded::stream_recorded;
 pub use records::Sink;

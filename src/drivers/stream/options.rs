@@ -46,8 +46,40 @@ pub struct StreamOptions {
 /// `--lags-time`: bin centres in simulated time and the bins' relative half-width.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LagTimes {
+    /// Bin centres in simulated time; empty when `first_spacings` sets them.
     pub taus: Vec<f64>,
     pub tolerance: f64,
+    /// How the bins were chosen when the command line named no lags
+    /// ([`default_lag_times`]); absent when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule: Option<String>,
+    /// Bin centres as multiples of the statistics' first frame spacing (the stage
+    /// sets its bins at its second frame); absent when `taus` are given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_spacings: Option<Vec<f64>>,
+}
+
+/// The default lags in time, in frame spacings: octaves from 4 to 128 (the frame
+/// lags' default 1–32 frames at the probe's Δt, about a quarter of the adaptive one).
+pub const DEFAULT_LAG_SPACINGS: [f64; 6] = [4.0, 8.0, 16.0, 32.0, 64.0, 128.0];
+
+/// The lags a stream of an adaptive scene gets when it names none (no `--lags`,
+/// `--lags-tau-eta` or `--lags-time`): bins in simulated time, so that Δt stays
+/// adaptive and the statistics cost no extra steps, at [`DEFAULT_LAG_SPACINGS`] times
+/// the first frame spacing the structure stage sees (the adaptive Δt × stride where
+/// the statistics start: at `--start T` that of the developed flow), with the
+/// default tolerance. The first bin spans 4 spacings, so that frame pairs serve it
+/// whatever the step's fluctuation, none selected by the flow.
+pub fn default_lag_times() -> LagTimes {
+    LagTimes {
+        taus: Vec::new(),
+        tolerance: crate::stats::structure_time::DEFAULT_TOLERANCE,
+        rule: Some(
+            "no lags named: bins in simulated time at 4, 8, 16, 32, 64, 128 × the first frame spacing of the statistics (the adaptive Δt × stride there), set at the stage's second frame; Δt stays adaptive (--lags for frame lags on a probed fixed Δt, --lags-time to name the bins)"
+                .into(),
+        ),
+        first_spacings: Some(DEFAULT_LAG_SPACINGS.to_vec()),
+    }
 }
 
 /// The unit `--lags-time` was given in.

@@ -51,7 +51,12 @@ pub fn build_stage(
         "structure" | "structure-unforced" => {
             let unforced = name == "structure-unforced";
             if let Some(lt) = &opts.lags_time {
-                let mut sf = TimeBinnedStructure::new(lt.taus.clone(), lt.tolerance, tau_eta)?;
+                let mut sf = match &lt.first_spacings {
+                    Some(m) => {
+                        TimeBinnedStructure::at_first_spacings(m.clone(), lt.tolerance, tau_eta)?
+                    }
+                    None => TimeBinnedStructure::new(lt.taus.clone(), lt.tolerance, tau_eta)?,
+                };
                 if unforced {
                     sf.set_unforced();
                 }
