@@ -277,7 +277,7 @@ fn a_fit_whose_fourth_moment_lies_beyond_its_samples_is_not_a_number() {
     assert!(j.fit.flatness() > 1e6, "the runaway: {}", j.fit.flatness());
     assert!(j.beyond_data > 0.99, "{}", j.beyond_data);
     let why = j.unconstrained.as_deref().expect("not constrained");
-    assert!(why.contains("beyond the largest observed"), "{why}");
+    assert!(why.contains("beyond the largest sample"), "{why}");
     assert!(j.flatness().is_none());
     // La Porta samples of the paper's shape are constrained, and recovered.
     let truth = LaPorta {
@@ -330,7 +330,7 @@ fn the_stage_reports_an_unconstrained_fit_as_null_with_its_reason() {
     let r = st.report();
     assert!(r["flatness_fit"].is_null(), "{}", r["flatness_fit"]);
     let note = r["flatness_fit_note"].as_str().expect("the reason");
-    assert!(note.contains("beyond the largest observed"), "{note}");
+    assert!(note.contains("beyond the largest sample"), "{note}");
     assert!(r["flatness_fit_se"].is_null());
     assert_eq!(r["flatness_fit_batches_unconstrained"], 2);
     assert!(r["flatness_fit_se_note"]

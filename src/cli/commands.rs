@@ -151,7 +151,7 @@ pub fn stream(a: StreamArgs) -> Result<ExitCode> {
     }
     match &a.from {
         Some(dir) => stream_recording(&a, dir, &pool, &opts),
-        None => stream_scene(&a, &pool, opts),
+        None => stream_scene(&a, &pool, opts, false),
     }
 }
 
@@ -367,6 +367,7 @@ fn stream_scene(
     a: &StreamArgs,
     pool: &rayon::ThreadPool,
     mut opts: StreamOptions,
+    resumed: bool,
 ) -> Result<ExitCode> {
     let long_run = &a.long_run;
     let cfg = load(&a.scene)?;
@@ -443,22 +444,64 @@ fn stream_scene(
         }),
         None => None,
     };
-    // Refuse a non-empty directory before the pilot runs.
-    if let Some(out) = &long_run.out {
-        let p = Path::new(out);
-        if !long_run.force
-            && p.read_dir()
-                .map(|mut d| d.next().is_some())
-                .unwrap_or(false)
-        {
-            crate::drivers::rundir::RunDir::create(p, false)?;
+    // The run directory exists before the first calibration, which records each
+    // result as it finishes (`calibrating.rs`; not under mpirun, where ranks would
+    // race on it: there a non-empty directory is refused here, before the pilot).
+    let argv: Vec<String> = std::env::args().collect();
+    let mut calibrating = match &long_run.out {
+        Some(out) if !over_ranks && !launched_by_mpirun() => {
+            Some(crate::drivers::calibrating::CalibratingDir::begin(
+                Path::new(out),
+                long_run.force,
+                resumed,
+                &argv,
+                &crate::drivers::rundir::scene_text(&cfg.scene),
+            )?)
         }
-    }
-    let mut cfg = pool.install(|| piloted(cfg))?;
+        Some(out) => {
+            let p = Path::new(out);
+            if !long_run.force
+                && p.read_dir()
+                    .map(|mut d| d.next().is_some())
+                    .unwrap_or(false)
+            {
+                crate::drivers::rundir::RunDir::create(p, false)?;
+            }
+            None
+        }
+        None => None,
+    };
+    let recorded = calibrating
+        .as_ref()
+        .map(|c| c.record.clone())
+        .unwrap_or_default();
+    let mut cfg = match &recorded.pilot {
+        Some(p) => crate::drivers::pilot::apply(&cfg, p),
+        None => {
+            let c = pool.install(|| piloted(cfg))?;
+            if let (Some(d), Some(p)) = (&mut calibrating, &c.pilot) {
+                d.record.pilot = Some(p.clone());
+                d.save()?;
+            }
+            c
+        }
+    };
     if probe_dt {
-        let p = pool
-            .install(|| crate::drivers::dt_probe::probe(&cfg))
-            .map_err(|u| anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}"))?;
+        let p = match recorded.dt_probe {
+            Some(p) => p,
+            None => {
+                let p = pool
+                    .install(|| crate::drivers::dt_probe::probe(&cfg))
+                    .map_err(|u| {
+                        anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}")
+                    })?;
+                if let Some(d) = &mut calibrating {
+                    d.record.dt_probe = Some(p);
+                    d.save()?;
+                }
+                p
+            }
+        };
         cfg.scene.time.fixed_dt = Some(p.fixed_dt);
         cfg.dt_probe = Some(p);
         if !long_run.quiet {
@@ -484,13 +527,22 @@ fn stream_scene(
     let from = if opts.start_auto { 0.0 } else { opts.start };
     // The Mach pilot's bar where the run's own would be drawn.
     let bar = !long_run.quiet && (a.output.is_some() || long_run.out.is_some());
-    let cfg = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1), bar))?;
+    let cfg = match &recorded.mach_pilot {
+        Some(m) => crate::drivers::pilot::apply_mach(&cfg, m),
+        None => {
+            let c = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1), bar))?;
+            if let (Some(d), Some(m)) = (&mut calibrating, &c.mach_pilot) {
+                d.record.mach_pilot = Some(m.clone());
+                d.save()?;
+            }
+            c
+        }
+    };
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
             unreachable!("called with --out only")
         };
-        let argv: Vec<String> = std::env::args().collect();
         Ok(crate::drivers::longrun::start(
             Path::new(out),
             long_run.force,
@@ -617,6 +669,9 @@ pub fn resume(
             };
         }
     }
+    if crate::drivers::calibrating::is_calibrating(Path::new(dir)) {
+        return resume_calibration(dir, threads, quiet);
+    }
     let (pool, threads) = pool(threads)?;
     let prepared =
         crate::drivers::longrun::resume(Path::new(dir), previous, allow_build_change, threads)?;
@@ -630,6 +685,56 @@ pub fn resume(
         return stream_domains(&pool, &cfg, &opts, spec, &None, quiet, Some(prepared));
     }
     stream_dir(prepared, &pool, quiet)
+}
+
+/// `resume DIR` of a run stopped during its calibration: its recorded `stream`
+/// command again, over the same directory, with the calibrations that finished
+/// reused (`calibrating.rs`); `--threads` and `--quiet` as given to `resume`.
+fn resume_calibration(dir: &str, threads: Option<usize>, quiet: bool) -> Result<ExitCode> {
+    use clap::Parser;
+    let record = crate::drivers::calibrating::read(Path::new(dir))?;
+    let cli = super::args::Cli::try_parse_from(&record.command).map_err(|e| {
+        anyhow::anyhow!("{dir}/calibration.json: its command no longer parses: {e}")
+    })?;
+    let super::args::Command::Stream(mut a) = cli.command else {
+        anyhow::bail!("{dir}/calibration.json: its command is not a `stream`");
+    };
+    let same_dir = a
+        .long_run
+        .out
+        .as_ref()
+        .is_some_and(|o| std::fs::canonicalize(o).ok() == std::fs::canonicalize(dir).ok());
+    if !same_dir {
+        anyhow::bail!(
+            "{dir}/calibration.json: its command writes to {:?}, not this directory; run it from the directory it was started in",
+            a.long_run.out
+        );
+    }
+    if threads.is_some() {
+        a.threads = threads;
+    }
+    a.long_run.quiet |= quiet;
+    a.long_run.force = false;
+    if !a.long_run.quiet {
+        eprintln!("sphturb: {dir} was stopped during its calibration; continuing its command, reusing what finished");
+    }
+    let (pool, threads) = pool(a.threads)?;
+    let opts = stream_options(&a, threads)?;
+    stream_scene(&a, &pool, opts, true)
+}
+
+/// Whether this process is one of several that mpirun started (a run without the
+/// `mpi` feature never is: it would not join them).
+fn launched_by_mpirun() -> bool {
+    cfg!(feature = "mpi")
+        && ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE"]
+            .iter()
+            .any(|v| {
+                std::env::var(v)
+                    .ok()
+                    .and_then(|s| s.parse::<u32>().ok())
+                    .is_some_and(|n| n > 1)
+            })
 }
 
 /// The run directory's definition (None when it is unreadable: the resume itself

@@ -75,6 +75,7 @@ pub fn start(
     };
     let text = scene_text(&cfg.scene);
     dir.write_definition(&text, &spec, command)?;
+    crate::drivers::calibrating::finish(root)?;
     let fingerprint = checkpoint::fingerprint(&text, &spec.identity_text());
     let stats = File::create(dir.stats()).map_err(io(&dir.stats()))?;
     Ok(Prepared {

@@ -6,6 +6,8 @@
 //! * `pilot.rs` — the pilot run that calibrates c_s for a target Mach number;
 //! * `dt_probe.rs` — the probe that fixes Δt for a stream of an adaptive scene;
 //! * `rundir.rs`, `longrun.rs` — the run directory of `stream --out DIR` and `resume`;
+//! * `calibrating.rs` — that directory while the pilot, Δt probe and Mach pilot run
+//!   (`calibration.json`: what `resume` reuses);
 //! * `progress.rs` — the progress bar on stderr;
 //! * `domain_mpi.rs` (feature `mpi`) — the decomposed run's transport over MPI ranks.
 //!
@@ -13,6 +15,7 @@
 //! formats (`io`) and the scene; the analyses (`analysis`) and the commands (`cli`)
 //! use the drivers, never the reverse.
 
+pub mod calibrating;
 #[cfg(feature = "mpi")]
 pub mod domain_mpi;
 pub mod dt_probe;

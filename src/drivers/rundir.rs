@@ -10,6 +10,7 @@
 //! | `checkpoint.prev.bin` | the one before it, kept until the new one is complete |
 //! | `snapshots/step_NNNNNNNNNN/` | particle fields on request (`snapshot.rs`) |
 //! | `report/` | `report.md` and the SVG figures (`report.rs`) |
+//! | `calibration.json` | before the first step only: the command and the calibrations that finished (`calibrating.rs`) |
 //!
 //! Invariants: a directory is only created empty (or, with `--force`, over an earlier
 //! run directory — never over an unrelated non-empty directory); `scene.toml` and
@@ -36,11 +37,16 @@ pub enum RunDirError {
         path: String,
         source: std::io::Error,
     },
+    #[error("run directory {path} was stopped during its calibration (pilot, Δt probe or Mach pilot; calibration.json holds what finished): `sphturb resume {path}` continues it, or pass --force to start over")]
+    Calibrating { path: String },
     #[error("run directory {path} lacks {what}")]
     Missing { path: String, what: String },
     #[error("malformed {path}: {what}")]
     Malformed { path: String, what: String },
 }
+
+/// The file a stream's calibration keeps before the first step (`calibrating.rs`).
+pub const CALIBRATION_FILE: &str = "calibration.json";
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
     move |source| RunDirError::Io {
@@ -148,7 +154,15 @@ impl RunDir {
             root: root.to_path_buf(),
         };
         if root.exists() {
-            let entries = fs::read_dir(root).map_err(io(root))?.count();
+            // The run's own calibration record (`calibrating.rs`) does not count.
+            let entries = fs::read_dir(root)
+                .map_err(io(root))?
+                .filter(|e| {
+                    e.as_ref()
+                        .map(|e| e.file_name() != CALIBRATION_FILE)
+                        .unwrap_or(true)
+                })
+                .count();
             if entries > 0 {
                 if !force {
                     return Err(RunDirError::NotEmpty {

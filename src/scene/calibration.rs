@@ -50,7 +50,7 @@ fn one() -> usize {
 }
 
 /// What the probe measured and chose.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DtProbe {
     /// The fixed Δt chosen: `factor` × `min_adaptive_dt`.
     pub fixed_dt: f64,

@@ -165,7 +165,7 @@ pub fn fit_judged(centres: &[f64], counts: &[f64], width: f64) -> Option<Judged>
     let beyond_data = fit.fourth_moment_beyond(a_max);
     let unconstrained = if beyond_data > MAX_FOURTH_MOMENT_BEYOND {
         Some(format!(
-            "{:.0}% of the fitted ⟨a⁴⟩ lies beyond the largest observed |ã| = {a_max:.3} (limit {:.0}%): the fitted flatness extrapolates tails no sample reached",
+            "{:.0}% of the fitted ⟨a⁴⟩ lies beyond the largest sample, ã = ±{a_max:.3} rms (limit {:.0}%): the fitted flatness extrapolates tails no sample reached",
             100.0 * beyond_data,
             100.0 * MAX_FOURTH_MOMENT_BEYOND
         ))
