@@ -12,7 +12,7 @@ use sphturb::sph::artificial_viscosity::{AvParams, Switch};
 use sphturb::sph::density::{summation_density_with, Gradients};
 use sphturb::sph::engine::Simulation;
 use sphturb::sph::forces::{pair_forces, pair_forces_with, update_pressure};
-use sphturb::sph::kernel::{Kernel, Lucy};
+use sphturb::sph::kernel::{Kernel, KernelKind, Lucy};
 use sphturb::sph::neighbours::min_image;
 use sphturb::sph::pressure;
 
@@ -765,4 +765,101 @@ fn mach_control_reaches_the_target_within_5_percent() {
     assert!((mean / 2.0 - 1.0).abs() < 0.05, "window-mean Ma {mean}");
     // Frozen: the final c_s is the last adjustment's.
     assert_eq!(sim.eos.cs, m.schedule.last().unwrap().cs);
+}
+
+/// The amplitude decay rate of a small shear wave v_x = A sin(z) at `n`³ (no physical
+/// viscosity, no forcing), with the AV at constant α = 1 or without it: the
+/// least-squares slope of −ln A(t) over `steps` steps, A the projection of v_x on
+/// sin z; and h.
+fn shear_wave_decay(n: usize, steps: usize, av: bool) -> (f64, f64) {
+    let section = "[artificial_viscosity]\nswitch = \"none\"\nalpha = 1.0\nbeta = 2.0\n";
+    let scene = format!(
+        "{}{}",
+        common::base(n, 1.0, "lattice"),
+        if av { section } else { "" }
+    );
+    let cfg = common::resolved(&scene, &[]);
+    let mut sim = Simulation::new(&cfg);
+    let amp = 1e-3;
+    for i in 0..sim.p.n {
+        sim.p.v[0][i] = amp * sim.p.x[2][i].sin();
+    }
+    let project = |sim: &Simulation| {
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..sim.p.n {
+            let s = sim.p.x[2][i].sin();
+            num += sim.p.v[0][i] * s;
+            den += s * s;
+        }
+        num / den
+    };
+    let mut pts = vec![(sim.t, project(&sim).ln())];
+    for _ in 0..steps {
+        sim.step().unwrap();
+        pts.push((sim.t, project(&sim).ln()));
+    }
+    let nf = pts.len() as f64;
+    let (mt, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / nf,
+        pts.iter().map(|p| p.1).sum::<f64>() / nf,
+    );
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
+    (-sxy / sxx, cfg.h)
+}
+
+#[test]
+fn the_av_decays_a_shear_wave_at_its_continuum_viscosity() {
+    // ν_AV = α v_sig ⟨r⟩_W/30 with v_sig = 2c and ⟨r⟩ = 15h/32 (Lucy): h/32 here, and
+    // the wave (k = 1) decays as e^{−ν_AV k² t}. The inviscid lattice moves the mode by
+    // itself (its amplitude grows at 0.03–0.05 per unit time: layers sliding past each
+    // other), the same with and without the AV at this amplitude, so the AV's rate is
+    // the difference of the two runs. The continuum limit holds for kh → 0: measured
+    // 0.87, 0.94, 0.96 of it at kh = 1.18, 0.79, 0.59.
+    use sphturb::sph::artificial_viscosity::continuum_limit::{
+        mean_radius_over_h, shear_viscosity,
+    };
+    let mut last_gap = f64::INFINITY;
+    for n in [16, 24, 32] {
+        let (with, h) = shear_wave_decay(n, 60, true);
+        let (without, _) = shear_wave_decay(n, 60, false);
+        let nu = shear_viscosity(1.0, 2.0, mean_radius_over_h(KernelKind::Lucy) * h);
+        let ratio = (with - without) / nu;
+        let gap = (1.0 - ratio).abs();
+        assert!(gap < last_gap, "n {n}: ratio {ratio} does not approach 1");
+        last_gap = gap;
+        if n == 32 {
+            assert!(gap < 0.08, "kh {:.2}: measured/continuum {ratio}", h);
+        }
+    }
+}
+
+#[test]
+fn the_global_stage_reports_the_effective_scales_by_their_definitions() {
+    // The embedded default (16³, the AV): τ_η,eff = (ν_eff/ε)^½ and Re_λ,eff from
+    // ν_eff = ν + ⟨ν_AV⟩ and ε = ⟨ε_visc⟩ + ⟨ε_AV⟩, the means the stage reports.
+    let (code, lines, err) = common::sphturb_json(&[
+        "stream",
+        "--set",
+        "time.dynamical_times=2",
+        "--stages",
+        "global",
+        "--every",
+        "100000",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let g = &lines
+        .iter()
+        .find(|l| l["record"] == "stats" && l["final"] == true)
+        .unwrap()["report"];
+    let f = |k: &str| g[k].as_f64().unwrap_or_else(|| panic!("{k}: {}", g[k]));
+    let mean = |k: &str| g[k]["mean"].as_f64().unwrap();
+    let nu_eff = 2e-3 + mean("nu_av"); // configs/default.toml: ν = 2e-3
+    assert!((f("nu_effective") / nu_eff - 1.0).abs() < 1e-12);
+    let eps = mean("eps_visc") + mean("eps_av");
+    let u = mean("v_rms") / 3f64.sqrt();
+    assert!((f("tau_eta_effective") / (nu_eff / eps).sqrt() - 1.0).abs() < 1e-12);
+    let lambda = (15.0 * nu_eff * u * u / eps).sqrt();
+    assert!((f("re_lambda_effective") / (u * lambda / nu_eff) - 1.0).abs() < 1e-12);
+    assert!(mean("nu_av") > 0.0 && f("re_lambda_effective") > 0.0);
 }

@@ -202,8 +202,8 @@ fn a_report_with_an_unservable_bin_holds_no_nan() {
         .map(str::trim)
         .filter(|c| !c.is_empty())
         .collect();
-    assert_eq!(cells.len(), 9, "{row}");
-    assert!(cells[3..].iter().all(|c| c.contains(" ± ")), "{row}");
+    assert_eq!(cells.len(), 10, "{row}");
+    assert!(cells[4..].iter().all(|c| c.contains(" ± ")), "{row}");
 }
 
 #[test]

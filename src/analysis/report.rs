@@ -202,6 +202,27 @@ const SPEC: &[(&str, &str, &str, &str, &str)] = &[
             "as Re_λ with ε0",
         ),
         (
+            "global",
+            "re_lambda_effective",
+            "",
+            "Re_λ (effective)",
+            "u′λ/ν_eff, λ = √(15 ν_eff u′²/ε), ν_eff = ν + ν_AV (the AV's continuum shear viscosity ⟨α·2c⟩⟨r⟩_W/30), ε = ε_visc + ε_AV: the Reynolds number of a flow the AV dissipates",
+        ),
+        (
+            "global",
+            "tau_eta_effective",
+            "",
+            "τ_η (effective)",
+            "√(ν_eff/ε) with ν_eff and ε as for Re_λ (effective); the report's τ/τ_η,eff axis",
+        ),
+        (
+            "global",
+            "nu_av.mean",
+            "nu_av.se",
+            "ν_AV",
+            "the AV's continuum shear viscosity ⟨α·2c⟩⟨r⟩_W/30 (src/sph/artificial_viscosity/continuum_limit.rs), time mean",
+        ),
+        (
             "acceleration",
             "flatness",
             "flatness_se",
@@ -357,6 +378,11 @@ pub fn withheld(rec: &RunRecords) -> Vec<(String, String, String, String)> {
             Some((name.into(), stage.into(), key.into(), note.into()))
         })
         .collect()
+}
+
+/// The run's effective τ_η (global stage), where it has one.
+fn tau_eta_effective(rec: &RunRecords) -> Option<f64> {
+    rec.stats.get("global")?["report"]["tau_eta_effective"].as_f64()
 }
 
 /// A slope's name with the k range it was fitted over, where the report has one.
@@ -553,22 +579,23 @@ fn acceleration_panel(r: &Value) -> Panel {
     }
 }
 
-fn structure_panels(r: &Value) -> Vec<Panel> {
+/// The structure figures; the τ axis in units of the effective τ_η (from ν + ν_AV
+/// and the measured ε, the global stage's `tau_eta_effective`) where the run has
+/// one, else of the nominal τ_η the stage reports, else in time.
+fn structure_panels(r: &Value, tau_eta_effective: Option<f64>) -> Vec<Panel> {
     let lags = r["lags"].as_array().cloned().unwrap_or_default();
     let with_eta = lags
         .first()
         .is_some_and(|l| l["tau_over_tau_eta"].as_f64().is_some());
-    let x_of = |l: &Value| {
-        if with_eta {
-            l["tau_over_tau_eta"].as_f64().unwrap_or(f64::NAN)
-        } else {
-            l["tau"].as_f64().unwrap_or(f64::NAN)
-        }
+    let x_of = |l: &Value| match tau_eta_effective {
+        Some(te) => l["tau"].as_f64().map_or(f64::NAN, |t| t / te),
+        None if with_eta => l["tau_over_tau_eta"].as_f64().unwrap_or(f64::NAN),
+        None => l["tau"].as_f64().unwrap_or(f64::NAN),
     };
-    let x_label = if with_eta {
-        "τ/τ_η  [dimensionless]"
-    } else {
-        "τ  [T]"
+    let x_label = match (tau_eta_effective, with_eta) {
+        (Some(_), _) => "τ/τ_η,eff  [τ_η,eff = (ν_eff/ε)^½, ν_eff = ν + ν_AV, ε = ε_visc + ε_AV]",
+        (None, true) => "τ/τ_η  [nominal τ_η = (ν/ε0)^½]",
+        (None, false) => "τ  [T]",
     };
     let s_curves = (0..6)
         .map(|p| {
@@ -676,7 +703,10 @@ pub fn write(dir: &Path) -> Result<PathBuf, ReportError> {
     }
     for s in ["structure", "structure-unforced"] {
         if let Some(r) = report_of(s) {
-            fig(&format!("{s}.svg"), structure_panels(r))?;
+            fig(
+                &format!("{s}.svg"),
+                structure_panels(r, tau_eta_effective(&rec)),
+            )?;
         }
     }
     if !rec.diags.is_empty() {
@@ -844,11 +874,20 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
             s,
             "\n## Local scaling exponents ζ_p (eq 19), stage `{st}`\n"
         );
+        let te = tau_eta_effective(rec);
         let _ = writeln!(
             s,
-            "| lag (frames) | τ | τ/τ_η | ζ_1 | ζ_2 | ζ_3 | ζ_4 | ζ_5 | ζ_6 |"
+            "τ/τ_η: the nominal τ_η = (ν/ε0)^½; τ/τ_η,eff: the effective one, (ν_eff/ε)^½ with ν_eff = ν + ν_AV and ε = ε_visc + ε_AV measured ({}).\n",
+            te.map(|t| format!("τ_η,eff = {}", fmt(t))).unwrap_or_else(|| "not measured in this run".into())
         );
-        let _ = writeln!(s, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+        let _ = writeln!(
+            s,
+            "| lag (frames) | τ | τ/τ_η | τ/τ_η,eff | ζ_1 | ζ_2 | ζ_3 | ζ_4 | ζ_5 | ζ_6 |"
+        );
+        let _ = writeln!(
+            s,
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        );
         let lags = r["lags"].as_array().cloned().unwrap_or_default();
         let zeta = r["zeta"].as_array().cloned().unwrap_or_default();
         for (i, l) in lags.iter().enumerate() {
@@ -871,6 +910,14 @@ fn markdown(rec: &RunRecords, table: &[Row], figures: &[String]) -> String {
                     .as_f64()
                     .map(fmt)
                     .unwrap_or_else(|| "—".into())
+            );
+            let _ = write!(
+                row,
+                " {} |",
+                match (l["tau"].as_f64(), te) {
+                    (Some(t), Some(e)) => fmt(t / e),
+                    _ => "—".into(),
+                }
             );
             for z in &zeta {
                 let _ = write!(

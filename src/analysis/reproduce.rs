@@ -690,11 +690,11 @@ fn write_report(
     let _ = writeln!(md, "The paper: the flatness rises steeply for 45 ≤ Re_λ ≤ 300 and levels off towards Re_λ ≈ 1000 (no table; read off its Fig. 5a).\n");
     let _ = writeln!(
         md,
-        "| run | ν | Re_λ measured | Re_λ nominal | Ma reached | noise | E_k drift | flatness | La Porta flatness |"
+        "| run | ν | Re_λ effective | Re_λ measured | Re_λ nominal | Ma reached | noise | E_k drift | flatness | La Porta flatness |"
     );
     let _ = writeln!(
         md,
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     let mut re_pts = Vec::new();
     let mut re_fit = Vec::new();
@@ -705,12 +705,16 @@ fn write_report(
         ("ma10-nu2e-4", 2e-4),
         ("ma10", 1e-4),
     ] {
+        // The effective Re_λ (ν + ν_AV against the measured ε_visc + ε_AV): the
+        // measured one where the run has no AV; the curve's abscissa.
+        let re_eff = g(id, "global", "re_lambda_effective");
         let re = g(id, "global", "re_lambda");
         let f = g(id, "acceleration", "flatness");
         let ff = g(id, "acceleration", "flatness_fit");
         let _ = writeln!(
             md,
-            "| `{id}` | {nu:e} | {} | {} | {} | {} | {} | {} | {} |",
+            "| `{id}` | {nu:e} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            show(re_eff, None),
             show(re, None),
             show(g(id, "global", "re_lambda_nominal"), None),
             show(g(id, "global", "mach.mean"), None),
@@ -719,10 +723,10 @@ fn write_report(
             show(f, g(id, "acceleration", "flatness_se")),
             fit_shown(&runs, id)
         );
-        if let (Some(r), Some(f)) = (re, f) {
+        if let (Some(r), Some(f)) = (re_eff.or(re), f) {
             re_pts.push((r, f));
         }
-        if let (Some(r), Some(f)) = (re, ff) {
+        if let (Some(r), Some(f)) = (re_eff.or(re), ff) {
             re_fit.push((r, f));
         }
     }
@@ -984,7 +988,9 @@ fn write_report(
         "fig5a_flatness_re.svg",
         vec![Panel {
             title: "Fig. 5a: flatness against Re_λ at Ma = 10".into(),
-            x_label: "Re_λ (measured)".into(),
+            x_label:
+                "Re_λ (effective: ν + ν_AV against ε_visc + ε_AV; the measured one without the AV)"
+                    .into(),
             y_label: "flatness ⟨a′⁴⟩/⟨a′²⟩²".into(),
             log_x: true,
             log_y: false,

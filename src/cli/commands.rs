@@ -419,8 +419,15 @@ fn stream_scene(
     if let Some(list) = &a.lags_time {
         if parse_lag_times(list).map_err(anyhow::Error::msg)?.0 == LagUnit::TauEta {
             let tau_eta = nominal_tau_eta(&cfg, "--lags-time tau_eta:…")?;
+            let which = format!(
+                "tau_eta: the lags are in units of the nominal τ_η = (ν/ε0)^½ = {tau_eta:.4e}; the effective τ_η (ν + ν_AV against the measured ε_visc + ε_AV) is known only once the run has measured it: the global stage's tau_eta_effective, the report's τ/τ_η,eff column"
+            );
+            if cfg.av.is_some() && !long_run.quiet {
+                eprintln!("sphturb: {which}");
+            }
             if let Some(lt) = &mut opts.lags_time {
                 lt.taus.iter_mut().for_each(|t| *t *= tau_eta);
+                lt.rule = Some(which);
             }
         }
     }

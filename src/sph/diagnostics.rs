@@ -8,10 +8,15 @@
 //! (nominal); Re = L v′/ν; τ_η = √(ν/ε0), η = (ν³/ε0)^¼.
 //! With the artificial viscosity: `av_dissipated` = ∫ −P_AV dt / M (trapezoidal over
 //! each step), `eps_av` = −P_AV / M now, P_AV = Σ m v·a^AV; `alpha_mean`, `alpha_max`
-//! of the per-particle α. `numerical_dissipated` = E(0) + injected − viscous − AV − E.
+//! of the per-particle α; `nu_av` = ⟨α · 2c⟩ ⟨r⟩_W/30, the AV's shear viscosity in the
+//! continuum limit (`artificial_viscosity/continuum_limit.rs`), and the effective
+//! scales from ν_eff = ν + ν_AV and ε = ε_visc + ε_AV (measured, both channels):
+//! `tau_eta_effective` = √(ν_eff/ε), `re_lambda_effective` = u′λ/ν_eff with
+//! λ = √(15 ν_eff u′²/ε). `numerical_dissipated` = E(0) + injected − viscous − AV − E.
 //! `noise_fraction` and `close_pair_ratio`: `sph/particle_noise.rs`;
 //! `residual_beyond_k3`, `residual_beyond_k6`: `sph/large_scale_fit.rs`.
 
+use crate::sph::artificial_viscosity::continuum_limit;
 use crate::sph::engine::Simulation;
 use crate::sph::integrator::Limiter;
 use crate::sph::par::det_sum;
@@ -49,6 +54,13 @@ pub struct Diagnostics {
     pub eps_av: Option<f64>,
     pub alpha_mean: Option<f64>,
     pub alpha_max: Option<f64>,
+    /// The AV's shear viscosity in the continuum limit, ⟨α · 2c⟩ ⟨r⟩_W/30
+    /// (`artificial_viscosity/continuum_limit.rs`); `None` without the AV.
+    pub nu_av: Option<f64>,
+    /// τ_η and Re_λ from the effective viscosity ν + ν_AV and the measured
+    /// dissipation ε_visc + ε_AV (instantaneous); `None` where either is not > 0.
+    pub tau_eta_effective: Option<f64>,
+    pub re_lambda_effective: Option<f64>,
     pub numerical_dissipated: f64,
     /// `None` where not computed (frames between samples, `pipeline.rs`).
     pub noise_fraction: Option<f64>,
@@ -171,13 +183,30 @@ impl Diagnostics {
         let av_dissipated = av_on.then(|| sim.budget.av_dissipated / total_mass);
         let numerical =
             e0 + injected - viscous_dissipated - av_dissipated.unwrap_or(0.0) - (e_kin + e_int);
-        let (alpha_mean, alpha_max) = if av_on {
-            let [sa] = det_sum(n, |i| [p.alpha[i]]);
+        let (alpha_mean, alpha_max, nu_av) = if av_on {
+            // c from ρ by the EOS (a decomposed run's gathered view carries ρ and α,
+            // not the domains' sound-speed scratch).
+            let eos = &sim.eos;
+            let [sa, sac] = det_sum(n, |i| {
+                [p.alpha[i], p.alpha[i] * 2.0 * eos.sound_speed(p.rho[i])]
+            });
             let amax = p.alpha.iter().fold(0.0f64, |a, &b| a.max(b));
-            (Some(sa / nf), Some(amax))
+            let mean_r =
+                sim.cfg.h * continuum_limit::mean_radius_over_h(sim.cfg.scene.particles.kernel);
+            (
+                Some(sa / nf),
+                Some(amax),
+                Some(continuum_limit::shear_viscosity(sac / nf, 1.0, mean_r)),
+            )
         } else {
-            (None, None)
+            (None, None, None)
         };
+        let eps_av = av_on.then(|| -sim.budget.av_power / total_mass);
+        let effective = continuum_limit::effective_scales(
+            nu.unwrap_or(0.0) + nu_av.unwrap_or(0.0),
+            eps_visc.unwrap_or(0.0) + eps_av.unwrap_or(0.0),
+            u_rms,
+        );
         let noise = noise.then(|| sim.particle_noise());
         let fit = |kf| crate::sph::large_scale_fit::residual_share(&p.x, &p.v, sim.cfg.l, kf);
         let residual_beyond_k3 = (large_scale != LargeScaleFit::None)
@@ -214,9 +243,12 @@ impl Diagnostics {
             viscous_dissipated,
             eps_visc,
             av_dissipated,
-            eps_av: av_on.then(|| -sim.budget.av_power / total_mass),
+            eps_av,
             alpha_mean,
             alpha_max,
+            nu_av,
+            tau_eta_effective: effective.map(|e| e.0),
+            re_lambda_effective: effective.map(|e| e.1),
             numerical_dissipated: numerical,
             noise_fraction: noise.map(|m| m.noise_fraction),
             close_pair_ratio: noise.and_then(|m| m.close_pair_ratio),

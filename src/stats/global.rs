@@ -3,7 +3,10 @@
 //! the measured injection rate ε_inj (the forcing's work between frames divided by
 //! the time between them), against ε0 = F_C + F_R; from them u′ = v′/√3,
 //! λ = (15νu′²/ε)^½, Re_λ = u′λ/ν (with ε = ⟨ε_visc⟩ and with ε0), T_D = L/(2v′),
-//! τ_η = (ν/ε)^½ and η = (ν³/ε)^¼ (measured ε), per docs/quantities.md.
+//! τ_η = (ν/ε)^½ and η = (ν³/ε)^¼ (measured ε), per docs/quantities.md; with the
+//! artificial viscosity, the effective ones from ν + ν_AV (its continuum shear
+//! viscosity, `sph/artificial_viscosity/continuum_limit.rs`) and ε_visc + ε_AV:
+//! `tau_eta_effective`, `re_lambda_effective`.
 //!
 //! Stationarity: E_k is averaged over consecutive windows of `window` frames; the
 //! flow is reported stationary from the end of the first window whose mean differs
@@ -104,6 +107,8 @@ pub struct GlobalStats {
     /// `residual_beyond_k6` where frames carry it.
     large_scale_k6: Series,
     eps_av: Series,
+    /// The AV's continuum shear viscosity per frame (`diag.nu_av`).
+    nu_av: Series,
     last: Option<(f64, f64)>,
     last_av: Option<(f64, f64)>,
     /// Members whose frames these accumulators hold (1; more after a merge). The
@@ -148,6 +153,7 @@ impl GlobalStats {
             large_scale: Series::new(2),
             large_scale_k6: Series::new(2),
             eps_av: Series::new(per_batch),
+            nu_av: Series::new(per_batch),
             last: None,
             last_av: None,
             members: 1,
@@ -216,6 +222,9 @@ impl Stage for GlobalStats {
                 }
             }
             self.last_av = Some((f.t, av));
+        }
+        if let Some(x) = d.nu_av {
+            self.nu_av.push(x);
         }
         let b = [
             f.t,
@@ -291,6 +300,7 @@ impl Stage for GlobalStats {
             (&mut self.large_scale, &o.large_scale),
             (&mut self.large_scale_k6, &o.large_scale_k6),
             (&mut self.eps_av, &o.eps_av),
+            (&mut self.nu_av, &o.nu_av),
         ] {
             a.merge(b)?;
         }
@@ -325,6 +335,15 @@ impl Stage for GlobalStats {
             }
             _ => (None, None),
         };
+        // The effective scales: ν + ν_AV against the measured ε_visc + ε_AV (the
+        // AV's rate from the work between frames, as the budget counts it).
+        let nu_eff = self.nu.unwrap_or(0.0) + self.nu_av.mean().unwrap_or(0.0);
+        let eps_total = eps.unwrap_or(0.0) + self.eps_av.mean().unwrap_or(0.0);
+        let effective = u.and_then(|u| {
+            crate::sph::artificial_viscosity::continuum_limit::effective_scales(
+                nu_eff, eps_total, u,
+            )
+        });
         // Per member: the budgets are sums over the members.
         let per_member = |b: Option<[f64; 5]>| b.map(|b| b.map(|x| x / self.members as f64));
         let (first, last) = (per_member(self.first_budget), per_member(self.last_budget));
@@ -397,6 +416,12 @@ impl Stage for GlobalStats {
             "t_dyn": t_dyn,
             "tau_eta": tau_eta,
             "eta": eta,
+            "nu_av": self.nu_av.json(),
+            "nu_effective": (nu_eff > 0.0).then_some(nu_eff),
+            "eps_total": (eps_total > 0.0).then_some(eps_total),
+            "tau_eta_effective": effective.map(|e| e.0),
+            "re_lambda_effective": effective.map(|e| e.1),
+            "effective_definition": "nu_effective = ν + ⟨ν_AV⟩ (ν_AV = ⟨α·2c⟩⟨r⟩_W/30, the AV's continuum shear viscosity, src/sph/artificial_viscosity/continuum_limit.rs); eps_total = ⟨ε_visc⟩ + ⟨ε_AV⟩; tau_eta_effective = (nu_effective/eps_total)^½; re_lambda_effective = u′λ/nu_effective, λ = (15 nu_effective u′²/eps_total)^½",
             "stationary_since": self.stationary_since,
             "stationarity_window_frames": self.window,
             "units": "energies per unit mass; rates per unit mass and time; v′ in length/time",

@@ -8,6 +8,8 @@
 //! * `morris_monaghan1997.rs` — the source/decay switch for α (Morris & Monaghan 1997),
 //!   and the ∇·v both switches read: from the change of the summation density over
 //!   the step (no pair sums; its logarithm by `sph/logexp.rs`, eight at a time);
+//! * `continuum_limit.rs` — the shear viscosity the pair term amounts to,
+//!   ν_AV = α v_sig ⟨r⟩_W/30 (derived there), for the effective Kolmogorov scales;
 //! * `cullen_dehnen2010.rs` — the shock detector from the rate of change of ∇·v with
 //!   a shear limiter (Cullen & Dehnen 2010), the switch Phantom uses; its ∇×v is
 //!   the one gradient the density pass sums.
@@ -22,6 +24,7 @@
 //! power P_AV = Σ_pairs m s_ij (v_ij·r_ij) ≤ 0 at each force evaluation; the engine
 //! integrates −P_AV over each step by the trapezoidal rule into `av_dissipated`.
 
+pub mod continuum_limit;
 pub mod cullen_dehnen2010;
 pub mod monaghan1997;
 pub mod morris_monaghan1997;
