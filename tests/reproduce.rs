@@ -20,8 +20,9 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
         |id| ids.push(id.to_string()),
     )
     .unwrap();
-    // 13 runs of the paper's method, 4 with the artificial viscosity.
-    assert_eq!(ids.len(), 17, "{ids:?}");
+    // 13 runs of the paper's method, 12 with the artificial viscosity (4 beside the
+    // method table's pairs, 8 beside the viscosity, Mach and EOS sweeps).
+    assert_eq!(ids.len(), 25, "{ids:?}");
     let md = std::fs::read_to_string(&md_path).unwrap();
     for fig in [
         "Fig. 2", "Fig. 3", "Fig. 4", "Fig. 5a", "Fig. 5b", "Fig. 6", "Fig. 7", "Fig. 8",
@@ -51,6 +52,11 @@ fn tiny_tier_report_names_every_figure_and_the_papers_numbers() {
         );
     }
     assert!(md.contains("| `ma3-gamma1-d0` | 1 | 0 |"));
+    // The AV method's rows beside the paper's in the sweeps' tables.
+    assert!(md.contains("| `ma3-gamma1-d0-av` | 1 | 0 |"));
+    assert!(md.contains("| `ma10-nu2e-3-av` | 2e-3 |"));
+    assert!(md.contains("| `ma0.1-av` | 0.1 |"));
+    assert!(md.contains("b(γ = 1) / b(γ = 7)"));
     for f in [
         "fig2_spectrum.svg",
         "fig3_density_pdf.svg",

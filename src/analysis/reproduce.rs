@@ -157,6 +157,9 @@ struct Entry {
     /// Fixed Δt from a probe and the structure stage (Mach sweep).
     structure: bool,
     spectrum: bool,
+    /// `--set` overrides on the scene (the AV method's versions of the paper's
+    /// viscosity, Mach and EOS sweeps).
+    sets: Vec<String>,
 }
 
 fn entries(tier: Tier) -> Vec<Entry> {
@@ -167,6 +170,12 @@ fn entries(tier: Tier) -> Vec<Entry> {
         n,
         structure,
         spectrum,
+        sets: Vec::new(),
+    };
+    // The AV method's version of a sweep's run: an `-av` scene with overrides.
+    let av = |id: &str, scene: &'static str, structure, sets: &[&str]| Entry {
+        sets: sets.iter().map(|s| s.to_string()).collect(),
+        ..e(id, scene, lo, structure, false)
     };
     vec![
         e("ma0.1", "paper-32-ma0.1", lo, true, false),
@@ -188,6 +197,51 @@ fn entries(tier: Tier) -> Vec<Entry> {
         e("ma3-av", "paper-32-ma3-av", lo, true, false),
         e("ma10-av", "paper-32-ma10-av", lo, true, true),
         e("ma10-av-hi", "paper-32-ma10-av", hi, false, true),
+        // The AV method beside the paper's in the viscosity (Fig. 4/5a), Mach (Fig.
+        // 5b/7) and EOS (Sec. IV B) sweeps.
+        av(
+            "ma10-nu2e-3-av",
+            "paper-32-ma10-av",
+            false,
+            &["viscosity.nu=2e-3"],
+        ),
+        av(
+            "ma10-nu1e-3-av",
+            "paper-32-ma10-av",
+            false,
+            &["viscosity.nu=1e-3"],
+        ),
+        av(
+            "ma10-nu5e-4-av",
+            "paper-32-ma10-av",
+            false,
+            &["viscosity.nu=5e-4"],
+        ),
+        av(
+            "ma10-nu2e-4-av",
+            "paper-32-ma10-av",
+            false,
+            &["viscosity.nu=2e-4"],
+        ),
+        av(
+            "ma0.1-av",
+            "paper-32-ma1-av",
+            true,
+            &["eos.target_mach=0.1"],
+        ),
+        av(
+            "ma0.5-av",
+            "paper-32-ma1-av",
+            true,
+            &["eos.target_mach=0.5"],
+        ),
+        av("ma3-gamma7-d0-av", "paper-32-ma3-av", false, &["eos.d=0"]),
+        av(
+            "ma3-gamma1-d0-av",
+            "paper-32-ma3-av",
+            false,
+            &["eos.gamma=1", "eos.d=0"],
+        ),
     ]
 }
 
@@ -201,6 +255,7 @@ fn scene_of(e: &Entry, tier: Tier) -> Result<Resolved, ReproduceError> {
         format!("particles.n={}", e.n),
         format!("name=\"reproduce-{}\"", e.id),
     ];
+    sets.extend(e.sets.iter().cloned());
     // A pilot run calibrates c_s to the target Mach number (the dimensional v′
     // estimate alone misses it by ~2×; see docs/scenes.md, "Target Mach number"); the `-av`
     // scenes control c_s during their spin-up instead (`sph/mach_control.rs`).
@@ -698,12 +753,18 @@ fn write_report(
     );
     let mut re_pts = Vec::new();
     let mut re_fit = Vec::new();
+    let mut re_pts_av = Vec::new();
     for (id, nu) in [
         ("ma10-nu2e-3", 2e-3),
         ("ma10-nu1e-3", 1e-3),
         ("ma10-nu5e-4", 5e-4),
         ("ma10-nu2e-4", 2e-4),
         ("ma10", 1e-4),
+        ("ma10-nu2e-3-av", 2e-3),
+        ("ma10-nu1e-3-av", 1e-3),
+        ("ma10-nu5e-4-av", 5e-4),
+        ("ma10-nu2e-4-av", 2e-4),
+        ("ma10-av", 1e-4),
     ] {
         // The effective Re_λ (ν + ν_AV against the measured ε_visc + ε_AV): the
         // measured one where the run has no AV; the curve's abscissa.
@@ -723,10 +784,15 @@ fn write_report(
             show(f, g(id, "acceleration", "flatness_se")),
             fit_shown(&runs, id)
         );
+        let with_av = id.ends_with("-av");
         if let (Some(r), Some(f)) = (re_eff.or(re), f) {
-            re_pts.push((r, f));
+            if with_av {
+                re_pts_av.push((r, f));
+            } else {
+                re_pts.push((r, f));
+            }
         }
-        if let (Some(r), Some(f)) = (re_eff.or(re), ff) {
+        if let (Some(r), Some(f), false) = (re_eff.or(re), ff, with_av) {
             re_fit.push((r, f));
         }
     }
@@ -743,23 +809,34 @@ fn write_report(
     let mut ma_pts = Vec::new();
     let mut pdfs = Vec::new();
     let mut zeta4 = Vec::new();
+    let mut ma_pts_av = Vec::new();
     for (id, ma) in [
         ("ma0.1", 0.1),
         ("ma0.5", 0.5),
         ("ma1", 1.0),
         ("ma3", 3.0),
         ("ma10", 10.0),
+        ("ma0.1-av", 0.1),
+        ("ma0.5-av", 0.5),
+        ("ma1-av", 1.0),
+        ("ma3-av", 3.0),
+        ("ma10-av", 10.0),
     ] {
         let f = g(id, "acceleration", "flatness");
         let reached = g(id, "global", "mach.mean");
         if let (Some(m), Some(f)) = (reached, f) {
-            ma_pts.push((m, f));
+            if id.ends_with("-av") {
+                ma_pts_av.push((m, f));
+            } else {
+                ma_pts.push((m, f));
+            }
         }
         if let Some(a) = stage(&runs, id, "acceleration") {
             let x = floats(&a["pdf"]["a_over_rms"]);
             let y = floats(&a["pdf"]["density"]);
+            let method = if id.ends_with("-av") { " (AV)" } else { "" };
             pdfs.push(Curve::line(
-                &format!("Ma = {ma}"),
+                &format!("Ma = {ma}{method}"),
                 x.into_iter().zip(y).collect(),
             ));
         }
@@ -784,7 +861,8 @@ fn write_report(
                 {
                     dip = format!("{v:.3} at {t:.2}");
                 }
-                zeta4.push(Curve::line(&format!("Ma = {ma}"), pts));
+                let method = if id.ends_with("-av") { " (AV)" } else { "" };
+                zeta4.push(Curve::line(&format!("Ma = {ma}{method}"), pts));
             }
         }
         let _ = writeln!(
@@ -906,6 +984,9 @@ fn write_report(
         ("ma3", 7, -1),
         ("ma3-gamma7-d0", 7, 0),
         ("ma3-gamma1-d0", 1, 0),
+        ("ma3-av", 7, -1),
+        ("ma3-gamma7-d0-av", 7, 0),
+        ("ma3-gamma1-d0-av", 1, 0),
     ] {
         let _ = writeln!(
             md,
@@ -921,6 +1002,24 @@ fn write_report(
             ),
             show(g(id, "density", "b"), g(id, "density", "b_se"))
         );
+    }
+    let _ = writeln!(md, "\nRows ending in `-av`: the artificial viscosity with the Mach control, the same scene otherwise.");
+    for (method, a, b) in [
+        ("paper's method", "ma3-gamma1-d0", "ma3-gamma7-d0"),
+        ("AV", "ma3-gamma1-d0-av", "ma3-gamma7-d0-av"),
+    ] {
+        if let (Some(b1), Some(b7)) = (g(a, "density", "b"), g(b, "density", "b")) {
+            let _ = writeln!(
+                md,
+                "{method}: b(γ = 1) / b(γ = 7) = {:.2} at d = 0 — {}.",
+                b1 / b7,
+                if (b1 / b7 - 1.0).abs() > 0.1 {
+                    "the equation of state changes b, where the paper found no significant effect"
+                } else {
+                    "within 10%, as the paper found"
+                }
+            );
+        }
     }
     if !failures.is_empty() {
         let _ = writeln!(md, "\n## Runs that failed\n");
@@ -995,8 +1094,9 @@ fn write_report(
             log_x: true,
             log_y: false,
             curves: vec![
-                Curve::markers("direct", re_pts),
-                Curve::markers("La Porta fit", re_fit),
+                Curve::markers("direct (paper's method)", re_pts),
+                Curve::markers("La Porta fit (paper's method)", re_fit),
+                Curve::markers("direct (AV)", re_pts_av),
             ],
         }],
     )?;
@@ -1008,7 +1108,10 @@ fn write_report(
             y_label: "flatness ⟨a′⁴⟩/⟨a′²⟩²".into(),
             log_x: true,
             log_y: false,
-            curves: vec![Curve::markers("direct", ma_pts)],
+            curves: vec![
+                Curve::markers("direct (paper's method)", ma_pts),
+                Curve::markers("direct (AV)", ma_pts_av),
+            ],
         }],
     )?;
     fig(
