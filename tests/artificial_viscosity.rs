@@ -784,15 +784,7 @@ fn shear_wave_decay(n: usize, steps: usize, av: bool) -> (f64, f64) {
     for i in 0..sim.p.n {
         sim.p.v[0][i] = amp * sim.p.x[2][i].sin();
     }
-    let project = |sim: &Simulation| {
-        let (mut num, mut den) = (0.0, 0.0);
-        for i in 0..sim.p.n {
-            let s = sim.p.x[2][i].sin();
-            num += sim.p.v[0][i] * s;
-            den += s * s;
-        }
-        num / den
-    };
+    let project = |sim: &Simulation| common::sin_mode_amplitude(sim, 0, 2);
     let mut pts = vec![(sim.t, project(&sim).ln())];
     for _ in 0..steps {
         sim.step().unwrap();

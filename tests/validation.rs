@@ -77,15 +77,7 @@ fn acoustic_speed(n: usize, cs: f64) -> f64 {
     );
     let mut sim = Simulation::new(&cfg);
     // Amplitude of the sin x mode of v_x: a(t) = Σ v_x sin x / Σ sin² x = A c cos(c t).
-    let amp = |sim: &Simulation| {
-        let (mut num, mut den) = (0.0, 0.0);
-        for i in 0..sim.p.n {
-            let s = sim.p.x[0][i].sin();
-            num += sim.p.v[0][i] * s;
-            den += s * s;
-        }
-        num / den
-    };
+    let amp = |sim: &Simulation| common::sin_mode_amplitude(sim, 0, 0);
     let mut prev = (sim.t, amp(&sim));
     loop {
         sim.step().unwrap();

@@ -343,3 +343,14 @@ pub fn until_checkpoint(cmd: &mut Command, dir: &std::path::Path) -> std::proces
     }
     child
 }
+
+/// The amplitude of the sin x_`axis` mode of v_`comp`: Σ v sin x / Σ sin² x.
+pub fn sin_mode_amplitude(sim: &Simulation, comp: usize, axis: usize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in 0..sim.p.n {
+        let s = sim.p.x[axis][i].sin();
+        num += sim.p.v[comp][i] * s;
+        den += s * s;
+    }
+    num / den
+}
