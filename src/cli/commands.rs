@@ -451,100 +451,25 @@ fn stream_scene(
         }),
         None => None,
     };
-    // The run directory exists before the first calibration, which records each
-    // result as it finishes (`calibrating.rs`; not under mpirun, where ranks would
-    // race on it: there a non-empty directory is refused here, before the pilot).
     let argv: Vec<String> = std::env::args().collect();
-    let mut calibrating = match &long_run.out {
-        Some(out) if !over_ranks && !launched_by_mpirun() => {
-            Some(crate::drivers::calibrating::CalibratingDir::begin(
-                Path::new(out),
-                long_run.force,
-                resumed,
-                &argv,
-                &crate::drivers::rundir::scene_text(&cfg.scene),
-            )?)
-        }
-        Some(out) => {
-            let p = Path::new(out);
-            if !long_run.force
-                && p.read_dir()
-                    .map(|mut d| d.next().is_some())
-                    .unwrap_or(false)
-            {
-                crate::drivers::rundir::RunDir::create(p, false)?;
-            }
-            None
-        }
-        None => None,
+    let mut calibrating = calibrating_dir(long_run, &cfg, &argv, over_ranks, resumed)?;
+    let plan_cal = crate::drivers::calibrating::Plan {
+        probe: probe_dt,
+        from: if opts.start_auto { 0.0 } else { opts.start },
+        members: ensemble.unwrap_or(1),
+        // The Mach pilot's bar where the run's own would be drawn.
+        progress: !long_run.quiet && (a.output.is_some() || long_run.out.is_some()),
     };
-    let recorded = calibrating
-        .as_ref()
-        .map(|c| c.record.clone())
-        .unwrap_or_default();
-    let mut cfg = match &recorded.pilot {
-        Some(p) => crate::drivers::pilot::apply(&cfg, p),
-        None => {
-            let c = pool.install(|| piloted(cfg))?;
-            if let (Some(d), Some(p)) = (&mut calibrating, &c.pilot) {
-                d.record.pilot = Some(p.clone());
-                d.save()?;
-            }
-            c
-        }
-    };
-    if probe_dt {
-        let p = match recorded.dt_probe {
-            Some(p) => p,
-            None => {
-                let p = pool
-                    .install(|| crate::drivers::dt_probe::probe(&cfg))
-                    .map_err(|u| {
-                        anyhow::anyhow!("the probe run that fixes Δt went unstable: {u}")
-                    })?;
-                if let Some(d) = &mut calibrating {
-                    d.record.dt_probe = Some(p);
-                    d.save()?;
-                }
-                p
-            }
-        };
-        cfg.scene.time.fixed_dt = Some(p.fixed_dt);
-        cfg.dt_probe = Some(p);
+    let cfg = pool
+        .install(|| crate::drivers::calibrating::calibrate(cfg, calibrating.as_mut(), &plan_cal))?;
+    if let Some(p) = &cfg.dt_probe {
         if !long_run.quiet {
-            let (why, hint) = if ensemble.is_some() {
-                ("the ensemble's lock step", "")
-            } else if cfg.scene.eos.mach_pilot {
-                ("the Mach pilot's shared steps", "")
-            } else {
-                (
-                    "the frame lags of --lags",
-                    "; --lags-time bins the lags in time and keeps Δt adaptive",
-                )
-            };
-            eprintln!(
-                "sphturb: {}",
-                crate::drivers::dt_probe::cost_note(&p, why, hint, cfg.t_end)
-            );
+            eprintln!("sphturb: {}", probe_cost_note(p, &cfg, ensemble.is_some()));
         }
         if let Some(list) = &a.lags_tau_eta {
             opts.lags = lags_from_tau_eta(&cfg, list, a.stride)?;
         }
     }
-    let from = if opts.start_auto { 0.0 } else { opts.start };
-    // The Mach pilot's bar where the run's own would be drawn.
-    let bar = !long_run.quiet && (a.output.is_some() || long_run.out.is_some());
-    let cfg = match &recorded.mach_pilot {
-        Some(m) => crate::drivers::pilot::apply_mach(&cfg, m),
-        None => {
-            let c = pool.install(|| aimed(cfg, from, ensemble.unwrap_or(1), bar))?;
-            if let (Some(d), Some(m)) = (&mut calibrating, &c.mach_pilot) {
-                d.record.mach_pilot = Some(m.clone());
-                d.save()?;
-            }
-            c
-        }
-    };
     // The run directory (`--out`), created on the process that writes.
     let start = |opts: &StreamOptions| -> Result<Prepared> {
         let (Some(out), Some(plan)) = (&long_run.out, &plan) else {
@@ -591,6 +516,59 @@ fn stream_scene(
             Ok(stream_exit(end, None))
         }
     }
+}
+
+/// The run directory of `--out`, made before the first calibration, which records
+/// each result as it finishes (`calibrating.rs`); None without `--out`, and under
+/// mpirun, where ranks would race on it: there a non-empty directory is refused
+/// here, before the pilot, and the directory appears at the first step.
+fn calibrating_dir(
+    long_run: &super::args::LongRunArgs,
+    cfg: &Resolved,
+    argv: &[String],
+    over_ranks: bool,
+    resumed: bool,
+) -> Result<Option<crate::drivers::calibrating::CalibratingDir>> {
+    let Some(out) = &long_run.out else {
+        return Ok(None);
+    };
+    let p = Path::new(out);
+    if !over_ranks && !launched_by_mpirun() {
+        return Ok(Some(crate::drivers::calibrating::CalibratingDir::begin(
+            p,
+            long_run.force,
+            resumed,
+            argv,
+            &crate::drivers::rundir::scene_text(&cfg.scene),
+        )?));
+    }
+    if !long_run.force
+        && p.read_dir()
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(false)
+    {
+        crate::drivers::rundir::RunDir::create(p, false)?;
+    }
+    Ok(None)
+}
+
+/// What the probed fixed Δt costs, and why it is fixed (said at a stream's start).
+fn probe_cost_note(
+    p: &crate::drivers::dt_probe::DtProbe,
+    cfg: &Resolved,
+    ensemble: bool,
+) -> String {
+    let (why, hint) = if ensemble {
+        ("the ensemble's lock step", "")
+    } else if cfg.scene.eos.mach_pilot {
+        ("the Mach pilot's shared steps", "")
+    } else {
+        (
+            "the frame lags of --lags",
+            "; --lags-time bins the lags in time and keeps Δt adaptive",
+        )
+    };
+    crate::drivers::dt_probe::cost_note(p, why, hint, cfg.t_end)
 }
 
 /// A stream of an adaptive scene whose structure stages were given no lags gets

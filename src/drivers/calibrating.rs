@@ -11,11 +11,15 @@
 //! calibrations are deterministic, so the run is the one an uninterrupted command
 //! gives, bit for bit — and the file is removed once `scene.toml` and `run.json` are
 //! written. Not under mpirun (ranks would race on the directory): there the
-//! directory appears at the first step, as before.
+//! directory appears at the first step, as before. [`calibrate`] runs the sequence
+//! (pilot → probe → Mach pilot), reusing and recording each step.
 
-use crate::drivers::pilot::{MachPilot, PilotReport};
+use crate::drivers::pilot::{MachPilot, MachPilotError, PilotReport};
+use crate::drivers::progress::Progress;
 use crate::drivers::rundir::RunDirError;
+use crate::error::Unstable;
 use crate::scene::calibration::DtProbe;
+use crate::scene::Resolved;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -139,4 +143,85 @@ pub fn finish(root: &Path) -> Result<(), RunDirError> {
         }),
         _ => Ok(()),
     }
+}
+
+/// The calibrations a stream runs before its first step, in order: the pilot (where
+/// the scene asks, `eos.pilot_dynamical_times`), the Δt probe (`probe`), the Mach
+/// pilot (where the scene asks, `eos.mach_pilot`) over the window from `from`, for
+/// `members` lock-stepped members, its bar on stderr with `progress`.
+pub struct Plan {
+    pub probe: bool,
+    pub from: f64,
+    pub members: usize,
+    pub progress: bool,
+}
+
+/// Why a stream's calibration stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error("{0}")]
+    Pilot(Unstable),
+    #[error("the probe run that fixes Δt went unstable: {0}")]
+    Probe(Unstable),
+    #[error(transparent)]
+    MachPilot(#[from] MachPilotError),
+    #[error(transparent)]
+    Dir(#[from] RunDirError),
+}
+
+/// Runs the calibrations of `plan` on `cfg` in order, each reused where `dir` has
+/// recorded it and recorded there as it finishes; returns the calibrated scene (with
+/// the probe's fixed Δt and record, `dt_probe`, where it probed).
+pub fn calibrate(
+    cfg: Resolved,
+    mut dir: Option<&mut CalibratingDir>,
+    plan: &Plan,
+) -> Result<Resolved, CalibrateError> {
+    use crate::drivers::pilot;
+    let recorded = dir.as_ref().map(|d| d.record.clone()).unwrap_or_default();
+    let mut cfg = match &recorded.pilot {
+        Some(p) => pilot::apply(&cfg, p),
+        None => {
+            let c = pilot::calibrate(&cfg).map_err(CalibrateError::Pilot)?;
+            if let (Some(d), Some(p)) = (dir.as_deref_mut(), &c.pilot) {
+                d.record.pilot = Some(p.clone());
+                d.save()?;
+            }
+            c
+        }
+    };
+    if plan.probe {
+        let p = match recorded.dt_probe {
+            Some(p) => p,
+            None => {
+                let p = crate::drivers::dt_probe::probe(&cfg).map_err(CalibrateError::Probe)?;
+                if let Some(d) = dir.as_deref_mut() {
+                    d.record.dt_probe = Some(p);
+                    d.save()?;
+                }
+                p
+            }
+        };
+        cfg.scene.time.fixed_dt = Some(p.fixed_dt);
+        cfg.dt_probe = Some(p);
+    }
+    Ok(match &recorded.mach_pilot {
+        Some(m) => pilot::apply_mach(&cfg, m),
+        None => {
+            let progress = match (plan.progress, cfg.scene.eos.mach_pilot) {
+                (true, true) => Progress::new(true, cfg.t_end, 0.0, None).labelled(&format!(
+                    "Mach pilot ({}³ × {})",
+                    cfg.mach_pilot_n(),
+                    plan.members
+                )),
+                _ => Progress::silent(),
+            };
+            let c = pilot::mach_pilot_with_progress(&cfg, plan.from, plan.members, &progress)?;
+            if let (Some(d), Some(m)) = (dir, &c.mach_pilot) {
+                d.record.mach_pilot = Some(m.clone());
+                d.save()?;
+            }
+            c
+        }
+    })
 }
