@@ -447,6 +447,31 @@ pub fn run(
     write_report(tier, root, &failures)
 }
 
+/// Under the EOS table: what the rows ending in `-av` are, and per method the ratio
+/// b(γ = 1)/b(γ = 7) at d = 0, saying whether the equation of state changes b.
+fn eos_ratio_lines(runs: &[(String, RunRecords)]) -> String {
+    let b = |id: &str| num(stage(runs, id, "density"), "b");
+    let mut md = "\nRows ending in `-av`: the artificial viscosity with the Mach control, the same scene otherwise.\n".to_string();
+    for (method, a, c) in [
+        ("paper's method", "ma3-gamma1-d0", "ma3-gamma7-d0"),
+        ("AV", "ma3-gamma1-d0-av", "ma3-gamma7-d0-av"),
+    ] {
+        if let (Some(b1), Some(b7)) = (b(a), b(c)) {
+            let _ = writeln!(
+                md,
+                "{method}: b(γ = 1) / b(γ = 7) = {:.2} at d = 0 — {}.",
+                b1 / b7,
+                if (b1 / b7 - 1.0).abs() > 0.1 {
+                    "the equation of state changes b, where the paper found no significant effect"
+                } else {
+                    "within 10%, as the paper found"
+                }
+            );
+        }
+    }
+    md
+}
+
 /// The La Porta-fit flatness ± error, with the share of its ⟨a⁴⟩ that lies beyond the
 /// data (where the fit only extrapolates).
 /// A fit its data do not constrain is shown as such, with the stage's reason, never
@@ -1003,24 +1028,7 @@ fn write_report(
             show(g(id, "density", "b"), g(id, "density", "b_se"))
         );
     }
-    let _ = writeln!(md, "\nRows ending in `-av`: the artificial viscosity with the Mach control, the same scene otherwise.");
-    for (method, a, b) in [
-        ("paper's method", "ma3-gamma1-d0", "ma3-gamma7-d0"),
-        ("AV", "ma3-gamma1-d0-av", "ma3-gamma7-d0-av"),
-    ] {
-        if let (Some(b1), Some(b7)) = (g(a, "density", "b"), g(b, "density", "b")) {
-            let _ = writeln!(
-                md,
-                "{method}: b(γ = 1) / b(γ = 7) = {:.2} at d = 0 — {}.",
-                b1 / b7,
-                if (b1 / b7 - 1.0).abs() > 0.1 {
-                    "the equation of state changes b, where the paper found no significant effect"
-                } else {
-                    "within 10%, as the paper found"
-                }
-            );
-        }
-    }
+    md.push_str(&eos_ratio_lines(&runs));
     if !failures.is_empty() {
         let _ = writeln!(md, "\n## Runs that failed\n");
         for (id, m) in failures {
